@@ -15,12 +15,17 @@ namespace mb {
 enum class FieldRole : std::uint8_t { State, Transient };
 
 /// Receives each array of a component. Names are stable: they are the checkpoint dataset names.
+/// Grids keep their shape across a load (the scene fixes it); `values` arrays may change length during a
+/// run (particles, meshes) and take the stored length on load.
 struct FieldVisitor {
   virtual ~FieldVisitor() = default;
   virtual void grid(std::string_view name, Array3f& a, FieldRole role) = 0;
   virtual void grid(std::string_view name, Array3u8& a, FieldRole role) = 0;
   virtual void values(std::string_view name, std::vector<float>& a, FieldRole role) = 0;
   virtual void values(std::string_view name, std::vector<double>& a, FieldRole role) = 0;
+  virtual void values(std::string_view name, std::vector<std::int64_t>& a, FieldRole role) = 0;
+  virtual void values(std::string_view name, std::vector<std::uint8_t>& a, FieldRole role) = 0;
+  virtual void values(std::string_view name, std::vector<std::int8_t>& a, FieldRole role) = 0;
 };
 
 }  // namespace mb

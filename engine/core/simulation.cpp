@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <sstream>
 
@@ -34,7 +35,8 @@ double maxAbs(const std::vector<float>& a) {
 }
 
 // Index of the first non-finite value, or npos.
-std::size_t firstNonFinite(const float* a, std::size_t n) {
+template <class T>
+std::size_t firstNonFinite(const T* a, std::size_t n) {
   constexpr std::size_t npos = std::numeric_limits<std::size_t>::max();
   return deterministicReduce<std::size_t>(
       n, kScanBlock, npos,
@@ -72,7 +74,14 @@ struct FiniteCheck final : World::NamedVisitor, FieldVisitor {
     if (bad != std::numeric_limits<std::size_t>::max())
       throw std::runtime_error("non-finite value in " + prefix + std::string(name) + " at element " + std::to_string(bad));
   }
-  void values(std::string_view, std::vector<double>&, FieldRole) override {}
+  void values(std::string_view name, std::vector<double>& a, FieldRole) override {
+    const std::size_t bad = firstNonFinite(a.data(), a.size());
+    if (bad != std::numeric_limits<std::size_t>::max())
+      throw std::runtime_error("non-finite value in " + prefix + std::string(name) + " at element " + std::to_string(bad));
+  }
+  void values(std::string_view, std::vector<std::int64_t>&, FieldRole) override {}
+  void values(std::string_view, std::vector<std::uint8_t>&, FieldRole) override {}
+  void values(std::string_view, std::vector<std::int8_t>&, FieldRole) override {}
 };
 
 // Copies State arrays into an archive (save) or back out of it (load).
@@ -83,21 +92,34 @@ struct ArchiveVisitor final : World::NamedVisitor, FieldVisitor {
   ArchiveVisitor(StateArchive* a, bool l) : archive(a), load(l) {}
   void begin(const std::string& p) override { prefix = p; }
   FieldVisitor& fields() override { return *this; }
+  // Grids (fixedSize) must match the stored length; value arrays take it.
   template <class V>
-  void move(std::map<std::string, V>& map, std::string_view name, V& values) {
+  void move(std::map<std::string, V>& map, std::string_view name, V& values, bool fixedSize) {
     const std::string key = prefix + std::string(name);
     if (!load) { map[key] = values; return; }  // copy-assignment reuses the entry's storage
     auto it = map.find(key);
     if (it == map.end()) throw std::runtime_error("state has no entry '" + key + "'");
-    if (it->second.size() != values.size())
+    if (fixedSize && it->second.size() != values.size())
       throw std::runtime_error("state entry '" + key + "' has " + std::to_string(it->second.size()) +
                                " values, expected " + std::to_string(values.size()));
     values = it->second;
   }
-  void grid(std::string_view n, Array3f& a, FieldRole r) override { if (r == FieldRole::State) move(archive->f32, n, a.data); }
-  void grid(std::string_view n, Array3u8& a, FieldRole r) override { if (r == FieldRole::State) move(archive->u8, n, a.data); }
-  void values(std::string_view n, std::vector<float>& a, FieldRole r) override { if (r == FieldRole::State) move(archive->f32, n, a); }
-  void values(std::string_view n, std::vector<double>& a, FieldRole r) override { if (r == FieldRole::State) move(archive->f64, n, a); }
+  void grid(std::string_view n, Array3f& a, FieldRole r) override { if (r == FieldRole::State) move(archive->f32, n, a.data, true); }
+  void grid(std::string_view n, Array3u8& a, FieldRole r) override { if (r == FieldRole::State) move(archive->u8, n, a.data, true); }
+  void values(std::string_view n, std::vector<float>& a, FieldRole r) override { if (r == FieldRole::State) move(archive->f32, n, a, false); }
+  void values(std::string_view n, std::vector<double>& a, FieldRole r) override { if (r == FieldRole::State) move(archive->f64, n, a, false); }
+  void values(std::string_view n, std::vector<std::int64_t>& a, FieldRole r) override { if (r == FieldRole::State) move(archive->i64, n, a, false); }
+  void values(std::string_view n, std::vector<std::uint8_t>& a, FieldRole r) override { if (r == FieldRole::State) move(archive->u8, n, a, false); }
+  // int8 arrays (particle signs) are stored bit for bit in the u8 map: the archive has no signed byte type.
+  void values(std::string_view n, std::vector<std::int8_t>& a, FieldRole r) override {
+    if (r != FieldRole::State) return;
+    std::vector<std::uint8_t>& bytes = load ? scratch : archive->u8[prefix + std::string(n)];
+    if (!load) { bytes.resize(a.size()); std::memcpy(bytes.data(), a.data(), a.size()); return; }
+    move(archive->u8, n, bytes, false);
+    a.resize(bytes.size());
+    std::memcpy(a.data(), bytes.data(), bytes.size());
+  }
+  std::vector<std::uint8_t> scratch;
 };
 
 }  // namespace
