@@ -16,6 +16,7 @@ namespace {
 
 constexpr std::uint8_t kFluid = std::uint8_t(CellKind::Fluid);
 constexpr std::uint8_t kSolid = std::uint8_t(CellKind::Solid);
+constexpr std::uint8_t kAir = std::uint8_t(CellKind::Air);
 
 void checkShape(const Array3f& a, int x, int y, int z, const char* what) {
   if (a.nx != x || a.ny != y || a.nz != z || a.size() != std::size_t(x) * y * z)
@@ -47,7 +48,43 @@ void collectSolidFaces(int nx, int ny, int nz, const std::uint8_t* kind, const D
       }
 }
 
+/// Collects the faces of one axis between a Fluid and an Air cell (inside the domain), in increasing face
+/// order. Serial; runs once per cell-kind pattern.
+template <int axis>
+void collectSurfaceFaces(int nx, int ny, int nz, const std::uint8_t* kind,
+                         std::vector<FreeSurfaceFace>& out) {
+  out.clear();
+  const int fx = nx + (axis == 0), fy = ny + (axis == 1), fz = nz + (axis == 2);
+  const std::size_t csy = std::size_t(nx), csz = std::size_t(nx) * ny;
+  const int n = axis == 0 ? nx : (axis == 1 ? ny : nz);
+  const std::size_t step = axis == 0 ? 1 : (axis == 1 ? csy : csz);
+  std::size_t face = 0;
+  for (int k = 0; k < fz; ++k)
+    for (int j = 0; j < fy; ++j)
+      for (int i = 0; i < fx; ++i, ++face) {
+        const int a = axis == 0 ? i : (axis == 1 ? j : k);
+        if (a == 0 || a == n) continue;
+        const std::size_t hi = std::size_t(i) + csy * std::size_t(j) + csz * std::size_t(k), lo = hi - step;
+        if (kind[lo] == kFluid && kind[hi] == kAir) out.push_back({face, lo, hi, +1});
+        else if (kind[lo] == kAir && kind[hi] == kFluid) out.push_back({face, hi, lo, -1});
+      }
+}
+
 }  // namespace
+
+void liquidCellKinds(const Array3f& phi, const Array3u8* solidMarks, Array3u8& kind) {
+  if (solidMarks && (solidMarks->nx != phi.nx || solidMarks->ny != phi.ny || solidMarks->nz != phi.nz))
+    throw std::invalid_argument("liquidCellKinds: solidMarks has the wrong shape");
+  if (!(kind.nx == phi.nx && kind.ny == phi.ny && kind.nz == phi.nz && kind.size() == phi.size()))
+    kind.resize(phi.nx, phi.ny, phi.nz);
+  const float* p = phi.ptr();
+  const std::uint8_t* sm = solidMarks ? solidMarks->ptr() : nullptr;
+  std::uint8_t* k = kind.ptr();
+  parallelBlocks(phi.size(), std::size_t(1) << 16, [&](std::size_t a, std::size_t e) {
+    for (std::size_t c = a; c < e; ++c)
+      k[c] = (sm && sm[c] == kSolid) ? kSolid : (p[c] < 0.0f ? kFluid : kAir);
+  });
+}
 
 void PressureProjector::setOptions(const ProjectionOptions& o) {
   if (!(o.tolerance > 0) || o.maxIterations < 1) throw std::invalid_argument("ProjectionOptions: tolerance > 0, maxIterations >= 1");
@@ -58,10 +95,38 @@ ProjectionStats PressureProjector::project(const GridShape& shape, const Array3u
                                            double dt, double density, Array3f& u, Array3f& v, Array3f& w,
                                            Array3f& pressure, const Array3f* source, const Array3f* solidU,
                                            const Array3f* solidV, const Array3f* solidW) {
+  return projectImpl(shape, cellKind, bc, nullptr, dt, density, u, v, w, pressure, source, solidU, solidV, solidW);
+}
+
+ProjectionStats PressureProjector::projectFreeSurface(const GridShape& shape, const Array3f& liquidPhi,
+                                                      const Array3u8& solidMarks, const DomainBoundary& bc, double dt,
+                                                      double density, Array3f& u, Array3f& v, Array3f& w,
+                                                      Array3f& pressure, const Array3f* source, const Array3f* solidU,
+                                                      const Array3f* solidV, const Array3f* solidW) {
+  const auto t0 = std::chrono::steady_clock::now();
+  if (liquidPhi.nx != shape.nx || liquidPhi.ny != shape.ny || liquidPhi.nz != shape.nz ||
+      liquidPhi.size() != shape.cellCount())
+    throw std::invalid_argument("PressureProjector::projectFreeSurface: liquidPhi has the wrong shape");
+  if (solidMarks.nx != shape.nx || solidMarks.ny != shape.ny || solidMarks.nz != shape.nz)
+    throw std::invalid_argument("PressureProjector::projectFreeSurface: solidMarks has the wrong shape");
+  liquidCellKinds(liquidPhi, &solidMarks, liquidKind_);
+  ProjectionStats st = projectImpl(shape, liquidKind_, bc, &liquidPhi, dt, density, u, v, w, pressure, source,
+                                   solidU, solidV, solidW);
+  st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return st;
+}
+
+ProjectionStats PressureProjector::projectImpl(const GridShape& shape, const Array3u8& cellKind,
+                                               const DomainBoundary& bc, const Array3f* liquidPhi, double dt,
+                                               double density, Array3f& u, Array3f& v, Array3f& w,
+                                               Array3f& pressure, const Array3f* source, const Array3f* solidU,
+                                               const Array3f* solidV, const Array3f* solidW) {
   const auto t0 = std::chrono::steady_clock::now();
   const int nx = shape.nx, ny = shape.ny, nz = shape.nz;
   if (cellKind.nx != nx || cellKind.ny != ny || cellKind.nz != nz)
     throw std::invalid_argument("PressureProjector::project: cellKind has the wrong shape");
+  // Ghost fluid only with a liquid phi; with ghostFluid off, phi only made the kinds (theta = 1).
+  const bool ghost = liquidPhi && options_.ghostFluid;
   if (!(dt > 0) || !(density > 0) || !(shape.dx > 0))
     throw std::invalid_argument("PressureProjector::project: dt, density and dx must be positive");
   checkShape(u, nx + 1, ny, nz, "u");
@@ -74,10 +139,10 @@ ProjectionStats PressureProjector::project(const GridShape& shape, const Array3u
   ProjectionStats st;
 
   // Re-run the setup only for a new pattern (shape, sides, cell kinds).
-  const bool samePattern = nx == nx_ && ny == ny_ && nz == nz_ && bc == boundary_ &&
+  const bool samePattern = nx == nx_ && ny == ny_ && nz == nz_ && bc == boundary_ && ghost == ghost_ &&
                            std::memcmp(kind_.ptr(), cellKind.ptr(), cellKind.size()) == 0;
   if (!samePattern) {
-    nx_ = nx; ny_ = ny; nz_ = nz; boundary_ = bc; kind_ = cellKind;
+    nx_ = nx; ny_ = ny; nz_ = nz; boundary_ = bc; kind_ = cellKind; ghost_ = ghost;
     mgpcgReady_ = cholmodReady_ = false;
     rhs_.resize(nx, ny, nz, 0.0);
     phi_.resize(nx, ny, nz, 0.0);
@@ -85,10 +150,19 @@ ProjectionStats PressureProjector::project(const GridShape& shape, const Array3u
     collectSolidFaces<0>(nx, ny, nz, cellKind.ptr(), bc, solidFaces_[0]);
     collectSolidFaces<1>(nx, ny, nz, cellKind.ptr(), bc, solidFaces_[1]);
     collectSolidFaces<2>(nx, ny, nz, cellKind.ptr(), bc, solidFaces_[2]);
+    for (int a = 0; a < 3; ++a) surfaceFaces_[a].clear();
+    if (ghost) {
+      collectSurfaceFaces<0>(nx, ny, nz, cellKind.ptr(), surfaceFaces_[0]);
+      collectSurfaceFaces<1>(nx, ny, nz, cellKind.ptr(), surfaceFaces_[1]);
+      collectSurfaceFaces<2>(nx, ny, nz, cellKind.ptr(), surfaceFaces_[2]);
+    }
+    for (int a = 0; a < 3; ++a) surfaceValues_[a].resize(surfaceFaces_[a].size());
   }
   const bool direct = options_.method == ProjectionOptions::Method::Cholmod;
-  if (direct && !cholmodReady_) {
+  // With the ghost fluid the direct factor depends on phi (its diagonal), so it is redone every call.
+  if (direct && (!cholmodReady_ || ghost)) {
     buildPoissonSystem(cellKind, bc, directSys_);
+    if (ghost) applyGhostFluid(directSys_, *liquidPhi, options_.thetaMin);
     cholmod_.setup(directSys_);
     resid_.resize(nx, ny, nz, 0.0);
     cholmodReady_ = true;
@@ -98,9 +172,11 @@ ProjectionStats PressureProjector::project(const GridShape& shape, const Array3u
   mo.tolerance = options_.tolerance;
   mo.maxIterations = options_.maxIterations;
   if (!direct && !mgpcgReady_) {
-    mgpcg_.setup(cellKind, bc, mo);
+    mgpcg_.setup(cellKind, bc, mo, ghost ? liquidPhi : nullptr, options_.thetaMin);
     mgpcgReady_ = true;
     st.setupDone = true;
+  } else if (!direct && ghost) {
+    mgpcg_.updateGhostFluid(*liquidPhi, options_.thetaMin);  // same pattern, new sub-cell positions
   }
   if (!direct) {
     MgpcgOptions cur = mgpcg_.options();
@@ -204,6 +280,24 @@ ProjectionStats PressureProjector::project(const GridShape& shape, const Array3u
   //    as skipping them, without classifying faces in the loop.
   const double* phi = phi_.ptr();
   const double* zero = zeroRow_.data();
+  // Fluid-Air faces (ghost fluid): the one-sided gradient (0 - phi_c) / theta, from u* before the pass below
+  // overwrites them with the cell-centred difference; written back after it.
+  if (ghost) {
+    const float* lphi = liquidPhi->ptr();
+    const float thetaMin = options_.thetaMin;
+    for (int axis = 0; axis < 3; ++axis) {
+      const float* f = vel[axis]->ptr();
+      const std::vector<FreeSurfaceFace>& faces = surfaceFaces_[axis];
+      float* out = surfaceValues_[axis].data();
+      parallelBlocks(faces.size(), std::size_t(1) << 14, [&](std::size_t a, std::size_t e) {
+        for (std::size_t n = a; n < e; ++n) {
+          const FreeSurfaceFace& sf = faces[n];
+          const double wgt = double(ghostFluidWeight(lphi[sf.fluidCell], lphi[sf.airCell], thetaMin));
+          out[n] = float(double(f[sf.face]) + double(sf.sign) * wgt * phi[sf.fluidCell]);
+        }
+      });
+    }
+  }
   auto subtractRow = [](int n, float* __restrict f, const double* lo, const double* hi) {
     for (int i = 0; i < n; ++i) f[i] = float(double(f[i]) - (hi[i] - lo[i]));
   };
@@ -231,6 +325,15 @@ ProjectionStats PressureProjector::project(const GridShape& shape, const Array3u
     }
   });
   for (int axis = 0; axis < 3; ++axis) imposeSolid(axis);
+  if (ghost)
+    for (int axis = 0; axis < 3; ++axis) {
+      float* f = vel[axis]->ptr();
+      const std::vector<FreeSurfaceFace>& faces = surfaceFaces_[axis];
+      const float* val = surfaceValues_[axis].data();
+      parallelBlocks(faces.size(), std::size_t(1) << 14, [&](std::size_t a, std::size_t e) {
+        for (std::size_t n = a; n < e; ++n) f[faces[n].face] = val[n];
+      });
+    }
 
   // 5. Pressure output and the divergence left.
   if (pressure.nx != nx || pressure.ny != ny || pressure.nz != nz || pressure.size() != rhs_.size())

@@ -6,6 +6,14 @@
 /// on the MAC grid, with the solid velocity on faces touching a Solid cell or a Wall side (the paper's
 /// section VIII: the fluid sees the solid through its boundary velocity) and p = 0 at Air cells and beyond
 /// Open sides. The Poisson solve is MGPCG (engine/solve/mgpcg.h) or a direct CHOLMOD factorization.
+///
+/// Liquids (the paper's section VI; Enright, Marschner, Fedkiw 2002): projectFreeSurface() takes a
+/// liquid level set phi (cell-centred, phi < 0 liquid). Non-Solid cells are Fluid where phi < 0 and Air
+/// elsewhere; p = 0 at the sub-cell zero of phi on every Fluid-Air edge (ghost fluid, Gibou et al. 2002):
+/// the operator's diagonal takes 1/theta for that face (engine/solve/poisson.h) and the face velocity is
+/// updated with the same one-sided difference, u -= dt/rho (0 - p_c) / (theta dx) (sign by the side the
+/// liquid is on), so the liquid cells end divergence free to the solver tolerance and a hydrostatic pool
+/// with its surface anywhere inside a cell is an exact discrete equilibrium.
 #include "engine/grid/array3.h"
 #include "engine/grid/grid.h"
 #include "engine/solve/cholmod_solver.h"
@@ -16,13 +24,29 @@
 
 namespace mb {
 
+/// A face between a Fluid and an Air cell (linear face index of its axis): sign +1 if the Fluid cell is on
+/// its low side (u += w phi_c), -1 if on its high side (u -= w phi_c), w = 1/theta (ghost fluid).
+struct FreeSurfaceFace {
+  std::size_t face, fluidCell, airCell;
+  int sign;
+};
+
 /// How the projection solves its Poisson problem.
 struct ProjectionOptions {
   enum class Method { MGPCG, Cholmod };
   Method method = Method::MGPCG;
   double tolerance = 1e-6;  ///< relative residual (2-norm of the right-hand side) for MGPCG
   int maxIterations = 100;
+  /// Free surface only: true puts p = 0 at the sub-cell interface (ghost fluid); false at the Air cells'
+  /// centres (theta = 1 everywhere: the surface snaps up to the next cell centre, by up to one dx).
+  bool ghostFluid = true;
+  float thetaMin = kGhostFluidThetaMin;  ///< clamp of theta (see poisson.h for the choice)
 };
+
+/// Cell kinds of a liquid: Solid where `solidMarks` (if given, same shape) is CellKind::Solid; otherwise
+/// Fluid where liquidPhi < 0 and Air where liquidPhi >= 0 (the interface itself is Air: a cell exactly on
+/// it would have theta = 0). `kind` is resized to phi's shape.
+void liquidCellKinds(const Array3f& liquidPhi, const Array3u8* solidMarks, Array3u8& kind);
 
 /// What one projection did.
 struct ProjectionStats {
@@ -56,6 +80,23 @@ class PressureProjector {
                           const Array3f* divergenceSource = nullptr, const Array3f* solidU = nullptr,
                           const Array3f* solidV = nullptr, const Array3f* solidW = nullptr);
 
+  /// The free-surface projection of a liquid: cell kinds from `liquidPhi` and the Solid cells of
+  /// `solidMarks` (liquidCellKinds(); other values there are ignored), p = 0 at the sub-cell interface
+  /// (ghost fluid, ProjectionOptions::ghostFluid), otherwise as project(): solid faces take the solid
+  /// velocity, Wall and Open sides as given, `divergenceSource` at Fluid cells. Gravity and other forces are
+  /// the caller's (add them to u, v, w first). Faces between two Air cells are left as they are: follow
+  /// with extrapolateMacVelocity() (engine/levelset/extrapolate.h) to give them the liquid's velocity.
+  /// The solver hierarchy is rebuilt only when the Fluid/Air/Solid pattern changes; a new phi with the
+  /// same pattern rewrites the finest level's diagonal only. `pressure` is 0 at Air and Solid cells.
+  ProjectionStats projectFreeSurface(const GridShape& shape, const Array3f& liquidPhi, const Array3u8& solidMarks,
+                                     const DomainBoundary& boundary, double dt, double density, Array3f& u,
+                                     Array3f& v, Array3f& w, Array3f& pressure,
+                                     const Array3f* divergenceSource = nullptr, const Array3f* solidU = nullptr,
+                                     const Array3f* solidV = nullptr, const Array3f* solidW = nullptr);
+
+  /// The cell kinds of the last projectFreeSurface() call.
+  const Array3u8& liquidKinds() const { return liquidKind_; }
+
   void setOptions(const ProjectionOptions& options);
   const ProjectionOptions& options() const { return options_; }
   /// The MGPCG solver (after the first MGPCG projection), e.g. for its level count.
@@ -76,6 +117,16 @@ class PressureProjector {
   /// order; built with the pattern, so the per-step passes need no per-face classification.
   std::vector<std::size_t> solidFaces_[3];
   std::vector<double> zeroRow_;  // nx zeros: phi beyond the domain sides
+  // Free surface.
+  Array3u8 liquidKind_;  // kinds derived from the liquid phi (projectFreeSurface)
+  bool ghost_ = false;   // the cached pattern carries the ghost-fluid diagonal
+  std::vector<FreeSurfaceFace> surfaceFaces_[3];  // per axis, built with the pattern
+  std::vector<float> surfaceValues_[3];  // the ghost-fluid face values of one projection
+
+  ProjectionStats projectImpl(const GridShape& shape, const Array3u8& cellKind, const DomainBoundary& boundary,
+                              const Array3f* liquidPhi, double dt, double density, Array3f& u, Array3f& v,
+                              Array3f& w, Array3f& pressure, const Array3f* divergenceSource,
+                              const Array3f* solidU, const Array3f* solidV, const Array3f* solidW);
 };
 
 }  // namespace mb

@@ -7,34 +7,33 @@
 
 namespace mb {
 
-std::size_t extrapolateField(const GridShape& g, const Array3f& phi, KnownSide known, int bandCells, Array3f& q,
-                             ExtrapolationWorkspace& ws) {
-  const int nx = phi.nx, ny = phi.ny, nz = phi.nz;
-  if (phi.size() == 0 || !q.sameShape(phi)) return 0;
-  if (ws.done.nx != nx || ws.done.ny != ny || ws.done.nz != nz) ws.done.resize(nx, ny, nz);
-  const bool inside = known == KnownSide::Inside;
-  const float* p = phi.ptr();
-  std::uint8_t* done = ws.done.ptr();
-  auto isKnown = [&](std::size_t i) { return inside ? p[i] <= 0.f : p[i] > 0.f; };
-  const double h = g.dx;
-  const float band = float(std::max(bandCells, 1) * h);
+namespace {
 
-  parallelBlocks(phi.size(), std::size_t(1) << 16, [&](std::size_t b, std::size_t e) {
-    for (std::size_t i = b; i < e; ++i) done[i] = isKnown(i) ? 1 : 0;
-  });
-  ws.order.clear();
-  for (std::size_t i = 0; i < phi.size(); ++i)
-    if (!done[i] && std::abs(p[i]) <= band) ws.order.emplace_back(std::abs(p[i]), std::uint32_t(i));
+constexpr std::uint8_t kKnown = 1;     // valid from the start: a source of the extension
+constexpr std::uint8_t kExtended = 2;  // written by the extension
+
+/// The extension proper, on any grid of samples (cells, or the faces of one axis): `done` holds kKnown for
+/// the given samples and 0 elsewhere; samples of phi with 0 < |phi| <= band that are not known are written
+/// in order of increasing |phi| (marked kExtended). `inside` says which sign of phi is the known side; a
+/// known sample may also lie on the other side (faces of a liquid cell reach half a cell into the air):
+/// such a sample is used as an ordinary upwind neighbour at its own position. See extrapolateField().
+std::size_t extendFromKnown(const int dims[3], const float* p, bool inside, double h, float band, std::uint8_t* done,
+                            float* v, std::vector<std::pair<float, std::uint32_t>>& order) {
+  const int nx = dims[0], ny = dims[1];
+  const std::size_t total = std::size_t(dims[0]) * std::size_t(dims[1]) * std::size_t(dims[2]);
+  // The known side of the interface (the sign of phi), which may differ from the known mask for faces.
+  auto knownSide = [&](std::size_t i) { return inside ? p[i] <= 0.f : p[i] > 0.f; };
+  order.clear();
+  for (std::size_t i = 0; i < total; ++i)
+    if (!done[i] && std::abs(p[i]) <= band) order.emplace_back(std::abs(p[i]), std::uint32_t(i));
   // Increasing distance from the interface, ties by index: the upwind neighbours of a cell (smaller |phi|)
   // are final before it is visited, and the order never depends on threads.
-  std::sort(ws.order.begin(), ws.order.end());
+  std::sort(order.begin(), order.end());
 
-  float* v = q.ptr();
   const std::size_t sy = std::size_t(nx), sz = std::size_t(nx) * std::size_t(ny);
-  const int dims[3] = {nx, ny, nz};
   const std::size_t strides[3] = {1, sy, sz};
   std::size_t written = 0;
-  for (const auto& [dc, idx32] : ws.order) {
+  for (const auto& [dc, idx32] : order) {
     const std::size_t idx = idx32;
     const int ijk[3] = {int(idx % sy), int((idx / sy) % std::size_t(ny)), int(idx / sz)};
     double wsum = 0, qsum = 0;
@@ -49,7 +48,7 @@ std::size_t extrapolateField(const GridShape& g, const Array3f& phi, KnownSide k
         if ((sgn < 0 && c == 0) || (sgn > 0 && c == n - 1)) continue;
         const std::size_t nb = sgn < 0 ? idx - s : idx + s;
         const double dn = std::abs(double(p[nb]));
-        if (isKnown(nb)) {
+        if (done[nb] == kKnown && knownSide(nb)) {
           // The interface crosses this edge at the linear zero of phi, t dx from nb toward c; q there by
           // linear extrapolation from nb and the known cell behind it (exact for linear q).
           const double t = dn / (dn + double(dc) + 1e-300);
@@ -57,7 +56,7 @@ std::size_t extrapolateField(const GridShape& g, const Array3f& phi, KnownSide k
           const int c2 = c + 2 * sgn;
           if (c2 >= 0 && c2 < n) {
             const std::size_t nb2 = sgn < 0 ? nb - s : nb + s;
-            if (isKnown(nb2)) qi += t * (double(v[nb]) - double(v[nb2]));
+            if (done[nb2] == kKnown) qi += t * (double(v[nb]) - double(v[nb2]));
           }
           if (dc == 0.f) { onSum += qi; ++onCount; continue; }
           const double hc = std::max((1.0 - t) * h, 1e-6 * h);  // distance from c to the crossing
@@ -92,10 +91,87 @@ std::size_t extrapolateField(const GridShape& g, const Array3f& phi, KnownSide k
       out = s / cnt;
     }
     v[idx] = float(out);
-    done[idx] = 1;
+    done[idx] = kExtended;
     ++written;
   }
   return written;
+}
+
+}  // namespace
+
+std::size_t extrapolateField(const GridShape& g, const Array3f& phi, KnownSide known, int bandCells, Array3f& q,
+                             ExtrapolationWorkspace& ws) {
+  const int nx = phi.nx, ny = phi.ny, nz = phi.nz;
+  if (phi.size() == 0 || !q.sameShape(phi)) return 0;
+  if (ws.done.nx != nx || ws.done.ny != ny || ws.done.nz != nz) ws.done.resize(nx, ny, nz);
+  const bool inside = known == KnownSide::Inside;
+  const float* p = phi.ptr();
+  std::uint8_t* done = ws.done.ptr();
+  const float band = float(std::max(bandCells, 1) * g.dx);
+  parallelBlocks(phi.size(), std::size_t(1) << 16, [&](std::size_t b, std::size_t e) {
+    for (std::size_t i = b; i < e; ++i) done[i] = (inside ? p[i] <= 0.f : p[i] > 0.f) ? kKnown : 0;
+  });
+  const int dims[3] = {nx, ny, nz};
+  return extendFromKnown(dims, p, inside, g.dx, band, done, q.ptr(), ws.order);
+}
+
+namespace {
+
+/// phi at the faces of one axis (the mean of the two cells; a boundary face takes its one cell's value) and
+/// the known mask (a face of at least one liquid cell, phi < 0).
+template <int axis>
+void sampleFacePhi(const Array3f& phi, Array3f& facePhi, Array3u8& done) {
+  const int nx = phi.nx, ny = phi.ny, nz = phi.nz;
+  const int fx = nx + (axis == 0), fy = ny + (axis == 1), fz = nz + (axis == 2);
+  if (!(facePhi.nx == fx && facePhi.ny == fy && facePhi.nz == fz && facePhi.size() == std::size_t(fx) * fy * fz))
+    facePhi.resize(fx, fy, fz);
+  if (!(done.nx == fx && done.ny == fy && done.nz == fz && done.size() == facePhi.size())) done.resize(fx, fy, fz);
+  const int n = axis == 0 ? nx : (axis == 1 ? ny : nz);
+  const std::size_t step = axis == 0 ? 1 : (axis == 1 ? std::size_t(nx) : std::size_t(nx) * ny);
+  const float* p = phi.ptr();
+  float* fp = facePhi.ptr();
+  std::uint8_t* d = done.ptr();
+  parallelBlocks(std::size_t(fy) * fz, std::max<std::size_t>(1, 16384 / std::size_t(fx)),
+                 [&](std::size_t r0, std::size_t r1) {
+    for (std::size_t r = r0; r < r1; ++r) {
+      const int j = int(r % std::size_t(fy)), k = int(r / std::size_t(fy));
+      for (int i = 0; i < fx; ++i) {
+        const int a = axis == 0 ? i : (axis == 1 ? j : k);
+        const std::size_t f = r * std::size_t(fx) + std::size_t(i);
+        // Cell on the high side is (i,j,k) itself (when a < n), on the low side one step back.
+        const std::size_t hiCell = std::size_t(i) + std::size_t(nx) * (std::size_t(j) + std::size_t(ny) * std::size_t(k));
+        const float lo = a > 0 ? p[hiCell - step] : 0.f, hi = a < n ? p[hiCell] : 0.f;
+        float value;
+        bool liquid;
+        if (a == 0) { value = hi; liquid = hi < 0.f; }
+        else if (a == n) { value = lo; liquid = lo < 0.f; }
+        else { value = 0.5f * (lo + hi); liquid = lo < 0.f || hi < 0.f; }
+        fp[f] = value;
+        d[f] = liquid ? kKnown : 0;
+      }
+    }
+  });
+}
+
+template <int axis>
+std::size_t extrapolateFaces(const GridShape& g, const Array3f& phi, int bandCells, Array3f& vel,
+                             MacExtrapolationWorkspace& ws) {
+  Array3f& fp = ws.facePhi[axis];
+  Array3u8& done = ws.done[axis];
+  sampleFacePhi<axis>(phi, fp, done);
+  if (!vel.sameShape(fp)) return 0;
+  const int dims[3] = {fp.nx, fp.ny, fp.nz};
+  const float band = float(std::max(bandCells, 1) * g.dx);
+  return extendFromKnown(dims, fp.ptr(), true, g.dx, band, done.ptr(), vel.ptr(), ws.order);
+}
+
+}  // namespace
+
+std::size_t extrapolateMacVelocity(const GridShape& g, const Array3f& phi, int bandCells, Array3f& u, Array3f& v,
+                                   Array3f& w, MacExtrapolationWorkspace& ws) {
+  if (phi.size() == 0) return 0;
+  return extrapolateFaces<0>(g, phi, bandCells, u, ws) + extrapolateFaces<1>(g, phi, bandCells, v, ws) +
+         extrapolateFaces<2>(g, phi, bandCells, w, ws);
 }
 
 }  // namespace mb

@@ -40,4 +40,26 @@ struct ExtrapolationWorkspace {
 std::size_t extrapolateField(const GridShape& g, const Array3f& phi, KnownSide known, int bandCells, Array3f& q,
                              ExtrapolationWorkspace& ws);
 
+/// Buffers of extrapolateMacVelocity, reused across calls: phi at the faces of each axis, the known masks.
+struct MacExtrapolationWorkspace {
+  Array3f facePhi[3];
+  Array3u8 done[3];
+  std::vector<std::pair<float, std::uint32_t>> order;
+};
+
+/// Extends the MAC face velocities u (nx+1,ny,nz), v (nx,ny+1,nz), w (nx,ny,nz+1) of a liquid (phi < 0,
+/// cell-centred, world units, a distance near the surface) into the air, for velocity advection and the
+/// next step's forces (as in Enright, Marschner, Fedkiw 2002: the liquid velocity is extrapolated across
+/// the interface by constant extension along the normal). A face is known when it touches a liquid
+/// cell (the faces the projection made divergence free); every other face whose phi, sampled at the face
+/// (mean of its two cells; the one cell on a domain side), is at most bandCells dx gets the extension of
+/// its own component, by the same upwind fast-marching discretization of n . grad q = 0 as
+/// extrapolateField() (the face grid of each axis is its own sample grid, the order from the face phi).
+/// A linear velocity whose gradient is tangent to a planar surface is extended exactly; for a surface
+/// normal to an axis, any linear velocity takes its value at the closest surface point. Faces of Solid cells
+/// or Wall sides are not special here: a caller re-imposes them (the next projection does). Faces beyond
+/// the band keep their values. A component of the wrong shape is skipped. Returns the faces written.
+std::size_t extrapolateMacVelocity(const GridShape& g, const Array3f& phi, int bandCells, Array3f& u, Array3f& v,
+                                   Array3f& w, MacExtrapolationWorkspace& ws);
+
 }  // namespace mb

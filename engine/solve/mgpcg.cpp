@@ -370,7 +370,15 @@ const PoissonSystem& MgpcgSolver::system() const { return impl_->levels.at(0).sy
 int MgpcgSolver::levelCount() const { return int(impl_->levels.size()); }
 bool MgpcgSolver::isSetUp() const { return impl_->ready; }
 
-void MgpcgSolver::setup(const Array3u8& kind, const DomainBoundary& boundary, const MgpcgOptions& options) {
+void MgpcgSolver::updateGhostFluid(const Array3f& liquidPhi, float thetaMin) {
+  Impl& m = *impl_;
+  if (!m.ready) throw std::logic_error("MgpcgSolver::updateGhostFluid before setup");
+  applyGhostFluid(m.levels[0].sys, liquidPhi, thetaMin);
+  if (m.levels.size() == 1) m.buildCoarseSolver();
+}
+
+void MgpcgSolver::setup(const Array3u8& kind, const DomainBoundary& boundary, const MgpcgOptions& options,
+                        const Array3f* liquidPhi, float thetaMin) {
   setOptions(options);
   Impl& m = *impl_;
   m.ready = false;
@@ -382,6 +390,7 @@ void MgpcgSolver::setup(const Array3u8& kind, const DomainBoundary& boundary, co
     return m.levels[count++];
   };
   buildPoissonSystem(kind, boundary, nextLevel().sys);
+  if (liquidPhi) applyGhostFluid(m.levels[0].sys, *liquidPhi, thetaMin);
   // Coarsen while the level is large and every axis can halve (McAdams et al. 2010, section 3).
   while (true) {
     const PoissonSystem& f = m.levels[count - 1].sys;

@@ -10,6 +10,12 @@
 ///    V-cycle is a symmetric operator and CG stays valid;
 ///  - transfers: cell-centred trilinear prolongation P (weights 3/4, 1/4 per axis, clamped at the domain
 ///    sides), restriction R = P^T / 2 (the /8 of the transpose times the 4 between unit-spacing operators);
+///  - free surface (ghost fluid, poisson.h): only the finest level carries the sub-cell 1/theta diagonal
+///    (and so its Jacobi smoother, whose invDiag follows it); the coarse levels are rediscretized from
+///    the cell kinds alone with Air winning, as McAdams et al. do. The V-cycle is then not the inverse of
+///    a coarse model of the fine operator near the surface, but it is still the same symmetric sweep
+///    pattern around an SPD coarse solve, so it stays a symmetric positive definite preconditioner;
+///    damped Jacobi stays a convergent smoother because every row keeps diag >= sum |off-diagonals|;
 ///  - coarsest level (<= ~512 cells) solved exactly by CHOLMOD (SuiteSparse, engine/solve/cholmod_solver.h) factored
 ///    once at setup; enclosed components there are pinned at one cell and re-projected to mean zero.
 /// CG vectors are double (x, r, p, q): float CG cannot reach a true relative residual of 1e-6 at 128^3 for
@@ -51,8 +57,16 @@ class MgpcgSolver {
   MgpcgSolver(const MgpcgSolver&) = delete;
   MgpcgSolver& operator=(const MgpcgSolver&) = delete;
 
-  /// Builds the hierarchy for cell kinds `kind` (CellKind per cell) and domain sides `boundary`.
-  void setup(const Array3u8& kind, const DomainBoundary& boundary, const MgpcgOptions& options = {});
+  /// Builds the hierarchy for cell kinds `kind` (CellKind per cell) and domain sides `boundary`. With
+  /// `liquidPhi` (cell-centred liquid level set, phi < 0 liquid) the finest level gets the ghost-fluid
+  /// diagonal of applyGhostFluid(); the cell kinds are still the caller's (see liquidCellKinds()).
+  void setup(const Array3u8& kind, const DomainBoundary& boundary, const MgpcgOptions& options = {},
+             const Array3f* liquidPhi = nullptr, float thetaMin = kGhostFluidThetaMin);
+
+  /// A new liquid phi for the same cell-kind pattern: rewrites the finest level's ghost-fluid diagonal
+  /// only (coarse levels depend on the kinds alone), which costs one pass over the grid instead of a setup.
+  /// When the finest level is also the coarsest (tiny grids) its factorization is redone.
+  void updateGhostFluid(const Array3f& liquidPhi, float thetaMin = kGhostFluidThetaMin);
 
   /// Solves A x = b. b (nx,ny,nz) is read at Fluid cells only; on enclosed components its mean is removed
   /// first (so x solves the compatible problem and has mean zero there). x is resized and overwritten

@@ -21,6 +21,8 @@ void buildPoissonSystem(const Array3u8& kind, const DomainBoundary& boundary, Po
   s.nx = nx; s.ny = ny; s.nz = nz;
   s.boundary = boundary;
   s.kind = kind;
+  s.openGhostWeight = openGhostWeight;
+  s.ghostFluid = false;
   s.diag.resize(nx, ny, nz, 0.0f);
   s.invDiag.resize(nx, ny, nz, 0.0f);
   s.zeroRow.assign(std::size_t(nx), 0.0);
@@ -125,6 +127,53 @@ void buildPoissonSystem(const Array3u8& kind, const DomainBoundary& boundary, Po
     s.enclosedOffsets.push_back(s.enclosedRuns.size());
   }
   if (enclosedCount == 0) s.enclosedOffsets.clear();
+}
+
+void applyGhostFluid(PoissonSystem& s, const Array3f& liquidPhi, float thetaMin) {
+  const int nx = s.nx, ny = s.ny, nz = s.nz;
+  if (liquidPhi.nx != nx || liquidPhi.ny != ny || liquidPhi.nz != nz || liquidPhi.size() != s.cellCount())
+    throw std::invalid_argument("applyGhostFluid: liquidPhi has the wrong shape");
+  const std::size_t sy = std::size_t(nx), sz = std::size_t(nx) * ny;
+  const bool open[6] = {s.boundary[0] == BoundaryKind::Open, s.boundary[1] == BoundaryKind::Open,
+                        s.boundary[2] == BoundaryKind::Open, s.boundary[3] == BoundaryKind::Open,
+                        s.boundary[4] == BoundaryKind::Open, s.boundary[5] == BoundaryKind::Open};
+  const std::uint8_t* kind = s.kind.ptr();
+  const float* phi = liquidPhi.ptr();
+  float* diag = s.diag.ptr();
+  float* inv = s.invDiag.ptr();
+  const float ghost = s.openGhostWeight;
+  parallelBlocks(std::size_t(ny) * nz, poissonRowGrain(nx), [&](std::size_t r0, std::size_t r1) {
+    for (std::size_t r = r0; r < r1; ++r) {
+      const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
+      for (int i = 0; i < nx; ++i) {
+        const std::size_t c = r * sy + std::size_t(i);
+        if (kind[c] != kFluid) continue;
+        // The same neighbour order as buildPoissonSystem; an Air neighbour weighs 1/theta.
+        float count = 0.0f;
+        bool air = false;
+        auto visit = [&](bool inside, std::size_t n, bool sideOpen) {
+          if (inside) {
+            const std::uint8_t kn = kind[n];
+            if (kn == kSolid) return;
+            if (kn == kAir) { count += ghostFluidWeight(phi[c], phi[n], thetaMin); air = true; }
+            else ++count;
+          } else if (sideOpen) {
+            count += ghost;
+          }
+        };
+        visit(i > 0, c - 1, open[0]);
+        visit(i < nx - 1, c + 1, open[1]);
+        visit(j > 0, c - sy, open[2]);
+        visit(j < ny - 1, c + sy, open[3]);
+        visit(k > 0, c - sz, open[4]);
+        visit(k < nz - 1, c + sz, open[5]);
+        if (!air) continue;
+        diag[c] = count;
+        inv[c] = 1.0f / count;
+      }
+    }
+  });
+  s.ghostFluid = true;
 }
 
 template <class T>

@@ -8,9 +8,14 @@
 /// kernel read Solid and Air neighbours without branching (they contribute 0), while the diagonal carries
 /// the difference between them (Air counts, Solid does not).
 ///
-/// Extension points (not built yet): the ghost-fluid free surface only changes `diag` (1/theta terms), so it
-/// goes into buildPoissonSystem; variable density needs per-face coefficients beside `diag` (three face
-/// arrays), with the off-diagonal sum in the row kernel weighted by them.
+/// Free surface (ghost fluid, Gibou, Fedkiw, Cheng, Kang 2002, as used by Enright, Marschner, Fedkiw 2002):
+/// with a liquid level set phi (cell-centred, phi < 0 liquid), p = 0 sits at the sub-cell zero of phi on
+/// each Fluid-Air edge, theta dx from the Fluid centre, theta = phi_c / (phi_c - phi_air) in (0, 1]. The
+/// one-sided difference (0 - p_c) / (theta dx) makes that face's diagonal term 1/theta instead of 1 and
+/// leaves the off-diagonals alone (the Air neighbour carries no unknown), so applyGhostFluid() only rewrites
+/// `diag` and `invDiag` of the Fluid cells that touch Air: every kernel below is unchanged and A stays SPD.
+/// Variable density (not built) would need per-face coefficients beside `diag` (three face arrays), with
+/// the off-diagonal sum in the row kernel weighted by them.
 ///
 /// Singular pieces: a connected component of Fluid cells with no Air neighbour and no Open ghost (an
 /// "enclosed" component) has the constant vector in the null space. Such components are recorded as lists
@@ -46,6 +51,8 @@ struct PoissonSystem {
   std::vector<std::size_t> enclosedCellCounts;  ///< cells per enclosed component
   std::vector<std::int32_t> component;  ///< per cell: connected-component id of Fluid cells, -1 elsewhere
   std::vector<double> zeroRow;  ///< nx zeros: stands in for the row beyond the domain in the kernels
+  float openGhostWeight = 1.0f;  ///< diagonal weight of an Open-side ghost (see buildPoissonSystem)
+  bool ghostFluid = false;       ///< true once applyGhostFluid() has set sub-cell Air weights
 
   std::size_t cellCount() const { return std::size_t(nx) * ny * nz; }
   int enclosedComponentCount() const { return int(enclosedCellCounts.size()); }
@@ -60,6 +67,32 @@ struct PoissonSystem {
 /// every level puts the Dirichlet value at the same place.
 void buildPoissonSystem(const Array3u8& kind, const DomainBoundary& boundary, PoissonSystem& out,
                         float openGhostWeight = 1.0f);
+
+/// Smallest theta the ghost fluid uses. Clamping moves the Dirichlet point by at most 1e-3 dx (a pressure
+/// error of ~1e-3 of one cell's hydrostatic step), while an unclamped 1/theta grows without bound as the
+/// interface reaches a Fluid centre (phi_c -> 0), and with it the diagonal and the condition number; the V-cycle
+/// runs in float, so a diagonal of ~1e3 beside unit off-diagonals is as far as we let it go. Measured
+/// (tests/solve/mgpcg_test.cpp): a surface 1e-4 dx above a row of centres (clamped, diagonal 1005) takes 9
+/// MGPCG iterations to 1e-6, one more than at 1e-2 dx (diagonal 105).
+constexpr float kGhostFluidThetaMin = 1e-3f;
+
+/// The ghost-fluid weight 1/theta of the face between a Fluid cell (level-set value phiFluid < 0) and an Air
+/// neighbour (phiAir >= 0): theta = phiFluid / (phiFluid - phiAir), clamped to [thetaMin, 1]. A pair whose
+/// signs do not bracket the interface (cell kinds given independently of phi) falls back to theta = 1, the
+/// Dirichlet value at the Air cell's centre. The same float is used by the operator and by the projection's
+/// face gradient, so the two are discretely consistent.
+inline float ghostFluidWeight(float phiFluid, float phiAir, float thetaMin = kGhostFluidThetaMin) {
+  if (!(phiFluid < 0.0f) || !(phiAir >= 0.0f)) return 1.0f;
+  const double theta = double(phiFluid) / (double(phiFluid) - double(phiAir));
+  return float(1.0 / std::clamp(theta, double(thetaMin), 1.0));
+}
+
+/// Rewrites diag and invDiag of every Fluid cell of s that has an Air neighbour: each Air face weighs
+/// ghostFluidWeight(phi_c, phi_air) instead of 1 (the other neighbours as in buildPoissonSystem). Idempotent
+/// (the row is recomputed, not updated), so it can follow a new phi without rebuilding the pattern; cells
+/// without Air neighbours keep their values bit for bit. liquidPhi has the grid's shape (invalid_argument
+/// otherwise). Parallel over rows.
+void applyGhostFluid(PoissonSystem& s, const Array3f& liquidPhi, float thetaMin = kGhostFluidThetaMin);
 
 /// y = A x on all cells (y = 0 off Fluid). x must be 0 off Fluid; x and y must not overlap. Parallel over rows; T = float or double.
 template <class T>

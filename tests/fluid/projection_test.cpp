@@ -1,10 +1,18 @@
 // The pressure projection (engine/fluid/projection.h): divergence removed (or set to a source), solid
 // faces carrying the solid velocity, hydrostatic rest in a closed box, idempotence, MGPCG vs CHOLMOD.
+// Free surface (projectFreeSurface, ghost fluid): a still pool with its surface inside a cell stays still
+// over 100 steps of gravity + projection + extrapolation, hydrostatic pressure under a tilted surface, the
+// liquid divergence free, reuse of the hierarchy for a moved surface.
 #include "engine/fluid/projection.h"
+#include "engine/levelset/extrapolate.h"
+#include "tests/support/grid_fill.h"
 
 #include <gtest/gtest.h>
+#include <tbb/global_control.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <random>
 #include <stdexcept>
 #include <string>
@@ -188,6 +196,249 @@ TEST(Projection, RebuildsOnlyForNewPatterns) {
   EXPECT_TRUE(proj.project(s.g, s.kind, s.bc, 0.01, 1.0, s.u, s.v, s.w, s.p).setupDone);
   s.bc[int(Side::ZMax)] = BoundaryKind::Open;
   EXPECT_TRUE(proj.project(s.g, s.kind, s.bc, 0.01, 1.0, s.u, s.v, s.w, s.p).setupDone);
+}
+
+// ---- Free surface ----
+
+constexpr std::uint8_t kA = std::uint8_t(CellKind::Air);
+
+struct Liquid {
+  GridShape g;
+  Array3f phi;
+  Array3u8 solid;  // Solid marks (everything else is ignored by projectFreeSurface)
+  DomainBoundary bc;
+  Array3f u, v, w, p;
+};
+
+/// max over liquid cells (phi < 0, not Solid) of |div u| (1/s), computed here from the faces.
+double maxLiquidDivergence(const Liquid& L) {
+  double mx = 0;
+  for (int k = 0; k < L.g.nz; ++k)
+    for (int j = 0; j < L.g.ny; ++j)
+      for (int i = 0; i < L.g.nx; ++i) {
+        if (!(L.phi(i, j, k) < 0) || L.solid(i, j, k) == kS) continue;
+        const double div = (double(L.u(i + 1, j, k)) - L.u(i, j, k) + double(L.v(i, j + 1, k)) - L.v(i, j, k) +
+                            double(L.w(i, j, k + 1)) - L.w(i, j, k)) / L.g.dx;
+        mx = std::max(mx, std::fabs(div));
+      }
+  return mx;
+}
+
+/// A dam break in a closed 32 x 28 x 24 tank (dx = 0.05), a Solid post through the liquid, random velocities.
+Liquid damBreak(unsigned seed) {
+  Liquid L;
+  L.g.nx = 32; L.g.ny = 28; L.g.nz = 24; L.g.dx = 0.05;
+  L.g.origin = Vec3d(-0.2, 0.1, 0.3);
+  test::fill(L.g, L.phi, [&](const Vec3d& q) {
+    const Vec3d d = q - L.g.origin - Vec3d(0.6137, 0.8291, 0.5773);  // the block's far corner
+    const Vec3d o(std::max(d.x(), 0.0), std::max(d.y(), 0.0), std::max(d.z(), 0.0));
+    return o.norm() + std::min(d.maxCoeff(), 0.0);
+  });
+  L.solid.resize(32, 28, 24, kF);
+  for (int k = 8; k < 12; ++k)
+    for (int j = 0; j < 28; ++j)
+      for (int i = 4; i < 7; ++i) L.solid(i, j, k) = kS;
+  L.bc.fill(BoundaryKind::Wall);
+  std::mt19937 gen(seed);
+  std::uniform_real_distribution<float> d(-1.0f, 1.0f);
+  L.u.resize(33, 28, 24); L.v.resize(32, 29, 24); L.w.resize(32, 28, 25);
+  for (auto* a : {&L.u, &L.v, &L.w}) for (float& x : a->data) x = d(gen);
+  return L;
+}
+
+TEST(ProjectionFreeSurface, CellKindsFollowPhiAndSolidMarks) {
+  Liquid L = damBreak(1);
+  Array3u8 kind;
+  liquidCellKinds(L.phi, &L.solid, kind);
+  for (std::size_t c = 0; c < kind.size(); ++c) {
+    const std::uint8_t expect = L.solid.data[c] == kS ? kS : (L.phi.data[c] < 0 ? kF : kA);
+    ASSERT_EQ(kind.data[c], expect);
+  }
+}
+
+TEST(ProjectionFreeSurface, LiquidIsDivergenceFreeAndAgreesWithCholmod) {
+  Liquid a = damBreak(2), b = damBreak(2);
+  const double before = maxLiquidDivergence(a);
+  PressureProjector pm, pc;
+  ProjectionOptions o;
+  o.method = ProjectionOptions::Method::Cholmod;
+  pc.setOptions(o);
+  const ProjectionStats sm = pm.projectFreeSurface(a.g, a.phi, a.solid, a.bc, 0.01, 1000.0, a.u, a.v, a.w, a.p);
+  const ProjectionStats sc = pc.projectFreeSurface(b.g, b.phi, b.solid, b.bc, 0.01, 1000.0, b.u, b.v, b.w, b.p);
+  EXPECT_TRUE(sm.converged);
+  EXPECT_LE(sm.iterations, 15);
+  EXPECT_LT(sc.relativeResidual, 1e-10);
+  // The ghost-fluid face gradient is the operator's: the liquid ends divergence free to the tolerance.
+  const double after = maxLiquidDivergence(a);
+  std::printf("[projection] dam break, free surface: %d iterations, max |div| %.2e -> %.2e (CHOLMOD %.2e)\n",
+              sm.iterations, before, after, maxLiquidDivergence(b));
+  EXPECT_LT(after, 1e-5 * before);
+  EXPECT_NEAR(sm.maxDivergence, after, 1e-9 * before);
+  EXPECT_LT(maxLiquidDivergence(b), 1e-6 * before);
+  double dp = 0, pmax = 0;
+  for (std::size_t c = 0; c < a.p.size(); ++c) {
+    dp = std::max(dp, double(std::fabs(a.p.data[c] - b.p.data[c])));
+    pmax = std::max(pmax, double(std::fabs(b.p.data[c])));
+    if (pm.liquidKinds().data[c] != kF) ASSERT_EQ(a.p.data[c], 0.0f);
+  }
+  EXPECT_LT(dp, 1e-4 * pmax);
+  // Solid faces still take the solid velocity (0 here).
+  for (int k = 8; k < 12; ++k)
+    for (int j = 0; j < 28; ++j) ASSERT_EQ(a.u(5, j, k), 0.0f);
+}
+
+TEST(ProjectionFreeSurface, MovedSurfaceReusesTheHierarchy) {
+  // Same Fluid/Air pattern, the surface shifted inside its cells: no new setup, and the same result as a
+  // projector that starts from that phi.
+  Liquid a = damBreak(3);
+  PressureProjector reused, fresh;
+  Array3f u = a.u, v = a.v, w = a.w;
+  EXPECT_TRUE(reused.projectFreeSurface(a.g, a.phi, a.solid, a.bc, 0.01, 1000.0, u, v, w, a.p).setupDone);
+  Array3f phi1 = a.phi;
+  for (float& x : phi1.data) x += (x < 0 ? -1.0f : 1.0f) * 0.004f;  // no cell changes sign
+  Array3f u1 = a.u, v1 = a.v, w1 = a.w, p1, u2 = a.u, v2 = a.v, w2 = a.w, p2;
+  EXPECT_FALSE(reused.projectFreeSurface(a.g, phi1, a.solid, a.bc, 0.01, 1000.0, u1, v1, w1, p1).setupDone);
+  fresh.projectFreeSurface(a.g, phi1, a.solid, a.bc, 0.01, 1000.0, u2, v2, w2, p2);
+  EXPECT_EQ(u1.data, u2.data);
+  EXPECT_EQ(v1.data, v2.data);
+  EXPECT_EQ(w1.data, w2.data);
+  EXPECT_EQ(p1.data, p2.data);
+  // The smoke path on the same projector afterwards rebuilds (no ghost diagonal left behind).
+  Array3u8 kinds = reused.liquidKinds();
+  EXPECT_TRUE(reused.project(a.g, kinds, a.bc, 0.01, 1000.0, u1, v1, w1, p1).setupDone);
+}
+
+TEST(ProjectionFreeSurface, BitIdenticalAtOneAndTwoThreads) {
+  // Projection and extrapolation of the dam break: the same bits at any thread count (state hash contract).
+  auto run = [](int threads) {
+    tbb::global_control gc(tbb::global_control::max_allowed_parallelism, threads);
+    Liquid L = damBreak(4);
+    PressureProjector proj;
+    const ProjectionStats st = proj.projectFreeSurface(L.g, L.phi, L.solid, L.bc, 0.01, 1000.0, L.u, L.v, L.w, L.p);
+    MacExtrapolationWorkspace ws;
+    extrapolateMacVelocity(L.g, L.phi, 3, L.u, L.v, L.w, ws);
+    return std::make_pair(st.iterations, L);
+  };
+  const auto [i1, a] = run(1);
+  const auto [i2, b] = run(2);
+  EXPECT_EQ(i1, i2);
+  EXPECT_EQ(a.u.data, b.u.data);
+  EXPECT_EQ(a.v.data, b.v.data);
+  EXPECT_EQ(a.w.data, b.w.data);
+  EXPECT_EQ(a.p.data, b.p.data);
+}
+
+/// A still pool: surface at height h (world), Walls all round; n^3-ish tank.
+Liquid stillPool(double h) {
+  Liquid L;
+  L.g.nx = 20; L.g.ny = 32; L.g.nz = 16; L.g.dx = 0.05;
+  test::fill(L.g, L.phi, [&](const Vec3d& q) { return q.y() - h; });
+  L.solid.resize(20, 32, 16, kF);
+  L.bc.fill(BoundaryKind::Wall);
+  L.u.resize(21, 32, 16, 0.0f); L.v.resize(20, 33, 16, 0.0f); L.w.resize(20, 32, 17, 0.0f);
+  return L;
+}
+
+TEST(ProjectionFreeSurface, StillPoolStaysStillOver100Steps) {
+  // Gravity added to every v face, projected, extrapolated into the air, 100 times. With the ghost fluid the
+  // hydrostatic pressure p = rho g (h - y) is an exact discrete solution for a surface anywhere in a cell,
+  // so the velocity stays at the solver's rounding. With theta = 1 (ghostFluid off) the flat pool also stays
+  // still, but its pressure is that of a surface at the next Air cell centre: off by rho g (y_air - h).
+  const double g = 9.81, rho = 1000.0, dt = 0.01, h = 0.7137;  // h = 14.274 cells
+  for (const bool ghost : {true, false}) {
+    Liquid L = stillPool(h);
+    PressureProjector proj;
+    ProjectionOptions o;
+    o.ghostFluid = ghost;
+    proj.setOptions(o);
+    MacExtrapolationWorkspace ws;
+    double vmax = 0;
+    int maxIt = 0;
+    for (int step = 0; step < 100; ++step) {
+      for (float& x : L.v.data) x = float(x - g * dt);
+      const ProjectionStats st = proj.projectFreeSurface(L.g, L.phi, L.solid, L.bc, dt, rho, L.u, L.v, L.w, L.p);
+      ASSERT_TRUE(st.converged);
+      maxIt = std::max(maxIt, st.iterations);
+      extrapolateMacVelocity(L.g, L.phi, 3, L.u, L.v, L.w, ws);
+    }
+    // Velocity in the liquid and the extrapolated band (faces whose cells lie within 2 dx of the surface).
+    const int top = int((h + 2 * L.g.dx) / L.g.dx);
+    for (int k = 0; k < 16; ++k)
+      for (int j = 0; j < top; ++j)
+        for (int i = 0; i < 20; ++i) {
+          vmax = std::max({vmax, double(std::fabs(L.u(i, j, k))), double(std::fabs(L.v(i, j, k))),
+                           double(std::fabs(L.w(i, j, k)))});
+        }
+    // Pressure against hydrostatics: the surface at h (ghost) or at the first Air cell centre (theta = 1).
+    const double yAir = (std::floor(h / L.g.dx - 0.5) + 1.5) * L.g.dx;  // centre of the first Air cell
+    const double surface = ghost ? h : yAir;
+    double perr = 0;
+    for (int j = 0; j < 32; ++j) {
+      const double y = (j + 0.5) * L.g.dx;
+      if (y >= h) continue;
+      for (int k = 0; k < 16; ++k)
+        for (int i = 0; i < 20; ++i) perr = std::max(perr, std::fabs(L.p(i, j, k) - rho * g * (surface - y)));
+    }
+    std::printf("[projection] still pool, %s: max |u| %.2e m/s after 100 steps (%d it. max), pressure vs "
+                "rho g (%s - y): %.2e Pa (rho g dx = %.0f Pa)\n",
+                ghost ? "ghost fluid" : "theta = 1", vmax, maxIt, ghost ? "h" : "y_air", perr, rho * g * L.g.dx);
+    EXPECT_LT(vmax, 1e-3 * std::sqrt(g * h));
+    EXPECT_LT(perr, 1e-3 * rho * g * L.g.dx);
+  }
+}
+
+TEST(ProjectionFreeSurface, HydrostaticPressureUnderTiltedSurface) {
+  // One-cell-wide liquid columns between Solid walls under a tilted plane y = 0.5 + 0.35 (x - 0.4): in each
+  // column the liquid is a hydrostatic column whose surface is the plane's height at the column's centre
+  // (the ghost fluid finds it between the two cell centres it falls between). From rest, gravity projected:
+  // p at depth d must be rho g d. With theta = 1 the surface snaps to the next cell centre above it and the
+  // pressure at depth d is off by up to rho g dx (100% at d = dx).
+  const double g = 9.81, rho = 1000.0, dt = 0.01;
+  const Vec3d n = Vec3d(-0.35, 1.0, 0.0).normalized();
+  auto height = [](double x) { return 0.5 + 0.35 * (x - 0.4); };
+  for (const bool ghost : {true, false}) {
+    Liquid L;
+    L.g.nx = 31; L.g.ny = 40; L.g.nz = 4; L.g.dx = 0.025;
+    test::fill(L.g, L.phi, [&](const Vec3d& q) { return n.dot(q - Vec3d(0.4, 0.5, 0.0)); });
+    L.solid.resize(31, 40, 4, kF);
+    for (int k = 0; k < 4; ++k)
+      for (int j = 0; j < 40; ++j)
+        for (int i = 1; i < 31; i += 2) L.solid(i, j, k) = kS;
+    L.bc.fill(BoundaryKind::Wall);
+    L.u.resize(32, 40, 4, 0.0f); L.w.resize(31, 40, 5, 0.0f);
+    L.v.resize(31, 41, 4, float(-g * dt));
+    PressureProjector proj;
+    ProjectionOptions o;
+    o.ghostFluid = ghost;
+    // Direct solve: this checks the discretization. (The one-cell Solid walls between the columns vanish on
+    // MGPCG's coarse levels, which then couple the columns: MGPCG needs ~100 iterations for 1e-9 here.)
+    o.method = ProjectionOptions::Method::Cholmod;
+    proj.setOptions(o);
+    const ProjectionStats st = proj.projectFreeSurface(L.g, L.phi, L.solid, L.bc, dt, rho, L.u, L.v, L.w, L.p);
+    ASSERT_TRUE(st.converged);
+    double worstRel = 0, worstDeep = 0, vmax = 0;
+    for (int i = 0; i < 31; i += 2) {
+      const double hc = height((i + 0.5) * L.g.dx);
+      for (int k = 0; k < 4; ++k)
+        for (int j = 0; j < 40; ++j) {
+          const double y = (j + 0.5) * L.g.dx, d = hc - y;
+          if (d <= 0) continue;
+          const double rel = std::fabs(L.p(i, j, k) - rho * g * d) / (rho * g * d);
+          worstRel = std::max(worstRel, rel);
+          if (d > 4 * L.g.dx) worstDeep = std::max(worstDeep, rel);
+          vmax = std::max(vmax, double(std::fabs(L.v(i, j, k))));
+        }
+    }
+    std::printf("[projection] tilted surface columns, %s: p vs rho g d worst %.2e (deeper than 4 dx: %.2e), "
+                "max |v| %.1e\n", ghost ? "ghost fluid" : "theta = 1", worstRel, worstDeep, vmax);
+    if (ghost) {
+      EXPECT_LT(worstRel, 1e-4);   // far inside "a few %": measured 2e-7, the solver's rounding
+      EXPECT_LT(vmax, 1e-6);       // each column is in exact discrete equilibrium
+    } else {
+      EXPECT_GT(worstRel, 0.2);    // the snapped surface: large relative error just below it
+      EXPECT_LT(worstDeep, 0.26);  // at most dx / d = 1/4 deeper than 4 dx
+    }
+  }
 }
 
 }  // namespace

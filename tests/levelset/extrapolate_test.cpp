@@ -1,9 +1,12 @@
 // Checks of constant extension along the normal: a field constant along the normals of a sphere is
 // reproduced, a linear field extended from a planar interface equals its value at the closest point
 // (exactly, up to float rounding), both sides work, the band is respected, and the result does not depend
-// on the thread count.
+// on the thread count. The MAC face version (extrapolateMacVelocity): linear velocities tangent to a tilted
+// surface are extended exactly, an axis-normal surface gives the closest-point value, the band is respected.
 #include "engine/levelset/extrapolate.h"
+#include "tests/support/grid_fill.h"
 
+#include <Eigen/Geometry>
 #include <gtest/gtest.h>
 #include <tbb/global_control.h>
 
@@ -168,6 +171,143 @@ TEST(Extrapolate, BitIdenticalAtOneAndTwoThreads) {
     return q;
   };
   EXPECT_EQ(run(1).data, run(2).data);
+}
+
+// ---- MAC face velocities ----
+
+/// Face-centre positions of the three axes, for checks.
+Vec3d facePos(const GridShape& g, int axis, int i, int j, int k) {
+  Vec3d p = g.origin + g.dx * Vec3d(i + 0.5, j + 0.5, k + 0.5);
+  p[axis] -= 0.5 * g.dx;
+  return p;
+}
+
+/// A face touches a liquid cell (phi < 0): the known faces of extrapolateMacVelocity.
+bool faceKnown(const Array3f& phi, int axis, int i, int j, int k) {
+  int lo[3] = {i, j, k};
+  lo[axis] -= 1;
+  const int n[3] = {phi.nx, phi.ny, phi.nz};
+  const bool hasLo = lo[axis] >= 0, hasHi = (axis == 0 ? i : axis == 1 ? j : k) < n[axis];
+  return (hasLo && phi(lo[0], lo[1], lo[2]) < 0) || (hasHi && phi(i, j, k) < 0);
+}
+
+/// Runs over every face of every axis: f(axis, i, j, k, value&).
+template <class F>
+void forFaces(Array3f* vel[3], F f) {
+  for (int a = 0; a < 3; ++a)
+    for (int k = 0; k < vel[a]->nz; ++k)
+      for (int j = 0; j < vel[a]->ny; ++j)
+        for (int i = 0; i < vel[a]->nx; ++i) f(a, i, j, k, (*vel[a])(i, j, k));
+}
+
+TEST(ExtrapolateMac, LinearVelocityTangentToTiltedSurfaceIsExact) {
+  // A tilted planar surface; each velocity component is linear with its gradient in the surface's plane,
+  // so it is constant along the normals: the extension must reproduce the linear function itself.
+  const GridShape g = cube(32, 1.0 / 32);
+  const Vec3d n = Vec3d(0.35, 0.85, 0.25).normalized();
+  const Vec3d p0 = g.origin + Vec3d(0.5, 0.47, 0.5);
+  const Vec3d t1 = n.cross(Vec3d(1, 0, 0)).normalized(), t2 = n.cross(t1);
+  const Vec3d b[3] = {0.8 * t1 + 0.3 * t2, -0.6 * t1 + 1.1 * t2, 0.4 * t1 - 0.9 * t2};
+  auto lin = [&](int a, const Vec3d& p) { return (a == 0 ? 1.0 : a == 1 ? -0.5 : 0.3) + b[a].dot(p - g.origin); };
+  Array3f phi, u, v, w;
+  test::fill(g, phi, [&](const Vec3d& p) { return n.dot(p - p0); });
+  test::fillMac(g, u, v, w, [&](const Vec3d& p) { return Vec3d(lin(0, p), lin(1, p), lin(2, p)); });
+  Array3f* vel[3] = {&u, &v, &w};
+  forFaces(vel, [&](int a, int i, int j, int k, float& q) { if (!faceKnown(phi, a, i, j, k)) q = 1e6f; });
+  const Array3f u0 = u, v0 = v, w0 = w;
+  MacExtrapolationWorkspace ws;
+  const int band = 5;
+  const std::size_t written = extrapolateMacVelocity(g, phi, band, u, v, w, ws);
+  EXPECT_GT(written, 5000u);
+  const Array3f* before[3] = {&u0, &v0, &w0};
+  double worst = 0;
+  int checked[3] = {0, 0, 0};
+  forFaces(vel, [&](int a, int i, int j, int k, float& q) {
+    if (faceKnown(phi, a, i, j, k)) { ASSERT_EQ(q, (*before[a])(i, j, k)); return; }  // known faces untouched
+    const Vec3d p = facePos(g, a, i, j, k);
+    const double d = n.dot(p - p0);
+    if (d > (band - 1) * g.dx) return;
+    // Upwind domain of dependence (as for the cell test above): exact only where it stays inside.
+    const Vec3d ci = (p - g.origin) / g.dx;
+    for (int e = 0; e < 3; ++e) {
+      const double reach = (d + g.dx) / std::abs(n[e]) / g.dx;
+      if (ci[e] - reach < 2 || ci[e] + reach > 30) return;
+    }
+    ++checked[a];
+    worst = std::max(worst, std::abs(double(q) - lin(a, p)));
+  });
+  std::printf("[extrapolate] MAC, tilted plane, tangential linear velocity: max error %.2e over %d/%d/%d faces\n",
+              worst, checked[0], checked[1], checked[2]);
+  for (int a = 0; a < 3; ++a) EXPECT_GT(checked[a], 300);
+  EXPECT_LT(worst, 1e-5);  // exact up to float rounding (|q| ~ 2)
+}
+
+TEST(ExtrapolateMac, AxisNormalSurfaceGivesClosestPointValue) {
+  // Surface y = h; an arbitrary linear velocity (gradient with a normal part). The tangential components
+  // and, when the top liquid v-face lies below the surface, v too take their value at the closest point
+  // (x, h, z), exactly. When the surface is in the lower half of its cell, the top liquid v-face sits
+  // above it (it is a face of a liquid cell, so known): v is then carried up from that face, y = its height.
+  const GridShape g = cube(24, 0.05);
+  const Vec3d grad[3] = {Vec3d(0.7, 1.3, -0.4), Vec3d(-0.2, 2.1, 0.5), Vec3d(0.9, -1.7, 0.3)};
+  auto lin = [&](int a, const Vec3d& p) { return 0.5 * (a + 1) + grad[a].dot(p - g.origin); };
+  for (const double frac : {0.2, 0.8}) {
+    const double h = g.origin.y() + (11 + frac) * g.dx;
+    Array3f phi, u, v, w;
+    test::fill(g, phi, [&](const Vec3d& p) { return p.y() - h; });
+    test::fillMac(g, u, v, w, [&](const Vec3d& p) { return Vec3d(lin(0, p), lin(1, p), lin(2, p)); });
+    Array3f* vel[3] = {&u, &v, &w};
+    forFaces(vel, [&](int a, int i, int j, int k, float& q) { if (!faceKnown(phi, a, i, j, k)) q = -3e5f; });
+    MacExtrapolationWorkspace ws;
+    extrapolateMacVelocity(g, phi, 4, u, v, w, ws);
+    // Top liquid v-face: y = 11 dx (frac 0.2: below h) or 12 dx (frac 0.8: above h).
+    const double topV = g.origin.y() + (frac < 0.5 ? 11 : 12) * g.dx;
+    double worst = 0;
+    int checked = 0;
+    forFaces(vel, [&](int a, int i, int j, int k, float& q) {
+      if (faceKnown(phi, a, i, j, k)) return;
+      Vec3d p = facePos(g, a, i, j, k);
+      if (p.y() - h > 3.5 * g.dx) return;
+      p.y() = (a == 1 && frac > 0.5) ? topV : h;
+      ++checked;
+      worst = std::max(worst, std::abs(double(q) - lin(a, p)));
+    });
+    std::printf("[extrapolate] MAC, surface at %.1f of a cell: max error %.2e over %d faces\n", frac, worst, checked);
+    EXPECT_GT(checked, 3 * 24 * 24 * 3);
+    EXPECT_LT(worst, 1e-5);
+  }
+}
+
+TEST(ExtrapolateMac, BandIsRespectedAndResultIsThreadIndependent) {
+  const GridShape g = cube(30, 0.04);
+  const Vec3d c = g.origin + Vec3d(0.6, 0.55, 0.6);
+  Array3f phi, u0, v0, w0;
+  test::fill(g, phi, [&](const Vec3d& p) { return (p - c).norm() - 0.35; });
+  test::fillMac(g, u0, v0, w0, [&](const Vec3d& p) {
+    return Vec3d(std::sin(7 * p.x()) + p.y(), p.z() * p.x(), std::cos(5 * p.y()));
+  });
+  auto run = [&](int threads, Array3f& u, Array3f& v, Array3f& w) {
+    tbb::global_control gc(tbb::global_control::max_allowed_parallelism, threads);
+    u = u0; v = v0; w = w0;
+    MacExtrapolationWorkspace ws;
+    return extrapolateMacVelocity(g, phi, 3, u, v, w, ws);
+  };
+  Array3f u1, v1, w1, u2, v2, w2;
+  const std::size_t n1 = run(1, u1, v1, w1), n2 = run(2, u2, v2, w2);
+  EXPECT_EQ(n1, n2);
+  EXPECT_EQ(u1.data, u2.data);
+  EXPECT_EQ(v1.data, v2.data);
+  EXPECT_EQ(w1.data, w2.data);
+  // Faces whose face phi exceeds the band keep their values; some inside it changed.
+  Array3f* vel[3] = {&u1, &v1, &w1};
+  const Array3f* orig[3] = {&u0, &v0, &w0};
+  int beyond = 0, changed = 0;
+  forFaces(vel, [&](int a, int i, int j, int k, float& q) {
+    const double d = (facePos(g, a, i, j, k) - c).norm() - 0.35;
+    if (d > 3 * g.dx + 0.02 * g.dx) { ++beyond; EXPECT_EQ(q, (*orig[a])(i, j, k)); }
+    else if (q != (*orig[a])(i, j, k)) ++changed;
+  });
+  EXPECT_GT(beyond, 1000);
+  EXPECT_GT(changed, 1000);
 }
 
 }  // namespace

@@ -7,7 +7,9 @@
 #include <gtest/gtest.h>
 #include <tbb/global_control.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <random>
 
@@ -260,6 +262,205 @@ TEST(Mgpcg, NonFiniteInputStopsAtOnce) {
   EXPECT_FALSE(st.finite);
   EXPECT_FALSE(st.converged);
   EXPECT_LE(st.iterations, 1);
+}
+
+// ---- Free surface (ghost fluid, poisson.h applyGhostFluid) ----
+
+/// Liquid level set sampled at cell centres of an n^3 unit tank, phi(x, y, z) in cell units.
+template <class F>
+Array3f liquidPhi(int n, F f) {
+  Array3f phi;
+  phi.resize(n, n, n);
+  for (int k = 0; k < n; ++k)
+    for (int j = 0; j < n; ++j)
+      for (int i = 0; i < n; ++i) phi(i, j, k) = float(f((i + 0.5) / n, (j + 0.5) / n, (k + 0.5) / n) * n);
+  return phi;
+}
+
+/// Signed distance to the box [-1, hx] x [-1, hy] x [-1, hz] (a liquid block against the x-, y-, z- walls).
+double cornerBox(double x, double y, double z, double hx, double hy, double hz) {
+  const double dx = x - hx, dy = y - hy, dz = z - hz;
+  const double out = std::sqrt(std::max(dx, 0.0) * std::max(dx, 0.0) + std::max(dy, 0.0) * std::max(dy, 0.0) +
+                               std::max(dz, 0.0) * std::max(dz, 0.0));
+  return out + std::min(std::max({dx, dy, dz}), 0.0);
+}
+
+/// A dam break: a liquid block in a corner of a closed tank, its faces at sub-cell positions.
+Array3f damBreakPhi(int n) {
+  return liquidPhi(n, [](double x, double y, double z) { return cornerBox(x, y, z, 0.4137, 0.6291, 0.3773); });
+}
+
+/// A pool (surface at y = 0.3117) with a spherical blob falling into it.
+Array3f poolAndBlobPhi(int n) {
+  return liquidPhi(n, [](double x, double y, double z) {
+    const double pool = y - 0.3117;
+    const double blob = std::sqrt((x - 0.53) * (x - 0.53) + (y - 0.68) * (y - 0.68) + (z - 0.47) * (z - 0.47)) - 0.137;
+    return std::min(pool, blob);
+  });
+}
+
+Array3u8 kindsFromPhi(const Array3f& phi) {
+  Array3u8 k;
+  k.resize(phi.nx, phi.ny, phi.nz);
+  for (std::size_t c = 0; c < phi.size(); ++c) k.data[c] = phi.data[c] < 0.0f ? kF : kA;
+  return k;
+}
+
+DomainBoundary closedTank() {
+  DomainBoundary b;
+  b.fill(BoundaryKind::Wall);
+  return b;
+}
+
+TEST(MgpcgFreeSurface, GhostFluidDiagonalIsOneOverTheta) {
+  // A flat surface at y = 0.2617 (2.09 cells) in an 8^3 tank: the top Fluid layer j = 1 has phi = -0.59
+  // cells, the Air above +0.41, so theta = 0.59 and that face weighs 1.68 instead of 1.
+  const int n = 8;
+  const Array3f phi = liquidPhi(n, [](double, double y, double) { return y - 0.2617; });
+  const Array3u8 kind = kindsFromPhi(phi);
+  PoissonSystem s;
+  buildPoissonSystem(kind, closedTank(), s);
+  const PoissonSystem plain = s;
+  applyGhostFluid(s, phi);
+  for (int k = 0; k < n; ++k)
+    for (int j = 0; j < n; ++j)
+      for (int i = 0; i < n; ++i) {
+        if (kind(i, j, k) != kF) { EXPECT_EQ(s.diag(i, j, k), 0.0f); continue; }
+        if (kind(i, j + 1, k) != kA) { EXPECT_EQ(s.diag(i, j, k), plain.diag(i, j, k)); continue; }
+        const double theta = double(phi(i, j, k)) / (double(phi(i, j, k)) - double(phi(i, j + 1, k)));
+        EXPECT_GT(theta, 0.0);
+        EXPECT_LE(theta, 1.0);
+        EXPECT_NEAR(s.diag(i, j, k), plain.diag(i, j, k) - 1.0 + 1.0 / theta, 1e-5 / theta);
+        EXPECT_NEAR(s.invDiag(i, j, k) * s.diag(i, j, k), 1.0, 1e-6);
+        EXPECT_NEAR(theta, 0.5936, 1e-3);
+      }
+  // Idempotent: a second application with the same phi changes nothing.
+  const Array3f d1 = s.diag;
+  applyGhostFluid(s, phi);
+  EXPECT_EQ(s.diag.data, d1.data);
+}
+
+TEST(MgpcgFreeSurface, AgreesWithCholmodOnGhostFluidSystem) {
+  const int n = 24;
+  const Array3f phi = poolAndBlobPhi(n);
+  const Array3u8 kind = kindsFromPhi(phi);
+  MgpcgSolver mg;
+  MgpcgOptions o;
+  o.tolerance = 1e-9;
+  mg.setup(kind, closedTank(), o, &phi);
+  ASSERT_TRUE(mg.system().ghostFluid);
+  ASSERT_EQ(mg.system().enclosedComponentCount(), 0);
+  const Array3d b = randomRhs(kind, 31);
+  Array3d x;
+  const MgpcgStats st = mg.solve(b, x);
+  ASSERT_TRUE(st.converged);
+  CholmodPoissonSolver ch;
+  ch.setup(mg.system());  // assembles from the ghost-fluid diagonal
+  Array3d xd;
+  ch.solve(b, xd);
+  EXPECT_LT(trueRelativeResidual(mg.system(), b, xd), 1e-12);
+  EXPECT_LT(relativeDifference(x, xd), 1e-7);
+}
+
+TEST(MgpcgFreeSurface, DamBreakAndFallingBlobConvergeIn15Iterations) {
+  // The brief's target: <= 15 MGPCG iterations to a true relative residual of 1e-6 at 64^3 and 128^3.
+  struct Case { const char* name; int n; Array3f (*phi)(int); };
+  for (const Case c : {Case{"dam break", 64, damBreakPhi}, Case{"pool + blob", 64, poolAndBlobPhi},
+                       Case{"dam break", 128, damBreakPhi}, Case{"pool + blob", 128, poolAndBlobPhi}}) {
+    const Array3f phi = c.phi(c.n);
+    const Array3u8 kind = kindsFromPhi(phi);
+    MgpcgSolver mg;
+    mg.setup(kind, closedTank(), {}, &phi);
+    const Array3d b = randomRhs(kind, 40 + unsigned(c.n));
+    Array3d x;
+    const MgpcgStats st = mg.solve(b, x);
+    std::printf("[mgpcg] %s %d^3 ghost fluid: %d iterations, residual %.2e\n", c.name, c.n, st.iterations,
+                st.relativeResidual);
+    EXPECT_TRUE(st.converged) << c.name << " " << c.n;
+    EXPECT_LE(st.iterations, 15) << c.name << " " << c.n;
+    EXPECT_LT(trueRelativeResidual(mg.system(), b, x), 1e-6) << c.name << " " << c.n;
+  }
+}
+
+TEST(MgpcgFreeSurface, SurfaceVeryNearCellCentresStillConverges) {
+  // The surface 1e-4 dx above a row of cell centres: theta = 1e-4 is clamped to kGhostFluidThetaMin, the
+  // diagonal there is ~1e3. Another 1e-2 dx above: unclamped, diagonal ~100.
+  const int n = 48;
+  for (const double eps : {1e-4, 1e-2}) {
+    const double h = (20 + 0.5 + eps) / n;
+    const Array3f phi = liquidPhi(n, [&](double x, double y, double z) {
+      return std::min(y - h, std::sqrt((x - 0.5) * (x - 0.5) + (y - 0.75) * (y - 0.75) + (z - 0.5) * (z - 0.5)) - 0.1);
+    });
+    const Array3u8 kind = kindsFromPhi(phi);
+    MgpcgSolver mg;
+    mg.setup(kind, closedTank(), {}, &phi);
+    float maxDiag = 0;
+    for (float d : mg.system().diag.data) maxDiag = std::max(maxDiag, d);
+    EXPECT_GT(maxDiag, eps < 1e-3 ? 900.0f : 90.0f);
+    EXPECT_LE(maxDiag, 5.0f + 1.0f / kGhostFluidThetaMin);
+    const Array3d b = randomRhs(kind, 50);
+    Array3d x;
+    const MgpcgStats st = mg.solve(b, x);
+    std::printf("[mgpcg] surface %.0e dx above cell centres: %d iterations (max diagonal %.0f)\n", eps,
+                st.iterations, maxDiag);
+    EXPECT_TRUE(st.converged);
+    EXPECT_LE(st.iterations, 20);
+    EXPECT_LT(trueRelativeResidual(mg.system(), b, x), 1e-6);
+  }
+}
+
+TEST(MgpcgFreeSurface, PreconditionerIsSymmetricWithGhostFluid) {
+  const int n = 30;
+  const Array3f phi = damBreakPhi(n);
+  const Array3u8 kind = kindsFromPhi(phi);
+  MgpcgSolver mg;
+  mg.setup(kind, closedTank(), {}, &phi);
+  const Array3d a = randomRhs(kind, 61), c = randomRhs(kind, 62);
+  Array3d ma, mc;
+  mg.applyPreconditioner(a, ma);
+  mg.applyPreconditioner(c, mc);
+  double d1 = 0, d2 = 0, n1 = 0, n2 = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    d1 += ma.data[i] * c.data[i]; d2 += a.data[i] * mc.data[i];
+    n1 += ma.data[i] * a.data[i]; n2 += mc.data[i] * c.data[i];
+  }
+  EXPECT_GT(n1, 0.0);
+  EXPECT_GT(n2, 0.0);
+  EXPECT_NEAR(d1, d2, 1e-5 * std::sqrt(n1 * n2));
+}
+
+TEST(MgpcgFreeSurface, UpdatingPhiMatchesAFreshSetup) {
+  // Same kinds, the surface moved inside its cells: updateGhostFluid() must give what setup() gives.
+  const int n = 32;
+  const Array3f phi0 = liquidPhi(n, [](double, double y, double) { return y - 0.4102; });
+  const Array3f phi1 = liquidPhi(n, [](double x, double y, double) { return y - 0.4102 - 0.01 * std::sin(6 * x); });
+  ASSERT_EQ(kindsFromPhi(phi0).data, kindsFromPhi(phi1).data);
+  const Array3u8 kind = kindsFromPhi(phi0);
+  MgpcgSolver a, b;
+  a.setup(kind, closedTank(), {}, &phi0);
+  a.updateGhostFluid(phi1);
+  b.setup(kind, closedTank(), {}, &phi1);
+  EXPECT_EQ(a.system().diag.data, b.system().diag.data);
+  const Array3d rhs = randomRhs(kind, 70);
+  Array3d xa, xb;
+  const MgpcgStats sa = a.solve(rhs, xa), sb = b.solve(rhs, xb);
+  EXPECT_EQ(sa.iterations, sb.iterations);
+  EXPECT_EQ(xa.data, xb.data);
+}
+
+TEST(MgpcgFreeSurface, BitIdenticalAtOneAndTwoThreads) {
+  const Array3f phi = poolAndBlobPhi(40);
+  const Array3u8 kind = kindsFromPhi(phi);
+  const Array3d b = randomRhs(kind, 80);
+  auto run = [&](int threads) {
+    tbb::global_control gc(tbb::global_control::max_allowed_parallelism, threads);
+    MgpcgSolver mg;
+    mg.setup(kind, closedTank(), {}, &phi);
+    Array3d x;
+    mg.solve(b, x);
+    return x;
+  };
+  EXPECT_EQ(run(1).data, run(2).data);
 }
 
 }  // namespace
