@@ -1,5 +1,6 @@
 // Level-set tool costs: HJ-WENO5 + TVD-RK3 advection (one substep = three WENO passes), motion in the
 // normal direction and PDE reinitialization, per cell, at 64^3 and 128^3 on 1 and 2 threads.
+// BM_AdvectWeno5Rk3Band runs the band-limited advection (band 6) on the same sphere.
 // The counter time_per_cell is the wall time of one call divided by the cell count (printed with an SI
 // prefix: "150n" = 150 ns). Dense: every cell of the grid is updated.
 #include <benchmark/benchmark.h>
@@ -53,6 +54,26 @@ void BM_AdvectWeno5Rk3(benchmark::State& state) {
   setCounters(state, s.g);
 }
 
+/// The band-limited advection (band 6 cells, the particle level set's) on the same sphere: time per grid
+/// cell (compare with BM_AdvectWeno5Rk3's for the ratio) and per updated cell.
+void BM_AdvectWeno5Rk3Band(benchmark::State& state) {
+  tbb::global_control gc(tbb::global_control::max_allowed_parallelism, std::size_t(state.range(1)));
+  Setup s(int(state.range(0)));
+  LevelSetWorkspace ws;
+  const double dt = 0.4 * s.g.dx / 1.2;
+  Array3f phi = s.phi;
+  for (auto _ : state) {
+    advectLevelSetBand(s.g, s.u, s.v, s.w, dt, phi, ws, 6.0, 0.5);
+    benchmark::DoNotOptimize(phi.data.data());
+  }
+  setCounters(state, s.g);
+  std::size_t updated = 0;
+  for (std::size_t r = 0; r + 2 < ws.bandRuns.size(); r += 3) updated += ws.bandRuns[r + 2] - ws.bandRuns[r + 1];
+  state.counters["band_fraction"] = double(updated) / double(s.g.cellCount());
+  state.counters["time_per_band_cell"] = benchmark::Counter(double(updated) * double(state.iterations()),
+                                                            benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+}
+
 void BM_NormalSpeedWeno5Rk3(benchmark::State& state) {
   tbb::global_control gc(tbb::global_control::max_allowed_parallelism, std::size_t(state.range(1)));
   Setup s(int(state.range(0)));
@@ -81,6 +102,7 @@ void BM_ReinitPdeOneIteration(benchmark::State& state) {
 }  // namespace
 
 BENCHMARK(BM_AdvectWeno5Rk3)->ArgsProduct({{64, 128}, {1, 2}})->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_AdvectWeno5Rk3Band)->ArgsProduct({{64, 128}, {1, 2}})->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_NormalSpeedWeno5Rk3)->ArgsProduct({{64, 128}, {1, 2}})->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_ReinitPdeOneIteration)->ArgsProduct({{64, 128}, {1, 2}})->Unit(benchmark::kMillisecond)->UseRealTime();
 

@@ -1,11 +1,16 @@
 // Particle level set costs at 64^3 (a sphere of radius 20 cells, 64 particles per band cell): RK3
-// advection and error correction per particle per substep, and the whole substep (advect, correct, adjust
-// radii) per band cell. Thread count: the benchmark argument.
+// advection, error correction, radius adjustment and reseeding per particle and per band cell per
+// substep, and the whole substep (advect, correct, adjust radii) per band cell. The ratio of
+// BM_ParticleAdvection to BM_ParticleAdvectionReference (the per-component trilinear RK3 the engine had
+// before) is the gain of the shared, batched stencils. Thread count: the benchmark argument.
 #include <benchmark/benchmark.h>
 #include <tbb/global_control.h>
 
 #include <cmath>
 
+#include "engine/core/parallel.h"
+
+#include "engine/grid/interpolate.h"
 #include "engine/particles/particle_level_set.h"
 
 namespace mb {
@@ -57,6 +62,46 @@ void BM_ParticleAdvection(benchmark::State& st) {
       benchmark::Counter(double(s.ps.size()) * 1e-9, benchmark::Counter::kIsIterationInvariantRate |
                                                         benchmark::Counter::kInvert);
   st.counters["particles"] = double(s.ps.size());
+  st.counters["us_per_band_cell"] =
+      benchmark::Counter(double(s.bandCells) * 1e-6, benchmark::Counter::kIsIterationInvariantRate |
+                                                        benchmark::Counter::kInvert);
+}
+
+/// The straightforward RK3 the engine had before (three independent trilinear stencils per stage, via
+/// sampleIndex on each face grid): the reference the shared-stencil advectParticles is measured against.
+void advectReference(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
+                     ParticleSet& ps) {
+  const SampleLayout lu = SampleLayout::xFaces(u), lv = SampleLayout::yFaces(v), lw = SampleLayout::zFaces(w);
+  const float ox = float(g.origin.x()), oy = float(g.origin.y()), oz = float(g.origin.z());
+  const float invDx = float(1.0 / g.dx), dx = float(g.dx), c = float(dt / g.dx);
+  auto vel = [&](const Vec3f& X) {
+    return Vec3f(c * sampleIndex(u, lu, X.x(), X.y(), X.z()), c * sampleIndex(v, lv, X.x(), X.y(), X.z()),
+                 c * sampleIndex(w, lw, X.x(), X.y(), X.z()));
+  };
+  parallelBlocks(ps.size(), 4096, [&](std::size_t lo, std::size_t hi) {
+    for (std::size_t p = lo; p < hi; ++p) {
+      const Vec3f X((ps.x[p] - ox) * invDx, (ps.y[p] - oy) * invDx, (ps.z[p] - oz) * invDx);
+      const Vec3f X1 = X + vel(X);
+      const Vec3f X2 = 0.75f * X + 0.25f * (X1 + vel(X1));
+      const Vec3f X3 = (1.f / 3.f) * X + (2.f / 3.f) * (X2 + vel(X2));
+      ps.x[p] = ox + dx * X3.x();
+      ps.y[p] = oy + dx * X3.y();
+      ps.z[p] = oz + dx * X3.z();
+    }
+  });
+}
+
+void BM_ParticleAdvectionReference(benchmark::State& st) {
+  tbb::global_control gc(tbb::global_control::max_allowed_parallelism, int(st.range(0)));
+  Setup s;
+  double dt = kDt;
+  for (auto _ : st) {
+    advectReference(s.g, s.u, s.v, s.w, dt, s.ps);
+    dt = -dt;
+  }
+  st.counters["ns_per_particle"] =
+      benchmark::Counter(double(s.ps.size()) * 1e-9, benchmark::Counter::kIsIterationInvariantRate |
+                                                        benchmark::Counter::kInvert);
 }
 
 void BM_ParticleCorrection(benchmark::State& st) {
@@ -77,6 +122,21 @@ void BM_ParticleCorrection(benchmark::State& st) {
       benchmark::Counter(double(s.ps.size()) * 1e-9, benchmark::Counter::kIsIterationInvariantRate |
                                                         benchmark::Counter::kInvert);
   st.counters["escaped"] = double(escaped);
+  st.counters["us_per_band_cell"] =
+      benchmark::Counter(double(s.bandCells) * 1e-6, benchmark::Counter::kIsIterationInvariantRate |
+                                                        benchmark::Counter::kInvert);
+}
+
+void BM_ParticleAdjustRadii(benchmark::State& st) {
+  tbb::global_control gc(tbb::global_control::max_allowed_parallelism, int(st.range(0)));
+  Setup s;
+  for (auto _ : st) adjustParticleRadii(s.g, s.phi, s.opt, s.ps);
+  st.counters["ns_per_particle"] =
+      benchmark::Counter(double(s.ps.size()) * 1e-9, benchmark::Counter::kIsIterationInvariantRate |
+                                                        benchmark::Counter::kInvert);
+  st.counters["us_per_band_cell"] =
+      benchmark::Counter(double(s.bandCells) * 1e-6, benchmark::Counter::kIsIterationInvariantRate |
+                                                        benchmark::Counter::kInvert);
 }
 
 void BM_ParticleSubstep(benchmark::State& st) {
@@ -106,7 +166,9 @@ void BM_ParticleReseed(benchmark::State& st) {
 }
 
 BENCHMARK(BM_ParticleAdvection)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_ParticleAdvectionReference)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_ParticleCorrection)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_ParticleAdjustRadii)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_ParticleSubstep)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_ParticleReseed)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 

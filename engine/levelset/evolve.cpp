@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstddef>
 #include <stdexcept>
+#include <vector>
 
 #include "engine/core/parallel.h"
 #include "engine/levelset/hj_weno.h"
@@ -51,38 +52,125 @@ inline double godunovSquared(double dm, double dp, bool positiveSpeed) {
 /// seven-point stencils of src around cell idx per axis. out may be base (each cell reads base only at its
 /// own index), never src. Parallel over blocks of x-rows; every cell is independent, so the result does
 /// not depend on the thread count.
+/// The cells [i0, i1) of x-row r (= j + ny k) of one Runge-Kutta stage: out = a base + (1 - a)(src + dt
+/// L(src)), L from rate(idx, fx, fy, fz) with the seven-point stencils of src around cell idx per axis.
+template <class Rate>
+inline void rkRow(const float* ps, const float* pb, float* po, int nx, int ny, int nz, std::size_t r, int i0, int i1,
+                  double a, double dt, const Rate& rate) {
+  const std::ptrdiff_t sy = nx, sz = std::ptrdiff_t(nx) * ny;
+  const double b = 1.0 - a;
+  std::ptrdiff_t ox[7], oy[7], oz[7], oxInner[7];
+  for (int t = 0; t < 7; ++t) oxInner[t] = t - 3;
+  double fx[7], fy[7], fz[7];
+  const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
+  axisOffsets(j, ny, sy, oy);
+  axisOffsets(k, nz, sz, oz);
+  const std::size_t row = std::size_t(nx) * r;
+  for (int i = i0; i < i1; ++i) {
+    const std::size_t idx = row + std::size_t(i);
+    const float* p = ps + idx;
+    const std::ptrdiff_t* oxi = oxInner;
+    if (i < 3 || i >= nx - 3) { axisOffsets(i, nx, 1, ox); oxi = ox; }
+    gather(p, oxi, fx);
+    gather(p, oy, fy);
+    gather(p, oz, fz);
+    const double val = double(p[0]) + dt * rate(idx, fx, fy, fz);
+    po[idx] = a == 0.0 ? float(val) : float(a * double(pb[idx]) + b * val);
+  }
+}
+
+/// One Runge-Kutta stage over the whole grid (see rkRow). out may be base (each cell reads base only at
+/// its own index), never src. Parallel over blocks of x-rows; every cell is independent, so the result
+/// does not depend on the thread count.
 template <class Rate>
 void rkStage(const Array3f& src, const Array3f& base, double a, double dt, Array3f& out, const Rate& rate) {
   const int nx = src.nx, ny = src.ny, nz = src.nz;
   const std::size_t rows = std::size_t(ny) * std::size_t(nz);
   const std::size_t grain = std::max<std::size_t>(1, kCellsPerBlock / std::size_t(nx));
-  const std::ptrdiff_t sy = nx, sz = std::ptrdiff_t(nx) * ny;
   const float* ps = src.ptr();
   const float* pb = base.ptr();
   float* po = out.ptr();
-  const double b = 1.0 - a;
   parallelBlocks(rows, grain, [&](std::size_t r0, std::size_t r1) {
-    std::ptrdiff_t ox[7], oy[7], oz[7], oxInner[7];
-    for (int t = 0; t < 7; ++t) oxInner[t] = t - 3;
-    double fx[7], fy[7], fz[7];
-    for (std::size_t r = r0; r < r1; ++r) {
-      const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
-      axisOffsets(j, ny, sy, oy);
-      axisOffsets(k, nz, sz, oz);
-      const std::size_t row = std::size_t(nx) * r;
-      for (int i = 0; i < nx; ++i) {
-        const std::size_t idx = row + std::size_t(i);
-        const float* p = ps + idx;
-        const std::ptrdiff_t* oxi = oxInner;
-        if (i < 3 || i >= nx - 3) { axisOffsets(i, nx, 1, ox); oxi = ox; }
-        gather(p, oxi, fx);
-        gather(p, oy, fy);
-        gather(p, oz, fz);
-        const double val = double(p[0]) + dt * rate(idx, fx, fy, fz);
-        po[idx] = a == 0.0 ? float(val) : float(a * double(pb[idx]) + b * val);
-      }
-    }
+    for (std::size_t r = r0; r < r1; ++r) rkRow(ps, pb, po, nx, ny, nz, r, 0, nx, a, dt, rate);
   });
+}
+
+/// One Runge-Kutta stage over the band's runs only (ws.bandRuns: row, first cell, end cell).
+template <class Rate>
+void rkStageBand(const std::vector<std::uint32_t>& runs, const Array3f& src, const Array3f& base, double a, double dt,
+                 Array3f& out, const Rate& rate) {
+  const std::size_t n = runs.size() / 3;
+  const float* ps = src.ptr();
+  const float* pb = base.ptr();
+  float* po = out.ptr();
+  parallelBlocks(n, 64, [&](std::size_t q0, std::size_t q1) {
+    for (std::size_t q = q0; q < q1; ++q)
+      rkRow(ps, pb, po, src.nx, src.ny, src.nz, runs[3 * q], int(runs[3 * q + 1]), int(runs[3 * q + 2]), a, dt, rate);
+  });
+}
+
+/// The cells a band-limited pass updates: those whose WENO5 stencils (3 cells along each axis) reach a
+/// cell with |phi| < width, i.e. the band dilated by 3 cells (a box dilation, a superset of the axis
+/// cross; a cell whose stencils see only clamped values would not change anyway). Updating the band's
+/// clamped neighbours lets the band follow the interface: a cell held at -width right behind a moving
+/// front would otherwise never re-enter it. Stored as runs of x-rows (row, first cell, end cell), built
+/// serially in row order.
+void buildBandRuns(const Array3f& phi, float width, LevelSetWorkspace& ws) {
+  const int nx = phi.nx, ny = phi.ny, nz = phi.nz;
+  if (ws.bandMask.nx != nx || ws.bandMask.ny != ny || ws.bandMask.nz != nz) {
+    ws.bandMask.resize(nx, ny, nz, 0);
+    ws.bandMaskTmp.resize(nx, ny, nz, 0);
+  }
+  std::uint8_t* m = ws.bandMask.ptr();
+  std::uint8_t* t = ws.bandMaskTmp.ptr();
+  const float* p = phi.ptr();
+  const std::size_t n = phi.size(), sy = std::size_t(nx), sz = std::size_t(nx) * ny;
+  // Separable box dilation by 3 cells, one axis per pass, between the two byte masks.
+  parallelBlocks(n, std::size_t(1) << 16, [&](std::size_t b, std::size_t e) {
+    for (std::size_t i = b; i < e; ++i) t[i] = std::abs(p[i]) < width ? 1 : 0;
+  });
+  auto dilate = [&](const std::uint8_t* src, std::uint8_t* dst, int axis, int axisLen, std::size_t stride) {
+    parallelBlocks(std::size_t(nz), 1, [&](std::size_t k0, std::size_t k1) {
+      for (int k = int(k0); k < int(k1); ++k)
+        for (int j = 0; j < ny; ++j)
+          for (int i = 0; i < nx; ++i) {
+            const std::size_t idx = std::size_t(i) + sy * j + sz * k;
+            const int c = axis == 0 ? i : (axis == 1 ? j : k);
+            std::uint8_t v = 0;
+            for (int d = std::max(0, c - 3); d <= std::min(axisLen - 1, c + 3); ++d)
+              v |= src[idx + (std::ptrdiff_t(d) - c) * std::ptrdiff_t(stride)];
+            dst[idx] = v;
+          }
+    });
+  };
+  dilate(t, m, 0, nx, 1);
+  dilate(m, t, 1, ny, sy);
+  dilate(t, m, 2, nz, sz);
+  auto& runs = ws.bandRuns;
+  runs.clear();
+  const std::size_t rows = std::size_t(ny) * nz;
+  for (std::size_t r = 0; r < rows; ++r) {
+    const std::uint8_t* row = m + r * sy;
+    int i = 0;
+    while (i < nx) {
+      while (i < nx && !row[i]) ++i;
+      if (i == nx) break;
+      const int start = i;
+      while (i < nx && row[i]) ++i;
+      runs.push_back(std::uint32_t(r));
+      runs.push_back(std::uint32_t(start));
+      runs.push_back(std::uint32_t(i));
+    }
+  }
+}
+
+/// TVD-RK3 over the band's runs: phi, stage1 and stage2 agree outside the band (the caller copies phi
+/// into both stages first), so every stencil reads consistent values there.
+template <class Rate>
+void rk3StepBand(Array3f& phi, LevelSetWorkspace& ws, double dt, const Rate& rate) {
+  rkStageBand(ws.bandRuns, phi, phi, 0.0, dt, ws.stage1, rate);
+  rkStageBand(ws.bandRuns, ws.stage1, phi, 0.75, dt, ws.stage2, rate);
+  rkStageBand(ws.bandRuns, ws.stage2, phi, 1.0 / 3.0, dt, phi, rate);
 }
 
 /// Shu-Osher TVD-RK3 over one step of length dt: phi <- RK3(phi) with the spatial operator `rate`.
@@ -135,10 +223,13 @@ int evolveNormal(const GridShape& g, double dt, Array3f& phi, LevelSetWorkspace&
 
 }  // namespace
 
-int advectLevelSet(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
-                   Array3f& phi, LevelSetWorkspace& ws, double cfl) {
+namespace {
+
+/// Checks the face arrays, averages them to the cell centres (ws.uc, vc, wc) and returns the largest
+/// (|u|+|v|+|w|)/dx over the cells, the CFL rate.
+double prepareAdvection(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, const Array3f& phi,
+                        LevelSetWorkspace& ws) {
   const int nx = phi.nx, ny = phi.ny, nz = phi.nz;
-  if (phi.size() == 0) return 0;
   if (u.nx != nx + 1 || u.ny != ny || u.nz != nz || v.nx != nx || v.ny != ny + 1 || v.nz != nz || w.nx != nx ||
       w.ny != ny || w.nz != nz + 1)
     throw std::invalid_argument("advectLevelSet: the MAC velocity does not match phi's shape");
@@ -161,22 +252,68 @@ int advectLevelSet(const GridShape& g, const Array3f& u, const Array3f& v, const
         }
   });
   const double invDx = 1.0 / g.dx;
-  const double maxRate = maxOverCells(phi.size(), [&](std::size_t i) {
+  return maxOverCells(phi.size(), [&](std::size_t i) {
     return (std::abs(double(pu[i])) + std::abs(double(pv[i])) + std::abs(double(pw[i]))) * invDx;
   });
-  const int n = substepsFor(dt, maxRate, cfl);
-  if (n == 0) return 0;
-  const double h = dt / n;
-  // u . grad phi with each axis upwinded by the sign of its velocity component (Osher & Fedkiw 3.2).
-  auto rate = [&](std::size_t idx, const double* fx, const double* fy, const double* fz) {
+}
+
+/// u . grad phi with each axis upwinded by the sign of its velocity component (Osher & Fedkiw 3.2).
+struct AdvectionRate {
+  const float *pu, *pv, *pw;
+  double invDx;
+  double operator()(std::size_t idx, const double* fx, const double* fy, const double* fz) const {
     const double a = pu[idx], b = pv[idx], c = pw[idx];
     double r = 0;
     if (a > 0) r += a * weno5Minus(fx); else if (a < 0) r += a * weno5Plus(fx);
     if (b > 0) r += b * weno5Minus(fy); else if (b < 0) r += b * weno5Plus(fy);
     if (c > 0) r += c * weno5Minus(fz); else if (c < 0) r += c * weno5Plus(fz);
     return -r * invDx;
-  };
+  }
+};
+
+}  // namespace
+
+int advectLevelSet(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
+                   Array3f& phi, LevelSetWorkspace& ws, double cfl) {
+  if (phi.size() == 0) return 0;
+  const double maxRate = prepareAdvection(g, u, v, w, phi, ws);
+  const int n = substepsFor(dt, maxRate, cfl);
+  if (n == 0) return 0;
+  const double h = dt / n;
+  const AdvectionRate rate{ws.uc.ptr(), ws.vc.ptr(), ws.wc.ptr(), 1.0 / g.dx};
   for (int s = 0; s < n; ++s) rk3Step(phi, ws, h, rate);
+  return n;
+}
+
+int advectLevelSetBand(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
+                       Array3f& phi, LevelSetWorkspace& ws, double bandCells, double cfl) {
+  if (phi.size() == 0) return 0;
+  const double maxRate = prepareAdvection(g, u, v, w, phi, ws);
+  const int n = substepsFor(dt, maxRate, cfl);
+  if (n == 0) return 0;
+  const double h = dt / n;
+  const AdvectionRate rate{ws.uc.ptr(), ws.vc.ptr(), ws.wc.ptr(), 1.0 / g.dx};
+  const float width = float(bandCells * g.dx);
+  // Substeps are grouped into chunks in which the fastest point moves at most a cell; each chunk
+  // rebuilds the band around the moved interface, so it can never outrun the band (width >= 4 cells:
+  // the interface stays at least 3 cells, WENO5's reach, inside it over a chunk).
+  const double cellsPerSubstep = maxRate * h;
+  const int perChunk = std::max(1, int(std::floor(1.0 / std::max(cellsPerSubstep, 1e-12))));
+  ensureShape(ws.stage1, phi);
+  ensureShape(ws.stage2, phi);
+  float* p = phi.ptr();
+  for (int s0 = 0; s0 < n; s0 += perChunk) {
+    // Outside the band phi keeps its sign, clamped to the band's width; the stages agree with phi there.
+    parallelBlocks(phi.size(), std::size_t(1) << 16, [&](std::size_t b, std::size_t e) {
+      for (std::size_t i = b; i < e; ++i) {
+        if (!(std::abs(p[i]) < width)) p[i] = p[i] >= 0 ? width : -width;
+        ws.stage1.data[i] = p[i];
+        ws.stage2.data[i] = p[i];
+      }
+    });
+    buildBandRuns(phi, width, ws);
+    for (int s = s0; s < std::min(n, s0 + perChunk); ++s) rk3StepBand(phi, ws, h, rate);
+  }
   return n;
 }
 
@@ -254,7 +391,25 @@ int reinitializePde(const GridShape& g, Array3f& phi, LevelSetWorkspace& ws, con
                      godunovSquared(weno5Minus(fz), weno5Plus(fz), pos);
     return -S * (std::sqrt(s) * invDx - 1.0);
   };
-  for (int it = 0; it < iters; ++it) rk3Step(phi, ws, dtau, rate);
+  if (opt.narrowBand) {
+    // Only cells with |phi0| < band iterate; the rest take +-band now (the final clamp would give them
+    // that anyway) so the stencils of the band's edge read the clamped values in every stage.
+    const float fb = float(band);
+    float* q = phi.ptr();
+    ensureShape(ws.stage1, phi);
+    ensureShape(ws.stage2, phi);
+    parallelBlocks(phi.size(), std::size_t(1) << 16, [&](std::size_t b, std::size_t e) {
+      for (std::size_t i = b; i < e; ++i) {
+        if (!(std::abs(p0[i]) < fb)) q[i] = p0[i] >= 0 ? fb : -fb;
+        ws.stage1.data[i] = q[i];
+        ws.stage2.data[i] = q[i];
+      }
+    });
+    buildBandRuns(ws.phiInit, fb, ws);
+    for (int it = 0; it < iters; ++it) rk3StepBand(phi, ws, dtau, rate);
+  } else {
+    for (int it = 0; it < iters; ++it) rk3Step(phi, ws, dtau, rate);
+  }
 
   // Clamp to the band; the sign stays that of phi0 (a far cell the front has not reached keeps its side).
   float* q = phi.ptr();

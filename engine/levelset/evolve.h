@@ -14,6 +14,7 @@
 /// CFL maximum, so results are bit-identical at any thread count. Stencils reaching past the domain
 /// boundary are clamped to the outermost cell (zero-gradient extension).
 #include <cstdint>
+#include <vector>
 
 #include "engine/grid/array3.h"
 #include "engine/grid/grid.h"
@@ -27,6 +28,8 @@ struct LevelSetWorkspace {
   Array3f phiInit;          ///< reinitialization: the level set before reinitializing (sign, sub-cell target)
   Array3f target;           ///< reinitialization: Russo-Smereka distance of the interface cells
   Array3u8 interfaceCell;   ///< reinitialization: 1 where a 6-neighbour has the opposite sign
+  std::vector<std::uint32_t> bandRuns;  ///< band-limited tools: (x-row, first cell, end cell) triples
+  Array3u8 bandMask, bandMaskTmp;       ///< band-limited tools: the dilated band
 };
 
 /// Advects phi through the MAC velocity u (nx+1,ny,nz), v (nx,ny+1,nz), w (nx,ny,nz+1) over dt with
@@ -36,6 +39,16 @@ struct LevelSetWorkspace {
 /// throws std::invalid_argument when the face arrays do not match phi's shape.
 int advectLevelSet(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
                    Array3f& phi, LevelSetWorkspace& ws, double cfl = 0.5);
+
+/// Band-limited advectLevelSet for large grids whose interface occupies few cells: only cells with
+/// |phi| < bandCells dx evolve (the same HJ-WENO5 + TVD-RK3 update, the same substeps); the others keep
+/// their sign and are clamped to +-bandCells dx. The band is rebuilt around the moving interface after
+/// every cell of motion of the fastest point, so bandCells >= 4 keeps the interface out of reach of the
+/// band's edge (WENO5 reads 3 cells). Inside the band, where the dense run's values are within the band
+/// too, the result equals advectLevelSet's up to the influence of the clamped far values; pair it with
+/// reinitializePde (narrowBand, the same or a smaller band) as for the dense run. Returns the substeps.
+int advectLevelSetBand(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
+                       Array3f& phi, LevelSetWorkspace& ws, double bandCells, double cfl = 0.5);
 
 /// Moves the level set along its normal with the cell-centred speed V (world units per second, > 0
 /// moves the interface toward phi > 0, i.e. grows the inside): phi_t + V |grad phi| = 0, Godunov's
@@ -56,6 +69,9 @@ struct PdeReinitOptions {
   /// correct distances moves at unit speed but WENO smears it, so covering the band once is not enough
   /// (a 3x too steep plane is still 0.14 dx off at the band's 4th cell after 20 steps, 0.014 dx after 28).
   int iterations = 0;
+  /// Iterate only the cells with |phi0| < bandCells dx (the narrow band; the others take +-bandCells dx,
+  /// which the final clamp would give them anyway). Off: every cell iterates (the dense default).
+  bool narrowBand = false;
 };
 
 /// Reinitializes phi toward signed distance by iterating phi_tau + S(phi0)(|grad phi| - 1) = 0 in pseudo

@@ -104,6 +104,109 @@ int lowerCell(float X, int n) {
   return std::clamp(int(std::floor(X - 0.5f)), 0, n - 2);
 }
 
+/// Particle advection works on batches of kBatch particles so that everything but the 24 corner loads
+/// of a stage is a fixed-length loop over plain arrays, which the compiler turns into SIMD (SSE at the
+/// baseline, wider with -march): the clamps, floors and fractions, the index arithmetic and the lerps.
+constexpr int kBatch = 16;
+
+/// One axis of n cells for a batch of index coordinates: the face grid of that axis samples at the nodes
+/// (offset 0, n + 1 samples) and the other two face grids at the cell centres (offset 1/2, n samples), so
+/// two (lower index, fraction) pairs per axis serve all three velocity components: 6 clamps and floors
+/// per point instead of 9. Same clamping and rounding as detail::trilinearAxis (interpolate.h).
+struct AxisBatch {
+  int iN[kBatch], iC[kBatch];
+  float fN[kBatch], fC[kBatch];
+  int stepC = 1;  // 0 on a 1-cell axis: the centre samples have no upper neighbour
+
+  void compute(const float* g, int n) {
+    const float hiN = float(n);
+    for (int q = 0; q < kBatch; ++q) {
+      const float gn = std::min(std::max(g[q], 0.f), hiN);
+      const int i = std::min(int(gn), n - 1);  // gn >= 0, so truncation is floor
+      iN[q] = i;
+      fN[q] = gn - float(i);
+    }
+    computeCentre(g, n);
+  }
+  /// The centre variant only (cell-centred arrays).
+  void computeCentre(const float* g, int n) {
+    const float hiC = float(n - 1);
+    stepC = n > 1 ? 1 : 0;
+    if (n <= 1) {
+      for (int q = 0; q < kBatch; ++q) { iC[q] = 0; fC[q] = 0.f; }
+      return;
+    }
+    for (int q = 0; q < kBatch; ++q) {
+      const float gc = std::min(std::max(g[q] - 0.5f, 0.f), hiC);
+      const int i = std::min(int(gc), n - 2);
+      iC[q] = i;
+      fC[q] = gc - float(i);
+    }
+  }
+};
+
+/// Trilinear values of one face grid for a batch: base offsets per point, corner steps per axis. Written
+/// as the nested lerps of applyTrilinear, so the values equal sampleIndex's bit for bit.
+void lerpBatch(const float* d, const int* i, const int* j, const int* k, int sy, int sz, int stepX, int stepY,
+               int stepZ, const float* fx, const float* fy, const float* fz, float* out) {
+  int off[kBatch];
+  for (int q = 0; q < kBatch; ++q) off[q] = i[q] + sy * j[q] + sz * k[q];
+  const std::ptrdiff_t sx = stepX, syy = std::ptrdiff_t(stepY) * sy, szz = std::ptrdiff_t(stepZ) * sz;
+  float c[8][kBatch];
+  for (int q = 0; q < kBatch; ++q) {
+    const float* p = d + off[q];
+    c[0][q] = p[0]; c[1][q] = p[sx]; c[2][q] = p[syy]; c[3][q] = p[syy + sx];
+    c[4][q] = p[szz]; c[5][q] = p[szz + sx]; c[6][q] = p[szz + syy]; c[7][q] = p[szz + syy + sx];
+  }
+  for (int q = 0; q < kBatch; ++q) {
+    const float c00 = c[0][q] + fx[q] * (c[1][q] - c[0][q]);
+    const float c10 = c[2][q] + fx[q] * (c[3][q] - c[2][q]);
+    const float c01 = c[4][q] + fx[q] * (c[5][q] - c[4][q]);
+    const float c11 = c[6][q] + fx[q] * (c[7][q] - c[6][q]);
+    const float c0 = c00 + fy[q] * (c10 - c00);
+    const float c1 = c01 + fy[q] * (c11 - c01);
+    out[q] = c0 + fz[q] * (c1 - c0);
+  }
+}
+
+/// phi at a batch of world points (PhiSampler::at's values, bit for bit); lanes past m repeat lane 0.
+void samplePhiBatch(const PhiSampler& s, const float* x, const float* y, const float* z, int m, float* out) {
+  float X[kBatch], Y[kBatch], Z[kBatch];
+  for (int q = 0; q < kBatch; ++q) {
+    const int r = q < m ? q : 0;
+    X[q] = (x[r] - s.ox) * s.invDx;
+    Y[q] = (y[r] - s.oy) * s.invDx;
+    Z[q] = (z[r] - s.oz) * s.invDx;
+  }
+  AxisBatch ax, ay, az;
+  ax.computeCentre(X, s.phi.nx);
+  ay.computeCentre(Y, s.phi.ny);
+  az.computeCentre(Z, s.phi.nz);
+  lerpBatch(s.phi.ptr(), ax.iC, ay.iC, az.iC, s.phi.nx, s.phi.nx * s.phi.ny, ax.stepC, ay.stepC, az.stepC, ax.fC,
+            ay.fC, az.fC, out);
+}
+
+/// The MAC velocity (u, v, w trilinear on their faces, sampleMacVelocity's clamping) at a batch of points
+/// in cell-index units.
+struct MacBatchSampler {
+  const float *pu, *pv, *pw;
+  int nx, ny, nz, uy, uz, vy, vz, wy, wz;  // cell counts; row and slab strides of the face grids
+
+  MacBatchSampler(const Array3f& u, const Array3f& v, const Array3f& w)
+      : pu(u.ptr()), pv(v.ptr()), pw(w.ptr()), nx(v.nx), ny(u.ny), nz(u.nz), uy(u.nx), uz(u.nx * u.ny), vy(v.nx),
+        vz(v.nx * v.ny), wy(w.nx), wz(w.nx * w.ny) {}
+
+  void sample(const float* X, const float* Y, const float* Z, float* a, float* b, float* d) const {
+    AxisBatch ax, ay, az;
+    ax.compute(X, nx);
+    ay.compute(Y, ny);
+    az.compute(Z, nz);
+    lerpBatch(pu, ax.iN, ay.iC, az.iC, uy, uz, 1, ay.stepC, az.stepC, ax.fN, ay.fC, az.fC, a);
+    lerpBatch(pv, ax.iC, ay.iN, az.iC, vy, vz, ax.stepC, 1, az.stepC, ax.fC, ay.fN, az.fC, b);
+    lerpBatch(pw, ax.iC, ay.iC, az.iN, wy, wz, ax.stepC, ay.stepC, 1, ax.fC, ay.fC, az.fN, d);
+  }
+};
+
 }  // namespace
 
 double particleRandom(std::uint64_t seed, std::uint64_t generation, std::uint64_t cell, std::uint32_t slot,
@@ -124,23 +227,44 @@ std::size_t seedParticles(const GridShape& g, const Array3f& phi, const Particle
 
 void advectParticles(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
                      ParticleSet& ps) {
-  const SampleLayout lu = SampleLayout::xFaces(u), lv = SampleLayout::yFaces(v), lw = SampleLayout::zFaces(w);
+  const MacBatchSampler mac(u, v, w);
   const float ox = float(g.origin.x()), oy = float(g.origin.y()), oz = float(g.origin.z());
   const float invDx = float(1.0 / g.dx), dx = float(g.dx), c = float(dt / g.dx);
-  auto vel = [&](const Vec3f& X) {  // cells per unit time * dt
-    return Vec3f(c * sampleIndex(u, lu, X.x(), X.y(), X.z()), c * sampleIndex(v, lv, X.x(), X.y(), X.z()),
-                 c * sampleIndex(w, lw, X.x(), X.y(), X.z()));
-  };
+  float* px = ps.x.data();
+  float* py = ps.y.data();
+  float* pz = ps.z.data();
+  static_assert(kParticleGrain % kBatch == 0, "blocks hold whole batches");
   parallelBlocks(ps.size(), kParticleGrain, [&](std::size_t lo, std::size_t hi) {
-    for (std::size_t p = lo; p < hi; ++p) {
-      // TVD-RK3 (Shu & Osher 1988) in cell-index units.
-      const Vec3f X((ps.x[p] - ox) * invDx, (ps.y[p] - oy) * invDx, (ps.z[p] - oz) * invDx);
-      const Vec3f X1 = X + vel(X);
-      const Vec3f X2 = 0.75f * X + 0.25f * (X1 + vel(X1));
-      const Vec3f X3 = (1.f / 3.f) * X + (2.f / 3.f) * (X2 + vel(X2));
-      ps.x[p] = ox + dx * X3.x();
-      ps.y[p] = oy + dx * X3.y();
-      ps.z[p] = oz + dx * X3.z();
+    float X[kBatch], Y[kBatch], Z[kBatch], X1[kBatch], Y1[kBatch], Z1[kBatch], X2[kBatch], Y2[kBatch], Z2[kBatch];
+    float a[kBatch], b[kBatch], d[kBatch];
+    for (std::size_t p0 = lo; p0 < hi; p0 += kBatch) {
+      // A short last batch repeats its first particle in the unused lanes (computed, not written).
+      const int m = int(std::min<std::size_t>(kBatch, hi - p0));
+      for (int q = 0; q < kBatch; ++q) {
+        const std::size_t p = p0 + std::size_t(q < m ? q : 0);
+        X[q] = (px[p] - ox) * invDx;
+        Y[q] = (py[p] - oy) * invDx;
+        Z[q] = (pz[p] - oz) * invDx;
+      }
+      // TVD-RK3 (Shu & Osher 1988) in cell-index units, as in Enright et al. 2002 for the particles.
+      mac.sample(X, Y, Z, a, b, d);
+      for (int q = 0; q < kBatch; ++q) {
+        X1[q] = X[q] + c * a[q];
+        Y1[q] = Y[q] + c * b[q];
+        Z1[q] = Z[q] + c * d[q];
+      }
+      mac.sample(X1, Y1, Z1, a, b, d);
+      for (int q = 0; q < kBatch; ++q) {
+        X2[q] = 0.75f * X[q] + 0.25f * (X1[q] + c * a[q]);
+        Y2[q] = 0.75f * Y[q] + 0.25f * (Y1[q] + c * b[q]);
+        Z2[q] = 0.75f * Z[q] + 0.25f * (Z1[q] + c * d[q]);
+      }
+      mac.sample(X2, Y2, Z2, a, b, d);
+      for (int q = 0; q < m; ++q) {
+        px[p0 + q] = ox + dx * ((1.f / 3.f) * X[q] + (2.f / 3.f) * (X2[q] + c * a[q]));
+        py[p0 + q] = oy + dx * ((1.f / 3.f) * Y[q] + (2.f / 3.f) * (Y2[q] + c * b[q]));
+        pz[p0 + q] = oz + dx * ((1.f / 3.f) * Z[q] + (2.f / 3.f) * (Z2[q] + c * d[q]));
+      }
     }
   });
 }
@@ -156,11 +280,15 @@ std::size_t correctLevelSet(const GridShape& g, const ParticleLevelSetOptions& o
       ps.size(), kParticleGrain, 0,
       [&](std::size_t lo, std::size_t hi) {
         std::size_t n = 0;
+        float phiP[kBatch];
         for (std::size_t p = lo; p < hi; ++p) {
+          // phi at the particles a batch at a time (SIMD), then the rare escapes one by one.
+          const std::size_t q = (p - lo) % kBatch;
+          if (q == 0) samplePhiBatch(s, &ps.x[p], &ps.y[p], &ps.z[p], int(std::min<std::size_t>(kBatch, hi - p)), phiP);
           if (ps.removed[p]) continue;
           const float sg = ps.sign[p], r = ps.radius[p];
           const float px = ps.x[p], py = ps.y[p], pz = ps.z[p];
-          if (!(sg * s.at(px, py, pz) < -r)) continue;
+          if (!(sg * phiP[q] < -r)) continue;
           ++n;
           const float X = (px - s.ox) * s.invDx, Y = (py - s.oy) * s.invDx, Z = (pz - s.oz) * s.invDx;
           const int i0 = lowerCell(X, g.nx), j0 = lowerCell(Y, g.ny), k0 = lowerCell(Z, g.nz);
@@ -198,9 +326,12 @@ std::size_t adjustParticleRadii(const GridShape& g, const Array3f& phi, const Pa
       ps.size(), kParticleGrain, 0,
       [&](std::size_t lo, std::size_t hi) {
         std::size_t n = 0;
+        float phiP[kBatch];
         for (std::size_t p = lo; p < hi; ++p) {
+          const std::size_t q = (p - lo) % kBatch;
+          if (q == 0) samplePhiBatch(s, &ps.x[p], &ps.y[p], &ps.z[p], int(std::min<std::size_t>(kBatch, hi - p)), phiP);
           if (ps.removed[p]) continue;
-          const float d = ps.sign[p] * s.at(ps.x[p], ps.y[p], ps.z[p]);
+          const float d = ps.sign[p] * phiP[q];
           if (d >= 0) ps.radius[p] = std::clamp(d, rMin, rMax);
           else if (d < -kill * ps.radius[p]) { ps.removed[p] = 1; ++n; }
         }

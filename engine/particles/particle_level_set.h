@@ -44,6 +44,11 @@ struct ParticleLevelSetOptions {
   double minRadiusCells = 0.1;    ///< r_min = b_min (cells)
   double maxRadiusCells = 0.5;    ///< r_max (cells)
   double removeFactor = 1.5;      ///< escaped by more than removeFactor * r after correction -> removed
+  /// Removed particles make liquid where they are dense enough (Losasso et al. 2006, section VI): a cell
+  /// holding at least this fraction of particlesPerCell of them turns liquid. A negative particle stands
+  /// for 1/particlesPerCell of a cell of liquid (that is the density they are seeded at), so the
+  /// conversion creates about the volume the particles carry.
+  double sprayConversionFraction = 0.5;
   int attractionIterations = 15;  ///< Enright's attraction step; 0 leaves the particles where drawn
   std::uint64_t seed = 0x5eed'0f'9157ULL;  ///< key of the counter-based random numbers
 };
@@ -76,7 +81,9 @@ std::size_t seedParticles(const GridShape& g, const Array3f& phi, const Particle
 /// Moves every particle (removed ones too: they keep following the flow until the caller turns them
 /// into spray) through the MAC velocity over dt with one TVD-RK3 step (Shu & Osher; Enright uses
 /// RK3 for the particles as for phi), the velocity trilinear on its faces (sampleMacVelocity's clamping).
-/// The caller keeps dt to about a cell of motion per step. Parallel over particles.
+/// The caller keeps dt to about a cell of motion per step. Parallel over particles, in batches of 16
+/// that share each axis's (index, fraction) pairs among the three face grids and keep everything but the
+/// corner loads in fixed-length SIMD loops; the positions equal the plain per-component RK3 bit for bit.
 void advectParticles(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
                      ParticleSet& ps);
 

@@ -284,5 +284,94 @@ TEST(LevelSetEvolution, BitIdenticalAtOneAndTwoThreads) {
   EXPECT_EQ(a.data, b.data);
 }
 
+// ---------------------------------------------------------------------------------------------------------
+// Band-limited advection and narrow-band reinitialization: near the interface they agree with the dense
+// tools (the far values only enter through the band's clamped edge, 6 cells out), and they are
+// bit-identical at 1 and 2 threads.
+
+struct BandCase {
+  GridShape g;
+  Array3f phi0, u, v, w;
+  BandCase() {
+    g.nx = 40; g.ny = 36; g.nz = 34; g.dx = 1.0 / 40;
+    const Vec3d c(0.45, 0.5, 0.42);
+    // A distance clamped to the band, as the particle level set's reinitialization leaves it.
+    fill(g, phi0, [&](const Vec3d& p) { return std::clamp((p - c).norm() - 0.25, -6 * g.dx, 6 * g.dx); });
+    fillMac(g, u, v, w, [&](const Vec3d& p) { return Vec3d(-(p.y() - 0.5), p.x() - 0.5 + 0.2 * p.z(), 0.3); });
+  }
+};
+
+TEST(LevelSetAdvectionBand, AgreesWithTheDenseAdvectionNearTheInterface) {
+  const BandCase bc;
+  const GridShape& g = bc.g;
+  Array3f dense = bc.phi0, band = bc.phi0;
+  LevelSetWorkspace wd, wb;
+  PdeReinitOptions ro;
+  ro.bandCells = 6;
+  PdeReinitOptions rb = ro;
+  rb.narrowBand = true;
+  int steps = 0;
+  for (int f = 0; f < 2; ++f) {  // 2 x 0.2 s: about 4 cells of motion at the fastest point
+    steps += advectLevelSet(g, bc.u, bc.v, bc.w, 0.2, dense, wd, 0.5);
+    advectLevelSetBand(g, bc.u, bc.v, bc.w, 0.2, band, wb, 6.0, 0.5);
+    reinitializePde(g, dense, wd, ro);
+    reinitializePde(g, band, wb, rb);
+  }
+  double maxDiff = 0, volDense = 0, volBand = 0;
+  std::size_t flipped = 0;
+  for (std::size_t i = 0; i < dense.size(); ++i) {
+    if (std::abs(dense.data[i]) < 2 * g.dx) maxDiff = std::max(maxDiff, double(std::abs(dense.data[i] - band.data[i])));
+    volDense += std::clamp(0.5 - dense.data[i] / g.dx, 0.0, 1.0);
+    volBand += std::clamp(0.5 - band.data[i] / g.dx, 0.0, 1.0);
+    flipped += (dense.data[i] < 0) != (band.data[i] < 0);
+    ASSERT_LE(std::abs(band.data[i]), float(6 * g.dx) * (1 + 1e-6f));
+  }
+  std::printf("[band advection] %d substeps: max |band - dense| within 2 dx of the interface %.2e dx, volume "
+              "%.6f vs %.6f cells, %zu cells of other sign\n",
+              steps, maxDiff / g.dx, volBand, volDense, flipped);
+  EXPECT_LT(maxDiff, 1e-3 * g.dx);
+  EXPECT_EQ(flipped, 0u);
+  EXPECT_NEAR(volBand, volDense, 1e-4 * volDense);
+}
+
+TEST(LevelSetAdvectionBand, NarrowBandReinitAgreesWithDenseInsideTheBand) {
+  const BandCase bc;
+  const GridShape& g = bc.g;
+  Array3f dense, band;
+  // A distorted sphere (gradient between 0.7 and 1.3), not clamped: the narrow band must make it a
+  // distance as the dense iteration does.
+  const Vec3d c(0.45, 0.5, 0.42);
+  fill(g, dense, [&](const Vec3d& p) { return ((p - c).norm() - 0.25) * (1 + 0.3 * std::sin(7 * p.x())); });
+  band = dense;
+  LevelSetWorkspace wd, wb;
+  PdeReinitOptions ro;
+  ro.bandCells = 6;
+  reinitializePde(g, dense, wd, ro);
+  ro.narrowBand = true;
+  reinitializePde(g, band, wb, ro);
+  double maxDiff = 0;
+  for (std::size_t i = 0; i < dense.size(); ++i)
+    if (std::abs(dense.data[i]) < 3 * g.dx) maxDiff = std::max(maxDiff, double(std::abs(dense.data[i] - band.data[i])));
+  std::printf("[band reinit] max |band - dense| within 3 dx: %.2e dx\n", maxDiff / g.dx);
+  EXPECT_LT(maxDiff, 1e-3 * g.dx);
+}
+
+TEST(LevelSetAdvectionBand, BitIdenticalAtOneAndTwoThreads) {
+  const BandCase bc;
+  auto run = [&](int threads) {
+    tbb::global_control gc(tbb::global_control::max_allowed_parallelism, threads);
+    Array3f phi = bc.phi0;
+    LevelSetWorkspace ws;
+    PdeReinitOptions ro;
+    ro.bandCells = 6;
+    ro.narrowBand = true;
+    advectLevelSetBand(bc.g, bc.u, bc.v, bc.w, 0.1, phi, ws, 6.0);
+    reinitializePde(bc.g, phi, ws, ro);
+    return phi;
+  };
+  const Array3f a = run(1), b = run(2);
+  EXPECT_EQ(a.data, b.data);
+}
+
 }  // namespace
 }  // namespace mb

@@ -1,7 +1,8 @@
 // Checks of the particle level set (Enright, Fedkiw, Ferziger, Mitchell 2002): seeding fills each band
 // cell with the right count, each particle on its own side inside the band; Zalesak's slotted disk keeps
 // more of its area with particles than the plain WENO5 level set and loses under 1%; error correction
-// repairs a level set pulled off the particles; every tool is bit-identical at 1 and 2 threads.
+// repairs a level set pulled off the particles; the batched advection equals the plain RK3 bit for bit;
+// every tool is bit-identical at 1 and 2 threads.
 #include "tests/support/grid_fill.h"
 #include "engine/particles/particle_level_set.h"
 
@@ -85,6 +86,49 @@ TEST(ParticleSeeding, RightCountPerBandCellAndEveryParticleOnItsSide) {
   const double R = 0.25, b = 3 * g.dx, outer = std::pow(R + b, 3) - std::pow(R, 3),
                inner = std::pow(R, 3) - std::pow(R - b, 3);
   EXPECT_NEAR(double(positive) / n, outer / (outer + inner), 0.03);
+}
+
+// The batched RK3 advection (shared stencils, SIMD-friendly loops) gives the bits of the plain RK3 over
+// sampleMacVelocity's per-component trilinear stencils, including particles beyond the faces' box
+// (clamped) and a grid one cell thick (no upper neighbour on that axis), and for a count that is not a
+// multiple of the batch.
+TEST(ParticleAdvection, BatchedRk3MatchesThePlainPerComponentRk3Exactly) {
+  for (int thin = 0; thin < 2; ++thin) {
+    GridShape g;
+    g.nx = 13; g.ny = thin ? 1 : 11; g.nz = 9; g.dx = 0.1;
+    g.origin = Vec3d(-0.4, 0.2, 0.05);
+    Array3f u, v, w;
+    fillMac(g, u, v, w, [&](const Vec3d& p) {
+      return Vec3d(std::sin(3 * p.y()) + p.z(), std::cos(2 * p.x()) - 0.5, 0.7 * p.x() * p.y() + 0.2);
+    });
+    ParticleSet ps;
+    ps.resize(1000 + 7);
+    for (std::size_t p = 0; p < ps.size(); ++p) {
+      // Points in a box a cell larger than the domain on every side.
+      ps.x[p] = float(g.origin.x() + g.dx * (-1 + (g.nx + 2) * particleRandom(1, 2, p, 0, 0)));
+      ps.y[p] = float(g.origin.y() + g.dx * (-1 + (g.ny + 2) * particleRandom(1, 2, p, 0, 1)));
+      ps.z[p] = float(g.origin.z() + g.dx * (-1 + (g.nz + 2) * particleRandom(1, 2, p, 0, 2)));
+    }
+    ParticleSet ref = ps;
+    const double dt = 0.07;
+    advectParticles(g, u, v, w, dt, ps);
+    const float ox = float(g.origin.x()), oy = float(g.origin.y()), oz = float(g.origin.z());
+    const float invDx = float(1.0 / g.dx), dx = float(g.dx), c = float(dt / g.dx);
+    const SampleLayout lu = SampleLayout::xFaces(u), lv = SampleLayout::yFaces(v), lw = SampleLayout::zFaces(w);
+    auto vel = [&](const Vec3f& X) {
+      return Vec3f(c * sampleIndex(u, lu, X.x(), X.y(), X.z()), c * sampleIndex(v, lv, X.x(), X.y(), X.z()),
+                   c * sampleIndex(w, lw, X.x(), X.y(), X.z()));
+    };
+    for (std::size_t p = 0; p < ref.size(); ++p) {
+      const Vec3f X((ref.x[p] - ox) * invDx, (ref.y[p] - oy) * invDx, (ref.z[p] - oz) * invDx);
+      const Vec3f X1 = X + vel(X);
+      const Vec3f X2 = 0.75f * X + 0.25f * (X1 + vel(X1));
+      const Vec3f X3 = (1.f / 3.f) * X + (2.f / 3.f) * (X2 + vel(X2));
+      ASSERT_EQ(ps.x[p], ox + dx * X3.x()) << p;
+      ASSERT_EQ(ps.y[p], oy + dx * X3.y()) << p;
+      ASSERT_EQ(ps.z[p], oz + dx * X3.z()) << p;
+    }
+  }
 }
 
 // ---------------------------------------------------------------------------------------------------------

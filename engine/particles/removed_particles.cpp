@@ -1,0 +1,316 @@
+// Removed particles: ballistic droplets, collisions, reincorporation (see removed_particles.h).
+#include "engine/particles/removed_particles.h"
+
+#include <algorithm>
+#include <cmath>
+#include <tuple>
+
+#include "engine/core/parallel.h"
+#include "engine/grid/interpolate.h"
+
+namespace mb {
+namespace {
+
+constexpr std::size_t kGrain = 4096;
+constexpr std::uint8_t kStay = 0, kReincorporate = 1, kConvert = 2, kLeave = 3;
+
+void ensureShape(Array3f& a, int nx, int ny, int nz) {
+  if (a.nx != nx || a.ny != ny || a.nz != nz) a.resize(nx, ny, nz, 0.f);
+}
+
+/// Stable compaction of rp keeping the particles whose action is kStay.
+void compactStaying(RemovedParticles& rp, const std::vector<std::uint8_t>& action) {
+  std::size_t keep = 0;
+  const std::size_t n = rp.size();
+  for (std::size_t p = 0; p < n; ++p) {
+    if (action[p] != kStay) continue;
+    if (keep != p) {
+      rp.x[keep] = rp.x[p]; rp.y[keep] = rp.y[p]; rp.z[keep] = rp.z[p];
+      rp.vx[keep] = rp.vx[p]; rp.vy[keep] = rp.vy[p]; rp.vz[keep] = rp.vz[p];
+      rp.radius[keep] = rp.radius[p];
+    }
+    ++keep;
+  }
+  rp.resize(keep);
+}
+
+}  // namespace
+
+RemovedTransferStats transferRemovedParticles(const GridShape& g, const Array3f& u, const Array3f& v,
+                                              const Array3f& w, ParticleSet& ps, RemovedParticles& rp) {
+  RemovedTransferStats st;
+  std::size_t keep = 0;
+  const std::size_t n = ps.size();
+  for (std::size_t p = 0; p < n; ++p) {
+    if (ps.removed[p]) {
+      // Only liquid escapes become droplets. A removed positive particle is air that escaped into the
+      // liquid; the paper's liquid has no air phase to carry it (air is a void at p = 0), and it would
+      // make no liquid if reincorporated, so it is deleted (Enright, Marschner, Fedkiw 2002 likewise keep
+      // only the negative removed particles, as spray).
+      if (ps.sign[p] < 0) {
+        const Vec3d vel = sampleMacVelocity(g, u, v, w, Vec3d(ps.x[p], ps.y[p], ps.z[p]));
+        rp.push(Vec3f(ps.x[p], ps.y[p], ps.z[p]), vel.cast<float>(), ps.radius[p]);
+        ++st.moved;
+      } else {
+        ++st.dropped;
+      }
+      continue;
+    }
+    if (keep != p) {
+      ps.x[keep] = ps.x[p]; ps.y[keep] = ps.y[p]; ps.z[keep] = ps.z[p];
+      ps.radius[keep] = ps.radius[p]; ps.sign[keep] = ps.sign[p]; ps.removed[keep] = 0;
+    }
+    ++keep;
+  }
+  ps.resize(keep);
+  return st;
+}
+
+std::size_t advanceRemovedParticles(const GridShape& g, const RemovedParticleOptions& opt, const Array3f* solidPhi,
+                                    double dt, RemovedParticles& rp) {
+  const std::size_t n = rp.size();
+  if (n == 0) return 0;
+  const bool solids = solidPhi && solidPhi->size() > 0;
+  const SampleLayout sl = solids ? SampleLayout::cells(*solidPhi) : SampleLayout{};
+  const float ox = float(g.origin.x()), oy = float(g.origin.y()), oz = float(g.origin.z());
+  const float invDx = float(1.0 / g.dx), dx = float(g.dx);
+  const float lo[3] = {ox, oy, oz};
+  const float hi[3] = {float(g.origin.x() + g.dx * g.nx), float(g.origin.y() + g.dx * g.ny),
+                       float(g.origin.z() + g.dx * g.nz)};
+  const float gv[3] = {float(opt.gravity.x()), float(opt.gravity.y()), float(opt.gravity.z())};
+  const float h = float(dt), half = 0.5f * float(dt) * float(dt), mu = float(opt.friction);
+  auto solidAt = [&](const float* q) {
+    return sampleIndex(*solidPhi, sl, (q[0] - ox) * invDx, (q[1] - oy) * invDx, (q[2] - oz) * invDx);
+  };
+  // Inelastic contact with Coulomb friction: the velocity into the surface (normal n, pointing out of
+  // the solid) is removed; the tangential velocity loses at most mu times the removed normal speed.
+  auto contact = [mu](float* vel, const float* nrm) {
+    const float vn = vel[0] * nrm[0] + vel[1] * nrm[1] + vel[2] * nrm[2];
+    if (vn >= 0) return;
+    float t[3] = {vel[0] - vn * nrm[0], vel[1] - vn * nrm[1], vel[2] - vn * nrm[2]};
+    const float tl = std::sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2]);
+    const float keep = tl > 0 ? std::max(0.f, 1.f - mu * (-vn) / tl) : 0.f;
+    for (int a = 0; a < 3; ++a) vel[a] = keep * t[a];
+  };
+  std::vector<std::uint8_t> leave(n, kStay);
+  std::vector<float>* pos[3] = {&rp.x, &rp.y, &rp.z};
+  std::vector<float>* velv[3] = {&rp.vx, &rp.vy, &rp.vz};
+  parallelBlocks(n, kGrain, [&](std::size_t b, std::size_t e) {
+    for (std::size_t p = b; p < e; ++p) {
+      float x0[3], x[3], vel[3];
+      for (int a = 0; a < 3; ++a) {
+        x0[a] = (*pos[a])[p];
+        vel[a] = (*velv[a])[p];
+        x[a] = x0[a] + vel[a] * h + gv[a] * half;  // free flight, exact under constant gravity
+        vel[a] += gv[a] * h;
+      }
+      const float r = rp.radius[p];
+      bool out = false;
+      for (int a = 0; a < 3; ++a) {
+        const bool openLo = opt.boundary[2 * a] == BoundaryKind::Open, openHi = opt.boundary[2 * a + 1] == BoundaryKind::Open;
+        // The sphere stays inside a wall side; a box thinner than the sphere keeps the centre mid-way.
+        const float a0 = std::min(lo[a] + r, 0.5f * (lo[a] + hi[a])), a1 = std::max(hi[a] - r, 0.5f * (lo[a] + hi[a]));
+        if (x[a] < a0) {
+          if (openLo) { if (x[a] < lo[a]) out = true; continue; }
+          x[a] = a0;
+          float nrm[3] = {0, 0, 0};
+          nrm[a] = 1;
+          contact(vel, nrm);
+        } else if (x[a] > a1) {
+          if (openHi) { if (x[a] > hi[a]) out = true; continue; }
+          x[a] = a1;
+          float nrm[3] = {0, 0, 0};
+          nrm[a] = -1;
+          contact(vel, nrm);
+        }
+      }
+      if (out) { leave[p] = kLeave; continue; }
+      if (solids) {
+        float s = solidAt(x);
+        if (s < 0) {
+          // Newton-like projection onto phi_s = 0 along the gradient of the trilinear interpolant
+          // (central differences half a cell wide); a few steps since phi_s is only near a distance.
+          float nrm[3] = {0, 0, 0};
+          for (int it = 0; it < 4 && s < 0; ++it) {
+            const float hh = 0.5f * dx;
+            float q[3];
+            for (int a = 0; a < 3; ++a) {
+              q[0] = x[0]; q[1] = x[1]; q[2] = x[2];
+              q[a] = x[a] + hh;
+              const float sp = solidAt(q);
+              q[a] = x[a] - hh;
+              nrm[a] = (sp - solidAt(q)) / (2 * hh);
+            }
+            const float len = std::sqrt(nrm[0] * nrm[0] + nrm[1] * nrm[1] + nrm[2] * nrm[2]);
+            if (!(len > 0)) break;
+            for (int a = 0; a < 3; ++a) nrm[a] /= len;
+            // Aim a hundredth of a cell beyond the surface so rounding cannot leave the centre on it.
+            const float step = (0.01f * dx - s) / len;
+            for (int a = 0; a < 3; ++a) x[a] += step * nrm[a];
+            s = solidAt(x);
+          }
+          if (s < 0) {
+            for (int a = 0; a < 3; ++a) { x[a] = x0[a]; vel[a] = 0; }
+          } else {
+            contact(vel, nrm);
+          }
+        }
+      }
+      for (int a = 0; a < 3; ++a) {
+        (*pos[a])[p] = x[a];
+        (*velv[a])[p] = vel[a];
+      }
+    }
+  });
+  std::size_t left = 0;
+  for (std::uint8_t l : leave) left += l == kLeave;
+  if (left) compactStaying(rp, leave);
+  return left;
+}
+
+ReincorporationStats reincorporateRemovedParticles(const GridShape& g, const ParticleLevelSetOptions& opt,
+                                                   Array3f& phi, RemovedParticles& rp, ParticleSet& ps,
+                                                   RemovedWorkspace& ws) {
+  ReincorporationStats st;
+  // Forget the previous call's conversions (the mask is cleared where it was set, not over the grid).
+  if (ws.converted.nx != g.nx || ws.converted.ny != g.ny || ws.converted.nz != g.nz) {
+    ws.converted.resize(g.nx, g.ny, g.nz, 0);
+  } else {
+    for (std::uint32_t c : ws.convertedCells) ws.converted.data[c] = 0;
+  }
+  ws.convertedCells.clear();
+  for (auto* a : {&ws.cx, &ws.cy, &ws.cz, &ws.cvx, &ws.cvy, &ws.cvz, &ws.cr}) a->clear();
+  const std::size_t n = rp.size();
+  if (n == 0) return st;
+  ws.action.assign(n, kStay);
+  const SampleLayout lay = SampleLayout::cells(phi);
+  const float ox = float(g.origin.x()), oy = float(g.origin.y()), oz = float(g.origin.z()), invDx = float(1.0 / g.dx);
+  // Classification against the level set before any conversion (parallel, independent per particle).
+  const int nx = g.nx, ny = g.ny, nz = g.nz;
+  ws.cellOf.resize(n);
+  parallelBlocks(n, kGrain, [&](std::size_t b, std::size_t e) {
+    for (std::size_t p = b; p < e; ++p) {
+      const float px = rp.x[p], py = rp.y[p], pz = rp.z[p], r = rp.radius[p];
+      const int i = std::clamp(int(std::floor((px - ox) * invDx)), 0, nx - 1);
+      const int j = std::clamp(int(std::floor((py - oy) * invDx)), 0, ny - 1);
+      const int k = std::clamp(int(std::floor((pz - oz) * invDx)), 0, nz - 1);
+      ws.cellOf[p] = std::uint32_t(i + std::size_t(nx) * (j + std::size_t(ny) * k));
+      if (sampleIndex(phi, lay, (px - ox) * invDx, (py - oy) * invDx, (pz - oz) * invDx) < -r) ws.action[p] = kReincorporate;
+    }
+  });
+  // Spray per cell (serial: the spray is small beside the grid, and the counts are then order-free).
+  if (ws.count.nx != nx || ws.count.ny != ny || ws.count.nz != nz) ws.count.resize(nx, ny, nz, 0);
+  for (std::uint32_t c : ws.counted) ws.count.data[c] = 0;
+  ws.counted.clear();
+  for (std::size_t p = 0; p < n; ++p) {
+    if (ws.action[p] != kStay) continue;
+    if (ws.count.data[ws.cellOf[p]]++ == 0) ws.counted.push_back(ws.cellOf[p]);
+  }
+  const double ppc = double(std::max(1, opt.particlesPerCell));
+  const std::int32_t dense = std::max<std::int32_t>(1, std::int32_t(std::ceil(opt.sprayConversionFraction * ppc)));
+  const float rMin = float(opt.minRadiusCells * g.dx), rMax = float(opt.maxRadiusCells * g.dx);
+  for (std::size_t p = 0; p < n; ++p) {
+    const std::uint8_t a0 = ws.action[p];
+    if (a0 == kStay && ws.count.data[ws.cellOf[p]] >= dense) ws.action[p] = kConvert;
+    const std::uint8_t a = ws.action[p];
+    if (a == kStay) continue;
+    const float px = rp.x[p], py = rp.y[p], pz = rp.z[p], r = rp.radius[p];
+    if (a == kConvert) {
+      ++st.converting;
+      const std::uint32_t c = ws.cellOf[p];
+      // The cell takes the liquid fraction its particles carry (the same value for each of them).
+      const double f = std::min(1.0, ws.count.data[c] / ppc);
+      const bool wasAir = phi.data[c] >= 0;
+      phi.data[c] = std::min(phi.data[c], float((0.5 - f) * g.dx));
+      if (wasAir && phi.data[c] < 0 && !ws.converted.data[c]) {
+        ws.converted.data[c] = 1;
+        ws.convertedCells.push_back(c);
+      }
+      ws.cx.push_back(px); ws.cy.push_back(py); ws.cz.push_back(pz);
+      ws.cvx.push_back(rp.vx[p]); ws.cvy.push_back(rp.vy[p]); ws.cvz.push_back(rp.vz[p]);
+      ws.cr.push_back(r);
+    } else {
+      ++st.reincorporated;
+    }
+    // Back in the particle level set as a negative particle (its radius is re-fitted by the next
+    // adjustParticleRadii; until then it stays in Enright's admissible range).
+    const std::size_t q = ps.size();
+    ps.resize(q + 1);
+    ps.x[q] = px; ps.y[q] = py; ps.z[q] = pz;
+    ps.radius[q] = std::clamp(r, rMin, rMax);
+    ps.sign[q] = -1;
+    ps.removed[q] = 0;
+  }
+  st.cellsConverted = ws.convertedCells.size();
+  compactStaying(rp, ws.action);
+  return st;
+}
+
+std::size_t writeConvertedFaceVelocities(const GridShape& g, const Array3f& phi, RemovedWorkspace& ws,
+                                         Array3f& u, Array3f& v, Array3f& w) {
+  const int nx = g.nx, ny = g.ny, nz = g.nz;
+  ensureShape(ws.sumU, nx + 1, ny, nz); ensureShape(ws.weightU, nx + 1, ny, nz);
+  ensureShape(ws.sumV, nx, ny + 1, nz); ensureShape(ws.weightV, nx, ny + 1, nz);
+  ensureShape(ws.sumW, nx, ny, nz + 1); ensureShape(ws.weightW, nx, ny, nz + 1);
+  for (auto [sum, wt, touched] : {std::tuple{&ws.sumU, &ws.weightU, &ws.touchedU},
+                                  std::tuple{&ws.sumV, &ws.weightV, &ws.touchedV},
+                                  std::tuple{&ws.sumW, &ws.weightW, &ws.touchedW}}) {
+    for (std::uint32_t f : *touched) { sum->data[f] = 0; wt->data[f] = 0; }
+    touched->clear();
+  }
+  if (ws.convertedCells.empty()) return 0;
+  const float dx = float(g.dx);
+  const Vec3f org = g.origin.cast<float>();
+  // Old liquid: phi < 0 and not converted by the last reincorporation (conversion only lowers phi).
+  auto oldLiquid = [&](int i, int j, int k) {
+    if (i < 0 || j < 0 || k < 0 || i >= nx || j >= ny || k >= nz) return false;
+    const std::size_t c = phi.index(i, j, k);
+    return phi.data[c] < 0 && !ws.converted.data[c];
+  };
+  // Serial over the converting particles in their recorded order: float sums in a fixed order.
+  for (std::size_t p = 0; p < ws.cx.size(); ++p) {
+    const Vec3f xp(ws.cx[p], ws.cy[p], ws.cz[p]);
+    const float vel[3] = {ws.cvx[p], ws.cvy[p], ws.cvz[p]};
+    // The faces of the converted cell that holds the particle: the particle is within 1.23 dx of each, so
+    // the weight 1 - d / (2 dx) is positive for all six.
+    {
+      const int i = std::clamp(int(std::floor((xp.x() - org.x()) / dx)), 0, nx - 1);
+      const int j = std::clamp(int(std::floor((xp.y() - org.y()) / dx)), 0, ny - 1);
+      const int k = std::clamp(int(std::floor((xp.z() - org.z()) / dx)), 0, nz - 1);
+      if (!ws.converted(i, j, k)) continue;
+      const int cell[3] = {i, j, k};
+      Array3f* sums[3] = {&ws.sumU, &ws.sumV, &ws.sumW};
+      Array3f* wts[3] = {&ws.weightU, &ws.weightV, &ws.weightW};
+      std::vector<std::uint32_t>* touched[3] = {&ws.touchedU, &ws.touchedV, &ws.touchedW};
+      for (int a = 0; a < 3; ++a)
+        for (int side = 0; side < 2; ++side) {
+          int nb[3] = {i, j, k};
+          nb[a] += side ? 1 : -1;
+          if (oldLiquid(nb[0], nb[1], nb[2])) continue;
+          int f[3] = {i, j, k};
+          f[a] += side;  // face index: the lower face of cell f along axis a
+          Vec3f xf = org + dx * Vec3f(cell[0] + 0.5f, cell[1] + 0.5f, cell[2] + 0.5f);
+          xf[a] = org[a] + dx * float(f[a]);
+          const float wgt = std::max(0.f, 1.f - (xf - xp).norm() / (2.f * dx));
+          if (!(wgt > 0)) continue;
+          const std::size_t fi = sums[a]->index(f[0], f[1], f[2]);
+          if (wts[a]->data[fi] == 0) touched[a]->push_back(std::uint32_t(fi));
+          sums[a]->data[fi] += wgt * vel[a];
+          wts[a]->data[fi] += wgt;
+        }
+    }
+  }
+  std::size_t written = 0;
+  Array3f* outs[3] = {&u, &v, &w};
+  const Array3f* sums[3] = {&ws.sumU, &ws.sumV, &ws.sumW};
+  const Array3f* wts[3] = {&ws.weightU, &ws.weightV, &ws.weightW};
+  const std::vector<std::uint32_t>* touched[3] = {&ws.touchedU, &ws.touchedV, &ws.touchedW};
+  for (int a = 0; a < 3; ++a)
+    for (std::uint32_t f : *touched[a]) {
+      outs[a]->data[f] = sums[a]->data[f] / wts[a]->data[f];
+      ++written;
+    }
+  return written;
+}
+
+}  // namespace mb

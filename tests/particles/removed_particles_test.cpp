@@ -1,0 +1,452 @@
+// Checks of the removed (spray) particles (Losasso et al. 2006 section VI): a droplet thrown up over a
+// pool flies ballistically (x0 + v0 t + g t^2 / 2 to float rounding) and rejoins the pool, every particle
+// reincorporated; a dense ball of removed particles converts the cells its spheres reach into liquid
+// (the union with the spheres) and gives the new liquid its velocity; no particle ends in a wall or an
+// obstacle, contacts are inelastic with Coulomb friction; the transfer out of the particle level set
+// keeps the negative particles with the grid velocity; everything bit-identical at 1 and 2 threads.
+#include "engine/particles/removed_particles.h"
+
+#include <Eigen/Geometry>
+#include <gtest/gtest.h>
+#include <tbb/global_control.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <numbers>
+#include <tuple>
+
+#include "engine/grid/interpolate.h"
+#include "tests/support/grid_fill.h"
+
+namespace mb {
+namespace {
+
+using test::fill;
+using test::fillMac;
+
+GridShape unitCube(int n) {
+  GridShape g;
+  g.nx = g.ny = g.nz = n;
+  g.dx = 1.0 / n;
+  return g;
+}
+
+/// Liquid volume of a level set: the smeared Heaviside of each cell (clamp(1/2 - phi/dx, 0, 1)) times dx^3.
+double liquidVolume(const GridShape& g, const Array3f& phi) {
+  double s = 0;
+  for (float p : phi.data) s += std::clamp(0.5 - p / g.dx, 0.0, 1.0);
+  return s * g.dx * g.dx * g.dx;
+}
+
+// A ball of droplets thrown up over a pool at y = 0.25. The droplets sit on the node columns (x, z at
+// cell corners), 0.71 dx from every column of cell centres, so their spheres (r = 0.3 dx) reach no cell
+// centre in flight: they fly until they fall back into the liquid, where phi < -r reincorporates them.
+TEST(RemovedParticles, DropletThrownUpFallsBallisticallyAndRejoinsThePool) {
+  const GridShape g = unitCube(32);
+  Array3f phi;
+  fill(g, phi, [](const Vec3d& p) { return p.y() - 0.25; });
+  const Array3f phi0 = phi;
+  const double volume0 = liquidVolume(g, phi);
+  RemovedParticles rp;
+  const Vec3d centre(0.5, 0.45, 0.5);
+  const double R = 0.07;
+  const Vec3f v0(0.f, 1.5f, 0.f);
+  const float r = float(0.3 * g.dx);
+  for (int k = 0; k <= g.nz; ++k)
+    for (int i = 0; i <= g.nx; ++i)
+      for (int j = 0; j < 2 * g.ny; ++j) {
+        const Vec3d p(i * g.dx, (j + 0.25) * 0.5 * g.dx, k * g.dx);
+        if ((p - centre).norm() < R) rp.push(p.cast<float>(), v0, r);
+      }
+  const std::size_t n = rp.size();
+  ASSERT_GT(n, 50u);
+  const RemovedParticles start = rp;
+  RemovedParticleOptions opt;
+  ParticleLevelSetOptions plsOpt;
+  plsOpt.minRadiusCells = 0.1;
+  ParticleSet ps;
+  RemovedWorkspace ws;
+  const double dt = 1.0 / 240;
+  const Vec3d gr = opt.gravity;
+  double maxDev = 0, apex = 0;
+  int steps = 0, firstContact = -1;
+  std::size_t reincorporated = 0, converting = 0;
+  for (; steps < 400 && rp.size() > 0; ++steps) {
+    advanceRemovedParticles(g, opt, nullptr, dt, rp);
+    if (firstContact < 0) {
+      // Until the first particle is back in the pool every particle is still in the set, in order.
+      const double t = (steps + 1) * dt;
+      for (std::size_t p = 0; p < n; ++p) {
+        const Vec3d x0(start.x[p], start.y[p], start.z[p]);
+        const Vec3d exact = x0 + v0.cast<double>() * t + 0.5 * gr * t * t;
+        maxDev = std::max(maxDev, (Vec3d(rp.x[p], rp.y[p], rp.z[p]) - exact).norm());
+        apex = std::max(apex, double(rp.y[p]));
+      }
+    }
+    const ReincorporationStats st = reincorporateRemovedParticles(g, plsOpt, phi, rp, ps, ws);
+    reincorporated += st.reincorporated;
+    converting += st.converting;
+    if (firstContact < 0 && (st.reincorporated || st.converting)) firstContact = steps;
+  }
+  std::printf("[droplet] %zu droplets, first back in the pool after %d steps (%.3f s), all back after %d; "
+              "max deviation from x0 + v0 t + g t^2/2 before contact %.2e m (%.2e dx); top %.4f m "
+              "(exact %.4f)\n",
+              n, firstContact + 1, (firstContact + 1) * dt, steps, maxDev, maxDev / g.dx, apex,
+              double(*std::max_element(start.y.begin(), start.y.end())) + 1.5 * 1.5 / (2 * 9.81));
+  ASSERT_GE(firstContact, 0);
+  // Ballistic: the time to fall from y0 with v0 to y = 0.25 - r is sqrt-exact; the first contact must
+  // come at the step the lowest droplet crosses phi = -r (within one step).
+  const double yLow = centre.y() - R, drop = yLow - (0.25 - r);
+  const double tHit = (1.5 + std::sqrt(1.5 * 1.5 + 2 * 9.81 * drop)) / 9.81;
+  EXPECT_NEAR((firstContact + 1) * dt, tHit, 2 * dt);
+  // Float rounding of ~100 steps of positions near 0.5 m: well below a thousandth of a cell.
+  EXPECT_LT(maxDev, 1e-3 * g.dx);
+  // The top of the flight, sampled once per step: within g dt^2 / 2 of y0 + v0^2 / (2 g).
+  const double yTop = double(*std::max_element(start.y.begin(), start.y.end())) + 1.5 * 1.5 / (2 * 9.81);
+  EXPECT_NEAR(apex, yTop, 0.5 * 9.81 * dt * dt + 1e-5);
+  // Rejoined: every droplet is a negative particle level set particle inside the pool again.
+  EXPECT_EQ(rp.size(), 0u);
+  EXPECT_EQ(reincorporated + converting, n);
+  EXPECT_EQ(converting, 0u);
+  ASSERT_EQ(ps.size(), n);
+  for (std::size_t p = 0; p < n; ++p) {
+    EXPECT_EQ(ps.sign[p], -1);
+    EXPECT_EQ(ps.removed[p], 0);
+    EXPECT_LT(sampleCells(g, phi, Vec3d(ps.x[p], ps.y[p], ps.z[p])), -ps.radius[p]);
+  }
+  // Liquid volume: droplets that fall back in make no new liquid and take none away.
+  EXPECT_EQ(phi.data, phi0.data);
+  EXPECT_EQ(liquidVolume(g, phi), volume0);
+}
+
+// A dense ball of removed particles (the melting solid's particles of the paper's Fig. 11, seeded at the
+// particle level set's 64 per cell, r = r_max = dx/2) over the pool: the cells they fill become a liquid
+// ball of about the ball's volume; the new liquid's faces take the droplets' velocity.
+TEST(RemovedParticles, DenseBallConvertsCellsToLiquidWithItsMomentum) {
+  const GridShape g = unitCube(32);
+  Array3f phi;
+  fill(g, phi, [](const Vec3d& p) { return p.y() - 0.25; });
+  const double volume0 = liquidVolume(g, phi);
+  Array3f u, v, w;
+  fillMac(g, u, v, w, [](const Vec3d&) { return Vec3d(0, 0, 0); });
+  RemovedParticles rp;
+  const Vec3d centre(0.5, 0.6, 0.5);
+  const double R = 5 * g.dx;
+  const Vec3f vel(0.3f, -1.f, 0.2f);
+  const float r = float(0.5 * g.dx);
+  for (int k = 0; k < 4 * g.nz; ++k)
+    for (int j = 0; j < 4 * g.ny; ++j)
+      for (int i = 0; i < 4 * g.nx; ++i) {
+        const Vec3d p = 0.25 * g.dx * Vec3d(i + 0.5, j + 0.5, k + 0.5);
+        if ((p - centre).norm() < R) rp.push(p.cast<float>(), vel, r);
+      }
+  const std::size_t n = rp.size();
+  ParticleLevelSetOptions plsOpt;
+  ParticleSet ps;
+  RemovedWorkspace ws;
+  const ReincorporationStats st = reincorporateRemovedParticles(g, plsOpt, phi, rp, ps, ws);
+  const double gained = liquidVolume(g, phi) - volume0;
+  const double ball = 4.0 / 3 * std::numbers::pi * R * R * R;
+  const double grown = 4.0 / 3 * std::numbers::pi * std::pow(R + r, 3);
+  std::printf("[conversion] %zu particles: %zu converting, %zu reincorporated, %zu left; %zu cells converted; "
+              "liquid gained %.3e m^3 (ball %.3e, ball grown by r %.3e)\n",
+              n, st.converting, st.reincorporated, rp.size(), st.cellsConverted, gained, ball, grown);
+  EXPECT_EQ(st.reincorporated + st.converting + rp.size(), n);
+  EXPECT_EQ(ps.size(), st.reincorporated + st.converting);
+  // At 64 per cell the ball's cells are full: nearly every particle converts.
+  EXPECT_GT(st.converting, n / 2);
+  // Liquid accounted in cells: the cells at least half full of particles, i.e. about the ball.
+  const double cellsVolume = double(st.cellsConverted) * g.dx * g.dx * g.dx;
+  EXPECT_NEAR(cellsVolume / ball, 1.0, 0.15);
+  // The smeared Heaviside volume counts a full cell at phi = -dx/2 next to air as part-filled.
+  EXPECT_GT(gained, 0.4 * ball);
+  EXPECT_LT(gained, cellsVolume);
+  for (int k = 0; k < g.nz; ++k)
+    for (int j = 0; j < g.ny; ++j)
+      for (int i = 0; i < g.nx; ++i) {
+        const double d = (g.cellCenter(i, j, k) - centre).norm();
+        if (d < R - g.dx) ASSERT_LT(phi(i, j, k), 0.f) << i << " " << j << " " << k;
+        if (d > R + r + 1e-9 && g.cellCenter(i, j, k).y() > 0.25) ASSERT_GT(phi(i, j, k), 0.f);
+      }
+  // The particles that reached no centre are inside the new liquid now: the next call takes them in.
+  const ReincorporationStats st2 = reincorporateRemovedParticles(g, plsOpt, phi, rp, ps, ws);
+  std::printf("[conversion] second call: %zu reincorporated, %zu converting, %zu left\n", st2.reincorporated,
+              st2.converting, rp.size());
+  // Momentum: the faces of the new liquid ball (none borders the pool) take the common velocity; the
+  // first call's cells are gone from the workspace after the second call, so redo the first.
+  Array3f phi1;
+  fill(g, phi1, [](const Vec3d& p) { return p.y() - 0.25; });
+  RemovedParticles rp1;
+  for (int k = 0; k < 4 * g.nz; ++k)
+    for (int j = 0; j < 4 * g.ny; ++j)
+      for (int i = 0; i < 4 * g.nx; ++i) {
+        const Vec3d p = 0.25 * g.dx * Vec3d(i + 0.5, j + 0.5, k + 0.5);
+        if ((p - centre).norm() < R) rp1.push(p.cast<float>(), vel, r);
+      }
+  ParticleSet ps1;
+  reincorporateRemovedParticles(g, plsOpt, phi1, rp1, ps1, ws);
+  const std::size_t faces = writeConvertedFaceVelocities(g, phi1, ws, u, v, w);
+  std::size_t setU = 0, setV = 0, setW = 0;
+  for (float x : u.data) {
+    if (x == 0) continue;
+    ++setU;
+    ASSERT_NEAR(x, vel.x(), 1e-6);
+  }
+  for (float x : v.data) {
+    if (x == 0) continue;
+    ++setV;
+    ASSERT_NEAR(x, vel.y(), 1e-6);
+  }
+  for (float x : w.data) {
+    if (x == 0) continue;
+    ++setW;
+    ASSERT_NEAR(x, vel.z(), 1e-6);
+  }
+  std::printf("[conversion] %zu faces written (u %zu, v %zu, w %zu)\n", faces, setU, setV, setW);
+  EXPECT_EQ(faces, setU + setV + setW);
+  // Every face of every converted cell got a velocity (the ball does not touch the pool).
+  for (std::uint32_t c : ws.convertedCells) {
+    const int i = int(c % g.nx), j = int((c / g.nx) % g.ny), k = int(c / (std::size_t(g.nx) * g.ny));
+    ASSERT_NEAR(u(i, j, k), vel.x(), 1e-6);
+    ASSERT_NEAR(u(i + 1, j, k), vel.x(), 1e-6);
+    ASSERT_NEAR(v(i, j, k), vel.y(), 1e-6);
+    ASSERT_NEAR(v(i, j + 1, k), vel.y(), 1e-6);
+    ASSERT_NEAR(w(i, j, k), vel.z(), 1e-6);
+    ASSERT_NEAR(w(i, j, k + 1), vel.z(), 1e-6);
+  }
+}
+
+// Sparse spray (8 particles per cell, an eighth of the density they are seeded at) carries an eighth of
+// a cell of liquid per cell: it must not turn cells into liquid (that would make 8 times the liquid it
+// carries); it stays in flight until it lands in the liquid or gathers.
+TEST(RemovedParticles, SparseSprayMakesNoLiquid) {
+  const GridShape g = unitCube(32);
+  Array3f phi;
+  fill(g, phi, [](const Vec3d& p) { return p.y() - 0.25; });
+  const Array3f phi0 = phi;
+  RemovedParticles rp;
+  const Vec3d centre(0.5, 0.6, 0.5);
+  for (int k = 0; k < 2 * g.nz; ++k)
+    for (int j = 0; j < 2 * g.ny; ++j)
+      for (int i = 0; i < 2 * g.nx; ++i) {
+        const Vec3d p = 0.5 * g.dx * Vec3d(i + 0.5, j + 0.5, k + 0.5);
+        if ((p - centre).norm() < 5 * g.dx) rp.push(p.cast<float>(), Vec3f(0, -1, 0), float(0.5 * g.dx));
+      }
+  const std::size_t n = rp.size();
+  ParticleLevelSetOptions plsOpt;
+  ParticleSet ps;
+  RemovedWorkspace ws;
+  const ReincorporationStats st = reincorporateRemovedParticles(g, plsOpt, phi, rp, ps, ws);
+  EXPECT_EQ(st.converting, 0u);
+  EXPECT_EQ(st.cellsConverted, 0u);
+  EXPECT_EQ(rp.size(), n);
+  EXPECT_EQ(phi.data, phi0.data);
+}
+
+// A single cell converted next to the pool keeps the pool's face velocity on the shared face.
+TEST(RemovedParticles, ConvertedCellKeepsThePoolsVelocityOnTheSharedFace) {
+  const GridShape g = unitCube(16);
+  Array3f phi, u, v, w;
+  // Pool: cells j < 4 (surface at y = 4 dx).
+  fill(g, phi, [&](const Vec3d& p) { return p.y() - 4 * g.dx; });
+  fillMac(g, u, v, w, [](const Vec3d&) { return Vec3d(0.5, 0.25, -0.5); });
+  RemovedParticles rp;
+  // A cell's worth of spray (64 particles, the seeding density) filling cell (7, 4, 7), just above the
+  // pool, moving down.
+  const Vec3d corner = g.cellCenter(7, 4, 7) - Vec3d::Constant(0.5 * g.dx);
+  for (int c = 0; c < 64; ++c)
+    rp.push((corner + 0.25 * g.dx * Vec3d(c % 4 + 0.5, (c / 4) % 4 + 0.5, c / 16 + 0.5)).cast<float>(),
+            Vec3f(1, -2, 3), float(0.4 * g.dx));
+  ParticleLevelSetOptions plsOpt;
+  ParticleSet ps;
+  RemovedWorkspace ws;
+  const ReincorporationStats st = reincorporateRemovedParticles(g, plsOpt, phi, rp, ps, ws);
+  EXPECT_EQ(st.converting, 64u);
+  EXPECT_EQ(st.cellsConverted, 1u);
+  EXPECT_NEAR(phi(7, 4, 7), -0.5 * g.dx, 1e-6);  // a full cell
+  const std::size_t faces = writeConvertedFaceVelocities(g, phi, ws, u, v, w);
+  EXPECT_EQ(faces, 5u);
+  EXPECT_EQ(v(7, 4, 7), 0.25f);  // the face shared with the pool keeps the liquid's velocity
+  EXPECT_NEAR(v(7, 5, 7), -2.f, 1e-5);  // an average of 64 weighted terms
+  EXPECT_NEAR(u(7, 4, 7), 1.f, 1e-5);
+  EXPECT_NEAR(u(8, 4, 7), 1.f, 1e-5);
+  EXPECT_NEAR(w(7, 4, 7), 3.f, 1e-5);
+  EXPECT_NEAR(w(7, 4, 8), 3.f, 1e-5);
+  EXPECT_EQ(u(6, 4, 7), 0.5f);  // untouched elsewhere
+  // The next call forgets these cells: nothing is written twice.
+  reincorporateRemovedParticles(g, plsOpt, phi, rp, ps, ws);
+  EXPECT_EQ(writeConvertedFaceVelocities(g, phi, ws, u, v, w), 0u);
+}
+
+// Walls and an obstacle: droplets sprayed in every direction in a closed box holding a solid ball never
+// end a step with the centre inside the ball or the sphere through a wall.
+TEST(RemovedParticles, NoParticleEndsInsideAWallOrAnObstacle) {
+  GridShape g = unitCube(24);
+  g.origin = Vec3d(-0.3, 0.1, 0.2);
+  const Vec3d c = g.origin + Vec3d(0.5, 0.35, 0.5);
+  const double Rs = 0.2;
+  Array3f solid;
+  fill(g, solid, [&](const Vec3d& p) { return (p - c).norm() - Rs; });
+  RemovedParticles rp;
+  for (std::uint32_t s = 0; s < 3000; ++s) {
+    auto rnd = [&](std::uint32_t k) { return particleRandom(7, 0, s, 0, k); };
+    Vec3d p = g.origin + Vec3d(rnd(0), rnd(1), rnd(2));
+    if ((p - c).norm() < Rs + 0.05) p = c + (p - c).normalized() * (Rs + 0.05);
+    const Vec3d vel = 4.0 * Vec3d(rnd(3) - 0.5, rnd(4) - 0.5, rnd(5) - 0.5);
+    rp.push(p.cast<float>(), vel.cast<float>(), float((0.1 + 0.4 * rnd(6)) * g.dx));
+  }
+  RemovedParticleOptions opt;
+  const double dt = 1.0 / 200;
+  double minSolid = 1e9, minExact = 1e9, minWall = 1e9;
+  for (int step = 0; step < 300; ++step) {
+    ASSERT_EQ(advanceRemovedParticles(g, opt, &solid, dt, rp), 0u);
+    for (std::size_t p = 0; p < rp.size(); ++p) {
+      const Vec3d x(rp.x[p], rp.y[p], rp.z[p]);
+      const double s = sampleCells(g, solid, x);
+      ASSERT_GE(s, 0.0) << "particle " << p << " step " << step;
+      minSolid = std::min(minSolid, s);
+      minExact = std::min(minExact, (x - c).norm() - Rs);
+      for (int a = 0; a < 3; ++a) {
+        const double lo = x[a] - g.origin[a] - rp.radius[p], hi = g.origin[a] + g.dx * 24 - x[a] - rp.radius[p];
+        minWall = std::min({minWall, lo, hi});
+      }
+    }
+  }
+  std::printf("[collision] after 300 steps: min solid phi %.2e dx (exact distance %.3f dx), min wall gap %.2e dx\n",
+              minSolid / g.dx, minExact / g.dx, minWall / g.dx);
+  EXPECT_GE(minWall, -1e-6);  // float rounding of origin + r
+  // The trilinear solid distance is within a fraction of a cell of the exact one.
+  EXPECT_GT(minExact, -0.1 * g.dx);
+  // Everything has come to rest on the floor or the ball (inelastic contacts, friction): no energy gain.
+  double maxSpeed = 0;
+  for (std::size_t p = 0; p < rp.size(); ++p) maxSpeed = std::max(maxSpeed, double(Vec3f(rp.vx[p], rp.vy[p], rp.vz[p]).norm()));
+  std::printf("[collision] max speed after 1.5 s: %.3f m/s\n", maxSpeed);
+  EXPECT_LT(maxSpeed, 4.0);
+}
+
+// Coulomb friction on the floor: the normal velocity (g dt per step) is removed, the sliding speed
+// drops by mu g per second until it stops; the wall keeps the sphere in the box.
+TEST(RemovedParticles, SlidingOnTheFloorDeceleratesAtMuG) {
+  const GridShape g = unitCube(16);
+  RemovedParticles rp;
+  const float r = float(0.25 * g.dx);
+  rp.push(Vec3f(0.2f, r, 0.5f), Vec3f(1.f, 0.f, 0.f), r);
+  RemovedParticleOptions opt;
+  opt.friction = 0.5;
+  const double dt = 1e-3;
+  double x = 0.2, vx = 1;
+  for (int s = 0; s < 100; ++s) {
+    advanceRemovedParticles(g, opt, nullptr, dt, rp);
+    x += vx * dt;
+    vx -= 0.5 * 9.81 * dt;
+  }
+  std::printf("[friction] after 0.1 s: vx %.5f (mu g law %.5f), y - r %.2e\n", rp.vx[0], vx, rp.y[0] - r);
+  EXPECT_NEAR(rp.vx[0], vx, 1e-4);
+  EXPECT_NEAR(rp.x[0], x, 1e-4);
+  EXPECT_EQ(rp.vy[0], 0.f);
+  EXPECT_FLOAT_EQ(rp.y[0], r);
+  // Into a side wall at an angle: the normal part is gone, and friction takes mu |v_n| of the tangential.
+  RemovedParticles hit;
+  hit.push(Vec3f(1.f - r, 0.5f, 0.5f), Vec3f(2.f, 0.f, 1.f), r);
+  opt.gravity = Vec3d::Zero();
+  advanceRemovedParticles(g, opt, nullptr, dt, hit);
+  EXPECT_EQ(hit.vx[0], 0.f);
+  EXPECT_NEAR(hit.vz[0], 1.f - 0.5f * 2.f, 1e-6);
+  EXPECT_FLOAT_EQ(hit.x[0], 1.f - r);
+  // Through an open side the particle leaves the domain.
+  opt.boundary[int(Side::XMax)] = BoundaryKind::Open;
+  RemovedParticles out;
+  out.push(Vec3f(1.f - 0.001f, 0.5f, 0.5f), Vec3f(2.f, 0.f, 0.f), r);
+  EXPECT_EQ(advanceRemovedParticles(g, opt, nullptr, 0.01, out), 1u);
+  EXPECT_EQ(out.size(), 0u);
+}
+
+// Transfer out of the particle level set: removed negatives keep position and radius and take the
+// MAC velocity there; removed positives are dropped; the rest keep their order.
+TEST(RemovedParticles, TransferTakesNegativesWithTheGridVelocity) {
+  const GridShape g = unitCube(20);
+  Array3f u, v, w;
+  const Vec3d c(0.5, 0.5, 0.5), omega(0.2, -0.4, 1.0);
+  fillMac(g, u, v, w, [&](const Vec3d& p) { return omega.cross(p - c); });
+  ParticleSet ps;
+  ps.resize(200);
+  for (std::size_t p = 0; p < 200; ++p) {
+    ps.x[p] = float(particleRandom(3, 0, p, 0, 0));
+    ps.y[p] = float(particleRandom(3, 0, p, 0, 1));
+    ps.z[p] = float(particleRandom(3, 0, p, 0, 2));
+    ps.radius[p] = float(0.1 * g.dx + 0.001 * p);
+    ps.sign[p] = p % 2 ? 1 : -1;
+    ps.removed[p] = p % 3 == 0;
+  }
+  const ParticleSet before = ps;
+  RemovedParticles rp;
+  rp.push(Vec3f(0.1f, 0.1f, 0.1f), Vec3f::Zero(), 0.01f);  // already there: stays first
+  const RemovedTransferStats st = transferRemovedParticles(g, u, v, w, ps, rp);
+  std::size_t neg = 0, pos = 0;
+  for (std::size_t p = 0; p < 200; ++p) {
+    if (p % 3) continue;
+    (p % 2 ? pos : neg)++;
+  }
+  EXPECT_EQ(st.moved, neg);
+  EXPECT_EQ(st.dropped, pos);
+  ASSERT_EQ(rp.size(), 1 + neg);
+  ASSERT_EQ(ps.size(), 200 - neg - pos);
+  std::size_t q = 1, kept = 0;
+  for (std::size_t p = 0; p < 200; ++p) {
+    if (p % 3 == 0) {
+      if (p % 2) continue;
+      EXPECT_EQ(rp.x[q], before.x[p]);
+      EXPECT_EQ(rp.radius[q], before.radius[p]);
+      const Vec3d exact = omega.cross(Vec3d(before.x[p], before.y[p], before.z[p]) - c);
+      // Linear field: trilinear sampling is exact inside the faces' box; near the walls the clamped
+      // sample is off by at most half a cell of the gradient (|omega| dx / 2).
+      EXPECT_LT((Vec3d(rp.vx[q], rp.vy[q], rp.vz[q]) - exact).norm(), 0.5 * omega.norm() * g.dx + 1e-5);
+      ++q;
+    } else {
+      EXPECT_EQ(ps.x[kept], before.x[p]);
+      EXPECT_EQ(ps.sign[kept], before.sign[p]);
+      EXPECT_EQ(ps.removed[kept], 0);
+      ++kept;
+    }
+  }
+}
+
+TEST(RemovedParticles, BitIdenticalAtOneAndTwoThreads) {
+  GridShape g = unitCube(24);
+  Array3f phi, solid;
+  fill(g, phi, [](const Vec3d& p) { return p.y() - 0.3; });
+  fill(g, solid, [](const Vec3d& p) { return (p - Vec3d(0.3, 0.3, 0.6)).norm() - 0.15; });
+  auto run = [&](int threads) {
+    tbb::global_control gc(tbb::global_control::max_allowed_parallelism, threads);
+    RemovedParticles rp;
+    for (std::uint32_t s = 0; s < 20000; ++s) {
+      auto rnd = [&](std::uint32_t k) { return particleRandom(11, 0, s, 0, k); };
+      Vec3d p(rnd(0), 0.45 + 0.5 * rnd(1), rnd(2));
+      rp.push(p.cast<float>(), Vec3f(float(rnd(3) - 0.5), float(2 * rnd(4)), float(rnd(5) - 0.5)),
+              float((0.1 + 0.4 * rnd(6)) * g.dx));
+    }
+    Array3f ph = phi;
+    ParticleSet ps;
+    RemovedWorkspace ws;
+    ParticleLevelSetOptions o;
+    RemovedParticleOptions opt;
+    for (int s = 0; s < 60; ++s) {
+      advanceRemovedParticles(g, opt, &solid, 1.0 / 120, rp);
+      reincorporateRemovedParticles(g, o, ph, rp, ps, ws);
+    }
+    return std::tuple{rp, ps, ph};
+  };
+  const auto [ra, pa, fa] = run(1);
+  const auto [rb, pb, fb] = run(2);
+  std::printf("[determinism] %zu still flying, %zu reincorporated\n", ra.size(), pa.size());
+  EXPECT_GT(pa.size(), 0u);
+  EXPECT_EQ(ra.x, rb.x);
+  EXPECT_EQ(ra.vy, rb.vy);
+  EXPECT_EQ(pa.x, pb.x);
+  EXPECT_EQ(pa.y, pb.y);
+  EXPECT_EQ(fa.data, fb.data);
+}
+
+}  // namespace
+}  // namespace mb
