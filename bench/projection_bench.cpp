@@ -3,16 +3,22 @@
 // triad bandwidth of bench/triad.h. The free-surface projection (ghost fluid) of a dam break in a closed tank
 // at 64^3 and 128^3: iterations, time per projection with the hierarchy reused (a new phi with the same
 // Fluid/Air pattern only rewrites the finest diagonal), and the setup a new pattern costs; and the extension
-// of the MAC velocity into the air that follows it (extrapolateMacVelocity, band 3 cells).
+// of the MAC velocity into the air that follows it (extrapolateMacVelocity, band 3 cells). MgpcgSolver::setup()
+// for a new Fluid/Air pattern (what a liquid pays every substep) as a ratio to one solve, and the coarsest
+// level's factorization by CHOLMOD against a dense Cholesky.
 #include "bench/triad.h"
 #include "engine/fluid/projection.h"
 #include "engine/levelset/extrapolate.h"
+#include "engine/solve/cholmod_solver.h"
+#include "engine/solve/mgpcg.h"
 #include "engine/solve/poisson.h"
 
+#include <Eigen/Dense>
 #include <benchmark/benchmark.h>
 #include <tbb/global_control.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <random>
 
@@ -138,6 +144,100 @@ void BM_FreeSurfaceProjection(benchmark::State& state) {
 BENCHMARK(BM_FreeSurfaceProjection)
     ->Args({64, 1})->Args({64, 2})->Args({128, 1})->Args({128, 2})
     ->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(1.0);
+
+/// MgpcgSolver::setup() for a new Fluid/Air pattern, as a liquid needs at every substep: the dam break
+/// alternates between two liquid heights one cell apart, so every setup sees a pattern other than the last
+/// one (the solver's buffers are already sized: the steady state of a simulation). Reports the time of one
+/// solve of the same system, and setup / solve, the ratio that has to stay small.
+void BM_MgpcgSetupNewPattern(benchmark::State& state) {
+  const int n = int(state.range(0)), threads = int(state.range(1));
+  tbb::global_control gc(tbb::global_control::max_allowed_parallelism, std::size_t(threads));
+  const DamBreakScene s = makeDamBreak(n);
+  Array3f phiB = s.phi;
+  for (float& x : phiB.data) x += float(s.g.dx);  // the same block, one cell lower
+  Array3u8 kindA, kindB;
+  liquidCellKinds(s.phi, nullptr, kindA);
+  liquidCellKinds(phiB, nullptr, kindB);
+  MgpcgSolver mg;
+  const auto c0 = std::chrono::steady_clock::now();
+  mg.setup(kindB, s.bc, {}, &phiB);  // the first setup allocates (and page-faults) every buffer
+  const double coldS = std::chrono::duration<double>(std::chrono::steady_clock::now() - c0).count();
+  // One solve of a random right-hand side on pattern A, timed once outside the loop (for the ratio).
+  mg.setup(kindA, s.bc, {}, &s.phi);
+  Array3d b, x;
+  b.resize(n, n, n, 0.0);
+  std::mt19937 gen(11);
+  std::uniform_real_distribution<double> d(-1.0, 1.0);
+  for (std::size_t c = 0; c < b.size(); ++c) b.data[c] = kindA.data[c] == std::uint8_t(CellKind::Fluid) ? d(gen) : 0.0;
+  mg.solve(b, x);  // warm
+  const auto t0 = std::chrono::steady_clock::now();
+  const MgpcgStats st = mg.solve(b, x);
+  const double solveS = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  bool a = false;
+  double setupS = 0.0;
+  for (auto _ : state) {
+    const auto s0 = std::chrono::steady_clock::now();
+    if (a) mg.setup(kindA, s.bc, {}, &s.phi);
+    else mg.setup(kindB, s.bc, {}, &phiB);
+    setupS += std::chrono::duration<double>(std::chrono::steady_clock::now() - s0).count();
+    a = !a;
+  }
+  state.counters["cold_setup_ms"] = coldS * 1e3;
+  state.counters["coarse_factorizations"] = mg.coarseFactorizations();
+  state.counters["solve_ms"] = solveS * 1e3;
+  state.counters["solve_iterations"] = st.iterations;
+  state.counters["setup_over_solve"] = setupS / double(std::max<std::int64_t>(state.iterations(), 1)) / solveS;
+  state.counters["levels"] = mg.levelCount();
+  state.counters["threads"] = threads;
+}
+BENCHMARK(BM_MgpcgSetupNewPattern)
+    ->Args({64, 1})->Args({64, 2})->Args({128, 1})->Args({128, 2})
+    ->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(1.0);
+
+/// The coarsest level's exact solve: the MGPCG hierarchy of a 128^3 dam break ends at 8^3 = 512 cells. Its
+/// factorization by CHOLMOD (simplicial, AMD ordering: what setup() does when that pattern changes) against
+/// a dense Cholesky (Eigen LLT) of the same matrix; and one solve with each (once per V-cycle).
+/// range(0) = 0: CHOLMOD, 1: dense; range(1) = 0: the dam break's coarsest level, 1: a smoke domain's.
+void BM_CoarsestFactor(benchmark::State& state) {
+  const bool dense = state.range(0) == 1;
+  const int n = 8;
+  PoissonSystem sys;
+  if (state.range(1) == 0) {  // the dam break's coarsest level: few unknowns
+    const DamBreakScene s = makeDamBreak(n);
+    Array3u8 kind;
+    liquidCellKinds(s.phi, nullptr, kind);
+    buildPoissonSystem(kind, s.bc, sys);
+  } else {  // a smoke domain's (or a full tank's): nearly all 512 cells are unknowns
+    const SmokeScene s = makeScene(n);
+    buildPoissonSystem(s.kind, s.bc, sys);
+  }
+  std::vector<SparseEntry> entries;
+  std::vector<std::size_t> cells;
+  assemblePoissonMatrix(sys, entries, cells);
+  const int m = int(cells.size());
+  Eigen::MatrixXd a = Eigen::MatrixXd::Zero(m, m);
+  for (const SparseEntry& e : entries) { a(e.row, e.col) += e.value; if (e.row != e.col) a(e.col, e.row) += e.value; }
+  std::vector<double> rhs(std::size_t(m), 1.0), sol(std::size_t(m), 0.0);
+  CholmodSolver chol;
+  Eigen::LLT<Eigen::MatrixXd> llt;
+  for (auto _ : state) {
+    if (dense) { llt.compute(a); benchmark::DoNotOptimize(llt.matrixLLT().data()); }
+    else { chol.factor(m, entries); }
+  }
+  const int reps = 200;
+  const auto t0 = std::chrono::steady_clock::now();
+  for (int r = 0; r < reps; ++r) {
+    if (dense) {
+      Eigen::Map<Eigen::VectorXd>(sol.data(), m) = llt.solve(Eigen::Map<const Eigen::VectorXd>(rhs.data(), m));
+    } else {
+      chol.solve(rhs.data(), sol.data());
+    }
+    benchmark::DoNotOptimize(sol.data());
+  }
+  state.counters["solve_us"] = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() / reps * 1e6;
+  state.counters["unknowns"] = m;
+}
+BENCHMARK(BM_CoarsestFactor)->Args({0, 0})->Args({1, 0})->Args({0, 1})->Args({1, 1})->Unit(benchmark::kMicrosecond)->UseRealTime()->MinTime(0.5);
 
 void BM_ExtrapolateMacVelocity(benchmark::State& state) {
   const int n = int(state.range(0)), threads = int(state.range(1));

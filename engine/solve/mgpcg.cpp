@@ -117,6 +117,13 @@ float* scratchLine(std::size_t n) {
   return line.data();
 }
 
+/// A per-thread line of kind masks for the coarsening (grows once, then reused).
+std::uint8_t* scratchMask(std::size_t n) {
+  static thread_local std::vector<std::uint8_t> line;
+  if (line.size() < n) line.resize(n);
+  return line.data();
+}
+
 }  // namespace
 
 struct MgpcgSolver::Impl {
@@ -128,6 +135,14 @@ struct MgpcgSolver::Impl {
   };
   MgpcgOptions opt;
   std::vector<Level> levels;
+  std::vector<Array3u8> coarseKinds;  // coarseKinds[l]: the kinds of level l + 1 (reused between setups)
+  // The coarsest level's pattern at the last factorization: when a new setup gives the same coarsest kinds
+  // (and no ghost-fluid diagonal there), its matrix is the same and the factor is kept.
+  Array3u8 factoredKind;
+  DomainBoundary factoredBoundary{};
+  float factoredGhostWeight = 0.0f;
+  bool factorValid = false;
+  int factorizations = 0;
   // Coarsest level: reduced SPD matrix (one pinned cell per enclosed component), factored at setup.
   CholmodSolver coarse;  // the coarsest level's exact solve (SuiteSparse), factored once at setup
   std::vector<std::size_t> coarseCells;  // unknown -> cell
@@ -163,6 +178,7 @@ struct MgpcgSolver::Impl {
   }
 
   void buildCoarseSolver();
+  void updateCoarseSolver();  // buildCoarseSolver() unless the coarsest matrix is the factored one
   void coarseSolve(Level& L);
   void smooth(Level& L, int sweeps, bool fromZero);
   void residual(Level& L);
@@ -199,8 +215,25 @@ void MgpcgSolver::Impl::buildCoarseSolver() {
   }
   coarseB.assign(std::size_t(n), 0.0);
   coarseX.assign(std::size_t(n), 0.0);
+  ++factorizations;
   if (n > 0 && !coarse.factor(n, trip))
     throw std::runtime_error("MGPCG setup: coarsest-level factorization failed");
+}
+
+void MgpcgSolver::Impl::updateCoarseSolver() {
+  const PoissonSystem& s = levels.back().sys;
+  // A coarse level's diagonal is a function of its kinds, the sides and the Open-ghost weight only; the
+  // finest level (when it is the coarsest) may carry the ghost-fluid diagonal, so it is always refactored.
+  const bool same = factorValid && !s.ghostFluid && levels.size() > 1 && factoredKind.nx == s.nx &&
+                    factoredKind.ny == s.ny && factoredKind.nz == s.nz && factoredBoundary == s.boundary &&
+                    factoredGhostWeight == s.openGhostWeight && factoredKind.data == s.kind.data;
+  if (same) return;
+  factorValid = false;
+  buildCoarseSolver();
+  factoredKind = s.kind;
+  factoredBoundary = s.boundary;
+  factoredGhostWeight = s.openGhostWeight;
+  factorValid = true;
 }
 
 void MgpcgSolver::Impl::coarseSolve(Level& L) {
@@ -368,13 +401,14 @@ void MgpcgSolver::setOptions(const MgpcgOptions& o) {
 const MgpcgOptions& MgpcgSolver::options() const { return impl_->opt; }
 const PoissonSystem& MgpcgSolver::system() const { return impl_->levels.at(0).sys; }
 int MgpcgSolver::levelCount() const { return int(impl_->levels.size()); }
+int MgpcgSolver::coarseFactorizations() const { return impl_->factorizations; }
 bool MgpcgSolver::isSetUp() const { return impl_->ready; }
 
 void MgpcgSolver::updateGhostFluid(const Array3f& liquidPhi, float thetaMin) {
   Impl& m = *impl_;
   if (!m.ready) throw std::logic_error("MgpcgSolver::updateGhostFluid before setup");
   applyGhostFluid(m.levels[0].sys, liquidPhi, thetaMin);
-  if (m.levels.size() == 1) m.buildCoarseSolver();
+  if (m.levels.size() == 1) { m.factorValid = false; m.buildCoarseSolver(); }
 }
 
 void MgpcgSolver::setup(const Array3u8& kind, const DomainBoundary& boundary, const MgpcgOptions& options,
@@ -397,21 +431,33 @@ void MgpcgSolver::setup(const Array3u8& kind, const DomainBoundary& boundary, co
     if (f.cellCount() <= std::size_t(std::max(1, m.opt.coarsestMaxCells))) break;
     if (f.nx < 2 || f.ny < 2 || f.nz < 2) break;
     const int cx = (f.nx + 1) / 2, cy = (f.ny + 1) / 2, cz = (f.nz + 1) / 2;
-    Array3u8 ck;
-    ck.resize(cx, cy, cz, kSolid);
-    for (int K = 0; K < cz; ++K)
-      for (int J = 0; J < cy; ++J)
-        for (int I = 0; I < cx; ++I) {
-          bool anyAir = false, anyFluid = false;
-          for (int c = 2 * K; c < std::min(2 * K + 2, f.nz); ++c)
-            for (int b = 2 * J; b < std::min(2 * J + 2, f.ny); ++b)
-              for (int a = 2 * I; a < std::min(2 * I + 2, f.nx); ++a) {
-                const std::uint8_t kk = f.kind(a, b, c);
-                anyAir |= kk == kAir;
-                anyFluid |= kk == kFluid;
-              }
-          ck(I, J, K) = anyAir ? kAir : (anyFluid ? kFluid : kSolid);
-        }
+    if (m.coarseKinds.size() < count) m.coarseKinds.resize(count);
+    Array3u8& ck = m.coarseKinds[count - 1];
+    if (!(ck.nx == cx && ck.ny == cy && ck.nz == cz && ck.size() == std::size_t(cx) * cy * cz)) ck.resize(cx, cy, cz, kSolid);
+    // Coarse kinds, parallel over coarse rows: each of the (up to) four fine rows under a coarse row ORs
+    // the kind bits (1 << kind) of its x-pairs into a line of masks, which then decides Air > Fluid > Solid.
+    const int fnx = f.nx, fny = f.ny, fnz = f.nz;
+    const std::uint8_t* fk = f.kind.ptr();
+    std::uint8_t* ckp = ck.ptr();
+    const int pairs = fnx / 2;  // full x-pairs; an odd last fine cell forms a pair alone
+    parallelBlocks(std::size_t(cy) * cz, poissonRowGrain(f.nx) / 2 + 1, [&](std::size_t r0, std::size_t r1) {
+      std::uint8_t* mask = scratchMask(std::size_t(cx));
+      for (std::size_t r = r0; r < r1; ++r) {
+        const int J = int(r % std::size_t(cy)), K = int(r / std::size_t(cy));
+        const int b1 = std::min(2 * J + 2, fny), c1 = std::min(2 * K + 2, fnz);
+        std::fill(mask, mask + cx, std::uint8_t(0));
+        for (int c = 2 * K; c < c1; ++c)
+          for (int b = 2 * J; b < b1; ++b) {
+            const std::uint8_t* row = fk + std::size_t(fnx) * (std::size_t(b) + std::size_t(fny) * std::size_t(c));
+            for (int I = 0; I < pairs; ++I)
+              mask[I] |= std::uint8_t((1u << row[2 * I]) | (1u << row[2 * I + 1]));
+            if (fnx & 1) mask[cx - 1] |= std::uint8_t(1u << row[fnx - 1]);
+          }
+        std::uint8_t* out = ckp + r * std::size_t(cx);
+        for (int I = 0; I < cx; ++I)
+          out[I] = (mask[I] & (1u << kAir)) ? kAir : ((mask[I] & (1u << kFluid)) ? kFluid : kSolid);
+      }
+    });
     Impl::Level& fl = m.levels[count - 1];
     buildTransfer1D(fl.sys.nx, cx, boundary[0] == BoundaryKind::Open, boundary[1] == BoundaryKind::Open, fl.px, fl.rx);
     buildTransfer1D(fl.sys.ny, cy, boundary[2] == BoundaryKind::Open, boundary[3] == BoundaryKind::Open, fl.py, fl.ry);
@@ -422,17 +468,24 @@ void MgpcgSolver::setup(const Array3u8& kind, const DomainBoundary& boundary, co
     buildPoissonSystem(ck, boundary, next.sys, float(1.0 / (0.5 + 0.5 / ratio)));
   }
   m.levels.resize(count);
+  // Level vectors and the CG vectors: every kernel writes them in full before reading them (the V-cycle
+  // starts each level from x = w D^-1 b, b comes from restriction or from r, r / p / q are set at the start
+  // of solve()), so for an unchanged shape they are kept as they are instead of being refilled.
+  auto ensure = [](auto& a, int nx, int ny, int nz) {
+    if (!(a.nx == nx && a.ny == ny && a.nz == nz && a.size() == std::size_t(nx) * ny * nz)) a.resize(nx, ny, nz, 0);
+  };
   for (auto& L : m.levels) {
-    L.x.resize(L.sys.nx, L.sys.ny, L.sys.nz, 0.0f);
-    L.b.resize(L.sys.nx, L.sys.ny, L.sys.nz, 0.0f);
-    L.t.resize(L.sys.nx, L.sys.ny, L.sys.nz, 0.0f);
+    ensure(L.x, L.sys.nx, L.sys.ny, L.sys.nz);
+    ensure(L.b, L.sys.nx, L.sys.ny, L.sys.nz);
+    ensure(L.t, L.sys.nx, L.sys.ny, L.sys.nz);
   }
-  m.buildCoarseSolver();
+  m.updateCoarseSolver();
   const PoissonSystem& s = m.levels[0].sys;
-  m.r.resize(s.nx, s.ny, s.nz, 0.0);
-  m.p.resize(s.nx, s.ny, s.nz, 0.0);
-  m.q.resize(s.nx, s.ny, s.nz, 0.0);
-  m.partials.assign(s.cellCount() / kVectorBlock + std::size_t(s.ny) * s.nz + 2, 0.0);
+  ensure(m.r, s.nx, s.ny, s.nz);
+  ensure(m.p, s.nx, s.ny, s.nz);
+  ensure(m.q, s.nx, s.ny, s.nz);
+  const std::size_t partialCount = s.cellCount() / kVectorBlock + std::size_t(s.ny) * s.nz + 2;
+  if (m.partials.size() < partialCount) m.partials.assign(partialCount, 0.0);
   m.ready = true;
 }
 

@@ -16,8 +16,9 @@
 ///    a coarse model of the fine operator near the surface, but it is still the same symmetric sweep
 ///    pattern around an SPD coarse solve, so it stays a symmetric positive definite preconditioner;
 ///    damped Jacobi stays a convergent smoother because every row keeps diag >= sum |off-diagonals|;
-///  - coarsest level (<= ~512 cells) solved exactly by CHOLMOD (SuiteSparse, engine/solve/cholmod_solver.h) factored
-///    once at setup; enclosed components there are pinned at one cell and re-projected to mean zero.
+///  - coarsest level (<= ~512 cells) solved exactly by CHOLMOD (SuiteSparse, engine/solve/cholmod_solver.h),
+///    factored at setup when its pattern changed; enclosed components there are pinned at one cell and
+///    re-projected to mean zero.
 /// CG vectors are double (x, r, p, q): float CG cannot reach a true relative residual of 1e-6 at 128^3 for
 /// smooth right-hand sides (the float matvec of a smooth vector loses ~12 eps / lambda_min). The V-cycle
 /// runs in float. beta uses the Polak-Ribiere form, which tolerates the float preconditioner's rounding.
@@ -48,8 +49,11 @@ struct MgpcgStats {
   bool finite = true;
 };
 
-/// The solver. setup() once per cell-kind pattern (builds the hierarchy, allocates every buffer, factors the
-/// coarsest level); solve() then allocates nothing grid-sized.
+/// The solver. setup() once per cell-kind pattern (builds the hierarchy, factors the coarsest level); solve()
+/// then allocates nothing grid-sized. A liquid changes the pattern every substep, so setup() is made cheap
+/// for a new pattern on the same grid: every buffer is reused without refilling, the component search and
+/// the per-level kind coarsening are parallel passes over rows, and the coarsest factor is kept when that
+/// level's pattern is unchanged. The result is bit-identical to a fresh solver's for the same pattern.
 class MgpcgSolver {
  public:
   MgpcgSolver();
@@ -80,6 +84,10 @@ class MgpcgSolver {
   /// The finest level's operator (valid after setup()).
   const PoissonSystem& system() const;
   int levelCount() const;
+  /// How many times the coarsest level has been factored. setup() keeps the factor when the new coarsest
+  /// pattern (kinds, sides) equals the factored one, which for a liquid is most substeps: the coarsest
+  /// level (<= coarsestMaxCells) sees a fine-level change only when a whole block of 2^L cells flips.
+  int coarseFactorizations() const;
   bool isSetUp() const;
 
   /// Applies the V-cycle preconditioner once: z = M r (float, for tests of symmetry).

@@ -18,43 +18,60 @@ void buildPoissonSystem(const Array3u8& kind, const DomainBoundary& boundary, Po
                         float openGhostWeight) {
   const int nx = kind.nx, ny = kind.ny, nz = kind.nz;
   if (nx <= 0 || ny <= 0 || nz <= 0) throw std::invalid_argument("buildPoissonSystem: empty grid");
+  const bool sameShape = s.nx == nx && s.ny == ny && s.nz == nz && s.diag.size() == kind.size() &&
+                         s.invDiag.size() == kind.size() && s.component.size() == kind.size();
   s.nx = nx; s.ny = ny; s.nz = nz;
   s.boundary = boundary;
-  s.kind = kind;
+  s.kind = kind;  // copy-assignment keeps the allocation for an unchanged shape
   s.openGhostWeight = openGhostWeight;
   s.ghostFluid = false;
-  s.diag.resize(nx, ny, nz, 0.0f);
-  s.invDiag.resize(nx, ny, nz, 0.0f);
-  s.zeroRow.assign(std::size_t(nx), 0.0);
-  const std::size_t sy = std::size_t(nx), sz = std::size_t(nx) * ny;
+  // Every cell of diag, invDiag and component is written below: a fill is only needed for a new shape
+  // (the allocation; a liquid changes the pattern every substep, not the shape).
+  if (!sameShape) {
+    s.diag.resize(nx, ny, nz, 0.0f);
+    s.invDiag.resize(nx, ny, nz, 0.0f);
+    s.component.assign(s.cellCount(), -1);
+  }
+  if (s.zeroRow.size() != std::size_t(nx)) s.zeroRow.assign(std::size_t(nx), 0.0);
+  const std::size_t sy = std::size_t(nx), sz = std::size_t(nx) * ny, rows = std::size_t(ny) * nz;
   const bool open[6] = {boundary[0] == BoundaryKind::Open, boundary[1] == BoundaryKind::Open,
                         boundary[2] == BoundaryKind::Open, boundary[3] == BoundaryKind::Open,
                         boundary[4] == BoundaryKind::Open, boundary[5] == BoundaryKind::Open};
-
-  // Diagonal, and for each Fluid cell whether it touches a Dirichlet value (Air or Open ghost).
-  // component[] first marks Fluid cells: -3 touches a Dirichlet value, -2 does not (-1 off Fluid); the
-  // flood fill below then overwrites them with component ids. Reused between calls (no fresh pages).
-  s.component.assign(s.cellCount(), -1);
+  const std::uint8_t* kd = kind.ptr();
+  float* diag = s.diag.ptr();
+  float* inv = s.invDiag.ptr();
   std::int32_t* label = s.component.data();
-  std::size_t fluid = 0;
-  for (int k = 0; k < nz; ++k)
-    for (int j = 0; j < ny; ++j)
+  const std::size_t grain = poissonRowGrain(nx);
+
+  // Pass 1 (parallel over rows): the diagonal, and per row the number of maximal x-runs of Fluid cells.
+  // component[] temporarily marks Fluid cells -3 (touches a Dirichlet value: Air or an Open ghost) or -2.
+  PoissonSetupWorkspace& ws = s.setupWork;
+  ws.rowRunStart.resize(rows + 1);
+  std::size_t* rowRuns = ws.rowRunStart.data();
+  const std::size_t fluid = deterministicReduce<std::size_t>(rows, grain, 0, [&](std::size_t r0, std::size_t r1) {
+    std::size_t count = 0;
+    for (std::size_t r = r0; r < r1; ++r) {
+      const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
+      std::size_t runs = 0;
+      bool prevFluid = false;
       for (int i = 0; i < nx; ++i) {
-        const std::size_t c = kind.index(i, j, k);
-        if (kind.data[c] != kFluid) continue;
-        ++fluid;
-        float count = 0.0f;
+        const std::size_t c = r * sy + std::size_t(i);
+        if (kd[c] != kFluid) { diag[c] = 0.0f; inv[c] = 0.0f; label[c] = -1; prevFluid = false; continue; }
+        ++count;
+        runs += prevFluid ? 0 : 1;
+        prevFluid = true;
+        float cnt = 0.0f;
         bool dir = false;
         // Neighbour n: inside -> counts unless Solid (Air also marks Dirichlet); outside -> counts only on
-        // an Open side (ghost p = 0).
+        // an Open side (ghost p = 0). The order is fixed: the float sum is the same on every call.
         auto visit = [&](bool inside, std::size_t n, bool sideOpen) {
           if (inside) {
-            const std::uint8_t kn = kind.data[n];
+            const std::uint8_t kn = kd[n];
             if (kn == kSolid) return;
-            ++count;
+            ++cnt;
             if (kn == kAir) dir = true;
           } else if (sideOpen) {
-            count += openGhostWeight;
+            cnt += openGhostWeight;
             dir = true;
           }
         };
@@ -64,69 +81,122 @@ void buildPoissonSystem(const Array3u8& kind, const DomainBoundary& boundary, Po
         visit(j < ny - 1, c + sy, open[3]);
         visit(k > 0, c - sz, open[4]);
         visit(k < nz - 1, c + sz, open[5]);
-        s.diag.data[c] = count;
-        s.invDiag.data[c] = count > 0.0f ? 1.0f / count : 0.0f;
+        diag[c] = cnt;
+        inv[c] = cnt > 0.0f ? 1.0f / cnt : 0.0f;
         label[c] = dir ? -3 : -2;
       }
+      rowRuns[r] = runs;
+    }
+    return count;
+  }, [](std::size_t a, std::size_t b) { return a + b; });
   s.fluidCount = fluid;
 
-  // Connected components of Fluid cells (6-connected), by an explicit-stack flood fill.
-  std::vector<std::uint8_t> enclosed;  // per component
-  std::vector<std::size_t> stack;
-  std::int32_t components = 0;
-  for (std::size_t c0 = 0; c0 < s.cellCount(); ++c0) {
-    if (label[c0] > -2) continue;
-    const std::int32_t id = components++;
-    bool dir = false;
-    if (label[c0] == -3) dir = true;
-    label[c0] = id;
-    stack.assign(1, c0);
-    while (!stack.empty()) {
-      const std::size_t c = stack.back();
-      stack.pop_back();
-      const int i = int(c % sy), j = int((c / sy) % std::size_t(ny)), k = int(c / sz);
-      auto push = [&](bool inside, std::size_t n) {
-        if (inside && label[n] <= -2) {
-          if (label[n] == -3) dir = true;
-          label[n] = id;
-          stack.push_back(n);
-        }
-      };
-      push(i > 0, c - 1); push(i < nx - 1, c + 1);
-      push(j > 0, c - sy); push(j < ny - 1, c + sy);
-      push(k > 0, c - sz); push(k < nz - 1, c + sz);
-    }
-    enclosed.push_back(dir ? 0 : 1);
-  }
+  // Row offsets of the runs (exclusive prefix sum, serial over rows: ny * nz entries).
+  std::size_t total = 0;
+  for (std::size_t r = 0; r < rows; ++r) { const std::size_t c = rowRuns[r]; rowRuns[r] = total; total += c; }
+  rowRuns[rows] = total;
 
-  // Runs of enclosed components, grouped per component, each group in linear order.
-  std::vector<std::int32_t> compIndex(std::size_t(components), -1);
+  // Pass 2 (parallel over rows): the runs themselves, in linear order, with their Dirichlet flag.
+  ws.runX0.resize(total); ws.runX1.resize(total); ws.runDir.resize(total); ws.parent.resize(total);
+  int* x0 = ws.runX0.data();
+  int* x1 = ws.runX1.data();
+  std::uint8_t* rdir = ws.runDir.data();
+  std::uint32_t* parent = ws.parent.data();
+  parallelBlocks(rows, grain, [&](std::size_t r0, std::size_t r1) {
+    for (std::size_t r = r0; r < r1; ++r) {
+      std::size_t u = rowRuns[r];
+      if (u == rowRuns[r + 1]) continue;  // no Fluid in this row
+      // Runs from the kind bytes (a quarter of the label bytes); labels are read at Fluid cells only.
+      const std::uint8_t* kr = kd + r * sy;
+      const std::int32_t* lr = label + r * sy;
+      int i = 0;
+      while (i < nx) {
+        if (kr[i] != kFluid) { ++i; continue; }
+        int e = i;
+        bool dir = false;
+        while (e < nx && kr[e] == kFluid) { dir |= lr[e] == -3; ++e; }
+        x0[u] = i; x1[u] = e; rdir[u] = dir ? 1 : 0; parent[u] = std::uint32_t(u);
+        ++u;
+        i = e;
+      }
+    }
+  });
+
+  // Connected components (6-connected) by union-find over the runs: a run joins every run it overlaps in
+  // the row below (j-1) and the row behind (k-1). The root of a set is its smallest run index, i.e. the
+  // run holding the component's first cell in linear order, so numbering roots in run order gives the
+  // same ids as a flood fill started from cells in linear order. O(runs) work instead of O(cells) random
+  // accesses; the cost is the two parallel row passes above.
+  auto find = [&](std::uint32_t a) {
+    while (parent[a] != a) { parent[a] = parent[parent[a]]; a = parent[a]; }
+    return a;
+  };
+  auto unite = [&](std::uint32_t a, std::uint32_t b) {
+    a = find(a); b = find(b);
+    if (a == b) return;
+    if (a < b) parent[b] = a; else parent[a] = b;
+  };
+  auto joinRows = [&](std::size_t ra, std::size_t rb) {  // runs of two neighbouring rows
+    std::size_t a = rowRuns[ra], ae = rowRuns[ra + 1], b = rowRuns[rb], be = rowRuns[rb + 1];
+    while (a < ae && b < be) {
+      if (x0[a] < x1[b] && x0[b] < x1[a]) unite(std::uint32_t(a), std::uint32_t(b));
+      if (x1[a] < x1[b]) ++a; else ++b;
+    }
+  };
+  for (std::size_t r = 0; r < rows; ++r) {
+    if (rowRuns[r] == rowRuns[r + 1]) continue;
+    const std::size_t j = r % std::size_t(ny);
+    if (j > 0) joinRows(r - 1, r);
+    if (r >= std::size_t(ny)) joinRows(r - std::size_t(ny), r);
+  }
+  // Component ids in run order; a component is open if any of its runs touches a Dirichlet value.
+  ws.runComponent.resize(total);
+  std::int32_t* rcomp = ws.runComponent.data();
+  ws.componentOpen.clear();
+  for (std::size_t u = 0; u < total; ++u) {
+    const std::uint32_t root = find(std::uint32_t(u));
+    parent[u] = root;
+    if (root == u) { rcomp[u] = std::int32_t(ws.componentOpen.size()); ws.componentOpen.push_back(0); }
+    else rcomp[u] = rcomp[root];
+    ws.componentOpen[std::size_t(rcomp[u])] |= rdir[u];
+  }
+  const std::int32_t components = std::int32_t(ws.componentOpen.size());
+
+  // Per-cell component ids (parallel over rows).
+  parallelBlocks(rows, grain, [&](std::size_t r0, std::size_t r1) {
+    for (std::size_t r = r0; r < r1; ++r)
+      for (std::size_t u = rowRuns[r]; u < rowRuns[r + 1]; ++u)
+        std::fill(label + r * sy + std::size_t(x0[u]), label + r * sy + std::size_t(x1[u]), rcomp[u]);
+  });
+
+  // Runs of enclosed components, grouped per component, each group in linear order (a stable counting
+  // sort of the runs by enclosed-component index).
+  std::vector<std::int32_t>& compIndex = ws.compIndex;
+  compIndex.assign(std::size_t(components), -1);
   int enclosedCount = 0;
   for (std::int32_t c = 0; c < components; ++c)
-    if (enclosed[std::size_t(c)]) compIndex[std::size_t(c)] = enclosedCount++;
-  std::vector<std::vector<CellRun>> runs(static_cast<std::size_t>(enclosedCount));
+    if (!ws.componentOpen[std::size_t(c)]) compIndex[std::size_t(c)] = enclosedCount++;
   s.enclosedCellCounts.assign(std::size_t(enclosedCount), 0);
-  for (std::size_t row = 0; row < std::size_t(ny) * nz; ++row) {
-    const std::size_t base = row * sy;
-    int i = 0;
-    while (i < nx) {
-      const std::int32_t l = label[base + std::size_t(i)];
-      if (l < 0 || compIndex[std::size_t(l)] < 0) { ++i; continue; }
-      int e = i + 1;
-      while (e < nx && label[base + std::size_t(e)] == l) ++e;
-      const int ci = compIndex[std::size_t(l)];
-      runs[std::size_t(ci)].push_back(CellRun{base + std::size_t(i), std::uint32_t(e - i)});
-      s.enclosedCellCounts[std::size_t(ci)] += std::size_t(e - i);
-      i = e;
-    }
-  }
   s.enclosedRuns.clear();
-  s.enclosedOffsets.assign(1, 0);
-  for (auto& r : runs) {
-    s.enclosedRuns.insert(s.enclosedRuns.end(), r.begin(), r.end());
-    s.enclosedOffsets.push_back(s.enclosedRuns.size());
+  s.enclosedOffsets.clear();
+  if (enclosedCount == 0) return;
+  s.enclosedOffsets.assign(std::size_t(enclosedCount) + 1, 0);
+  for (std::size_t u = 0; u < total; ++u) {
+    const std::int32_t ci = compIndex[std::size_t(rcomp[u])];
+    if (ci < 0) continue;
+    ++s.enclosedOffsets[std::size_t(ci) + 1];
+    s.enclosedCellCounts[std::size_t(ci)] += std::size_t(x1[u] - x0[u]);
   }
-  if (enclosedCount == 0) s.enclosedOffsets.clear();
+  for (int c = 0; c < enclosedCount; ++c) s.enclosedOffsets[std::size_t(c) + 1] += s.enclosedOffsets[std::size_t(c)];
+  s.enclosedRuns.resize(s.enclosedOffsets.back());
+  std::vector<std::size_t>& cursor = ws.cursor;
+  cursor.assign(s.enclosedOffsets.begin(), s.enclosedOffsets.end() - 1);
+  for (std::size_t r = 0; r < rows; ++r)
+    for (std::size_t u = rowRuns[r]; u < rowRuns[r + 1]; ++u) {
+      const std::int32_t ci = compIndex[std::size_t(rcomp[u])];
+      if (ci < 0) continue;
+      s.enclosedRuns[cursor[std::size_t(ci)]++] = CellRun{r * sy + std::size_t(x0[u]), std::uint32_t(x1[u] - x0[u])};
+    }
 }
 
 void applyGhostFluid(PoissonSystem& s, const Array3f& liquidPhi, float thetaMin) {

@@ -37,6 +37,20 @@ struct CellRun {
   std::uint32_t length = 0;
 };
 
+/// Scratch of buildPoissonSystem() (the run-based component labelling), kept with the system so that a new
+/// cell-kind pattern on the same grid allocates nothing. Runs are maximal x-runs of Fluid cells in linear
+/// order; rowRunStart[r] .. rowRunStart[r+1] are the runs of row r = j + ny k.
+struct PoissonSetupWorkspace {
+  std::vector<std::size_t> rowRunStart;
+  std::vector<int> runX0, runX1;          ///< x range [x0, x1) of each run
+  std::vector<std::uint8_t> runDir;       ///< run touches Air or an Open side
+  std::vector<std::uint32_t> parent;      ///< union-find over runs
+  std::vector<std::int32_t> runComponent;
+  std::vector<std::uint8_t> componentOpen;
+  std::vector<std::int32_t> compIndex;
+  std::vector<std::size_t> cursor;
+};
+
 /// One grid level of the Poisson problem: cell kinds, the diagonal and the enclosed components.
 struct PoissonSystem {
   int nx = 0, ny = 0, nz = 0;
@@ -53,6 +67,7 @@ struct PoissonSystem {
   std::vector<double> zeroRow;  ///< nx zeros: stands in for the row beyond the domain in the kernels
   float openGhostWeight = 1.0f;  ///< diagonal weight of an Open-side ghost (see buildPoissonSystem)
   bool ghostFluid = false;       ///< true once applyGhostFluid() has set sub-cell Air weights
+  PoissonSetupWorkspace setupWork;  ///< buildPoissonSystem's scratch (reused for a new pattern)
 
   std::size_t cellCount() const { return std::size_t(nx) * ny * nz; }
   int enclosedComponentCount() const { return int(enclosedCellCounts.size()); }
@@ -61,7 +76,10 @@ struct PoissonSystem {
 
 /// Builds the operator for cell kinds `kind` (nx,ny,nz) and the domain sides `boundary`: diagonal, inverse
 /// diagonal, enclosed components (6-connected Fluid cells; a component is open if any cell touches Air or an
-/// Open side). Serial flood fill; done once per cell-kind pattern.
+/// Open side). Done once per cell-kind pattern, which for a liquid is every substep, so it is cheap: two
+/// parallel passes over the rows (diagonal and x-runs of Fluid cells) and a union-find over the runs
+/// (O(runs), about one per row) instead of a flood fill over cells; for an unchanged grid shape nothing is
+/// allocated. The component ids are those of a flood fill started from cells in linear order.
 /// `openGhostWeight` is the coefficient of an Open-side ghost in the diagonal: 1 on the finest grid (p = 0 at
 /// the ghost cell centre, h/2 beyond the face). Coarse multigrid levels pass h_l / (h_l/2 + h_0/2) so that
 /// every level puts the Dirichlet value at the same place.
