@@ -1,14 +1,15 @@
-// Solids in material space (paper section IV): the level set lives on the finest BCC lattice points,
-// evolves there, and the red-green mesh and its embedded surface are rebuilt from it.
+// Solids in material space (paper section IV): the level set lives on the finest BCC lattice points as
+// a sparse narrow band, evolves there, and the red-green mesh and its embedded surface are rebuilt from it.
 #include <algorithm>
 #include <cmath>
 #include <memory>
+#include <stdexcept>
 
 #include "components/material_level_set.h"
 #include "components/solid_mesh.h"
 #include "engine/core/parallel.h"
-#include "engine/levelset/evolve.h"
-#include "engine/levelset/reinit.h"
+#include "engine/levelset/shape.h"
+#include "engine/mesh/material_grid.h"
 #include "engine/mesh/node_transfer.h"
 #include "systems/solid_systems.h"
 
@@ -16,72 +17,40 @@ namespace mb {
 
 namespace {
 
-// The procedural temperature of a solid at a world point (the paper's Fig. 10: hot near the table).
-inline double solidTemperature(const SolidDef& d, const Vec3d& x) {
-  return x.y() < d.hotBandHeight ? d.hotBandTemperature : d.temperature;
-}
+// The procedural heat source at a world point (the paper's Fig. 10: hot near the table).
+inline bool inHotBand(const SolidDef& d, const Vec3d& x) { return x.y() < d.hotBandHeight; }
 
 // Normal speed of the melting front at temperature T (paper section IX: linear in temperature).
 inline double meltSpeed(const SolidDef& d, double T) {
   return d.meltRate + d.meltCoefficient * std::max(0.0, T - d.meltTemperature);
 }
 
-// The dense box of lattice points as a grid for the level-set tools: point (a,b,c) is the "cell
-// centre" (a,b,c) of a grid of spacing lattice.unit().
-GridShape latticeGrid(const MaterialLevelSet& ls) {
-  GridShape g;
-  g.nx = ls.phi.nx; g.ny = ls.phi.ny; g.nz = ls.phi.nz;
-  g.dx = ls.lattice.unit();
-  g.origin = ls.lattice.origin - Vec3d::Constant(0.5 * g.dx);
-  return g;
-}
-
 // Buffers of one solid's level-set evolution, allocated on first use.
 struct EvolveBuffers {
-  Array3f negSpeed, old, keepPhi;
-  LevelSetWorkspace ws;
-  ReinitWorkspace reinit;
+  MaterialGridWorkspace ws;
+  std::vector<float> temperature, speed, old;
 };
 
-// CSG union with the region that does not melt: phi = min(phi, max(phi0, keep)), phi0 the solid at t = 0.
-void keepFixedRegion(MaterialLevelSet& ls, EvolveBuffers& b) {
+// CSG union with the region that does not melt: phi = min(phi, max(phi0, keep)), phi0 the solid at t = 0,
+// on the band points (outside the band both are beyond the clamp, where the union keeps the sign).
+void keepFixedRegion(MaterialLevelSet& ls) {
   if (!ls.def.keep) return;
-  if (!b.keepPhi.sameShape(ls.phi)) {
-    b.keepPhi.resize(ls.phi.nx, ls.phi.ny, ls.phi.nz);
-    for (int k = 0; k < ls.phi.nz; ++k)
-      for (int j = 0; j < ls.phi.ny; ++j)
-        for (int i = 0; i < ls.phi.nx; ++i) {
-          const Vec3d x = ls.lattice.position(Vec3i(i, j, k));
-          b.keepPhi(i, j, k) = static_cast<float>(std::max(signedDistance(ls.def.shape, x), signedDistance(*ls.def.keep, x)));
-        }
-  }
-  parallelBlocks(ls.phi.size(), 1 << 15, [&](std::size_t lo, std::size_t hi) {
-    for (std::size_t i = lo; i < hi; ++i) ls.phi.data[i] = std::min(ls.phi.data[i], b.keepPhi.data[i]);
+  MaterialGrid& g = ls.phi;
+  const float bg = g.background;
+  parallelBlocks(g.values.size(), MaterialGrid::kTilePoints, [&](std::size_t lo, std::size_t hi) {
+    for (std::size_t i = lo; i < hi; ++i) {
+      const Vec3i l = g.pointCoord(i);
+      if (!g.inBox(l)) continue;
+      const Vec3d x = ls.lattice.position(l);
+      const double k = std::max(signedDistance(ls.def.shape, x), signedDistance(*ls.def.keep, x));
+      g.values[i] = std::min(g.values[i], std::clamp(static_cast<float>(k), -bg, bg));
+    }
   });
 }
 
-// Index of lattice coordinate l in the dense box of lattice points.
-inline std::size_t latticeIndex(const Array3f& a, const Vec3i& l) { return a.index(l.x(), l.y(), l.z()); }
-
-// Builds the mesh from phi and carries the nodal data of `old` over by the node transfer (surviving
-// nodes copy, new nodes interpolate along their parent edge); extracts the embedded surface.
-void remesh(const MaterialLevelSet& ls, TetMesher& mesher, SolidMesh& sm, float defaultTemperature) {
-  TetMesh next;
-  const double unit = ls.lattice.unit();
-  const Vec3d origin = ls.lattice.origin;
-  // Mesh nodes are lattice points, so phi is copied, never interpolated.
-  auto phiAt = [&](const Vec3d& p) -> double {
-    const Vec3d q = (p - origin) / unit;
-    const Vec3i l(int(std::lround(q.x())), int(std::lround(q.y())), int(std::lround(q.z())));
-    return ls.phi.data[latticeIndex(ls.phi, l)];
-  };
-  mesher.build(ls.lattice, phiAt, TetRefineParams{}, next);
-  transferNodalData(sm.mesh, next, defaultTemperature, sm.temperature, sm.reaction);
-  sm.mesh = std::move(next);
+// The embedded surface, its world positions and volume, from the mesh as it is.
+void extractSurface(SolidMesh& sm) {
   sm.world = sm.mesh.nodeMaterial;  // kinematic solid: world = material
-  if (std::isfinite(ls.def.hotBandHeight))
-    for (std::size_t i = 0; i < sm.world.size(); ++i)
-      sm.temperature[i] = static_cast<float>(solidTemperature(ls.def, sm.world[i].cast<double>()));
   sm.surface = marchingTetrahedra(sm.mesh, sm.mesh.nodePhi);
   // Each surface vertex follows the mesh through its barycentric weights in its element.
   sm.surfaceWorld.resize(sm.surface.vertices.size());
@@ -92,6 +61,57 @@ void remesh(const MaterialLevelSet& ls, TetMesher& mesher, SolidMesh& sm, float 
   }
   sm.volume = enclosedVolume(sm.surfaceWorld, sm.surface.triangles);
 }
+
+// Mesh nodes are lattice points, so phi is copied from the band, never interpolated.
+void buildMesh(const MaterialLevelSet& ls, TetMesher& mesher, TetMesh& out) {
+  const double unit = ls.lattice.unit();
+  const Vec3d origin = ls.lattice.origin;
+  auto phiAt = [&](const Vec3d& p) -> double {
+    const Vec3d q = (p - origin) / unit;
+    return ls.phi.atClamped(Vec3i(int(std::lround(q.x())), int(std::lround(q.y())), int(std::lround(q.z()))));
+  };
+  mesher.build(ls.lattice, phiAt, TetRefineParams{}, out);
+}
+
+// Builds the mesh from phi and carries the nodal data of the old mesh over by the node transfer
+// (surviving nodes copy and keep their id, new nodes interpolate along their parent edge and take fresh
+// ids); the heat source then holds the nodes below its height at its temperature.
+void remesh(const MaterialLevelSet& ls, TetMesher& mesher, SolidMesh& sm, float defaultTemperature, TetMesh& next) {
+  buildMesh(ls, mesher, next);
+  transferNodalData(sm.mesh, next, defaultTemperature, sm.temperature, sm.reaction, sm.nodeId, sm.nextNodeId.at(0));
+  std::swap(sm.mesh, next);
+  if (std::isfinite(ls.def.hotBandHeight))
+    for (std::size_t i = 0; i < sm.mesh.nodeCount(); ++i)
+      if (inHotBand(ls.def, sm.mesh.nodeMaterial[i].cast<double>()))
+        sm.temperature[i] = static_cast<float>(ls.def.hotBandTemperature);
+  sm.nodeKeys.resize(sm.mesh.nodeCount());
+  for (std::size_t i = 0; i < sm.mesh.nodeCount(); ++i) sm.nodeKeys[i] = std::int64_t(latticeKey(sm.mesh.nodeLattice[i]));
+  extractSurface(sm);
+}
+
+// After a checkpoint load the nodal arrays are those of the mesh built from the loaded phi at the end
+// of the last step (the mesh is a deterministic function of phi): rebuild it and check that it is.
+void rebuildAfterLoad(const MaterialLevelSet& ls, TetMesher& mesher, SolidMesh& sm) {
+  buildMesh(ls, mesher, sm.mesh);
+  if (sm.stale() || sm.temperature.size() != sm.mesh.nodeCount() || sm.reaction.size() != sm.mesh.nodeCount() ||
+      sm.nodeId.size() != sm.mesh.nodeCount() || sm.nextNodeId.size() != 1)
+    throw std::runtime_error("solid mesh: the loaded nodes do not match the mesh of the loaded level set");
+  extractSurface(sm);
+}
+
+// Band half-width: the mesher compares |phi| with h0 (coarse culling) and h_l <= h0 (refinement), so
+// phi must be exact below h0; a few lattice units more keep the WENO5 stencils of the front (3 points)
+// and the constant-rate margin inside the exact region.
+float bandWidth(const BccLattice& lat) { return static_cast<float>(lat.h0 + 4 * lat.unit()); }
+// Constant-rate melting re-sweeps the band once phi has risen this much (values below
+// background - shift are still exact; background - 2 units > h0 keeps the mesher's region exact).
+double shiftMargin(const BccLattice& lat) { return 2 * lat.unit(); }
+// Fill layers beyond the mesh (see solid_level_set) and fast-sweeping rounds per reinitialisation: the
+// band is a few tiles thick and its characteristics nearly straight, so one round of the 8 orderings
+// reaches every point of it (the melting tests keep their tolerances with one round; a round costs
+// about as much as the WENO5 step).
+constexpr int kExtrapolationLayers = 4;
+constexpr int kSweepRounds = 1;
 
 }  // namespace
 
@@ -104,17 +124,14 @@ void createSolidEntities(World& world, const SceneDef& scene) {
     ls.def = def;
     const int n = ls.lattice.unitsPerCell();
     const Vec3i pts = ls.lattice.cells * n + Vec3i::Ones();
-    ls.phi.resize(pts.x(), pts.y(), pts.z());
     const ShapeDef shape = def.shape;
-    parallelBlocks(std::size_t(pts.z()), 1, [&](std::size_t k0, std::size_t k1) {
-      for (int k = int(k0); k < int(k1); ++k)
-        for (int j = 0; j < pts.y(); ++j)
-          for (int i = 0; i < pts.x(); ++i)
-            ls.phi(i, j, k) = static_cast<float>(signedDistance(shape, ls.lattice.position(Vec3i(i, j, k))));
-    });
+    const BccLattice lat = ls.lattice;
+    buildMaterialGrid(pts, lat.unit(), bandWidth(lat),
+                      [&](const Vec3i& l) { return signedDistance(shape, lat.position(l)); }, ls.phi);
     SolidMesh sm;
     TetMesher mesher;
-    remesh(ls, mesher, sm, static_cast<float>(def.temperature));
+    TetMesh scratch;
+    remesh(ls, mesher, sm, static_cast<float>(def.temperature), scratch);
     const Entity e = world.create(def.name);
     world.add(e, std::move(ls));
     world.add(e, std::move(sm));
@@ -123,47 +140,57 @@ void createSolidEntities(World& world, const SceneDef& scene) {
 
 void registerSolidSystems(Schedule& schedule, const SceneDef& scene) {
   if (scene.solids.empty()) return;
+  // One mesher per solid, shared by both systems (which the schedule orders, never run at once).
+  auto meshers = std::make_shared<std::vector<TetMesher>>(scene.solids.size());
   {
     SystemDesc d;
     d.name = "solid_level_set";
-    d.access.write<MaterialLevelSet>();
+    // SolidMesh: its nodal temperature gives the melting speed; it is written only to rebuild the mesh
+    // after a checkpoint load.
+    d.access.write<MaterialLevelSet>().write<SolidMesh>();
     // Constant-rate melting (the paper's Fig. 7): phi rises uniformly, so a distance function stays one
-    // and the front moves inward at the rate. A temperature-driven speed that varies in space moves the
-    // front along the normal instead (phi_t = V |grad phi|, WENO5 Godunov), followed by reinitialisation.
-    // Either way phi never decreases: the solid only loses material.
+    // and the front moves inward at the rate; the band is re-swept from its exact part every few units.
+    // A temperature-driven speed (paper section IX) comes from the nodal temperature, filled onto the
+    // band (nodes copy, elements interpolate, the rest extrapolated), and moves the front along the
+    // normal (phi_t = S |grad phi|, WENO5 Godunov), followed by reinitialisation. Either way phi never
+    // decreases: the solid only loses material.
     auto buffers = std::make_shared<std::vector<EvolveBuffers>>(scene.solids.size());
-    d.run = [buffers](World& w, const StepContext& ctx) {
+    d.run = [buffers, meshers](World& w, const StepContext& ctx) {
       auto& sets = w.all<MaterialLevelSet>();
+      const auto& owners = w.owners<MaterialLevelSet>();
       for (std::size_t s = 0; s < sets.size(); ++s) {
         MaterialLevelSet& ls = sets[s];
+        SolidMesh& sm = w.require<SolidMesh>(owners[s]);
+        if (sm.stale()) rebuildAfterLoad(ls, (*meshers)[s], sm);
         const SolidDef& def = ls.def;
-        if (!std::isfinite(def.hotBandHeight)) {
-          const float add = static_cast<float>(meltSpeed(def, def.temperature) * ctx.dt);
+        EvolveBuffers& b = (*buffers)[s];
+        const double unit = ls.lattice.unit();
+        if (def.meltCoefficient == 0) {
+          const float add = static_cast<float>(def.meltRate * ctx.dt);
           if (add <= 0) continue;
-          parallelBlocks(ls.phi.size(), 1 << 15, [&](std::size_t lo, std::size_t hi) {
-            for (std::size_t i = lo; i < hi; ++i) ls.phi.data[i] += add;
-          });
-          keepFixedRegion(ls, (*buffers)[s]);
+          shiftBand(ls.phi, add);
+          ls.shift.at(0) += add;
+          if (ls.shift[0] >= shiftMargin(ls.lattice)) {
+            reinitializeBand(ls.phi, unit, b.ws, static_cast<float>(ls.phi.background - ls.shift[0]), kSweepRounds);
+            ls.shift[0] = 0;
+          }
+          keepFixedRegion(ls);
           continue;
         }
-        EvolveBuffers& b = (*buffers)[s];
-        const GridShape g = latticeGrid(ls);
-        if (!b.negSpeed.sameShape(ls.phi)) {
-          // The temperature is procedural in world space and the solid kinematic: the speed at each
-          // lattice point is exact and fixed, computed once.
-          b.negSpeed.resize(g.nx, g.ny, g.nz);
-          b.old.resize(g.nx, g.ny, g.nz);
-          for (int k = 0; k < g.nz; ++k)
-            for (int j = 0; j < g.ny; ++j)
-              for (int i = 0; i < g.nx; ++i)
-                b.negSpeed(i, j, k) = static_cast<float>(-meltSpeed(def, solidTemperature(def, ls.lattice.position(Vec3i(i, j, k)))));
-        }
-        b.old.data = ls.phi.data;
-        evolveNormalSpeed(g, b.negSpeed, ctx.dt, ls.phi, b.ws);
-        for (std::size_t i = 0; i < ls.phi.size(); ++i) ls.phi.data[i] = std::max(ls.phi.data[i], b.old.data[i]);
-        // Keep distances out to two coarse cubes: the mesher's refinement test compares |phi| with h0.
-        reinitialize(g, ls.phi, 2 * ls.lattice.unitsPerCell(), b.reinit);
-        keepFixedRegion(ls, b);
+        // Extrapolation beyond the mesh only matters within the WENO5 stencils of the front (3 points)
+        // and the reinitialisation's sub-cell crossings next to it: a few layers, then the initial temperature.
+        fillBandFromMesh(ls.phi, sm.mesh, sm.temperature, static_cast<float>(def.temperature), b.temperature, b.ws,
+                         kExtrapolationLayers);
+        b.speed.resize(b.temperature.size());
+        parallelBlocks(b.speed.size(), std::size_t(1) << 15, [&](std::size_t lo, std::size_t hi) {
+          for (std::size_t i = lo; i < hi; ++i) b.speed[i] = static_cast<float>(meltSpeed(def, b.temperature[i]));
+        });
+        b.old = ls.phi.values;
+        evolveBandNormalSpeed(ls.phi, b.speed, unit, ctx.dt, b.ws);
+        for (std::size_t i = 0; i < b.old.size(); ++i) ls.phi.values[i] = std::max(ls.phi.values[i], b.old[i]);
+        reinitializeBand(ls.phi, unit, b.ws, 0.0f, kSweepRounds);
+        ls.shift.at(0) = 0;
+        keepFixedRegion(ls);
       }
     };
     schedule.add(std::move(d));
@@ -172,14 +199,14 @@ void registerSolidSystems(Schedule& schedule, const SceneDef& scene) {
     SystemDesc d;
     d.name = "remesh";
     d.access.read<MaterialLevelSet>().write<SolidMesh>();
-    auto meshers = std::make_shared<std::vector<TetMesher>>(scene.solids.size());
     std::vector<float> temps;
     for (const auto& s : scene.solids) temps.push_back(static_cast<float>(s.temperature));
-    d.run = [meshers, temps](World& w, const StepContext&) {
+    auto scratch = std::make_shared<std::vector<TetMesh>>(scene.solids.size());
+    d.run = [meshers, temps, scratch](World& w, const StepContext&) {
       auto& sets = w.all<MaterialLevelSet>();
       const auto& owners = w.owners<MaterialLevelSet>();
       for (std::size_t i = 0; i < sets.size(); ++i)
-        remesh(sets[i], (*meshers)[i], w.require<SolidMesh>(owners[i]), temps[i]);
+        remesh(sets[i], (*meshers)[i], w.require<SolidMesh>(owners[i]), temps[i], (*scratch)[i]);
     };
     schedule.add(std::move(d));
   }

@@ -2,6 +2,9 @@
 /// \file
 /// Solids: entities built from the scene's solids (BCC lattice, material level set, mesh) and their
 /// systems, the material-space level-set evolution and the remesh (paper sections III-IV).
+#include <cstdint>
+#include <vector>
+
 #include "engine/core/schedule.h"
 #include "engine/core/world.h"
 #include "engine/mesh/node_transfer.h"
@@ -38,6 +41,31 @@ void transferNodalData(const Mesh& from, const Mesh& to, float initialTemperatur
     if (!tr.resolved[i]) { t[i] = initialTemperature; y[i] = 0.0f; }
   temperature = std::move(t);
   reaction = std::move(y);
+}
+
+/// The same, and persistent node ids: survivors keep theirs, new nodes (every node of a first mesh)
+/// take nextId, nextId + 1, ... in node order (engine/mesh/node_transfer.h, assignNodeIds).
+template <class Mesh>
+void transferNodalData(const Mesh& from, const Mesh& to, float initialTemperature, std::vector<float>& temperature,
+                       std::vector<float>& reaction, std::vector<std::int64_t>& ids, std::int64_t& nextId) {
+  if (from.nodeLattice.empty()) {
+    temperature.assign(to.nodeCount(), initialTemperature);
+    reaction.assign(to.nodeCount(), 0.0f);
+    ids.resize(to.nodeCount());
+    for (std::size_t i = 0; i < to.nodeCount(); ++i) ids[i] = nextId++;
+    return;
+  }
+  const NodeTransfer tr = makeNodeTransfer(from, to);
+  std::vector<float> t, y;
+  applyNodeTransfer(tr, temperature, t);
+  applyNodeTransfer(tr, reaction, y);
+  for (std::size_t i = 0; i < to.nodeCount(); ++i)
+    if (!tr.resolved[i]) { t[i] = initialTemperature; y[i] = 0.0f; }
+  temperature = std::move(t);
+  reaction = std::move(y);
+  std::vector<std::int64_t> next;
+  assignNodeIds(tr, ids, nextId, next);
+  ids = std::move(next);
 }
 
 }  // namespace mb

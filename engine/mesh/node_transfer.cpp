@@ -59,4 +59,14 @@ NodeTransfer buildNodeTransfer(const std::vector<int>& newHier, const std::vecto
   return tr;
 }
 
+void assignNodeIds(const NodeTransfer& tr, const std::vector<std::int64_t>& oldIds, std::int64_t& nextId,
+                   std::vector<std::int64_t>& ids) {
+  const std::size_t n = tr.nodeCount();
+  ids.resize(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    const int s = tr.survivor[i];
+    ids[i] = s >= 0 ? oldIds[std::size_t(s)] : nextId++;
+  }
+}
+
 }  // namespace mb

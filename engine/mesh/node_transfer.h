@@ -52,4 +52,10 @@ void applyNodeTransfer(const NodeTransfer& tr, const std::vector<T>& from, std::
 NodeTransfer buildNodeTransfer(const std::vector<int>& newHier, const std::vector<int>& hierParentA,
                                const std::vector<int>& hierParentB, const std::vector<int>& hierOld);
 
+/// Persistent node identity across a remesh (Losasso et al. 2006, section III: surviving nodes keep
+/// their identity): a new node that survives (tr.survivor >= 0) takes its old node's id, every other new
+/// node the next fresh id, in node order (nextId is advanced). `ids` is resized to the new node count.
+void assignNodeIds(const NodeTransfer& tr, const std::vector<std::int64_t>& oldIds, std::int64_t& nextId,
+                   std::vector<std::int64_t>& ids);
+
 }  // namespace mb

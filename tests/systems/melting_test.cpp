@@ -3,11 +3,14 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <map>
+#include <set>
 #include <numbers>
 
 #include "components/material_level_set.h"
 #include "components/solid_mesh.h"
 #include "engine/core/simulation.h"
+#include "engine/mesh/material_grid.h"
 #include "engine/scene/scene_json.h"
 
 namespace mb {
@@ -45,14 +48,32 @@ TEST(Melting, MeshNodesAreLatticePointsAndPhiIsCopiedExactly) {
   const MaterialLevelSet& ls = sim.world().all<MaterialLevelSet>().at(0);
   const SolidMesh& sm = sim.world().all<SolidMesh>().at(0);
   ASSERT_GT(sm.mesh.nodeCount(), 1000u);
+  // Background grid -> mesh: every node's phi is the grid's value at the same lattice point, bit-exact.
   for (std::size_t n = 0; n < sm.mesh.nodeCount(); ++n) {
     const Vec3i l = sm.mesh.nodeLattice[n];
-    ASSERT_TRUE(l.minCoeff() >= 0 && l.x() < ls.phi.nx && l.y() < ls.phi.ny && l.z() < ls.phi.nz);
-    // Bit-exact: the mesh's phi is the background grid's value at the same lattice point.
-    ASSERT_EQ(sm.mesh.nodePhi[n], ls.phi(l.x(), l.y(), l.z())) << "node " << n;
+    ASSERT_TRUE(ls.phi.inBox(l));
+    ASSERT_EQ(sm.mesh.nodePhi[n], ls.phi.at(l)) << "node " << n;
     const Vec3d p = ls.lattice.position(l);
     ASSERT_NEAR((p - sm.mesh.nodeMaterial[n].cast<double>()).norm(), 0.0, 1e-6);
   }
+  // Mesh -> background grid: a nodal field filled onto the band lands on the nodes' points unchanged.
+  MaterialGridWorkspace ws;
+  std::vector<float> back;
+  fillBandFromMesh(ls.phi, sm.mesh, sm.mesh.nodePhi, 0.0f, back, ws);
+  std::size_t onBand = 0;
+  for (std::size_t n = 0; n < sm.mesh.nodeCount(); ++n) {
+    const std::ptrdiff_t i = ls.phi.find(sm.mesh.nodeLattice[n]);
+    if (i < 0) continue;  // deep inside: the grid holds only the sign there
+    ++onBand;
+    ASSERT_EQ(back[std::size_t(i)], ls.phi.values[std::size_t(i)]) << "node " << n;
+  }
+  EXPECT_GT(onBand, sm.mesh.nodeCount() / 2);
+  // The band is sparse. At this coarse resolution the band (h0 + 4 units each side of the surface,
+  // in 8^3 tiles) is as thick as the tube's radius, so it saves 40%; the saving grows with resolution
+  // (tests/mesh/material_grid_test.cpp, bench/mesh_bench.cpp).
+  const double dense = double(ls.phi.dims.x()) * ls.phi.dims.y() * ls.phi.dims.z();
+  std::printf("band %zu points in %zu tiles, dense box %.0f points\n", ls.phi.pointCount(), ls.phi.tileCount(), dense);
+  EXPECT_LT(double(ls.phi.pointCount()), 0.65 * dense);
 }
 
 }  // namespace
@@ -130,6 +151,126 @@ TEST(Melting, KeptRegionDoesNotMelt) {
   const double halfTorus = std::numbers::pi * std::numbers::pi * R * rr * rr;
   std::printf("volume left %.6f, half torus %.6f\n", r.solids[0].volume, halfTorus);
   EXPECT_NEAR(r.solids[0].volume / halfTorus, 1.0, 0.01);
+}
+
+}  // namespace
+}  // namespace mb
+
+namespace mb {
+namespace {
+
+// A box melting from nodal temperatures that grow linearly in x (paper sections IV and IX: the nodal
+// temperature reaches the background grid through the mesh, and the front moves at
+// coefficient * (T - T_melt)): the top face sinks faster where it is hotter, at the local speed.
+TEST(Melting, NodalTemperatureGradientMovesTheFrontAtTheLocalSpeed) {
+  SceneDef s = loadScene(std::string(MELTBURN_SOURCE_DIR) + "/scenes/melting_torus.json");
+  s.fps = 10;
+  s.fluid.resolution = 8;
+  SolidDef& d = s.solids.at(0);
+  d.shape = ShapeDef{};
+  d.shape.kind = ShapeKind::Box;
+  d.shape.center = Vec3d(0.5, 0.5, 0.5);
+  d.shape.halfExtents = Vec3d(0.2, 0.1, 0.2);
+  d.refinementLevels = 1;
+  d.meltRate = 0;
+  d.meltTemperature = 273.15;
+  d.meltCoefficient = 1e-3;
+  const double c = d.meltCoefficient, Tm = d.meltTemperature;
+  auto T = [&](double x) { return Tm + 50 + 625 * (x - 0.3); };  // 50 K to 300 K above melting
+  d.temperature = T(0.5);
+  Simulation sim(s);
+  SolidMesh& sm = sim.world().all<SolidMesh>().at(0);
+  for (std::size_t i = 0; i < sm.mesh.nodeCount(); ++i) sm.temperature[i] = float(T(sm.mesh.nodeMaterial[i].x()));
+  const double unit = sim.world().all<MaterialLevelSet>().at(0).lattice.unit();
+  auto topAt = [&](double x) {
+    double sum = 0;
+    int n = 0;
+    for (const Vec3f& p : sm.surfaceWorld)
+      if (std::abs(p.x() - x) < 0.5 * unit && std::abs(p.z() - 0.5) < 0.1 && p.y() > 0.55) { sum += p.y(); ++n; }
+    EXPECT_GT(n, 0);
+    return sum / std::max(n, 1);
+  };
+  const double xs[3] = {0.4, 0.475, 0.55};
+  double top0[3];
+  for (int q = 0; q < 3; ++q) top0[q] = topAt(xs[q]);
+  for (int f = 0; f < 2; ++f) sim.stepFrame();
+  // The node transfer keeps a linear field linear: survivors copy, new nodes average their parent edge.
+  for (std::size_t i = 0; i < sm.mesh.nodeCount(); ++i)
+    ASSERT_NEAR(sm.temperature[i], T(sm.mesh.nodeMaterial[i].x()), 1e-3) << "node " << i;
+  const double t = sim.time();
+  for (int q = 0; q < 3; ++q) {
+    const double drop = top0[q] - topAt(xs[q]), expected = c * (T(xs[q]) - Tm) * t;
+    std::printf("x = %.3f: top sank %.5f m, expected %.5f (%.2f units off)\n", xs[q], drop, expected, (drop - expected) / unit);
+    EXPECT_NEAR(drop, expected, 0.3 * unit);
+  }
+}
+
+// Surviving nodes keep their identity through the remeshes of a melting run; new nodes take fresh ids.
+TEST(Melting, NodeIdsPersistAcrossRemeshes) {
+  SceneDef s = loadScene(std::string(MELTBURN_SOURCE_DIR) + "/scenes/melting_torus.json");
+  s.fps = 10;
+  s.fluid.resolution = 8;
+  s.solids.at(0).refinementLevels = 1;
+  Simulation sim(s);
+  const SolidMesh& sm = sim.world().all<SolidMesh>().at(0);
+  std::map<std::uint64_t, std::int64_t> idAt;
+  for (std::size_t i = 0; i < sm.mesh.nodeCount(); ++i) idAt[latticeKey(sm.mesh.nodeLattice[i])] = sm.nodeId[i];
+  std::int64_t maxId = std::int64_t(sm.mesh.nodeCount()) - 1;
+  std::size_t survivors = 0, fresh = 0;
+  for (int f = 0; f < 3; ++f) {
+    sim.stepFrame();
+    ASSERT_EQ(sm.nodeId.size(), sm.mesh.nodeCount());
+    std::set<std::int64_t> unique(sm.nodeId.begin(), sm.nodeId.end());
+    ASSERT_EQ(unique.size(), sm.nodeId.size()) << "ids are unique";
+    std::map<std::uint64_t, std::int64_t> next;
+    for (std::size_t i = 0; i < sm.mesh.nodeCount(); ++i) {
+      const std::uint64_t key = latticeKey(sm.mesh.nodeLattice[i]);
+      const auto it = idAt.find(key);
+      if (it != idAt.end()) { ASSERT_EQ(sm.nodeId[i], it->second); ++survivors; }
+      else { ASSERT_GT(sm.nodeId[i], maxId); ++fresh; }
+      next[key] = sm.nodeId[i];
+    }
+    for (std::int64_t id : sm.nodeId) maxId = std::max(maxId, id);
+    EXPECT_EQ(sm.nextNodeId.at(0), maxId + 1);
+    idAt = std::move(next);
+  }
+  EXPECT_GT(survivors, 1000u);
+  EXPECT_GT(fresh, 0u);
+}
+
+// The sparse band, its tile signs and the nodal state (temperature, ids) go through save/load: a run
+// resumed from a saved state reaches the same hash as one that never stopped, for constant-rate and for
+// temperature-driven melting.
+TEST(Melting, ResumedSolidReachesTheSameHash) {
+  for (bool hot : {false, true}) {
+    SceneDef s = loadScene(std::string(MELTBURN_SOURCE_DIR) + "/scenes/melting_torus.json");
+    s.fps = 10;
+    s.fluid.resolution = 8;
+    SolidDef& d = s.solids.at(0);
+    d.refinementLevels = 1;
+    if (hot) {
+      d.meltRate = 0;
+      d.temperature = 263.15;
+      d.meltCoefficient = 1e-3;
+      d.hotBandHeight = 0.45;
+    } else {
+      d.meltRate = 0.2;  // 0.4 units per substep: the band is re-swept every 5 substeps (ls.shift)
+    }
+    Simulation a(s);
+    a.stepFrame();
+    const StateArchive mid = a.saveState();
+    const std::uint64_t midHash = a.stateHash();
+    const std::uint64_t expected = a.stepFrame().stateHash;
+    Simulation b(s);
+    EXPECT_NE(b.stateHash(), midHash);
+    b.loadState(mid);
+    EXPECT_EQ(b.stateHash(), midHash) << (hot ? "hot band" : "constant rate");
+    EXPECT_EQ(b.stepFrame().stateHash, expected) << (hot ? "hot band" : "constant rate");
+    const SolidMesh& sa = a.world().all<SolidMesh>().at(0);
+    const SolidMesh& sb = b.world().all<SolidMesh>().at(0);
+    EXPECT_EQ(sa.nodeId, sb.nodeId);
+    EXPECT_EQ(sa.volume, sb.volume);
+  }
 }
 
 }  // namespace
