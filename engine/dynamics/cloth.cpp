@@ -1,0 +1,483 @@
+// Thin shell dynamics: corotated membrane, dihedral bending, backward Euler with PCG, then collisions.
+// References: Baraff and Witkin 1998 (implicit cloth, constraint filtering of pinned vertices);
+// Bridson, Marino, Fedkiw 2003 and Grinspun et al. 2003 (bending on dihedral angles); Bridson,
+// Fedkiw, Anderson 2002 (collisions, see collision.cpp).
+#include "engine/dynamics/cloth.h"
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+#include <tuple>
+
+#include "engine/core/parallel.h"
+
+namespace mb {
+
+namespace {
+
+using Mat32 = Eigen::Matrix<double, 3, 2>;
+
+// Corotated membrane of one triangle (plane stress): psi = mu |F - R|^2 + lambda/2 (tr S - 2)^2 with
+// F = R S the polar decomposition of the 3x2 deformation gradient. For 2x2 C = F^T F the square root
+// is S = (C + sqrt(det C) I) / sqrt(tr C + 2 sqrt(det C)), so R = F S^-1 in closed form. The first
+// Piola stress is P = 2 mu (F - R) + lambda (tr S - 2) R (d|F - R(F)|^2/dF = 2 (F - R), d tr S/dF = R).
+struct MembraneEval {
+  double energy = 0;
+  std::array<Vec3d, 3> force;  // -A dpsi/dx_a = -A P g_a
+  Mat32 R;                     // rotation of the polar decomposition, for the stiffness
+  Eigen::Matrix2d S2;          // second Piola-Kirchhoff stress, eigenvalues clamped at >= 0
+};
+
+Mat32 rotationFallback(const Mat32& F) {
+  // Degenerate (collapsed) triangle: an orthonormal pair from Gram-Schmidt on the longer column.
+  Mat32 R;
+  Vec3d a = F.col(0), b = F.col(1);
+  const bool swap = b.squaredNorm() > a.squaredNorm();
+  if (swap) std::swap(a, b);
+  if (a.squaredNorm() < 1e-300) {
+    R.col(0) = Vec3d::UnitX();
+    R.col(1) = Vec3d::UnitY();
+    return R;
+  }
+  const Vec3d q0 = a.normalized();
+  Vec3d q1 = b - b.dot(q0) * q0;
+  if (q1.squaredNorm() < 1e-24 * a.squaredNorm()) {
+    q1 = q0.cross(std::abs(q0.x()) < 0.9 ? Vec3d::UnitX() : Vec3d::UnitY());
+  }
+  q1.normalize();
+  R.col(swap ? 1 : 0) = q0;
+  R.col(swap ? 0 : 1) = q1;
+  return R;
+}
+
+MembraneEval evalMembrane(const Vec3d& x0, const Vec3d& x1, const Vec3d& x2, const std::array<Vec2d, 3>& g,
+                          double area, double mu, double lambda) {
+  Mat32 F = x0 * g[0].transpose() + x1 * g[1].transpose() + x2 * g[2].transpose();
+  const Eigen::Matrix2d C = F.transpose() * F;
+  const double trC = C.trace();
+  const double s = std::sqrt(std::max(C.determinant(), 0.0));
+  const double trS = std::sqrt(trC + 2 * s);
+  MembraneEval e;
+  e.S2.setZero();
+  if (s > 1e-12 * trC && trS > 0) {
+    const Eigen::Matrix2d S = (C + s * Eigen::Matrix2d::Identity()) / trS;
+    Eigen::Matrix2d Sinv;
+    Sinv << S(1, 1), -S(0, 1), -S(1, 0), S(0, 0);
+    e.R = F * (Sinv / s);  // det S = sqrt(det C) = s
+    // P = R T with the Biot stress T = 2 mu (S - I) + lambda (tr S - 2) I, so S2 = S^-1 T shares S's
+    // eigenvectors, eigenvalues t_i / s_i. Only tension is kept (clamped at 0) for the geometric
+    // stiffness, which keeps the step's matrix positive definite.
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d> eig;
+    eig.computeDirect(S);
+    const Vec2d si = eig.eigenvalues();
+    Vec2d ti;
+    for (int k = 0; k < 2; ++k)
+      ti[k] = si[k] > 0 ? std::max(0.0, (2 * mu * (si[k] - 1) + lambda * (trS - 2)) / si[k]) : 0.0;
+    e.S2 = eig.eigenvectors() * ti.asDiagonal() * eig.eigenvectors().transpose();
+  } else {
+    e.R = rotationFallback(F);
+  }
+  e.energy = area * (mu * (trC - 2 * trS + 2) + 0.5 * lambda * (trS - 2) * (trS - 2));
+  const Mat32 P = 2 * mu * (F - e.R) + lambda * (trS - 2) * e.R;
+  for (int a = 0; a < 3; ++a) e.force[a] = -area * (P * g[a]);
+  return e;
+}
+
+void lame(const ClothParams& p, double& mu, double& lambda) {
+  const double E = p.stretchStiffness, nu = p.poissonRatio;
+  mu = E / (2 * (1 + nu));
+  lambda = E * nu / (1 - nu * nu);  // plane stress
+}
+
+}  // namespace
+
+double dihedralAngle(const Vec3d& e0, const Vec3d& e1, const Vec3d& a, const Vec3d& b, std::array<Vec3d, 4>* grad) {
+  const Vec3d e = e1 - e0;
+  const Vec3d nA = e.cross(a - e0), nB = (e0 - e1).cross(b - e1);
+  const double len = e.norm();
+  if (len == 0) {
+    if (grad) grad->fill(Vec3d::Zero());
+    return 0;
+  }
+  const Vec3d eh = e / len;
+  const double theta = std::atan2(nA.cross(nB).dot(eh), nA.dot(nB));
+  if (grad) {
+    // Bridson, Marino, Fedkiw 2003 section 4: the four modes u1..u4 of the bending force are the
+    // gradient of the dihedral angle (here with the sign of this angle convention).
+    const double a2 = nA.squaredNorm(), b2 = nB.squaredNorm();
+    if (a2 == 0 || b2 == 0) {
+      grad->fill(Vec3d::Zero());
+    } else {
+      const Vec3d qA = nA / a2, qB = nB / b2;
+      (*grad)[2] = -len * qA;
+      (*grad)[3] = -len * qB;
+      (*grad)[0] = -((a - e1).dot(eh) * qA + (b - e1).dot(eh) * qB);
+      (*grad)[1] = (a - e0).dot(eh) * qA + (b - e0).dot(eh) * qB;
+    }
+  }
+  return theta;
+}
+
+ClothBody makeClothBody(const std::vector<Vec3d>& rest, const std::vector<std::array<int, 3>>& tris, double density) {
+  ClothBody b;
+  const std::size_t n = rest.size();
+  b.x = rest;
+  b.v.assign(n, Vec3d::Zero());
+  b.mass.assign(n, 0.0);
+  b.pinned.assign(n, 0);
+  b.tris = tris;
+  b.restArea.resize(tris.size());
+  b.restGrad.resize(tris.size());
+  for (std::size_t t = 0; t < tris.size(); ++t) {
+    const Vec3d X0 = rest[tris[t][0]], d1 = rest[tris[t][1]] - X0, d2 = rest[tris[t][2]] - X0;
+    // Rest shape in the triangle's own plane: Dm = [X1 - X0, X2 - X0] in an orthonormal frame.
+    const Vec3d u = d1.normalized();
+    const Vec3d nrm = d1.cross(d2);
+    const Vec3d w = nrm.normalized().cross(u);
+    Eigen::Matrix2d Dm;
+    Dm << d1.norm(), d2.dot(u), 0.0, d2.dot(w);
+    const Eigen::Matrix2d D = Dm.inverse();
+    b.restArea[t] = 0.5 * nrm.norm();
+    b.restGrad[t][1] = D.row(0).transpose();
+    b.restGrad[t][2] = D.row(1).transpose();
+    b.restGrad[t][0] = -(b.restGrad[t][1] + b.restGrad[t][2]);
+    for (int k = 0; k < 3; ++k) b.mass[tris[t][k]] += density * b.restArea[t] / 3.0;
+  }
+  // Interior edges: two triangles sharing an edge give one bending element (e0, e1, a, b).
+  std::vector<std::tuple<int, int, int, int>> half;  // (min, max, opposite, triangle)
+  half.reserve(tris.size() * 3);
+  for (std::size_t t = 0; t < tris.size(); ++t)
+    for (int k = 0; k < 3; ++k) {
+      const int p = tris[t][k], q = tris[t][(k + 1) % 3], o = tris[t][(k + 2) % 3];
+      half.emplace_back(std::min(p, q), std::max(p, q), o, int(t));
+    }
+  std::sort(half.begin(), half.end(), [](const auto& l, const auto& r) {
+    return std::tie(std::get<0>(l), std::get<1>(l), std::get<3>(l)) <
+           std::tie(std::get<0>(r), std::get<1>(r), std::get<3>(r));
+  });
+  for (std::size_t i = 0; i < half.size();) {
+    std::size_t j = i + 1;
+    while (j < half.size() && std::get<0>(half[j]) == std::get<0>(half[i]) && std::get<1>(half[j]) == std::get<1>(half[i])) ++j;
+    if (j - i == 2) {  // manifold interior edge (boundary edges have one, non-manifold more)
+      const std::array<int, 4> be{std::get<0>(half[i]), std::get<1>(half[i]), std::get<2>(half[i]), std::get<2>(half[i + 1])};
+      b.bendingEdges.push_back(be);
+      const double A1 = b.restArea[std::get<3>(half[i])], A2 = b.restArea[std::get<3>(half[i + 1])];
+      const double e2 = (rest[be[1]] - rest[be[0]]).squaredNorm();
+      b.bendRestAngle.push_back(dihedralAngle(rest[be[0]], rest[be[1]], rest[be[2]], rest[be[3]]));
+      // Grinspun et al. 2003: (theta - theta0)^2 |e| / h_e with h_e = (A1 + A2) / (3 |e|).
+      b.bendWeight.push_back(A1 + A2 > 0 ? 3 * e2 / (A1 + A2) : 0.0);
+    }
+    i = j;
+  }
+  b.edges = triangleEdges(tris);
+  return b;
+}
+
+ClothBody makeClothFromShell(const TriMesh& mesh, const Vec3d& center, const Vec3d& uAxis, const Vec3d& vAxis,
+                             double density) {
+  std::vector<Vec3d> rest(mesh.nodeCount());
+  for (std::size_t i = 0; i < rest.size(); ++i)
+    rest[i] = center + uAxis * double(mesh.nodeMaterial[i].x()) + vAxis * double(mesh.nodeMaterial[i].y());
+  return makeClothBody(rest, mesh.tris, density);
+}
+
+int pinVerticesNear(ClothBody& body, const Vec3d& point, double radius) {
+  int c = 0;
+  for (std::size_t i = 0; i < body.x.size(); ++i)
+    if ((body.x[i] - point).norm() <= radius) {
+      body.pinned[i] = 1;
+      body.v[i] = Vec3d::Zero();
+      ++c;
+    }
+  return c;
+}
+
+ClothEnergy clothEnergy(const ClothBody& b, const ClothParams& p) {
+  double mu, lambda;
+  lame(p, mu, lambda);
+  ClothEnergy E;
+  for (std::size_t i = 0; i < b.x.size(); ++i) {
+    E.kinetic += 0.5 * b.mass[i] * b.v[i].squaredNorm();
+    E.gravity -= b.mass[i] * p.gravity.dot(b.x[i]);
+  }
+  for (std::size_t t = 0; t < b.tris.size(); ++t) {
+    const auto& tr = b.tris[t];
+    E.membrane += evalMembrane(b.x[tr[0]], b.x[tr[1]], b.x[tr[2]], b.restGrad[t], b.restArea[t], mu, lambda).energy;
+  }
+  for (std::size_t e = 0; e < b.bendingEdges.size(); ++e) {
+    const auto& be = b.bendingEdges[e];
+    const double d = dihedralAngle(b.x[be[0]], b.x[be[1]], b.x[be[2]], b.x[be[3]]) - b.bendRestAngle[e];
+    E.bending += 0.5 * p.bendingStiffness * b.bendWeight[e] * d * d;
+  }
+  return E;
+}
+
+namespace {
+
+// The block pattern of the stiffness and the vertex-to-element lists: once per topology.
+void buildPattern(const ClothBody& b, ClothWorkspace& ws) {
+  const std::size_t n = b.x.size();
+  ws.vertices = n;
+  ws.triangles = b.tris.size();
+  ws.bends = b.bendingEdges.size();
+  std::vector<std::tuple<int, int, std::int64_t>> entries;
+  entries.reserve(b.tris.size() * 9 + b.bendingEdges.size() * 16);
+  for (std::size_t t = 0; t < b.tris.size(); ++t)
+    for (int a = 0; a < 3; ++a)
+      for (int c = 0; c < 3; ++c)
+        entries.emplace_back(b.tris[t][a], b.tris[t][c], (std::int64_t(t) * 16 + a * 4 + c) * 2);
+  for (std::size_t e = 0; e < b.bendingEdges.size(); ++e)
+    for (int a = 0; a < 4; ++a)
+      for (int c = 0; c < 4; ++c)
+        entries.emplace_back(b.bendingEdges[e][a], b.bendingEdges[e][c], (std::int64_t(e) * 16 + a * 4 + c) * 2 + 1);
+  std::sort(entries.begin(), entries.end());
+  ws.rowStart.assign(n + 1, 0);
+  ws.col.clear();
+  ws.contribStart.clear();
+  ws.contrib.clear();
+  ws.contrib.reserve(entries.size());
+  for (std::size_t i = 0; i < entries.size(); ++i) {
+    const auto [r, c, code] = entries[i];
+    if (i == 0 || r != std::get<0>(entries[i - 1]) || c != std::get<1>(entries[i - 1])) {
+      ws.col.push_back(c);
+      ws.contribStart.push_back(int(ws.contrib.size()));
+      ws.rowStart[r + 1]++;
+    }
+    ws.contrib.push_back(code);
+  }
+  ws.contribStart.push_back(int(ws.contrib.size()));
+  for (std::size_t i = 0; i < n; ++i) ws.rowStart[i + 1] += ws.rowStart[i];
+  // Rows with no element (isolated vertices) must still hold their diagonal: add it if missing.
+  for (std::size_t i = 0; i < n; ++i)
+    if (ws.rowStart[i] == ws.rowStart[i + 1]) {
+      // An isolated vertex only has mass; insert an empty diagonal block.
+      ws.col.insert(ws.col.begin() + ws.rowStart[i], int(i));
+      ws.contribStart.insert(ws.contribStart.begin() + ws.rowStart[i], ws.contribStart[ws.rowStart[i]]);
+      for (std::size_t k = i + 1; k <= n; ++k) ws.rowStart[k]++;
+    }
+  ws.H.resize(ws.col.size());
+  auto incidence = [n](std::size_t count, int per, auto vertexOf, std::vector<int>& start, std::vector<int>& elem) {
+    start.assign(n + 1, 0);
+    for (std::size_t e = 0; e < count; ++e)
+      for (int a = 0; a < per; ++a) start[vertexOf(e, a) + 1]++;
+    for (std::size_t i = 0; i < n; ++i) start[i + 1] += start[i];
+    elem.resize(start[n]);
+    std::vector<int> cur(start.begin(), start.end() - 1);
+    for (std::size_t e = 0; e < count; ++e)
+      for (int a = 0; a < per; ++a) elem[cur[vertexOf(e, a)]++] = int(e) * per + a;
+  };
+  incidence(b.tris.size(), 3, [&](std::size_t e, int a) { return b.tris[e][a]; }, ws.vtStart, ws.vtElem);
+  incidence(b.bendingEdges.size(), 4, [&](std::size_t e, int a) { return b.bendingEdges[e][a]; }, ws.vbStart, ws.vbElem);
+}
+
+// Per-element forces and stiffness data, gathered to vertices (fixed order: deterministic).
+void computeForces(const ClothBody& b, const ClothParams& p, ClothWorkspace& ws, bool withGravity) {
+  double mu, lambda;
+  lame(p, mu, lambda);
+  const std::size_t nt = b.tris.size(), nb = b.bendingEdges.size(), n = b.x.size();
+  ws.triForce.resize(nt);
+  ws.triR.resize(nt);
+  ws.triS2.resize(nt);
+  parallelBlocks(nt, p.grain, [&](std::size_t lo, std::size_t hi) {
+    for (std::size_t t = lo; t < hi; ++t) {
+      const auto& tr = b.tris[t];
+      const MembraneEval e = evalMembrane(b.x[tr[0]], b.x[tr[1]], b.x[tr[2]], b.restGrad[t], b.restArea[t], mu, lambda);
+      ws.triForce[t] = e.force;
+      ws.triR[t] = e.R;
+      ws.triS2[t] = e.S2;
+    }
+  });
+  ws.bendForce.resize(nb);
+  ws.bendGrad.resize(nb);
+  ws.bendCoef.resize(nb);
+  parallelBlocks(nb, p.grain, [&](std::size_t lo, std::size_t hi) {
+    for (std::size_t e = lo; e < hi; ++e) {
+      const auto& be = b.bendingEdges[e];
+      std::array<Vec3d, 4> g;
+      const double th = dihedralAngle(b.x[be[0]], b.x[be[1]], b.x[be[2]], b.x[be[3]], &g);
+      const double c = p.bendingStiffness * b.bendWeight[e];
+      // E = c/2 (theta - theta0)^2: force -c (theta - theta0) grad theta.
+      const double s = -c * (th - b.bendRestAngle[e]);
+      for (int a = 0; a < 4; ++a) ws.bendForce[e][a] = s * g[a];
+      ws.bendGrad[e] = g;
+      ws.bendCoef[e] = c;
+    }
+  });
+  ws.force.resize(n);
+  parallelBlocks(n, p.grain, [&](std::size_t lo, std::size_t hi) {
+    for (std::size_t i = lo; i < hi; ++i) {
+      Vec3d f = withGravity ? Vec3d(b.mass[i] * p.gravity) : Vec3d::Zero();
+      for (int k = ws.vtStart[i]; k < ws.vtStart[i + 1]; ++k) f += ws.triForce[ws.vtElem[k] / 3][ws.vtElem[k] % 3];
+      for (int k = ws.vbStart[i]; k < ws.vbStart[i + 1]; ++k) f += ws.bendForce[ws.vbElem[k] / 4][ws.vbElem[k] % 4];
+      ws.force[i] = f;
+    }
+  });
+}
+
+// Positive semidefinite stiffness blocks. Membrane: the linear elasticity of the small strain
+// eps = sym(R^T dF) about the current rotation R (so rigid rotations and out-of-plane motion cost
+// nothing, unlike a Hessian with R frozen, which resists both at full stiffness and damps a swinging
+// sheet to a crawl), plus the geometric stiffness of the tension, dF S2 dF^T with S2 clamped:
+//   A R [mu ((g_a . g_b) I + g_b g_a^T) + lambda g_a g_b^T] R^T + A (g_a^T S2 g_b) I.
+// Bending (Gauss-Newton): c grad_a theta grad_b theta^T.
+void assembleStiffness(const ClothBody& b, const ClothParams& p, ClothWorkspace& ws) {
+  double mu, lambda;
+  lame(p, mu, lambda);
+  parallelBlocks(b.x.size(), p.grain / 4 + 1, [&](std::size_t lo, std::size_t hi) {
+    for (std::size_t i = lo; i < hi; ++i)
+      for (int k = ws.rowStart[i]; k < ws.rowStart[i + 1]; ++k) {
+        Eigen::Matrix3d H = Eigen::Matrix3d::Zero();
+        for (int c = ws.contribStart[k]; c < ws.contribStart[k + 1]; ++c) {
+          const std::int64_t code = ws.contrib[c], idx = code >> 1;
+          const std::size_t e = std::size_t(idx / 16);
+          const int a = int(idx / 4 % 4), bb = int(idx % 4);
+          if (code & 1) {
+            H.noalias() += ws.bendCoef[e] * ws.bendGrad[e][a] * ws.bendGrad[e][bb].transpose();
+          } else {
+            const double A = b.restArea[e];
+            const Vec2d& ga = b.restGrad[e][a];
+            const Vec2d& gb = b.restGrad[e][bb];
+            const Eigen::Matrix2d K = mu * (ga.dot(gb) * Eigen::Matrix2d::Identity() + gb * ga.transpose()) +
+                                      lambda * ga * gb.transpose();
+            H.noalias() += A * (ws.triR[e] * K * ws.triR[e].transpose());
+            H.diagonal().array() += A * ga.dot(ws.triS2[e] * gb);
+          }
+        }
+        ws.H[k] = H;
+      }
+  });
+}
+
+// y = diagScale M x + hScale H x, pinned rows zero (Baraff-Witkin filter: those dv are fixed at 0).
+void applySystem(const ClothBody& b, const ClothWorkspace& ws, double diagScale, double hScale, std::size_t grain,
+                 const std::vector<Vec3d>& x, std::vector<Vec3d>& y) {
+  parallelBlocks(b.x.size(), grain, [&](std::size_t lo, std::size_t hi) {
+    for (std::size_t i = lo; i < hi; ++i) {
+      if (b.pinned[i]) { y[i] = Vec3d::Zero(); continue; }
+      Vec3d s = Vec3d::Zero();
+      for (int k = ws.rowStart[i]; k < ws.rowStart[i + 1]; ++k) {
+        const int j = ws.col[k];
+        if (!b.pinned[j]) s.noalias() += ws.H[k] * x[j];
+      }
+      y[i] = diagScale * b.mass[i] * x[i] + hScale * s;
+    }
+  });
+}
+
+double dot(const std::vector<Vec3d>& a, const std::vector<Vec3d>& c, std::size_t grain) {
+  return deterministicSum(a.size(), grain, [&](std::size_t lo, std::size_t hi) {
+    double s = 0;
+    for (std::size_t i = lo; i < hi; ++i) s += a[i].dot(c[i]);
+    return s;
+  });
+}
+
+}  // namespace
+
+void clothElasticForces(const ClothBody& body, const ClothParams& params, std::vector<Vec3d>& force) {
+  ClothWorkspace ws;
+  buildPattern(body, ws);
+  computeForces(body, params, ws, false);
+  force = ws.force;
+}
+
+ClothStepStats stepCloth(ClothBody& b, const ClothParams& p, const std::vector<ShapeDef>& obstacles, double dt,
+                         ClothWorkspace& ws) {
+  ClothStepStats st;
+  const std::size_t n = b.x.size();
+  // A remesh (burning shells lose triangles) changes the topology: rebuild the pattern, drop the
+  // warm start. Comparing the triangle list catches a new mesh with the same counts too.
+  if (ws.vertices != n || ws.bends != b.bendingEdges.size() || ws.rowStart.size() != n + 1 || ws.patternTris != b.tris) {
+    buildPattern(b, ws);
+    ws.patternTris = b.tris;
+    ws.dv.clear();
+  }
+  for (std::size_t i = 0; i < n; ++i)
+    if (b.pinned[i]) b.v[i] = Vec3d::Zero();
+  computeForces(b, p, ws, true);
+  assembleStiffness(b, p, ws);
+
+  const double alpha = p.massDamping, beta = p.stiffnessDamping;
+  const double diagScale = 1 + dt * alpha, hScale = dt * dt + dt * beta;
+  const std::size_t g = p.grain;
+  ws.rhs.resize(n);
+  ws.tmp.resize(n);
+  // Warm start from the previous step's dv: it changes little between steps (gravity and slowly
+  // varying elastic forces), which saves a good part of the CG iterations.
+  if (ws.dv.size() != n) ws.dv.assign(n, Vec3d::Zero());
+  for (std::size_t i = 0; i < n; ++i)
+    if (b.pinned[i]) ws.dv[i] = Vec3d::Zero();
+  ws.r.resize(n);
+  ws.z.resize(n);
+  ws.p.resize(n);
+  ws.Ap.resize(n);
+  ws.precond.resize(n);
+  // rhs = dt (f - (dt + beta) H v - alpha M v).
+  applySystem(b, ws, 0.0, 1.0, g, b.v, ws.tmp);
+  parallelBlocks(n, g, [&](std::size_t lo, std::size_t hi) {
+    for (std::size_t i = lo; i < hi; ++i) {
+      if (b.pinned[i]) { ws.rhs[i] = Vec3d::Zero(); ws.precond[i].setZero(); continue; }
+      ws.rhs[i] = dt * (ws.force[i] - (dt + beta) * ws.tmp[i] - alpha * b.mass[i] * b.v[i]);
+      // Block Jacobi: the inverse of the 3x3 diagonal block of the system.
+      Eigen::Matrix3d D = diagScale * b.mass[i] * Eigen::Matrix3d::Identity();
+      for (int k = ws.rowStart[i]; k < ws.rowStart[i + 1]; ++k)
+        if (ws.col[k] == int(i)) D += hScale * ws.H[k];
+      ws.precond[i] = D.inverse();
+    }
+  });
+  // Preconditioned CG (the system is symmetric positive definite: mass plus PSD stiffness).
+  applySystem(b, ws, diagScale, hScale, g, ws.dv, ws.Ap);
+  parallelBlocks(n, g, [&](std::size_t lo, std::size_t hi) {
+    for (std::size_t i = lo; i < hi; ++i) ws.r[i] = ws.rhs[i] - ws.Ap[i];
+  });
+  const double bnorm = std::sqrt(dot(ws.rhs, ws.rhs, g));
+  double rnorm = std::sqrt(dot(ws.r, ws.r, g));
+  if (!(bnorm > 0)) {
+    std::fill(ws.dv.begin(), ws.dv.end(), Vec3d::Zero());
+    rnorm = 0;
+  } else if (rnorm > p.cgTolerance * bnorm) {
+    parallelBlocks(n, g, [&](std::size_t lo, std::size_t hi) {
+      for (std::size_t i = lo; i < hi; ++i) ws.z[i] = ws.precond[i] * ws.r[i];
+    });
+    ws.p = ws.z;
+    double rz = dot(ws.r, ws.z, g);
+    int it = 0;
+    while (it < p.cgMaxIterations && rnorm > p.cgTolerance * bnorm) {
+      applySystem(b, ws, diagScale, hScale, g, ws.p, ws.Ap);
+      const double pAp = dot(ws.p, ws.Ap, g);
+      if (!(pAp > 0)) break;
+      const double a = rz / pAp;
+      parallelBlocks(n, g, [&](std::size_t lo, std::size_t hi) {
+        for (std::size_t i = lo; i < hi; ++i) {
+          ws.dv[i] += a * ws.p[i];
+          ws.r[i] -= a * ws.Ap[i];
+          ws.z[i] = ws.precond[i] * ws.r[i];
+        }
+      });
+      const double rz1 = dot(ws.r, ws.z, g);
+      rnorm = std::sqrt(dot(ws.r, ws.r, g));
+      const double beta_cg = rz1 / rz;
+      rz = rz1;
+      parallelBlocks(n, g, [&](std::size_t lo, std::size_t hi) {
+        for (std::size_t i = lo; i < hi; ++i) ws.p[i] = ws.z[i] + beta_cg * ws.p[i];
+      });
+      ++it;
+    }
+    st.cgIterations = it;
+  }
+  st.cgResidual = bnorm > 0 ? rnorm / bnorm : 0.0;
+  ws.invMass.resize(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    if (b.pinned[i]) { b.v[i] = Vec3d::Zero(); ws.invMass[i] = 0; continue; }
+    b.v[i] += ws.dv[i];
+    ws.invMass[i] = b.mass[i] > 0 ? 1.0 / b.mass[i] : 0.0;
+  }
+  st.collision = resolveClothCollisions(b.x, b.v, ws.invMass, b.tris, b.edges, obstacles, dt, p.collision, ws.collision);
+  parallelBlocks(n, g, [&](std::size_t lo, std::size_t hi) {
+    for (std::size_t i = lo; i < hi; ++i) b.x[i] += dt * b.v[i];
+  });
+  return st;
+}
+
+}  // namespace mb

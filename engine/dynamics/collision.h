@@ -1,0 +1,172 @@
+#pragma once
+/// \file
+/// Cloth collisions after Bridson, Fedkiw, Anderson 2002, "Robust treatment of collisions, contact and
+/// friction for cloth animation" (BFA02): kinematic obstacles given as signed distances (ShapeDef),
+/// proximity repulsion impulses between the cloth's own point-triangle and edge-edge pairs (BFA02
+/// section 7.2), continuous collision detection of the linear trajectories over the step (section 6)
+/// with impulses, and rigid impact zones as the fail-safe (section 7.4). Broad phase: a uniform spatial
+/// hash rebuilt per pass into reused buffers. Every pass is a parallel loop over fixed blocks whose
+/// outputs are concatenated in block order, and impulses are applied in that order, so the result is
+/// bit-identical at any thread count.
+#include <array>
+#include <cmath>
+#include <cstdint>
+#include <vector>
+
+#include <Eigen/Geometry>
+
+#include "engine/grid/grid.h"
+#include "engine/levelset/shape.h"
+
+namespace mb {
+
+/// Closest point of triangle (a, b, c) to p: distance and barycentric weights of that point.
+struct PointTriangleClosest {
+  double distance = 0;
+  std::array<double, 3> bary{1, 0, 0};
+};
+PointTriangleClosest closestPointTriangle(const Vec3d& p, const Vec3d& a, const Vec3d& b, const Vec3d& c);
+
+/// Closest points of segments a0-a1 and b0-b1: distance and parameters s (on a), t (on b) in [0, 1].
+struct SegmentClosest {
+  double distance = 0;
+  double s = 0, t = 0;
+};
+SegmentClosest closestSegmentSegment(const Vec3d& a0, const Vec3d& a1, const Vec3d& b0, const Vec3d& b1);
+
+/// A contact of four points: relative velocity sum_i w_i v_i along `normal` (pointing from the
+/// second group to the first) is what an impulse changes. Point-triangle: points (p, a, b, c),
+/// w = (1, -bary). Edge-edge: (a0, a1, b0, b1), w = (1 - s, s, -(1 - t), -t).
+struct Impact {
+  bool hit = false;
+  double time = 1;  ///< fraction of the step in [0, 1]
+  Vec3d normal = Vec3d::Zero();
+  std::array<double, 4> w{0, 0, 0, 0};
+};
+
+/// Continuous point-triangle test (BFA02 section 6): the four points move linearly from x0 to x1 over
+/// the step; finds the earliest time the point and the triangle become coplanar (roots of the cubic)
+/// with the point within `tol` of the triangle and approaching it. Points ordered (p, a, b, c).
+Impact pointTriangleImpact(const std::array<Vec3d, 4>& x0, const std::array<Vec3d, 4>& x1, double tol);
+
+/// Continuous edge-edge test, same idea: points ordered (a0, a1, b0, b1).
+Impact edgeEdgeImpact(const std::array<Vec3d, 4>& x0, const std::array<Vec3d, 4>& x1, double tol);
+
+/// Uniform spatial hash of axis-aligned boxes. Each box is stored once, in the cell of its lower
+/// corner; the cell edge is at least the largest box extent, so a query only visits the cells that
+/// can hold an overlapping box's lower corner. Buckets are filled by a counting sort in box order
+/// (deterministic); the arrays are reused between builds.
+struct SpatialHash {
+  double cell = 1;
+  double maxExtent = 0;
+  std::uint32_t mask = 0;
+  std::vector<Vec3d> lo, hi;
+  std::vector<Vec3i> key;                 ///< cell of each box's lower corner
+  std::vector<std::uint32_t> bucketStart;  ///< size mask + 2
+  std::vector<int> items;                  ///< box ids by bucket
+  std::vector<std::uint32_t> bucketOf;
+};
+
+/// Builds the hash of boxes [lo_i, hi_i] (the hash keeps copies); minCell bounds the cell edge below.
+void buildSpatialHash(SpatialHash& h, const std::vector<Vec3d>& lo, const std::vector<Vec3d>& hi, double minCell);
+
+inline std::uint32_t spatialHashBucket(const Vec3i& c, std::uint32_t mask) {
+  const std::uint32_t x = std::uint32_t(c.x()) * 73856093u ^ std::uint32_t(c.y()) * 19349663u ^
+                          std::uint32_t(c.z()) * 83492791u;
+  return x & mask;
+}
+
+/// Calls f(id) once for every stored box that overlaps [qlo, qhi].
+template <class F>
+void querySpatialHash(const SpatialHash& h, const Vec3d& qlo, const Vec3d& qhi, F&& f) {
+  const std::size_t n = h.lo.size();
+  if (n == 0) return;
+  auto overlaps = [&](int id) {
+    return (h.lo[id].array() <= qhi.array()).all() && (h.hi[id].array() >= qlo.array()).all();
+  };
+  const Vec3d a = (qlo.array() - h.maxExtent) / h.cell, b = qhi.array() / h.cell;
+  const Vec3d ca = a.array().floor(), cb = b.array().floor();
+  const double cells = (cb - ca + Vec3d::Ones()).prod();
+  // A huge query (a fast vertex) would visit more cells than there are boxes: scan the boxes instead.
+  if (!(cells <= double(n))) {
+    for (std::size_t id = 0; id < n; ++id)
+      if (overlaps(int(id))) f(int(id));
+    return;
+  }
+  const Vec3i lo = ca.cast<int>(), hi = cb.cast<int>();
+  for (int k = lo.z(); k <= hi.z(); ++k)
+    for (int j = lo.y(); j <= hi.y(); ++j)
+      for (int i = lo.x(); i <= hi.x(); ++i) {
+        const Vec3i c(i, j, k);
+        const std::uint32_t bk = spatialHashBucket(c, h.mask);
+        for (std::uint32_t s = h.bucketStart[bk]; s < h.bucketStart[bk + 1]; ++s) {
+          const int id = h.items[s];
+          // Several cells share a bucket: only the box's own cell reports it, so once.
+          if (h.key[id] == c && overlaps(id)) f(id);
+        }
+      }
+}
+
+/// Settings of the collision passes (lengths in m, the paper's shells are sheets of cloth or paper).
+struct ClothCollisionParams {
+  double thickness = 0.004;         ///< h: proximity distance kept between cloth parts (BFA02 7.2)
+  double obstacleThickness = 0.004;  ///< distance kept from obstacle surfaces
+  double repulsionStiffness = 100;  ///< k of the proximity spring impulse, N/m (BFA02 eq. in 7.2)
+  double friction = 0.3;            ///< Coulomb coefficient, cloth-cloth and cloth-obstacle
+  double ccdTolerance = 1e-4;       ///< distance at coplanarity that counts as a collision (m)
+  int impulseIterations = 5;        ///< CCD passes with pairwise impulses before impact zones
+  int zoneIterations = 100;         ///< impact zone passes before the last-resort stop
+  bool selfCollision = true;
+  std::size_t grain = 1024;         ///< block size of the parallel loops (fixed: deterministic)
+};
+
+struct ClothCollisionStats {
+  int obstacleContacts = 0;   ///< vertices pushed out of obstacles
+  int proximityPairs = 0;     ///< pairs closer than the thickness that received repulsion
+  int collisions = 0;         ///< CCD collisions found in the first pass
+  int ccdPasses = 0;          ///< detection passes run
+  int impactZones = 0;        ///< zones made rigid in the last zone pass
+  bool failsafeStop = false;  ///< zones did not converge: all velocities zeroed (no motion, no crossing)
+};
+
+/// Scratch kept between steps (hash tables, pair lists, zone arrays); sizes settle after a few steps.
+struct ClothCollisionWorkspace {
+  SpatialHash vertexHash, edgeHash;
+  std::vector<Vec3d> boxLo, boxHi, x1;
+  struct Pair {
+    std::array<int, 4> v;
+    bool edgeEdge;
+  };
+  std::vector<std::vector<Pair>> blockPairs;
+  std::vector<Pair> pairs, ptPairs;
+  struct Hit {
+    std::array<int, 4> v;
+    Impact impact;
+  };
+  std::vector<std::vector<Hit>> blockHits;
+  std::vector<Hit> hits;
+  std::vector<Vec3d> dv;
+  std::vector<int> dvCount;
+  std::vector<int> zoneParent, zoneId;
+  std::vector<std::uint8_t> inZone;
+};
+
+/// Unique undirected edges of a triangle list, (min, max), sorted.
+std::vector<std::array<int, 2>> triangleEdges(const std::vector<std::array<int, 3>>& tris);
+
+/// Minimum signed distance over the obstacles (+inf for none).
+double obstacleDistance(const std::vector<ShapeDef>& obstacles, const Vec3d& p);
+
+/// Changes the velocities v so that over the step (x -> x + dt v) the cloth stays `obstacleThickness`
+/// outside every obstacle (static kinematic shapes), with Coulomb friction on the tangential part; then,
+/// if selfCollision, applies proximity repulsion and resolves all continuous collisions of the cloth
+/// with itself (pairwise impulses, then impact zones). x must be free of self-intersections; the
+/// trajectory x + s dt v, s in [0, 1], then is too. invMass 0 marks a pinned vertex (kept at v = 0).
+ClothCollisionStats resolveClothCollisions(const std::vector<Vec3d>& x, std::vector<Vec3d>& v,
+                                           const std::vector<double>& invMass,
+                                           const std::vector<std::array<int, 3>>& tris,
+                                           const std::vector<std::array<int, 2>>& edges,
+                                           const std::vector<ShapeDef>& obstacles, double dt,
+                                           const ClothCollisionParams& params, ClothCollisionWorkspace& ws);
+
+}  // namespace mb
