@@ -14,7 +14,9 @@
 #include "components/temperature.h"
 #include "engine/core/parallel.h"
 #include "engine/fluid/combustion.h"
+#include "engine/levelset/geometry.h"
 #include "systems/fluid_systems.h"
+#include "systems/liquid_systems.h"
 
 namespace mb {
 
@@ -53,7 +55,8 @@ Entity createFluidEntities(World& world, const SceneDef& scene) {
   FluidDomain dom;
   dom.shape = g;
   dom.boundary = f.boundary;
-  dom.gasDensity = f.density;
+  // The pressure's density: the liquid's in liquid scenes (the air above a free surface is at p = 0).
+  dom.gasDensity = scene.liquid ? scene.liquid->density : f.density;
   dom.ambientTemperature = f.ambientTemperature;
   dom.cellKind.resize(g.nx, g.ny, g.nz, static_cast<std::uint8_t>(CellKind::Fluid));
   for (std::size_t i = 0; i < scene.obstacles.size(); ++i) {
@@ -71,11 +74,16 @@ Entity createFluidEntities(World& world, const SceneDef& scene) {
   vel.v.resize(g.nx, g.ny + 1, g.nz);
   vel.w.resize(g.nx, g.ny, g.nz + 1);
   world.add(fluid, std::move(vel));
-  SmokeDensity smoke;
-  smoke.value.resize(g.nx, g.ny, g.nz);
-  world.add(fluid, std::move(smoke));
+  // Liquid scenes carry no smoke; their temperature field is the liquid's (advected with it, read by
+  // melting), starting at the liquid's temperature.
+  if (!scene.liquid) {
+    SmokeDensity smoke;
+    smoke.value.resize(g.nx, g.ny, g.nz);
+    world.add(fluid, std::move(smoke));
+  }
   Temperature temp;
-  temp.value.resize(g.nx, g.ny, g.nz, static_cast<float>(f.ambientTemperature));
+  temp.value.resize(g.nx, g.ny, g.nz,
+                    static_cast<float>(scene.liquid ? scene.liquid->temperature : f.ambientTemperature));
   world.add(fluid, std::move(temp));
   Pressure p;
   p.value.resize(g.nx, g.ny, g.nz);
@@ -95,25 +103,36 @@ Entity createFluidEntities(World& world, const SceneDef& scene) {
   for (std::size_t i = 0; i < scene.sources.size(); ++i) {
     Emitter em;
     em.def = scene.sources[i];
-    // Fuel sources union their shape into the blue core's level set, so they keep a band around it.
-    const double band = em.def.kind == SourceKind::Fuel ? 3.0 * g.dx : 0.0;
+    // Fuel and liquid sources union their shape into a level set (the blue core, the liquid) and sinks
+    // subtract theirs, so they keep a band around it.
+    const double band = em.def.kind == SourceKind::Smoke ? 0.0 : 3.0 * g.dx;
     rasterise(em.def.shape, g, band, em.cells, &em.cellPhi);
     const auto inside = std::count_if(em.cellPhi.begin(), em.cellPhi.end(), [](float p) { return p <= 0; });
     em.coveredVolume = double(inside) * g.dx * g.dx * g.dx;
     const Entity e = world.create(em.def.name.empty() ? "source" + std::to_string(i) : em.def.name);
     world.add(e, std::move(em));
   }
+  createLiquidEntities(world, scene, fluid);
   return fluid;
 }
 
 void registerFluidSystems(Schedule& s, const SceneDef& scene, Entity fluid) {
+  // Validation modes prescribe the velocity instead of solving for it.
+  const bool prescribed = scene.liquid && scene.liquid->velocity;
   s.add(makeEmissionSystem(scene, fluid));
+  if (prescribed) s.add(makePrescribedVelocitySystem(scene, fluid));
   s.add(makeScalarAdvectionSystem(scene, fluid));
   if (scene.fluid.temperatureCooling > 0) s.add(makeCoolingSystem(scene, fluid));
+  if (scene.liquid) {
+    auto buffers = makeLiquidBuffers();
+    s.add(makeLiquidAdvectionSystem(scene, fluid, buffers));
+    s.add(makeParticleLevelSetSystem(scene, fluid, buffers));
+  }
   if (scene.fire) {
     s.add(makeFuelAdvectionSystem(scene, fluid));
     s.add(makeCombustionSystem(scene, fluid));
   }
+  if (prescribed) return;
   s.add(makeVelocitySystem(scene, fluid));
   s.add(makeProjectionSystem(scene, fluid));
 }
@@ -121,7 +140,7 @@ void registerFluidSystems(Schedule& s, const SceneDef& scene, Entity fluid) {
 double fuelVolume(World& world, Entity fluid) {
   const Fuel* fuel = world.get<Fuel>(fluid);
   if (!fuel) return -1.0;
-  return fuelVolume(world.require<FluidDomain>(fluid).shape, fuel->phi);
+  return levelSetVolume(world.require<FluidDomain>(fluid).shape, fuel->phi);
 }
 
 }  // namespace mb

@@ -12,9 +12,10 @@ namespace mb {
 /// obstacle (rasterised into the domain's cell kinds). Returns the fluid domain.
 Entity createFluidEntities(World& world, const SceneDef& scene);
 
-/// Registers, in step order: emission, scalar advection (smoke density, temperature and the
-/// reaction coordinate share one backtrace), cooling (when the scene cools), the fuel level set,
-/// combustion, the intermediate velocity (advection and forces at the nodes), projection.
+/// Registers, in step order: emission, prescribed_velocity (validation modes only), scalar advection
+/// (smoke density, temperature and the reaction coordinate share one backtrace), cooling (when the scene
+/// cools), the liquid (advect_liquid, particle_level_set), the fuel level set and combustion (fire), the
+/// intermediate velocity (advection and forces at the nodes) and projection (not in validation modes).
 void registerFluidSystems(Schedule& schedule, const SceneDef& scene, Entity fluid);
 
 // One factory per system (systems/<name>.cpp), each declaring its reads and writes.

@@ -49,16 +49,20 @@ SystemDesc makeScalarAdvectionSystem(const SceneDef& scene, Entity fluid) {
   d.run = [=](World& w, const StepContext& ctx) {
     const FluidDomain& dom = w.require<FluidDomain>(fluid);
     const MacVelocity& vel = w.require<MacVelocity>(fluid);
-    Array3f* q[3] = {&w.require<SmokeDensity>(fluid).value, &w.require<Temperature>(fluid).value,
+    // Smoke density (absent in liquid scenes), temperature, and the reaction coordinate in fire scenes.
+    SmokeDensity* smoke = w.get<SmokeDensity>(fluid);
+    Array3f* q[3] = {&w.require<Temperature>(fluid).value, smoke ? &smoke->value : nullptr,
                      fire ? &w.require<Fuel>(fluid).reaction : nullptr};
-    const float outside[3] = {0.0f, static_cast<float>(dom.ambientTemperature), 0.0f};
-    const int n = fire ? 3 : 2;
+    const float outside[3] = {static_cast<float>(dom.ambientTemperature), 0.0f, 0.0f};
     std::array<CellScalarField, 3> fields;
-    for (int f = 0; f < n; ++f) fields[f] = CellScalarField{q[f], &b->out[f], &b->scratch[f], outside[f]};
+    int n = 0;
+    for (int f = 0; f < 3; ++f)
+      if (q[f]) fields[n++] = CellScalarField{q[f], &b->out[f], &b->scratch[f], outside[f]};
     advectCellScalars(dom.shape, vel.u, vel.v, vel.w, ctx.dt, scheme, std::span(fields.data(), std::size_t(n)),
                       b->departure);
-    for (int f = 0; f < n; ++f) std::swap(q[f]->data, b->out[f].data);
-    if (decay > 0) relax(*q[0], 0.0f, static_cast<float>(std::exp(-decay * ctx.dt)));
+    for (int f = 0; f < 3; ++f)
+      if (q[f]) std::swap(q[f]->data, b->out[f].data);
+    if (decay > 0 && smoke) relax(smoke->value, 0.0f, static_cast<float>(std::exp(-decay * ctx.dt)));
   };
   return d;
 }

@@ -18,23 +18,27 @@ SystemDesc makeVelocitySystem(const SceneDef& scene, Entity fluid) {
   d.name = "velocity";
   d.access.read<FluidDomain>().read<SmokeDensity>().read<Temperature>().write<MacVelocity>();
   const FluidDef f = scene.fluid;
+  const bool liquid = scene.liquid.has_value();
   const AdvectionScheme scheme = advectionScheme(f);
   auto ws = std::make_shared<NodeVelocityWorkspace>();
   d.run = [=](World& w, const StepContext& ctx) {
     const FluidDomain& dom = w.require<FluidDomain>(fluid);
     MacVelocity& vel = w.require<MacVelocity>(fluid);
     VelocityForces forces;
-    forces.density = &w.require<SmokeDensity>(fluid).value;
+    const SmokeDensity* smoke = w.get<SmokeDensity>(fluid);  // absent in liquid scenes
+    forces.density = smoke ? &smoke->value : nullptr;
     forces.temperature = &w.require<Temperature>(fluid).value;
     forces.buoyancyAlpha = f.buoyancyDensity;
     forces.buoyancyBeta = f.buoyancyTemperature;
     forces.ambientTemperature = f.ambientTemperature;
     forces.gravity = f.gravity;
     // Gas at ambient density is in hydrostatic balance: gravity acts through the Boussinesq buoyancy
-    // terms only (Fedkiw, Stam, Jensen 2001). Liquids (a later issue) apply it directly.
-    forces.applyGravity = false;
-    forces.vorticityEpsilon = f.vorticity;
-    ws->resize(dom.shape, scheme == AdvectionScheme::MacCormack, f.vorticity > 0);
+    // terms only (Fedkiw, Stam, Jensen 2001). A liquid falls: gravity is applied directly, and the free
+    // surface's pressure balances it where the liquid rests.
+    forces.applyGravity = liquid;
+    if (liquid) forces.buoyancyAlpha = forces.buoyancyBeta = 0;
+    forces.vorticityEpsilon = liquid ? 0.0 : f.vorticity;  // confinement is the smoke's (FSJ 2001)
+    ws->resize(dom.shape, scheme == AdvectionScheme::MacCormack, forces.vorticityEpsilon > 0);
     intermediateVelocity(dom.shape, dom.boundary, ctx.dt, scheme, forces, vel.u, vel.v, vel.w, *ws);
   };
   return d;

@@ -10,6 +10,7 @@
 #include "components/fluid_domain.h"
 #include "components/mac_velocity.h"
 #include "components/solver_stats.h"
+#include "systems/liquid_systems.h"
 #include "engine/core/parallel.h"
 #include "components/shell.h"
 #include "components/solid_mesh.h"
@@ -217,6 +218,11 @@ FrameReport Simulation::stepFrame() {
     }
     rep.maxVelocity = maxSpeed();
     rep.fuelVolume = fuelVolume(world_, fluid_);
+    rep.liquidVolume = liquidVolume(world_, fluid_);
+    const ParticleCounts pc = liquidParticleCounts(world_, fluid_);
+    rep.positiveParticles = pc.positive;
+    rep.negativeParticles = pc.negative;
+    rep.removedParticles = pc.removed;
     const auto& owners = world_.owners<SolidMesh>();
     const auto& meshes = world_.all<SolidMesh>();
     for (std::size_t i = 0; i < meshes.size(); ++i)

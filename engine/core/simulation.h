@@ -38,6 +38,10 @@ struct FrameReport {
   double maxDivergence = 0;           ///< 1/s, after the last projection of the frame
   int pressureIterations = 0;         ///< largest count over the frame's substeps
   double fuelVolume = -1;             ///< m^3, inside the blue core; < 0 when the scene has no fire
+  double liquidVolume = -1;           ///< m^3, inside the liquid's level set; < 0 when the scene has no liquid
+  /// Particle level set counts (scenes with a liquid and particles): positive and negative marker
+  /// particles, and removed (spray) particles.
+  std::size_t positiveParticles = 0, negativeParticles = 0, removedParticles = 0;
   struct Solid {
     std::string name;
     double volume;                    ///< m^3 inside the embedded surface (shells: m^2 of sheet left)

@@ -13,8 +13,6 @@ namespace {
 constexpr std::size_t kSlabGrain = 1;
 constexpr std::size_t kSumBlock = std::size_t(1) << 15;
 constexpr double kPi = std::numbers::pi;
-/// Half width of fuelVolume's smeared Heaviside, in cells.
-constexpr double kHeavisideCells = 1.5;
 
 /// Cosine-smeared delta of half width eps (Osher & Fedkiw 2003 eq. 1.23); integrates to 1.
 inline double smearedDelta(double phi, double eps) {
@@ -28,12 +26,6 @@ inline double minmod(double a, double b) {
   return std::abs(a) < std::abs(b) ? a : b;
 }
 
-/// Smeared Heaviside of half width eps (Osher & Fedkiw 2003 eq. 1.22).
-inline double smearedHeaviside(double x, double eps) {
-  if (x <= -eps) return 0.0;
-  if (x >= eps) return 1.0;
-  return 0.5 + x / (2.0 * eps) + std::sin(kPi * x / eps) / (2.0 * kPi);
-}
 }  // namespace
 
 void advectFuel(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
@@ -136,17 +128,6 @@ void combust(const GridShape& g, double dt, const FireParams& p, const Array3f& 
           }
         }
   });
-}
-
-double fuelVolume(const GridShape& g, const Array3f& phi) {
-  const double eps = kHeavisideCells * g.dx;
-  const float* p = phi.ptr();
-  const double s = deterministicSum(phi.size(), kSumBlock, [&](std::size_t b, std::size_t e) {
-    double acc = 0;
-    for (std::size_t q = b; q < e; ++q) acc += smearedHeaviside(-double(p[q]), eps);
-    return acc;
-  });
-  return s * g.dx * g.dx * g.dx;
 }
 
 double volumeIntegral(const GridShape& g, const Array3f& a) {

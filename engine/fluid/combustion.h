@@ -50,10 +50,6 @@ void advectFuel(const GridShape& g, const Array3f& u, const Array3f& v, const Ar
 void combust(const GridShape& g, double dt, const FireParams& p, const Array3f& phi, Array3f& reaction,
              Array3f& temperature, Array3f& soot, Array3f& divergenceSource);
 
-/// Volume of the fuel region, sum of H_eps(-phi) dx^3 with the smeared Heaviside of half width 1.5 dx
-/// (Osher & Fedkiw 2003 eq. 1.22). Deterministic (fixed-block sum).
-double fuelVolume(const GridShape& g, const Array3f& phi);
-
 /// The volume integral of divergenceSource-like fields: sum of a * dx^3, deterministic.
 double volumeIntegral(const GridShape& g, const Array3f& a);
 

@@ -188,16 +188,7 @@ ProjectionStats PressureProjector::projectImpl(const GridShape& shape, const Arr
   const std::uint8_t* kind = cellKind.ptr();
   // 1. Solid faces take the solid's normal velocity (0 without solid velocities).
   Array3f* vel[3] = {&u, &v, &w};
-  const Array3f* solidVel[3] = {solidU, solidV, solidW};
-  auto imposeSolid = [&](int axis) {
-    float* f = vel[axis]->ptr();
-    const float* sv = solidVel[axis] ? solidVel[axis]->ptr() : nullptr;
-    const std::vector<std::size_t>& faces = solidFaces_[axis];
-    parallelBlocks(faces.size(), std::size_t(1) << 14, [&](std::size_t a, std::size_t e) {
-      for (std::size_t n = a; n < e; ++n) f[faces[n]] = sv ? sv[faces[n]] : 0.0f;
-    });
-  };
-  for (int axis = 0; axis < 3; ++axis) imposeSolid(axis);
+  imposeSolidFaces(u, v, w, solidU, solidV, solidW);
 
   // 2. Right-hand side in unit spacing: A phi = S dx - D u*, with D u* the face-difference sum and
   //    u = u* - (phi_high - phi_low) on every free face, phi = dt p / (rho dx).
@@ -324,7 +315,7 @@ ProjectionStats PressureProjector::projectImpl(const GridShape& shape, const Arr
                     k < nz ? plane + csy * std::size_t(j) : zero);
     }
   });
-  for (int axis = 0; axis < 3; ++axis) imposeSolid(axis);
+  imposeSolidFaces(u, v, w, solidU, solidV, solidW);
   if (ghost)
     for (int axis = 0; axis < 3; ++axis) {
       float* f = vel[axis]->ptr();
@@ -362,6 +353,43 @@ ProjectionStats PressureProjector::projectImpl(const GridShape& shape, const Arr
       [](double a, double b) { return (std::isnan(a) || std::isnan(b)) ? std::nan("") : std::max(a, b); });
   st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return st;
+}
+
+void PressureProjector::imposeSolidFaces(Array3f& u, Array3f& v, Array3f& w, const Array3f* solidU,
+                                         const Array3f* solidV, const Array3f* solidW) const {
+  Array3f* vel[3] = {&u, &v, &w};
+  const Array3f* solidVel[3] = {solidU, solidV, solidW};
+  for (int axis = 0; axis < 3; ++axis) {
+    float* f = vel[axis]->ptr();
+    const float* sv = solidVel[axis] ? solidVel[axis]->ptr() : nullptr;
+    const std::vector<std::size_t>& faces = solidFaces_[axis];
+    parallelBlocks(faces.size(), std::size_t(1) << 14, [&](std::size_t a, std::size_t e) {
+      for (std::size_t n = a; n < e; ++n) f[faces[n]] = sv ? sv[faces[n]] : 0.0f;
+    });
+  }
+}
+
+std::size_t PressureProjector::extendLiquidVelocity(const GridShape& shape, const Array3f& liquidPhi, int bandCells,
+                                                    Array3f& u, Array3f& v, Array3f& w, MacExtrapolationWorkspace& ws,
+                                                    const Array3f* solidU, const Array3f* solidV,
+                                                    const Array3f* solidW) const {
+  const std::size_t written = extrapolateMacVelocity(shape, liquidPhi, bandCells, u, v, w, ws);
+  // Air beyond the band carries no velocity: nothing reads it there, and the body forces would otherwise
+  // accelerate it without bound (and with it shrink the CFL step).
+  const float band = static_cast<float>(bandCells * shape.dx);
+  Array3f* vel[3] = {&u, &v, &w};
+  for (int a = 0; a < 3; ++a) {
+    const float* fp = ws.facePhi[a].ptr();
+    float* c = vel[a]->ptr();
+    parallelBlocks(vel[a]->size(), std::size_t(1) << 15, [&](std::size_t lo, std::size_t hi) {
+      for (std::size_t i = lo; i < hi; ++i)
+        if (fp[i] > band) c[i] = 0.0f;
+    });
+  }
+  // The extension does not know walls and obstacles: their faces take the solid's velocity again, or the
+  // liquid would be advected through them.
+  imposeSolidFaces(u, v, w, solidU, solidV, solidW);
+  return written;
 }
 
 }  // namespace mb

@@ -16,6 +16,7 @@
 /// with its surface anywhere inside a cell is an exact discrete equilibrium.
 #include "engine/grid/array3.h"
 #include "engine/grid/grid.h"
+#include "engine/levelset/extrapolate.h"
 #include "engine/solve/cholmod_solver.h"
 #include "engine/solve/mgpcg.h"
 
@@ -102,7 +103,19 @@ class PressureProjector {
   /// The MGPCG solver (after the first MGPCG projection), e.g. for its level count.
   const MgpcgSolver& solver() const { return mgpcg_; }
 
+  /// After projectFreeSurface(): extends the liquid's velocity into the air (extrapolateMacVelocity over
+  /// bandCells), zeroes the faces beyond the band, and gives the solid faces (walls, obstacles, as in the
+  /// last projection) the solid velocity again. Returns the faces the extension wrote.
+  std::size_t extendLiquidVelocity(const GridShape& shape, const Array3f& liquidPhi, int bandCells, Array3f& u,
+                                   Array3f& v, Array3f& w, MacExtrapolationWorkspace& ws,
+                                   const Array3f* solidU = nullptr, const Array3f* solidV = nullptr,
+                                   const Array3f* solidW = nullptr) const;
+
  private:
+  /// Faces between a Solid cell and anything, and on Wall sides, take the solid velocity (0 without one).
+  void imposeSolidFaces(Array3f& u, Array3f& v, Array3f& w, const Array3f* solidU, const Array3f* solidV,
+                        const Array3f* solidW) const;
+
   ProjectionOptions options_;
   // Cached pattern.
   int nx_ = -1, ny_ = -1, nz_ = -1;

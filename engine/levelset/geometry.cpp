@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numbers>
 
 #include "engine/core/parallel.h"
 #include "engine/levelset/reinit.h"
@@ -94,6 +95,20 @@ void computeCurvature(const Array3f& phi, double dx, Array3f& kappa, double maxC
         for (int i = 0; i < phi.nx; ++i)
           kappa(i, j, k) = float(std::clamp(levelSetCurvature(phi, dx, i, j, k), -cap, cap));
   });
+}
+
+double levelSetVolume(const GridShape& g, const Array3f& phi) {
+  const double eps = 1.5 * g.dx;
+  const float* p = phi.ptr();
+  const double s = deterministicSum(phi.size(), std::size_t(1) << 15, [&](std::size_t b, std::size_t e) {
+    double acc = 0;
+    for (std::size_t q = b; q < e; ++q) {
+      const double x = -double(p[q]);
+      acc += x <= -eps ? 0.0 : x >= eps ? 1.0 : 0.5 + x / (2.0 * eps) + std::sin(std::numbers::pi * x / eps) / (2.0 * std::numbers::pi);
+    }
+    return acc;
+  });
+  return s * g.dx * g.dx * g.dx;
 }
 
 }  // namespace mb

@@ -24,4 +24,9 @@ void computeNormals(const Array3f& phi, double dx, Array3f& nx, Array3f& ny, Arr
 /// maxCurvature <= 0 means 1/dx. Parallel over z-slabs.
 void computeCurvature(const Array3f& phi, double dx, Array3f& kappa, double maxCurvature = 0);
 
+/// Volume inside a cell-centred level set (phi < 0): the sum of H_eps(-phi) dx^3 with the smeared
+/// Heaviside of half width 1.5 dx (Osher & Fedkiw 2003 eq. 1.22), exact for a plane at any sub-cell
+/// position. Deterministic (fixed-block sum). The liquid volume, the fuel volume and the tests use it.
+double levelSetVolume(const GridShape& g, const Array3f& phi);
+
 }  // namespace mb

@@ -10,6 +10,7 @@
 
 #include "components/fluid_domain.h"
 #include "components/fuel.h"
+#include "components/liquid.h"
 #include "components/mac_velocity.h"
 #include "components/shell.h"
 #include "components/solid_mesh.h"
@@ -61,6 +62,15 @@ std::string statsLine(const SceneDef& scene, const FrameReport& r, int threads) 
   j["max_divergence"] = r.maxDivergence;
   j["pressure_iterations"] = r.pressureIterations;
   if (scene.fire) j["fuel_volume"] = r.fuelVolume;
+  if (scene.liquid) {
+    j["liquid_volume"] = r.liquidVolume;
+    json p = {{"removed", r.removedParticles}};
+    if (scene.liquid->particles) {
+      p["positive"] = r.positiveParticles;
+      p["negative"] = r.negativeParticles;
+    }
+    j["particles"] = p;
+  }
   if (!r.solids.empty()) {
     json vol = json::object(), nodes = json::object(), elems = json::object();
     for (const auto& s : r.solids) {
@@ -90,6 +100,8 @@ void writeFrame(Simulation& sim, const fs::path& dir, int frame) {
     scalars.push_back({"fuel", &fuel->phi, true, float(3.0 * dom.shape.dx), 0.0f});
     scalars.push_back({"flame", &fuel->reaction, false, 0.0f, 1e-3f});
   }
+  if (auto* liquid = w.get<LiquidLevelSet>(f))
+    scalars.push_back({"surface", &liquid->phi, true, float(3.0 * dom.shape.dx), 0.0f});
   std::vector<VdbVectorView> vectors;
   if (auto* v = w.get<MacVelocity>(f)) vectors.push_back({"vel", &v->u, &v->v, &v->w, 1e-6f});
   writeVdbFrame(dir / frameFileName("fluid", frame, "vdb"), dom.shape, scalars, vectors,
@@ -131,6 +143,18 @@ void writeSolids(Simulation& sim, const fs::path& dir, int frame) {
     writePly(dir / frameFileName(w.name(shellOwners[i]), frame, "ply"), sh.shellWorld, sh.shell.triangles,
              {{"temperature", &temperature}, {"reaction", &reaction}});
   }
+}
+
+// The spray (removed particles, paper section VI) as a point cloud with velocity and radius
+// (DESIGN.md part 3: particles.NNNN.ply), for rendering droplets as in the paper's section IX.
+void writeSpray(Simulation& sim, const fs::path& dir, int frame) {
+  const SprayParticles* sp = sim.world().get<SprayParticles>(sim.fluid());
+  if (!sp) return;
+  const RemovedParticles& r = sp->set;
+  std::vector<Vec3f> points(r.size());
+  for (std::size_t i = 0; i < r.size(); ++i) points[i] = Vec3f(r.x[i], r.y[i], r.z[i]);
+  writePly(dir / frameFileName("particles", frame, "ply"), points, {},
+           {{"vx", &r.vx}, {"vy", &r.vy}, {"vz", &r.vz}, {"radius", &r.radius}});
 }
 
 int readLastFrame(const fs::path& marker) {
@@ -204,6 +228,7 @@ RunResult runBake(const SceneDef& sceneIn, const RunOptions& opt, std::ostream& 
     const FrameReport rep = sim.stepFrame();
     if (scene.output.vdb) writeFrame(sim, dir / "frames", frame);
     writeSolids(sim, dir / "frames", frame);
+    writeSpray(sim, dir / "frames", frame);
     stats.push_back(statsLine(scene, rep, sim.threads()));
     std::string all;
     for (const auto& l : stats) all += l + "\n";

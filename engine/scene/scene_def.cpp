@@ -139,7 +139,31 @@ void validate(const SceneDef& s) {
     nonNegative(src.start, p + "/start");
     if (!(src.end > src.start)) throw SceneError(p + "/end", "must be after start");
     if (src.kind == SourceKind::Fuel && !s.fire) throw SceneError(p + "/kind", "a fuel source needs a /fire section");
+    if ((src.kind == SourceKind::Liquid || src.kind == SourceKind::Sink) && !s.liquid)
+      throw SceneError(p + "/kind", "a liquid source or sink needs a /liquid section");
+    if ((src.kind == SourceKind::Smoke || src.kind == SourceKind::Fuel) && s.liquid)
+      throw SceneError(p + "/kind", "a scene with a /liquid section has liquid sources and sinks only");
     if (!coversACell(src.shape, g)) throw SceneError(p + "/shape", "lies outside the fluid domain (covers no cell centre)");
+  }
+  if (s.liquid) {
+    const LiquidDef& l = *s.liquid;
+    if (s.fire) throw SceneError("/liquid", "a scene has either a liquid or a fire, not both");
+    if (l.shape) {
+      validateShape(*l.shape, "/liquid/shape");
+      if (!coversACell(*l.shape, g)) throw SceneError("/liquid/shape", "lies outside the fluid domain (covers no cell centre)");
+    }
+    positive(l.density, "/liquid/density");
+    positive(l.temperature, "/liquid/temperature");
+    if (l.particlesPerCell < 1 || l.particlesPerCell > 512)
+      throw SceneError("/liquid/particles_per_cell", "must be in 1..512");
+    if (l.reseedEvery < 1) throw SceneError("/liquid/reseed_every", "must be >= 1");
+    if (l.velocity) {
+      const PrescribedVelocityDef& v = *l.velocity;
+      if (std::abs(v.axis.norm() - 1) > 1e-9) throw SceneError("/liquid/velocity/axis", "must be a unit vector");
+      positive(v.period, "/liquid/velocity/period");
+      if (!std::isfinite(v.angularVelocity)) throw SceneError("/liquid/velocity/angular_velocity", "must be finite");
+    }
+    if (!l.shape && s.sources.empty()) throw SceneError("/liquid/shape", "is required when no source adds liquid");
   }
   for (std::size_t i = 0; i < s.obstacles.size(); ++i) {
     const std::string p = "/obstacles/" + std::to_string(i);
@@ -192,11 +216,17 @@ std::size_t estimateMemory(const SceneDef& s) {
   const double C = double(g.cellCount());
   const double N = double(g.nx + 1) * (g.ny + 1) * (g.nz + 1);
   const bool fire = s.fire.has_value();
+  const bool liquid = s.liquid.has_value();
   // Per cell, in floats (4 bytes), by owner; checked against the peak RSS of a real run by
   // tests/scene/memory_estimate_test.cpp.
-  const double state = 3 /*u,v,w*/ + 2 /*density, temperature*/ + (fire ? 2 : 0) /*phi, Y*/ + 1 /*pressure*/;
-  const double transient = 1 /*divergence source*/ + 0.25 /*cell kinds, bytes*/;
-  const double advection = 2 * 2 /*density, temperature: result + MacCormack scratch*/ + (fire ? 3 : 0) +
+  const double scalars = liquid ? 1 /*temperature*/ : 2 /*density, temperature*/;
+  const double state = 3 /*u,v,w*/ + scalars + (fire ? 2 : 0) /*phi, Y*/ + (liquid ? 1 : 0) /*phi*/ + 1 /*pressure*/;
+  double transient = 1 /*divergence source*/ + 0.25 /*cell kinds, bytes*/;
+  // The liquid's level-set workspace (RK stages, cell velocities, reinitialization), the particle
+  // correction's phi+ and phi- and reseeding's per-cell counts and offsets, the velocity extrapolation's
+  // face phi and masks, and the liquid cell kinds.
+  if (liquid) transient += 7.25 + 5 + 3.75 + 0.25;
+  const double advection = 2 * scalars /*result + MacCormack scratch*/ + (fire ? 3 : 0) +
                            3 /*the departure points shared by the scalars*/;
   // MGPCG: x, r, p, q and the right-hand side and solution in double (12 floats), the float V-cycle
   // vectors and the operator's diagonals over the hierarchy (about 5.7 floats with the 8/7 of the levels).
@@ -206,19 +236,41 @@ std::size_t estimateMemory(const SceneDef& s) {
   const double perCell = state + transient + advection + projection + snapshot + frameOutput;
   const double nodeWorkspace = 10 * N;                   // node velocity, u*, MacCormack stage, |omega|
   double bytes = 4.0 * (perCell * C + nodeWorkspace);
-  // Solids: the material level set on every finest lattice point (phi, plus a copy and a speed field
-  // when melting varies in space), and the mesh: about 40 tetrahedra per finest cell area of boundary
-  // (measured on the torus), boundary area taken as 0.65 of the bounding box's, and ~550 bytes per
-  // tetrahedron for the mesh, its red hierarchy, the mesher's scratch, the previous mesh kept for the
-  // node transfer and the embedded surface.
+  // Marker particles: particles_per_cell in a band of 6 cells around the surface, taken as 1.5 times the
+  // surface of the liquid's bounding box inside the domain (splashes), or twice the floor for a scene
+  // filled by sources; 40 bytes each (18 of arrays, the state copy, reseeding's cell of each particle).
+  if (liquid && s.liquid->particles) {
+    Vec3d lo = g.origin, hi = g.origin + g.size();
+    if (s.liquid->shape) {
+      Vec3d a, b;
+      shapeBounds(*s.liquid->shape, a, b);
+      lo = lo.cwiseMax(a);
+      hi = hi.cwiseMin(b);
+    } else {
+      hi.y() = lo.y();
+    }
+    const Vec3d e = (hi - lo).cwiseMax(Vec3d::Zero());
+    const double area = s.liquid->shape ? 1.5 * 2.0 * (e.x() * e.y() + e.y() * e.z() + e.x() * e.z()) : 2.0 * e.x() * e.z();
+    const double bandCells = std::min(C, 6.0 * area / (g.dx * g.dx));
+    bytes += 40.0 * s.liquid->particlesPerCell * bandCells;
+  }
+  // Solids: the material level set in a sparse band of finest lattice points (engine/mesh/material_grid.h)
+  // about h0 + 4 units wide on either side of the boundary, 2 (upc + 4) + 10 points thick, 21 bytes a point
+  // (58 with the temperature fill and the speed of temperature-driven melting), plus the tile table over
+  // the box; and the mesh: about 40 tetrahedra per finest cell area of boundary (measured on the torus),
+  // boundary area taken as 0.65 of the bounding box's, and ~550 bytes per tetrahedron for the mesh, its
+  // red hierarchy, the mesher's scratch, the previous mesh kept for the node transfer and the embedded
+  // surface.
   for (const SolidDef& so : s.solids) {
     Vec3d lo, hi;
     shapeBounds(so.shape, lo, hi);
-    const double unit = so.latticeSpacing / double(1 << (so.refinementLevels + 1));
-    const double points = ((hi - lo).array() / unit + 9.0).prod();
-    bytes += 4.0 * points * (std::isfinite(so.hotBandHeight) ? 10 : 1);
+    const double upc = double(1 << (so.refinementLevels + 1));
+    const double unit = so.latticeSpacing / upc;
     const Vec3d e = hi - lo;
     const double area = 0.65 * 2.0 * (e.x() * e.y() + e.y() * e.z() + e.x() * e.z());
+    const double bandPoints = area / (unit * unit) * (2.0 * (upc + 4.0) + 10.0);
+    const double boxPoints = ((hi - lo).array() / unit + 4.0 * upc + 1.0).prod();
+    bytes += bandPoints * (so.meltCoefficient != 0 ? 58.0 : 21.0) + 5.0 * boxPoints / 512.0;
     const double finest = 2.0 * unit;
     bytes += 550.0 * 40.0 * area / (finest * finest);
   }

@@ -60,12 +60,15 @@ struct FireDef {
   double sootYield = 0.5;               ///< smoke density per unit of Y consumed
 };
 
-enum class SourceKind { Smoke, Fuel };
+enum class SourceKind { Smoke, Fuel, Liquid, Sink };
 
 /// An emitter. Smoke: adds `rate` kg/m^3 of smoke density per second inside the shape and holds the
 /// temperature there at `temperature`. Fuel: unions the shape into the blue core and injects gaseous
 /// fuel at `rate` m^3/s as a divergence source spread over the shape (the mechanism that burning solids
-/// use too, paper section VII). Both set the face velocities inside the shape to `velocity`.
+/// use too, paper section VII). Liquid (scenes with a liquid): unions the shape into the liquid and holds
+/// its temperature there (the paper's stream of hot water, Fig. 8-9); `rate` is unused, the inflow is
+/// the shape's area times `velocity`. Sink: removes the liquid inside the shape. All but Sink set the
+/// face velocities inside the shape to `velocity`.
 struct SourceDef {
   std::string name;
   SourceKind kind = SourceKind::Smoke;
@@ -127,6 +130,34 @@ struct ShellDef {
   std::optional<ShapeDef> keep;
 };
 
+/// A velocity field prescribed instead of solved for: the validation cases by which level-set methods
+/// are judged (Enright, Fedkiw, Ferziger, Mitchell 2002, section 5).
+enum class PrescribedFlow {
+  Rotation,      ///< rigid rotation about `axis` through `center` at `angularVelocity` (Zalesak's disk and sphere)
+  SingleVortex,  ///< the 2D single vortex in the xy plane of the unit square, reversed with period `period`
+  Deformation,   ///< LeVeque's 3D deformation of the unit cube (Enright section 5.3), period `period`
+};
+
+struct PrescribedVelocityDef {
+  PrescribedFlow flow = PrescribedFlow::Rotation;
+  Vec3d center = Vec3d(0.5, 0.5, 0.5);
+  Vec3d axis = Vec3d::UnitZ();         ///< unit
+  double angularVelocity = 0.0;        ///< rad/s
+  double period = 8.0;                 ///< s (single vortex, deformation)
+};
+
+/// A liquid (paper section VI): the zero set of a cell-centred level set, corrected by the particle
+/// level set (Enright et al. 2002), with removed particles as spray; free surface at ambient pressure.
+struct LiquidDef {
+  std::optional<ShapeDef> shape;       ///< the liquid at t = 0 (none: the scene starts dry)
+  double density = 1000.0;             ///< kg/m^3
+  double temperature = 293.15;         ///< K, of the liquid at t = 0 (advected with it)
+  bool particles = true;               ///< the particle level set; false: the plain level set
+  int particlesPerCell = 64;           ///< per band cell (Enright: 64 in 3D)
+  int reseedEvery = 1;                 ///< frames between reseedings
+  std::optional<PrescribedVelocityDef> velocity;  ///< validation modes: no pressure solve
+};
+
 struct OutputDef {
   bool vdb = true;
   int checkpointEvery = 1;              ///< frames between checkpoints (resume goes back to the last one)
@@ -145,6 +176,7 @@ struct SceneDef {
   std::vector<ObstacleDef> obstacles;
   std::vector<SolidDef> solids;
   std::vector<ShellDef> shells;
+  std::optional<LiquidDef> liquid;
   OutputDef output;
 };
 

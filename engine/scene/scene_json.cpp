@@ -207,7 +207,8 @@ SourceDef readSource(const json& j, const std::string& path) {
   Reader r(j, path);
   SourceDef s;
   r.string("name", s.name);
-  r.choice("kind", s.kind, {{"smoke", SourceKind::Smoke}, {"fuel", SourceKind::Fuel}});
+  r.choice("kind", s.kind, {{"smoke", SourceKind::Smoke}, {"fuel", SourceKind::Fuel}, {"liquid", SourceKind::Liquid},
+                            {"sink", SourceKind::Sink}});
   const json* shape = r.find("shape");
   if (!shape) throw SceneError(r.at("shape"), "missing: every source needs a shape");
   s.shape = readShape(*shape, r.at("shape"));
@@ -222,6 +223,42 @@ SourceDef readSource(const json& j, const std::string& path) {
   }
   r.finish();
   return s;
+}
+
+constexpr std::pair<const char*, PrescribedFlow> kFlows[] = {
+    {"rotation", PrescribedFlow::Rotation}, {"single_vortex", PrescribedFlow::SingleVortex},
+    {"deformation", PrescribedFlow::Deformation}};
+
+void readLiquid(const json& j, LiquidDef& l) {
+  Reader r(j, "/liquid");
+  if (const json* sh = r.find("shape")) l.shape = readShape(*sh, "/liquid/shape");
+  r.number("density", l.density);
+  r.number("temperature", l.temperature);
+  r.boolean("particles", l.particles);
+  r.integer("particles_per_cell", l.particlesPerCell);
+  r.integer("reseed_every", l.reseedEvery);
+  if (const json* v = r.find("velocity")) {
+    Reader rv(*v, "/liquid/velocity");
+    PrescribedVelocityDef& p = l.velocity.emplace();
+    if (!rv.has("flow")) throw SceneError("/liquid/velocity/flow", "missing: one of \"rotation\", \"single_vortex\", \"deformation\"");
+    rv.choice("flow", p.flow, {kFlows[0], kFlows[1], kFlows[2]});
+    rv.vec3("center", p.center);
+    rv.vec3("axis", p.axis);
+    if (p.axis.norm() > 0) p.axis.normalize();
+    rv.number("angular_velocity", p.angularVelocity);
+    rv.number("period", p.period);
+    rv.finish();
+  }
+  r.finish();
+}
+
+const char* sourceKindName(SourceKind k) {
+  switch (k) {
+    case SourceKind::Smoke: return "smoke";
+    case SourceKind::Fuel: return "fuel";
+    case SourceKind::Liquid: return "liquid";
+    default: return "sink";
+  }
 }
 
 }  // namespace
@@ -242,6 +279,7 @@ SceneDef parseScene(const std::string& text) {
   r.number("max_dt", s.maxDt);
   if (const json* f = r.find("fluid")) readFluid(*f, s.fluid);
   if (const json* f = r.find("fire")) { s.fire.emplace(); readFire(*f, *s.fire); }
+  if (const json* l = r.find("liquid")) { s.liquid.emplace(); readLiquid(*l, *s.liquid); }
   if (const json* a = r.find("sources")) {
     if (!a->is_array()) throw SceneError("/sources", "expected an array");
     for (std::size_t i = 0; i < a->size(); ++i) s.sources.push_back(readSource((*a)[i], "/sources/" + std::to_string(i)));
@@ -381,9 +419,24 @@ std::string sceneToJson(const SceneDef& s) {
                  {"cooling_constant", fi.coolingConstant}, {"reaction_rate", fi.reactionRate},
                  {"soot_yield", fi.sootYield}};
   }
+  if (s.liquid) {
+    const LiquidDef& l = *s.liquid;
+    json jl = {{"density", l.density}, {"temperature", l.temperature}, {"particles", l.particles},
+               {"particles_per_cell", l.particlesPerCell}, {"reseed_every", l.reseedEvery}};
+    if (l.shape) jl["shape"] = shapeToJson(*l.shape);
+    if (l.velocity) {
+      const PrescribedVelocityDef& p = *l.velocity;
+      const char* flow = "rotation";
+      for (const auto& [name, k] : kFlows)
+        if (k == p.flow) flow = name;
+      jl["velocity"] = {{"flow", flow}, {"center", v(p.center)}, {"axis", v(p.axis)},
+                        {"angular_velocity", p.angularVelocity}, {"period", p.period}};
+    }
+    j["liquid"] = jl;
+  }
   j["sources"] = json::array();
   for (const auto& src : s.sources) {
-    json js = {{"name", src.name}, {"kind", src.kind == SourceKind::Smoke ? "smoke" : "fuel"},
+    json js = {{"name", src.name}, {"kind", sourceKindName(src.kind)},
                {"shape", shapeToJson(src.shape)}, {"rate", src.rate}, {"velocity", v(src.velocity)},
                {"temperature", src.temperature}, {"start", src.start}};
     js["end"] = std::isfinite(src.end) ? json(src.end) : json(nullptr);
@@ -399,8 +452,6 @@ std::string sceneToJson(const SceneDef& s) {
                            {"melt_temperature", so.meltTemperature}});
   for (std::size_t i = 0; i < s.solids.size(); ++i)
     if (s.solids[i].keep) j["solids"][i]["keep"] = shapeToJson(*s.solids[i].keep);
-  for (std::size_t i = 0; i < s.shells.size(); ++i)
-    if (s.shells[i].keep) j["shells"][i]["keep"] = shapeToJson(*s.shells[i].keep);
   for (std::size_t i = 0; i < s.solids.size(); ++i)
     if (std::isfinite(s.solids[i].hotBandHeight))
       j["solids"][i]["hot_band"] = {{"height", s.solids[i].hotBandHeight}, {"temperature", s.solids[i].hotBandTemperature}};
@@ -411,6 +462,8 @@ std::string sceneToJson(const SceneDef& s) {
                            {"refinement_levels", sh.refinementLevels}, {"temperature", sh.temperature},
                            {"burn", {{"point", json::array({sh.burnPoint.x(), sh.burnPoint.y()})},
                                      {"speed", sh.burnSpeed}, {"start", sh.burnStart}}}});
+  for (std::size_t i = 0; i < s.shells.size(); ++i)
+    if (s.shells[i].keep) j["shells"][i]["keep"] = shapeToJson(*s.shells[i].keep);
   j["output"] = {{"vdb", s.output.vdb}, {"checkpoint_every", s.output.checkpointEvery},
                  {"keep_checkpoints", s.output.keepCheckpoints}};
   return j.dump(2) + "\n";

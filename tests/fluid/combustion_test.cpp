@@ -2,6 +2,7 @@
 // speed, the expansion source integrates to the jump condition's volume rate, and the products'
 // temperature, reaction coordinate and soot stay within their physical ranges.
 #include "engine/fluid/combustion.h"
+#include "engine/levelset/geometry.h"
 
 #include <gtest/gtest.h>
 #include <tbb/global_control.h>
@@ -36,7 +37,7 @@ TEST(Combustion, FuelVolumeOfASphere) {
   const GridShape g = cube(40, 1.0);
   Array3f phi;
   sphere(g, phi, Vec3d(0.5, 0.5, 0.5), 0.3);
-  const double r = radiusFromVolume(fuelVolume(g, phi));
+  const double r = radiusFromVolume(levelSetVolume(g, phi));
   EXPECT_NEAR(r, 0.3, 0.05 * g.dx);
 }
 
@@ -60,7 +61,7 @@ TEST(Combustion, QuiescentFuelSphereRecedesAtTheFlameSpeed) {
       std::swap(phi, out);
       t += dt;
       if (withReinit && n % 4 == 3) reinitialize(g, phi, 5, rws);
-      const double r = radiusFromVolume(fuelVolume(g, phi));
+      const double r = radiusFromVolume(levelSetVolume(g, phi));
       worst = std::max(worst, std::abs(r - (r0 - p.flameSpeed * t)));
     }
     std::printf("reinit %d: worst radius error %.3f dx\n", int(withReinit), worst / g.dx);
@@ -174,7 +175,7 @@ TEST(Combustion, BitIdenticalAtOneAndTwoThreads) {
     div[t].resize(g.nx, g.ny, g.nz, 0.f);
     advectFuel(g, u, v, w, 0.02, AdvectionScheme::MacCormack, p, phi0, res[t], scratch);
     combust(g, 0.02, p, res[t], Y, T, soot, div[t]);
-    vol[t] = fuelVolume(g, res[t]) + volumeIntegral(g, div[t]);
+    vol[t] = levelSetVolume(g, res[t]) + volumeIntegral(g, div[t]);
   }
   EXPECT_EQ(0, std::memcmp(res[0].ptr(), res[1].ptr(), res[0].size() * sizeof(float)));
   EXPECT_EQ(0, std::memcmp(div[0].ptr(), div[1].ptr(), div[0].size() * sizeof(float)));

@@ -8,6 +8,9 @@
 #include <fstream>
 #include <sstream>
 
+#include "engine/io/ply_io.h"
+#include "engine/io/vdb_io.h"
+
 namespace fs = std::filesystem;
 
 namespace {
@@ -79,6 +82,45 @@ TEST(Runner, WritesFramesCheckpointsStatsAndTheMarker) {
   EXPECT_EQ(s[2]["frame"], 3);
   for (const auto& entry : fs::recursive_directory_iterator(out))
     EXPECT_EQ(entry.path().filename().string().find(".tmp."), std::string::npos) << entry.path();
+}
+
+// A small dam break: the liquid's outputs, and a resume through an HDF5 checkpoint of particle arrays
+// whose lengths changed during the run.
+TEST(Runner, LiquidRunWritesTheSurfaceTheSprayAndParticleCountsAndResumes) {
+  nlohmann::json j = nlohmann::json::parse(slurp(scenePath("dam_break")));
+  j["fluid"]["resolution"] = 16;
+  j["liquid"]["particles_per_cell"] = 16;
+  const fs::path scene = writeScene("small_dam", j.dump());
+  const fs::path whole = tempDir("dam_whole"), parts = tempDir("dam_parts");
+  ASSERT_EQ(cli("run " + scene.string() + " --out " + whole.string() + " --frames 6 --quiet").code, 0);
+  const mb::VdbFileInfo info = mb::readVdbInfo(whole / "frames" / "fluid.0006.vdb");
+  bool surface = false;
+  for (const auto& gi : info.grids)
+    if (gi.name == "surface") {
+      surface = true;
+      EXPECT_EQ(gi.gridClass, "level set");
+      EXPECT_GT(gi.activeVoxels, 0u);
+    }
+  EXPECT_TRUE(surface);
+  for (const auto& gi : info.grids) EXPECT_NE(gi.name, "density") << "no smoke in a liquid scene";
+  const mb::PlyMesh spray = mb::readPly(whole / "frames" / "particles.0006.ply");
+  EXPECT_TRUE(spray.faces.empty());
+  ASSERT_EQ(spray.vertexProps.size(), 4u);
+  EXPECT_EQ(spray.vertexProps[0].first, "vx");
+  EXPECT_EQ(spray.vertexProps[3].first, "radius");
+  const auto s = stats(whole);
+  ASSERT_EQ(s.size(), 6u);
+  EXPECT_GT(s[5]["liquid_volume"].get<double>(), 0.0);
+  EXPECT_EQ(s[5]["particles"]["removed"].get<std::size_t>(), spray.vertices.size());
+  EXPECT_GT(s[5]["particles"]["negative"].get<std::size_t>(), 0u);
+  EXPECT_GT(s[5]["particles"]["positive"].get<std::size_t>(), 0u);
+
+  ASSERT_EQ(cli("run " + scene.string() + " --out " + parts.string() + " --frames 3 --quiet").code, 0);
+  const Result r = cli("run " + scene.string() + " --out " + parts.string() + " --frames 6 --resume --quiet");
+  ASSERT_EQ(r.code, 0) << r.err;
+  const auto b = stats(parts);
+  ASSERT_EQ(b.size(), 6u);
+  for (int i = 0; i < 6; ++i) EXPECT_EQ(s[i]["state_hash"], b[i]["state_hash"]) << "frame " << i + 1;
 }
 
 TEST(Runner, ResumeReachesTheSameHashAsAnUninterruptedRun) {

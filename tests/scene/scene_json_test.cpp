@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <filesystem>
 #include <fstream>
 
 #include "engine/scene/scene_json.h"
@@ -29,16 +30,51 @@ TEST(SceneJson, DefaultsFillTheResolvedSceneAndItRoundTrips) {
   EXPECT_EQ(sceneToJson(parseScene(resolved)), resolved);
 }
 
-TEST(SceneJson, EveryShippedSceneLoads) {
-  for (const char* name : {"smoke_plume", "fire_burner", "melting_torus", "burning_sheet"}) {
-    const SceneDef s = loadScene(std::string(MELTBURN_SOURCE_DIR) + "/scenes/" + name + ".json");
-    EXPECT_EQ(s.name, name);
+TEST(SceneJson, EveryShippedSceneLoadsAndRoundTrips) {
+  int count = 0;
+  for (const auto& e : std::filesystem::directory_iterator(std::string(MELTBURN_SOURCE_DIR) + "/scenes")) {
+    if (e.path().extension() != ".json") continue;
+    const SceneDef s = loadScene(e.path());
+    EXPECT_EQ(s.name, e.path().stem().string());
+    const std::string resolved = sceneToJson(s);
+    EXPECT_EQ(sceneToJson(parseScene(resolved)), resolved) << e.path();
+    ++count;
   }
+  EXPECT_GE(count, 10);
+}
+
+// The resolved scene keeps every optional part (it is what a resumed bake is rebuilt from): the keep
+// regions of solids and shells, the liquid and its prescribed velocity.
+TEST(SceneJson, ResolvedSceneKeepsOptionalParts) {
+  const SceneDef s = parseScene(R"({
+    "liquid": {"shape": {"type": "sphere", "center": [0.5, 0.5, 0.5], "radius": 0.2}, "particles_per_cell": 16,
+               "velocity": {"flow": "deformation", "period": 3}},
+    "shells": [{"name": "paper", "keep": {"type": "sphere", "center": [0, 0, 0], "radius": 0.1}}],
+    "solids": [{"name": "ice", "shape": {"type": "sphere", "center": [0.5, 1, 0.5], "radius": 0.2},
+                "keep": {"type": "sphere", "center": [0.5, 1, 0.5], "radius": 0.05}}]})");
+  const SceneDef r = parseScene(sceneToJson(s));
+  ASSERT_TRUE(r.shells[0].keep.has_value());
+  EXPECT_EQ(r.shells[0].keep->radius, 0.1);
+  ASSERT_TRUE(r.solids[0].keep.has_value());
+  ASSERT_TRUE(r.liquid.has_value());
+  ASSERT_TRUE(r.liquid->shape.has_value());
+  EXPECT_EQ(r.liquid->particlesPerCell, 16);
+  ASSERT_TRUE(r.liquid->velocity.has_value());
+  EXPECT_EQ(r.liquid->velocity->flow, PrescribedFlow::Deformation);
+  EXPECT_EQ(r.liquid->velocity->period, 3.0);
 }
 
 TEST(SceneJson, BadInputNamesTheField) {
   expectError("{\"name\": \"t\", ", "");                                         // malformed
   expectError(R"({"fps": 24, "fsp": 1})", "/fsp");                               // unknown key
+  expectError(R"({"liquid": {"shape": {"type": "sphere", "radius": 0.1}, "partcles": true}})", "/liquid/partcles");
+  expectError(R"({"liquid": {"velocity": {"period": 1}}})", "/liquid/velocity/flow");
+  expectError(R"({"liquid": {"velocity": {"flow": "swirl"}}})", "/liquid/velocity/flow");
+  expectError(R"({"liquid": {"particles_per_cell": 0, "shape": {"type": "sphere", "center": [0.5, 1, 0.5], "radius": 0.2}}})",
+              "/liquid/particles_per_cell");
+  expectError(R"({"liquid": {}})", "/liquid/shape");                              // nothing would ever be liquid
+  expectError(R"({"sources": [{"kind": "liquid", "shape": {"type": "sphere", "center": [0.5, 1, 0.5], "radius": 0.2}}]})",
+              "/sources/0/kind");                                                 // liquid source without a liquid
   expectError(R"({"fluid": {"resolutoin": 8}})", "/fluid/resolutoin");           // unknown nested key
   expectError(R"({"fps": "fast"})", "/fps");                                     // wrong type
   expectError(R"({"frames": 2.5})", "/frames");

@@ -1,0 +1,190 @@
+// The liquid's level set and its particle level set (paper section VI; Enright, Fedkiw, Ferziger,
+// Mitchell 2002): advection through the fluid velocity, then the particle correction of the level set.
+#include <algorithm>
+#include <limits>
+#include <memory>
+
+#include "components/fluid_domain.h"
+#include "components/liquid.h"
+#include "components/mac_velocity.h"
+#include "engine/core/parallel.h"
+#include "engine/fluid/prescribed_velocity.h"
+#include "engine/levelset/evolve.h"
+#include "engine/levelset/geometry.h"
+#include "engine/levelset/shape.h"
+#include "systems/liquid_systems.h"
+
+namespace mb {
+
+namespace {
+
+// Enright et al. 2002 section 3: particles in a band of 3 cells each side, radii in [0.1, 0.5] dx.
+ParticleLevelSetOptions particleOptions(const LiquidDef& l) {
+  ParticleLevelSetOptions o;
+  o.particlesPerCell = l.particlesPerCell;
+  return o;
+}
+
+// The liquid's level set is kept in a narrow band of this many cells each side (advection and
+// reinitialization work there only; beyond it phi is +-band): the particles live within 3 cells and
+// WENO5 reads 3 more.
+constexpr int kBandCells = 6;
+
+// The reinitialization between the two corrections decides how much the particles can restore
+// (Zalesak's disk: PDE reinitialization with a 6-cell band -0.08% area, 5 cells -0.18%, the first-order
+// fast sweeping -1.9%): distances must be right past the particles' 3-cell band. phi is already a distance
+// before each substep moved it, so a few pseudo-time steps suffice, not the 28 that build distances from
+// scratch: the shipped zalesak scene (one revolution, 450 substeps) changes its area by -0.15% with 4,
+// +0.03% with 8 and -0.07% with 28, at 4/28, 8/28 of the cost.
+PdeReinitOptions reinitOptions() {
+  PdeReinitOptions o;
+  o.bandCells = kBandCells;
+  o.iterations = 8;
+  o.narrowBand = true;  // cost grows with the surface, not the volume
+  return o;
+}
+
+}  // namespace
+
+// advect_liquid and particle_level_set both write the liquid's level set, so they never run at the same
+// time and share one set of grid-sized buffers.
+struct LiquidBuffers {
+  LevelSetWorkspace ls;
+  ParticleWorkspace particles;
+  RemovedWorkspace removed;
+  Array3f obstaclePhi;  ///< signed distance of the static obstacles (cell centres), for the spray's contacts
+};
+
+std::shared_ptr<LiquidBuffers> makeLiquidBuffers() { return std::make_shared<LiquidBuffers>(); }
+
+void createLiquidEntities(World& world, const SceneDef& scene, Entity fluid) {
+  if (!scene.liquid) return;
+  const LiquidDef& l = *scene.liquid;
+  const GridShape g = scene.fluid.shape();
+  LiquidLevelSet ls;
+  // Beyond the reinitialization band phi is clamped; a dry scene starts there.
+  const float far = static_cast<float>(kBandCells * g.dx);
+  ls.phi.resize(g.nx, g.ny, g.nz, far);
+  if (l.shape) {
+    parallelBlocks(std::size_t(g.ny) * g.nz, 1, [&](std::size_t lo, std::size_t hi) {
+      for (std::size_t r = lo; r < hi; ++r) {
+        const int j = int(r % g.ny), k = int(r / g.ny);
+        for (int i = 0; i < g.nx; ++i)
+          ls.phi(i, j, k) = std::clamp(static_cast<float>(signedDistance(*l.shape, g.cellCenter(i, j, k))), -far, far);
+      }
+    });
+  }
+  if (l.particles) {
+    LiquidParticles lp;
+    ParticleWorkspace ws;
+    seedParticles(g, ls.phi, particleOptions(l), lp.set, ws);
+    world.add(fluid, std::move(lp));
+    world.add(fluid, SprayParticles{});
+  }
+  world.add(fluid, std::move(ls));
+}
+
+SystemDesc makeLiquidAdvectionSystem(const SceneDef& scene, Entity fluid, std::shared_ptr<LiquidBuffers> b) {
+  SystemDesc d;
+  d.name = "advect_liquid";
+  const bool particles = scene.liquid->particles;
+  d.access.read<FluidDomain>().read<MacVelocity>().write<LiquidLevelSet>();
+  if (particles) d.access.write<LiquidParticles>();
+  d.run = [=](World& w, const StepContext& ctx) {
+    const GridShape& g = w.require<FluidDomain>(fluid).shape;
+    const MacVelocity& vel = w.require<MacVelocity>(fluid);
+    advectLevelSetBand(g, vel.u, vel.v, vel.w, ctx.dt, w.require<LiquidLevelSet>(fluid).phi, b->ls, kBandCells);
+    if (particles) advectParticles(g, vel.u, vel.v, vel.w, ctx.dt, w.require<LiquidParticles>(fluid).set);
+  };
+  return d;
+}
+
+SystemDesc makeParticleLevelSetSystem(const SceneDef& scene, Entity fluid, std::shared_ptr<LiquidBuffers> b) {
+  SystemDesc d;
+  d.name = "particle_level_set";
+  const LiquidDef l = *scene.liquid;
+  d.access.read<FluidDomain>().write<LiquidLevelSet>();
+  if (l.particles) d.access.write<LiquidParticles>().write<SprayParticles>().write<MacVelocity>();
+  const ParticleLevelSetOptions opt = particleOptions(l);
+  RemovedParticleOptions sprayOpt;
+  sprayOpt.gravity = scene.fluid.gravity;
+  sprayOpt.boundary = scene.fluid.boundary;
+  const std::vector<ObstacleDef> obstacles = scene.obstacles;
+  d.run = [=](World& w, const StepContext& ctx) {
+    const FluidDomain& dom = w.require<FluidDomain>(fluid);
+    const GridShape& g = dom.shape;
+    Array3f& phi = w.require<LiquidLevelSet>(fluid).phi;
+    if (!l.particles) {
+      reinitializePde(g, phi, b->ls, reinitOptions());
+      return;
+    }
+    ParticleSet& ps = w.require<LiquidParticles>(fluid).set;
+    RemovedParticles& spray = w.require<SprayParticles>(fluid).set;
+    MacVelocity& vel = w.require<MacVelocity>(fluid);
+    // Enright et al. 2002 section 3.3: correct, reinitialize, correct again, then adjust the radii.
+    correctLevelSet(g, opt, ps, phi, b->particles);
+    reinitializePde(g, phi, b->ls, reinitOptions());
+    correctLevelSet(g, opt, ps, phi, b->particles);
+    adjustParticleRadii(g, phi, opt, ps);
+    // Paper section VI: negative particles that escaped too far leave as spray with the liquid's velocity,
+    // fly ballistically, and fall back into the liquid or make liquid where they land (Fig. 11); that new
+    // liquid carries their momentum.
+    transferRemovedParticles(g, vel.u, vel.v, vel.w, ps, spray);
+    if (!obstacles.empty() && b->obstaclePhi.nx != g.nx) {
+      b->obstaclePhi.resize(g.nx, g.ny, g.nz);
+      parallelBlocks(std::size_t(g.ny) * g.nz, 1, [&](std::size_t lo, std::size_t hi) {
+        for (std::size_t r = lo; r < hi; ++r)
+          for (int i = 0; i < g.nx; ++i) {
+            const Vec3d x = g.cellCenter(i, int(r % g.ny), int(r / g.ny));
+            double d = std::numeric_limits<double>::infinity();
+            for (const ObstacleDef& o : obstacles) d = std::min(d, signedDistance(o.shape, x));
+            b->obstaclePhi(i, int(r % g.ny), int(r / g.ny)) = static_cast<float>(d);
+          }
+      });
+    }
+    advanceRemovedParticles(g, sprayOpt, obstacles.empty() ? nullptr : &b->obstaclePhi, ctx.dt, spray);
+    reincorporateRemovedParticles(g, opt, phi, spray, ps, b->removed);
+    writeConvertedFaceVelocities(g, phi, b->removed, vel.u, vel.v, vel.w);
+    // Section 3.4: reseed at the first substep of every reseed_every-th frame, keyed by the step so the
+    // draw is fresh each time and the same after a resume.
+    if (ctx.substep == 0 && (ctx.frame - 1) % l.reseedEvery == 0 && ctx.frame > 1)
+      reseedParticles(g, phi, opt, ctx.step, ps, b->particles);
+  };
+  return d;
+}
+
+SystemDesc makePrescribedVelocitySystem(const SceneDef& scene, Entity fluid) {
+  SystemDesc d;
+  d.name = "prescribed_velocity";
+  d.access.read<FluidDomain>().write<MacVelocity>();
+  const PrescribedVelocityDef p = *scene.liquid->velocity;
+  d.run = [=](World& w, const StepContext& ctx) {
+    const GridShape& g = w.require<FluidDomain>(fluid).shape;
+    MacVelocity& vel = w.require<MacVelocity>(fluid);
+    // The advection freezes the velocity over the substep: the field at its midpoint keeps the
+    // time-dependent flows second order in time.
+    const double t = ctx.time + 0.5 * ctx.dt;
+    switch (p.flow) {
+      case PrescribedFlow::Rotation: fillRigidRotation(g, p.center, p.angularVelocity * p.axis, vel.u, vel.v, vel.w); break;
+      case PrescribedFlow::SingleVortex: fillSingleVortex(g, t, p.period, vel.u, vel.v, vel.w); break;
+      case PrescribedFlow::Deformation: fillDeformation(g, t, p.period, vel.u, vel.v, vel.w); break;
+    }
+  };
+  return d;
+}
+
+double liquidVolume(World& world, Entity fluid) {
+  const LiquidLevelSet* ls = world.get<LiquidLevelSet>(fluid);
+  if (!ls) return -1.0;
+  return levelSetVolume(world.require<FluidDomain>(fluid).shape, ls->phi);
+}
+
+ParticleCounts liquidParticleCounts(World& world, Entity fluid) {
+  ParticleCounts c;
+  if (const LiquidParticles* lp = world.get<LiquidParticles>(fluid))
+    for (std::size_t i = 0; i < lp->set.size(); ++i) (lp->set.sign[i] > 0 ? c.positive : c.negative) += 1;
+  if (const SprayParticles* sp = world.get<SprayParticles>(fluid)) c.removed = sp->set.size();
+  return c;
+}
+
+}  // namespace mb

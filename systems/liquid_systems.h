@@ -1,0 +1,41 @@
+#pragma once
+/// \file
+/// The liquid (paper section VI): its level set and particle level set on the fluid entity, and the
+/// systems that move them. The liquid's velocity is the fluid's MAC velocity: solved with gravity and a
+/// free surface, or prescribed in the validation modes.
+#include <memory>
+
+#include "engine/core/schedule.h"
+#include "engine/core/world.h"
+#include "engine/scene/scene_def.h"
+
+namespace mb {
+
+/// Adds LiquidLevelSet (the scene's liquid shape as a signed distance, or all air) and, with particles
+/// on, LiquidParticles seeded in its band, to the fluid entity. No-op without a /liquid section.
+void createLiquidEntities(World& world, const SceneDef& scene, Entity fluid);
+
+/// The liquid systems' shared grid-sized buffers.
+struct LiquidBuffers;
+std::shared_ptr<LiquidBuffers> makeLiquidBuffers();
+
+/// advect_liquid: phi by HJ-WENO5 + TVD-RK3 and the particles by RK3, through the velocity u^n.
+SystemDesc makeLiquidAdvectionSystem(const SceneDef& scene, Entity fluid, std::shared_ptr<LiquidBuffers> buffers);
+/// particle_level_set: Enright's correction, reinitialization, correction, radius adjustment, and the
+/// reseeding every liquid.reseed_every frames (with particles off: the reinitialization only).
+SystemDesc makeParticleLevelSetSystem(const SceneDef& scene, Entity fluid, std::shared_ptr<LiquidBuffers> buffers);
+
+/// prescribed_velocity (validation modes): the MAC velocity set to the scene's prescribed flow at the
+/// substep's midpoint; it replaces the velocity and projection systems.
+SystemDesc makePrescribedVelocitySystem(const SceneDef& scene, Entity fluid);
+
+/// Liquid volume inside phi < 0, m^3; < 0 when the world has no liquid.
+double liquidVolume(World& world, Entity fluid);
+
+/// Particle counts for stats.jsonl.
+struct ParticleCounts {
+  std::size_t positive = 0, negative = 0, removed = 0;
+};
+ParticleCounts liquidParticleCounts(World& world, Entity fluid);
+
+}  // namespace mb

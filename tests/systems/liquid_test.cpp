@@ -1,0 +1,164 @@
+// The liquid through the engine (paper section VI): the particle level set on a free-surface flow, the
+// validation modes with a prescribed velocity, sources and sinks, and the liquid's state in checkpoints.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <numbers>
+
+#include "components/liquid.h"
+#include "components/mac_velocity.h"
+#include "engine/core/simulation.h"
+#include "engine/scene/scene_json.h"
+
+namespace mb {
+namespace {
+
+SceneDef scene(const char* name) { return loadScene(std::string(MELTBURN_SOURCE_DIR) + "/scenes/" + name + ".json"); }
+
+double maxFaceSpeed(World& w, Entity fluid) {
+  const MacVelocity& v = w.require<MacVelocity>(fluid);
+  double m = 0;
+  for (const Array3f* a : {&v.u, &v.v, &v.w})
+    for (float x : a->data) m = std::max(m, double(std::abs(x)));
+  return m;
+}
+
+// A closed tank with a pool whose surface lies inside a cell (0.3 of the way up from a cell centre).
+SceneDef stillPool(bool particles) {
+  SceneDef s;
+  s.name = "pool";
+  s.fps = 48;
+  s.frames = 100;
+  s.maxDt = 1.0 / 48;
+  s.fluid.size = Vec3d(1, 1, 1);
+  s.fluid.resolution = 16;
+  s.fluid.boundary.fill(BoundaryKind::Wall);
+  LiquidDef& l = s.liquid.emplace();
+  ShapeDef box;
+  box.kind = ShapeKind::Box;
+  const double h = (6.5 + 0.3) / 16.0;
+  box.center = Vec3d(0.5, h - 1.0, 0.5);
+  box.halfExtents = Vec3d(1.0, 1.0, 1.0);  // from below the tank up to height h, wider than the tank
+  l.shape = box;
+  l.particles = particles;
+  l.particlesPerCell = 16;
+  return s;
+}
+
+TEST(Liquid, StillPoolStaysStill) {
+  SceneDef s = stillPool(true);
+  const double h = (6.5 + 0.3) / 16.0;
+  Simulation sim(s);
+  const double v0 = sim.stepFrame().liquidVolume;
+  double vmax = 0;
+  for (int f = 1; f < s.frames; ++f) vmax = std::max(vmax, sim.stepFrame().maxVelocity);
+  const double scale = std::sqrt(9.81 * h);
+  std::printf("still pool: max |u| over 100 steps %.3g m/s = %.3g sqrt(g h); volume %+.3g%%\n", vmax, vmax / scale,
+              100 * (sim.stepFrame().liquidVolume / v0 - 1));
+  EXPECT_LT(vmax, 1e-3 * scale);
+}
+
+// The dam break's column collapses and runs along the floor for the first 0.5 s: the particle level set
+// keeps the liquid's volume within 1% there. (Later, as the wave breaks against the far wall into sheets
+// a cell or two thick, this coarse 32 x 16 x 16 grid swings by several percent; the figure is printed.)
+TEST(Liquid, DamBreakKeepsItsVolumeWhileTheColumnCollapses) {
+  SceneDef s = scene("dam_break");
+  s.fluid.resolution = 32;  // 32 x 16 x 16; the shipped scene is 64 x 32 x 32
+  Simulation sim(s);
+  const double v0 = sim.stepFrame().liquidVolume;
+  double worstCollapse = 0, worst = 0, vmax = 0;
+  FrameReport rep;
+  while (sim.frame() < s.frames) {  // 2 s
+    rep = sim.stepFrame();
+    const double change = std::abs(rep.liquidVolume / v0 - 1);
+    if (rep.time <= 0.5 + 1e-9) {
+      worstCollapse = std::max(worstCollapse, change);
+      vmax = std::max(vmax, rep.maxVelocity);
+    }
+    worst = std::max(worst, change);
+  }
+  std::printf("dam break 32x16x16: worst volume change %.3f%% over the first 0.5 s, %.3f%% over 2 s (final %+.3f%%); "
+              "%zu+%zu particles, %zu removed at the end\n", 100 * worstCollapse, 100 * worst,
+              100 * (rep.liquidVolume / v0 - 1), rep.negativeParticles, rep.positiveParticles, rep.removedParticles);
+  EXPECT_LT(worstCollapse, 0.01);
+  // The column collapsed: its front ran at about the free-fall speed of its height.
+  EXPECT_GT(vmax, 0.5 * std::sqrt(2 * 9.81 * 0.6));
+}
+
+TEST(Liquid, ASourceFillsAtItsInflowRateAndASinkDrains) {
+  SceneDef s = scene("liquid_stream");
+  s.fluid.resolution = 24;
+  s.frames = 24;
+  const SourceDef src = s.sources.at(0);
+  Simulation sim(s);
+  double v1 = 0;
+  for (int f = 0; f < 24; ++f) v1 = sim.stepFrame().liquidVolume;
+  // Inflow through the source's cross-section at its speed (the source region itself is liquid too).
+  const double area = std::numbers::pi * src.shape.radius * src.shape.radius;
+  const double expected = area * src.velocity.norm() * sim.time();
+  std::printf("stream: %.5f m^3 after %.2f s, inflow area x speed x t = %.5f\n", v1, sim.time(), expected);
+  EXPECT_NEAR(v1 / expected, 1.0, 0.25);
+
+  SceneDef d = stillPool(false);
+  d.frames = 24;
+  SourceDef sink;
+  sink.name = "drain";
+  sink.kind = SourceKind::Sink;
+  sink.shape.kind = ShapeKind::Sphere;
+  sink.shape.center = Vec3d(0.5, 0.0, 0.5);
+  sink.shape.radius = 0.25;
+  d.sources.push_back(sink);
+  Simulation drain(d);
+  const double a = drain.stepFrame().liquidVolume;
+  double b = a;
+  for (int f = 1; f < 24; ++f) b = drain.stepFrame().liquidVolume;
+  EXPECT_LT(b, a) << "the sink removes liquid";
+}
+
+// Zalesak's disk through the engine (the shipped validation scene, one full revolution): with particles
+// the area changes by under 1%; the plain level set's change is printed beside it.
+TEST(Liquid, ZalesakSceneWithParticlesKeepsItsArea) {
+  double change[2] = {0, 0};
+  for (int particles = 0; particles < 2; ++particles) {
+    SceneDef s = scene("zalesak");
+    s.liquid->particles = particles == 1;
+    Simulation sim(s);
+    const double a0 = sim.stepFrame().liquidVolume;
+    FrameReport rep;
+    while (sim.frame() < s.frames) rep = sim.stepFrame();
+    change[particles] = rep.liquidVolume / a0 - 1;
+  }
+  std::printf("Zalesak slab, 100 cells across, one revolution: area change plain level set %+.2f%%, particle level "
+              "set %+.2f%%\n", 100 * change[0], 100 * change[1]);
+  EXPECT_LT(std::abs(change[1]), 0.01);
+  EXPECT_LT(std::abs(change[1]), std::abs(change[0]));
+}
+
+TEST(Liquid, SameHashAtOneAndTwoThreadsAndAfterAResume) {
+  SceneDef s = scene("dam_break");
+  s.fluid.resolution = 16;
+  s.frames = 6;
+  std::uint64_t hash[2];
+  for (int t = 1; t <= 2; ++t) {
+    SimulationOptions o;
+    o.threads = t;
+    Simulation sim(s, o);
+    FrameReport rep;
+    while (sim.frame() < s.frames) rep = sim.stepFrame();
+    hash[t - 1] = rep.stateHash;
+  }
+  EXPECT_EQ(hash[0], hash[1]);
+  // Save at frame 3 (particle arrays have changed length by then), restore into a fresh simulation.
+  Simulation a(s);
+  for (int f = 0; f < 3; ++f) a.stepFrame();
+  const StateArchive saved = a.saveState();
+  Simulation b(s);
+  b.loadState(saved);
+  FrameReport rep;
+  while (b.frame() < s.frames) rep = b.stepFrame();
+  EXPECT_EQ(rep.stateHash, hash[0]);
+}
+
+}  // namespace
+}  // namespace mb
