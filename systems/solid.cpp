@@ -78,7 +78,7 @@ void buildMesh(const MaterialLevelSet& ls, TetMesher& mesher, TetMesh& out) {
 // ids); the heat source then holds the nodes below its height at its temperature.
 void remesh(const MaterialLevelSet& ls, TetMesher& mesher, SolidMesh& sm, float defaultTemperature, TetMesh& next) {
   buildMesh(ls, mesher, next);
-  transferNodalData(sm.mesh, next, defaultTemperature, sm.temperature, sm.reaction, sm.nodeId, sm.nextNodeId.at(0));
+  transferNodalData(sm.mesh, next, defaultTemperature, sm.temperature, sm.reaction, &sm.nodeId, &sm.nextNodeId.at(0));
   std::swap(sm.mesh, next);
   if (std::isfinite(ls.def.hotBandHeight))
     for (std::size_t i = 0; i < sm.mesh.nodeCount(); ++i)

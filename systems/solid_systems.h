@@ -24,13 +24,20 @@ void registerShellSystems(Schedule& schedule, const SceneDef& scene);
 
 /// Carries a solid's nodal temperature and reaction coordinate from its old mesh to the new one after
 /// a remesh (survivors copy, new nodes interpolate along their parent edge); nodes with no source, or
-/// every node of a first mesh, take `initialTemperature` and Y = 0. Mesh is TetMesh or TriMesh.
+/// every node of a first mesh, take `initialTemperature` and Y = 0. Mesh is TetMesh or TriMesh. With `ids`
+/// (and its counter `nextId`), persistent node ids too: survivors keep theirs, new nodes take nextId,
+/// nextId + 1, ... in node order (engine/mesh/node_transfer.h, assignNodeIds).
 template <class Mesh>
 void transferNodalData(const Mesh& from, const Mesh& to, float initialTemperature, std::vector<float>& temperature,
-                       std::vector<float>& reaction) {
+                       std::vector<float>& reaction, std::vector<std::int64_t>* ids = nullptr,
+                       std::int64_t* nextId = nullptr) {
   if (from.nodeLattice.empty()) {
     temperature.assign(to.nodeCount(), initialTemperature);
     reaction.assign(to.nodeCount(), 0.0f);
+    if (ids) {
+      ids->resize(to.nodeCount());
+      for (std::size_t i = 0; i < to.nodeCount(); ++i) (*ids)[i] = (*nextId)++;
+    }
     return;
   }
   const NodeTransfer tr = makeNodeTransfer(from, to);
@@ -41,31 +48,11 @@ void transferNodalData(const Mesh& from, const Mesh& to, float initialTemperatur
     if (!tr.resolved[i]) { t[i] = initialTemperature; y[i] = 0.0f; }
   temperature = std::move(t);
   reaction = std::move(y);
-}
-
-/// The same, and persistent node ids: survivors keep theirs, new nodes (every node of a first mesh)
-/// take nextId, nextId + 1, ... in node order (engine/mesh/node_transfer.h, assignNodeIds).
-template <class Mesh>
-void transferNodalData(const Mesh& from, const Mesh& to, float initialTemperature, std::vector<float>& temperature,
-                       std::vector<float>& reaction, std::vector<std::int64_t>& ids, std::int64_t& nextId) {
-  if (from.nodeLattice.empty()) {
-    temperature.assign(to.nodeCount(), initialTemperature);
-    reaction.assign(to.nodeCount(), 0.0f);
-    ids.resize(to.nodeCount());
-    for (std::size_t i = 0; i < to.nodeCount(); ++i) ids[i] = nextId++;
-    return;
+  if (ids) {
+    std::vector<std::int64_t> next;
+    assignNodeIds(tr, *ids, *nextId, next);
+    *ids = std::move(next);
   }
-  const NodeTransfer tr = makeNodeTransfer(from, to);
-  std::vector<float> t, y;
-  applyNodeTransfer(tr, temperature, t);
-  applyNodeTransfer(tr, reaction, y);
-  for (std::size_t i = 0; i < to.nodeCount(); ++i)
-    if (!tr.resolved[i]) { t[i] = initialTemperature; y[i] = 0.0f; }
-  temperature = std::move(t);
-  reaction = std::move(y);
-  std::vector<std::int64_t> next;
-  assignNodeIds(tr, ids, nextId, next);
-  ids = std::move(next);
 }
 
 }  // namespace mb

@@ -11,21 +11,6 @@ namespace {
 
 constexpr double kInvSqrt3 = 0.57735026918962576;
 
-/// Godunov update of |grad d| = 1 with neighbour minima a, b, c per axis (Zhao 2005 eq. 2.4): the
-/// largest root consistent with the upwind condition, adding axes one at a time.
-inline double eikonalUpdate(double a, double b, double c, double h) {
-  if (a > b) std::swap(a, b);
-  if (b > c) std::swap(b, c);
-  if (a > b) std::swap(a, b);
-  double x = a + h;
-  if (x <= b) return x;
-  x = 0.5 * (a + b + std::sqrt(2.0 * h * h - (a - b) * (a - b)));
-  if (x <= c) return x;
-  const double s = a + b + c;
-  const double disc = s * s - 3.0 * (a * a + b * b + c * c - h * h);
-  return (s + std::sqrt(std::max(disc, 0.0))) / 3.0;
-}
-
 }  // namespace
 
 int reinitialize(const GridShape& g, Array3f& phi, int bandCells, ReinitWorkspace& ws, int maxRounds) {

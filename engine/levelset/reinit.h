@@ -5,6 +5,8 @@
 /// zero crossings along each axis, then the eikonal equation |grad d| = 1 is solved outward from them by
 /// fast sweeping (Zhao 2005, "A fast sweeping method for eikonal equations"), limited to a band.
 /// Also small gradient/normal helpers shared by the fire model.
+#include <algorithm>
+#include <cmath>
 #include <cstdint>
 
 #include "engine/grid/array3.h"
@@ -17,6 +19,22 @@ struct ReinitWorkspace {
   Array3d dist;    ///< unsigned distance being swept (double: the sweeps compare values for convergence)
   Array3u8 fixed;  ///< 1 for the interface cells, whose distance is kept
 };
+
+/// Godunov update of |grad d| = 1 with neighbour minima a, b, c per axis (Zhao 2005 eq. 2.4): the
+/// largest root consistent with the upwind condition, adding axes one at a time. The sweeps of
+/// reinitialize() and of the solids' material band use it.
+inline double eikonalUpdate(double a, double b, double c, double h) {
+  if (a > b) std::swap(a, b);
+  if (b > c) std::swap(b, c);
+  if (a > b) std::swap(a, b);
+  double x = a + h;
+  if (x <= b) return x;
+  x = 0.5 * (a + b + std::sqrt(2.0 * h * h - (a - b) * (a - b)));
+  if (x <= c) return x;
+  const double s = a + b + c;
+  const double disc = s * s - 3.0 * (a * a + b * b + c * c - h * h);
+  return (s + std::sqrt(std::max(disc, 0.0))) / 3.0;
+}
 
 /// Reinitializes phi (cell-centred, world units, either sign convention) to signed distance.
 /// Interface cells (a 6-neighbour of the opposite sign; phi >= 0 counts as positive) keep their sign and

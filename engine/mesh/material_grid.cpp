@@ -7,6 +7,7 @@
 #include <Eigen/Dense>
 
 #include "engine/core/parallel.h"
+#include "engine/levelset/reinit.h"
 #include "engine/levelset/hj_weno.h"
 
 namespace mb {
@@ -190,21 +191,6 @@ void rebandAroundInterface(MaterialGrid& g, int radius, MaterialGridWorkspace& w
   g.tileKeys.swap(keys);  // ws.keys now holds the old keys
   g.values.swap(ws.values);
   reindex(g, ws.keys);
-}
-
-/// Godunov update of |grad d| = 1 with neighbour minima a, b, c per axis (Zhao 2005 eq. 2.4), as in
-/// reinit.cpp.
-inline double eikonalUpdate(double a, double b, double c, double h) {
-  if (a > b) std::swap(a, b);
-  if (b > c) std::swap(b, c);
-  if (a > b) std::swap(a, b);
-  double x = a + h;
-  if (x <= b) return x;
-  x = 0.5 * (a + b + std::sqrt(2.0 * h * h - (a - b) * (a - b)));
-  if (x <= c) return x;
-  const double s = a + b + c;
-  const double disc = s * s - 3.0 * (a * a + b * b + c * c - h * h);
-  return (s + std::sqrt(std::max(disc, 0.0))) / 3.0;
 }
 
 }  // namespace
