@@ -4,12 +4,12 @@
 // change under 2% with particles at 100^3; the plain WENO5 level set, run beside it, loses far more.
 // Band-limited level set advection and narrow-band reinitialization keep the 3D grid affordable.
 //
-// Resolution and particle count: MELTBURN_ENRIGHT_N / MELTBURN_ENRIGHT_COARSE_N (cells across),
+// Resolution and particle count: MELTBURN_ENRIGHT_COARSE_N (cells across),
 // MELTBURN_ENRIGHT_PPC (particles per band cell) and MELTBURN_ENRIGHT_REINIT (PDE reinitialization
 // iterations per step, default 8; 0 = reinitializePde's 33 for band 6) override the defaults.
 //
-// The suite runs the 32^3 case; the 100^3 target run is DISABLED (minutes of one core here) and runs
-// with --gtest_also_run_disabled_tests (MELTBURN_ENRIGHT_N picks its resolution).
+// This file runs the 32^3 case of the numerics tools (particle removal off); the 100^3 target runs
+// through the engine with the shipped scene in tests/systems/liquid_test.cpp.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -127,15 +127,6 @@ TEST(EnrightDeformation, ParticlesKeepMostOfWhatThePlainLevelSetLosesAt32) {
   EXPECT_LT(plain.volumeChange, -0.3);
   EXPECT_LT(std::abs(pls.volumeChange), 0.25);
   EXPECT_LT(std::abs(pls.volumeChange), 0.4 * std::abs(plain.volumeChange));
-}
-
-// The target at 100^3: under 2%. Far over the suite's budget here (the 50^3 run alone takes
-// minutes on this shared machine), so it runs on request (--gtest_also_run_disabled_tests).
-TEST(EnrightDeformation, DISABLED_ParticlesKeepTheSpheresVolumeWithin2PercentAt100) {
-  EnrightResult plain, pls;
-  runAndPrint(envInt("MELTBURN_ENRIGHT_N", 100), envInt("MELTBURN_ENRIGHT_PPC", 16), plain, pls);
-  EXPECT_LT(std::abs(pls.volumeChange), 0.02);
-  EXPECT_LT(std::abs(pls.volumeChange), std::abs(plain.volumeChange));
 }
 
 }  // namespace

@@ -10,6 +10,7 @@
 #include "components/mac_velocity.h"
 #include "engine/core/simulation.h"
 #include "engine/scene/scene_json.h"
+#include "systems/liquid_systems.h"
 
 namespace mb {
 namespace {
@@ -133,6 +134,27 @@ TEST(Liquid, ZalesakSceneWithParticlesKeepsItsArea) {
               "set %+.2f%%\n", 100 * change[0], 100 * change[1]);
   EXPECT_LT(std::abs(change[1]), 0.01);
   EXPECT_LT(std::abs(change[1]), std::abs(change[0]));
+}
+
+// Enright's deformation (Enright et al. 2002 section 5.4) at 100^3 through the engine: the shipped scene,
+// 64 particles per band cell, the full period T = 3 s (the sphere is stretched into a sheet thinner than
+// a cell and brought back). Measured: -1.6% with particles (the plain level set, same grid: printed by
+// the README's figures). The longest test of the suite (several minutes).
+TEST(Liquid, EnrightDeformationAt100KeepsTheSpheresVolumeWithin2Percent) {
+  const SceneDef s = scene("enright");
+  Simulation sim(s);
+  const double v0 = liquidVolume(sim.world(), sim.fluid());
+  double extreme = 0;
+  FrameReport rep;
+  while (sim.frame() < s.frames) {
+    rep = sim.stepFrame();
+    extreme = std::max(extreme, std::abs(rep.liquidVolume / v0 - 1));
+  }
+  std::printf("Enright deformation 100^3, one period: volume change %+.2f%% (largest on the way %.2f%%), %zu+%zu "
+              "particles, %zu removed\n", 100 * (rep.liquidVolume / v0 - 1), 100 * extreme, rep.negativeParticles,
+              rep.positiveParticles, rep.removedParticles);
+  EXPECT_NEAR(rep.time, 3.0, 1e-9);
+  EXPECT_LT(std::abs(rep.liquidVolume / v0 - 1), 0.02);
 }
 
 TEST(Liquid, SameHashAtOneAndTwoThreadsAndAfterAResume) {
