@@ -1,6 +1,8 @@
 // Cloth step benchmark (issue 5): a sheet of 13K and 37K BCS triangles falling onto a sphere, one
 // full stepCloth (implicit membrane + bending solve, obstacle contact, proximity repulsion, continuous
-// self-collision) per iteration, at 1 and 2 threads; without self-collision for the ratio.
+// self-collision) per iteration, at 1 and 2 threads; without self-collision for the ratio. Counters:
+// CG iterations, proximity pairs and CCD passes per step, fail-safe stops, and the fraction of the step
+// spent assembling, in CG and in the collision passes.
 #include <benchmark/benchmark.h>
 #include <tbb/global_control.h>
 
@@ -55,16 +57,30 @@ void BM_ClothStep(benchmark::State& state) {
   const double dt = 1.0 / 240;
   // Warm up into contact so the timed steps see folds touching the sphere and themselves.
   for (int i = 0; i < 60; ++i) stepCloth(b, p, obstacles, dt, ws);
-  long cg = 0, pairs = 0, steps = 0;
+  long cg = 0, pairs = 0, steps = 0, passes = 0, failsafe = 0;
+  double assembly = 0, solve = 0, collision = 0;
   for (auto _ : state) {
     const ClothStepStats st = stepCloth(b, p, obstacles, dt, ws);
     cg += st.cgIterations;
     pairs += st.collision.proximityPairs;
+    passes += st.collision.ccdPasses;
+    failsafe += st.collision.failsafeStop;
+    assembly += st.assemblySeconds;
+    solve += st.solveSeconds;
+    collision += st.collisionSeconds;
     ++steps;
   }
+  const double perStep = 1.0 / double(std::max(steps, 1L)), total = assembly + solve + collision;
   state.counters["triangles"] = double(b.tris.size());
-  state.counters["cg_iters"] = double(cg) / double(std::max(steps, 1L));
-  state.counters["prox_pairs"] = double(pairs) / double(std::max(steps, 1L));
+  state.counters["cg_iters"] = double(cg) * perStep;
+  state.counters["prox_pairs"] = double(pairs) * perStep;
+  state.counters["ccd_passes"] = double(passes) * perStep;
+  // Fail-safe stops lose a step of motion; a count above zero means the impact zones did not converge.
+  state.counters["failsafe"] = double(failsafe);
+  // The phases as fractions of the step (ratios stay meaningful on a loaded machine).
+  state.counters["f_assembly"] = total > 0 ? assembly / total : 0.0;
+  state.counters["f_cg"] = total > 0 ? solve / total : 0.0;
+  state.counters["f_collide"] = total > 0 ? collision / total : 0.0;
   state.counters["us_per_tri"] = benchmark::Counter(double(b.tris.size()),
       benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
 }

@@ -6,6 +6,7 @@
 
 #include <Eigen/Dense>
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <numbers>
 #include <tuple>
@@ -321,54 +322,77 @@ void computeForces(const ClothBody& b, const ClothParams& p, ClothWorkspace& ws,
 // sheet to a crawl), plus the geometric stiffness of the tension, dF S2 dF^T with S2 clamped:
 //   A R [mu ((g_a . g_b) I + g_b g_a^T) + lambda g_a g_b^T] R^T + A (g_a^T S2 g_b) I.
 // Bending (Gauss-Newton): c grad_a theta grad_b theta^T.
-void assembleStiffness(const ClothBody& b, const ClothParams& p, ClothWorkspace& ws) {
-  double mu, lambda;
-  lame(p, mu, lambda);
-  parallelBlocks(b.x.size(), p.grain / 4 + 1, [&](std::size_t lo, std::size_t hi) {
-    for (std::size_t i = lo; i < hi; ++i)
-      for (int k = ws.rowStart[i]; k < ws.rowStart[i + 1]; ++k) {
-        Eigen::Matrix3d H = Eigen::Matrix3d::Zero();
-        for (int c = ws.contribStart[k]; c < ws.contribStart[k + 1]; ++c) {
-          const std::int64_t code = ws.contrib[c], idx = code >> 1;
-          const std::size_t e = std::size_t(idx / 16);
-          const int a = int(idx / 4 % 4), bb = int(idx % 4);
-          if (code & 1) {
-            H.noalias() += ws.bendCoef[e] * ws.bendGrad[e][a] * ws.bendGrad[e][bb].transpose();
-          } else {
-            const double A = b.restArea[e];
-            const Vec2d& ga = b.restGrad[e][a];
-            const Vec2d& gb = b.restGrad[e][bb];
-            const Eigen::Matrix2d K = mu * (ga.dot(gb) * Eigen::Matrix2d::Identity() + gb * ga.transpose()) +
-                                      lambda * ga * gb.transpose();
-            H.noalias() += A * (ws.triR[e] * K * ws.triR[e].transpose());
-            H.diagonal().array() += A * ga.dot(ws.triS2[e] * gb);
-          }
-        }
-        ws.H[k] = H;
-      }
-  });
+Eigen::Matrix3d stiffnessBlock(const ClothBody& b, const ClothWorkspace& ws, int k, double mu, double lambda) {
+  Eigen::Matrix3d H = Eigen::Matrix3d::Zero();
+  for (int c = ws.contribStart[k]; c < ws.contribStart[k + 1]; ++c) {
+    const std::int64_t code = ws.contrib[c], idx = code >> 1;
+    const std::size_t e = std::size_t(idx / 16);
+    const int a = int(idx / 4 % 4), bb = int(idx % 4);
+    if (code & 1) {
+      H.noalias() += ws.bendCoef[e] * ws.bendGrad[e][a] * ws.bendGrad[e][bb].transpose();
+    } else {
+      const double A = b.restArea[e];
+      const Vec2d& ga = b.restGrad[e][a];
+      const Vec2d& gb = b.restGrad[e][bb];
+      const Eigen::Matrix2d K = mu * (ga.dot(gb) * Eigen::Matrix2d::Identity() + gb * ga.transpose()) +
+                                lambda * ga * gb.transpose();
+      H.noalias() += A * (ws.triR[e] * K * ws.triR[e].transpose());
+      H.diagonal().array() += A * ga.dot(ws.triS2[e] * gb);
+    }
+  }
+  return H;
 }
 
-// y = diagScale M x + hScale H x, pinned rows zero (Baraff-Witkin filter: those dv are fixed at 0).
-void applySystem(const ClothBody& b, const ClothWorkspace& ws, double diagScale, double hScale, std::size_t grain,
-                 const std::vector<Vec3d>& x, std::vector<Vec3d>& y) {
-  parallelBlocks(b.x.size(), grain, [&](std::size_t lo, std::size_t hi) {
+// One pass over the rows builds the whole linear system of the step. Per row i: the stiffness
+// blocks H_ij; the right-hand side dt (f - (dt + beta) H v - alpha M v) (H v needs row i only); the
+// system blocks A_ij = (1 + dt alpha) m_i delta_ij I + (dt^2 + dt beta) H_ij, stored over H, with
+// the Baraff-Witkin filter applied once here (pinned rows and columns zero: those dv stay 0); and the
+// block-Jacobi preconditioner, the inverse of A_ii. CG then only streams A.
+void assembleSystem(const ClothBody& b, const ClothParams& p, double dt, ClothWorkspace& ws) {
+  double mu, lambda;
+  lame(p, mu, lambda);
+  const double alpha = p.massDamping, beta = p.stiffnessDamping;
+  const double diagScale = 1 + dt * alpha, hScale = dt * dt + dt * beta;
+  parallelBlocks(b.x.size(), p.grain / 4 + 1, [&](std::size_t lo, std::size_t hi) {
     for (std::size_t i = lo; i < hi; ++i) {
-      if (b.pinned[i]) { y[i] = Vec3d::Zero(); continue; }
-      Vec3d s = Vec3d::Zero();
+      const bool pinnedRow = b.pinned[i] != 0;
+      Vec3d Hv = Vec3d::Zero();
+      Eigen::Matrix3d D = Eigen::Matrix3d::Zero();
       for (int k = ws.rowStart[i]; k < ws.rowStart[i + 1]; ++k) {
         const int j = ws.col[k];
-        if (!b.pinned[j]) s.noalias() += ws.H[k] * x[j];
+        if (pinnedRow || b.pinned[j]) {
+          ws.H[k].setZero();
+          continue;
+        }
+        const Eigen::Matrix3d H = stiffnessBlock(b, ws, k, mu, lambda);
+        Hv.noalias() += H * b.v[j];
+        ws.H[k] = hScale * H;
+        if (j == int(i)) {
+          ws.H[k].diagonal().array() += diagScale * b.mass[i];
+          D = ws.H[k];
+        }
       }
-      y[i] = diagScale * b.mass[i] * x[i] + hScale * s;
+      if (pinnedRow) {
+        ws.rhs[i] = Vec3d::Zero();
+        ws.precond[i].setZero();
+      } else {
+        ws.rhs[i] = dt * (ws.force[i] - (dt + beta) * Hv - alpha * b.mass[i] * b.v[i]);
+        ws.precond[i] = D.inverse();
+      }
     }
   });
 }
 
-double dot(const std::vector<Vec3d>& a, const std::vector<Vec3d>& c, std::size_t grain) {
-  return deterministicSum(a.size(), grain, [&](std::size_t lo, std::size_t hi) {
+// y = A x over the rows in fixed blocks; returns the deterministic block sum of x . y (CG's p . Ap).
+double applySystemDot(const ClothWorkspace& ws, std::size_t grain, const std::vector<Vec3d>& x, std::vector<Vec3d>& y) {
+  return deterministicSum(x.size(), grain, [&](std::size_t lo, std::size_t hi) {
     double s = 0;
-    for (std::size_t i = lo; i < hi; ++i) s += a[i].dot(c[i]);
+    for (std::size_t i = lo; i < hi; ++i) {
+      Vec3d acc = Vec3d::Zero();
+      for (int k = ws.rowStart[i]; k < ws.rowStart[i + 1]; ++k) acc.noalias() += ws.H[k] * x[ws.col[k]];
+      y[i] = acc;
+      s += x[i].dot(acc);
+    }
     return s;
   });
 }
@@ -382,9 +406,7 @@ void clothElasticForces(const ClothBody& body, const ClothParams& params, std::v
   force = ws.force;
 }
 
-ClothStepStats stepCloth(ClothBody& b, const ClothParams& p, const std::vector<ShapeDef>& obstacles, double dt,
-                         ClothWorkspace& ws) {
-  ClothStepStats st;
+void prepareClothWorkspace(const ClothBody& b, ClothWorkspace& ws) {
   const std::size_t n = b.x.size();
   // A remesh (burning shells lose triangles) changes the topology: rebuild the pattern, drop the
   // warm start. Comparing the triangle list catches a new mesh with the same counts too.
@@ -393,72 +415,80 @@ ClothStepStats stepCloth(ClothBody& b, const ClothParams& p, const std::vector<S
     ws.patternTris = b.tris;
     ws.dv.clear();
   }
+}
+
+ClothStepStats stepCloth(ClothBody& b, const ClothParams& p, const std::vector<ShapeDef>& obstacles, double dt,
+                         ClothWorkspace& ws) {
+  ClothStepStats st;
+  const std::size_t n = b.x.size();
+  prepareClothWorkspace(b, ws);
   for (std::size_t i = 0; i < n; ++i)
     if (b.pinned[i]) b.v[i] = Vec3d::Zero();
-  computeForces(b, p, ws, true);
-  assembleStiffness(b, p, ws);
-
-  const double alpha = p.massDamping, beta = p.stiffnessDamping;
-  const double diagScale = 1 + dt * alpha, hScale = dt * dt + dt * beta;
   const std::size_t g = p.grain;
   ws.rhs.resize(n);
-  ws.tmp.resize(n);
-  // Warm start from the previous step's dv: it changes little between steps (gravity and slowly
-  // varying elastic forces), which saves a good part of the CG iterations.
-  if (ws.dv.size() != n) ws.dv.assign(n, Vec3d::Zero());
-  for (std::size_t i = 0; i < n; ++i)
-    if (b.pinned[i]) ws.dv[i] = Vec3d::Zero();
   ws.r.resize(n);
   ws.z.resize(n);
   ws.p.resize(n);
   ws.Ap.resize(n);
   ws.precond.resize(n);
-  // rhs = dt (f - (dt + beta) H v - alpha M v).
-  applySystem(b, ws, 0.0, 1.0, g, b.v, ws.tmp);
-  parallelBlocks(n, g, [&](std::size_t lo, std::size_t hi) {
+  using Clock = std::chrono::steady_clock;
+  const auto seconds = [](Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double>(b - a).count(); };
+  const Clock::time_point t0 = Clock::now();
+  computeForces(b, p, ws, true);
+  assembleSystem(b, p, dt, ws);
+  const Clock::time_point t1 = Clock::now();
+  st.assemblySeconds = seconds(t0, t1);
+  // Warm start from the previous step's dv: it changes little between steps (gravity and slowly
+  // varying elastic forces), which saves a good part of the CG iterations.
+  if (ws.dv.size() != n) ws.dv.assign(n, Vec3d::Zero());
+  for (std::size_t i = 0; i < n; ++i)
+    if (b.pinned[i]) ws.dv[i] = Vec3d::Zero();
+  // Preconditioned CG (the system is symmetric positive definite: mass plus PSD stiffness). Each
+  // iteration is three passes: the matvec with p . Ap, the updates of dv, r, z with r . z and r . r,
+  // and the new direction; every sum is over fixed blocks (bit-identical at any thread count).
+  struct Dots {
+    double rz = 0, rr = 0;
+  };
+  const auto updateDots = [&](double a) {
+    return deterministicReduce<Dots>(n, g, Dots{}, [&](std::size_t lo, std::size_t hi) {
+      Dots d;
+      for (std::size_t i = lo; i < hi; ++i) {
+        if (a != 0) {
+          ws.dv[i] += a * ws.p[i];
+          ws.r[i] -= a * ws.Ap[i];
+        }
+        ws.z[i] = ws.precond[i] * ws.r[i];
+        d.rz += ws.r[i].dot(ws.z[i]);
+        d.rr += ws.r[i].squaredNorm();
+      }
+      return d;
+    }, [](Dots l, const Dots& r) { l.rz += r.rz; l.rr += r.rr; return l; });
+  };
+  applySystemDot(ws, g, ws.dv, ws.Ap);
+  const double bnorm = std::sqrt(deterministicSum(n, g, [&](std::size_t lo, std::size_t hi) {
+    double s = 0;
     for (std::size_t i = lo; i < hi; ++i) {
-      if (b.pinned[i]) { ws.rhs[i] = Vec3d::Zero(); ws.precond[i].setZero(); continue; }
-      ws.rhs[i] = dt * (ws.force[i] - (dt + beta) * ws.tmp[i] - alpha * b.mass[i] * b.v[i]);
-      // Block Jacobi: the inverse of the 3x3 diagonal block of the system.
-      Eigen::Matrix3d D = diagScale * b.mass[i] * Eigen::Matrix3d::Identity();
-      for (int k = ws.rowStart[i]; k < ws.rowStart[i + 1]; ++k)
-        if (ws.col[k] == int(i)) D += hScale * ws.H[k];
-      ws.precond[i] = D.inverse();
+      ws.r[i] = ws.rhs[i] - ws.Ap[i];
+      s += ws.rhs[i].squaredNorm();
     }
-  });
-  // Preconditioned CG (the system is symmetric positive definite: mass plus PSD stiffness).
-  applySystem(b, ws, diagScale, hScale, g, ws.dv, ws.Ap);
-  parallelBlocks(n, g, [&](std::size_t lo, std::size_t hi) {
-    for (std::size_t i = lo; i < hi; ++i) ws.r[i] = ws.rhs[i] - ws.Ap[i];
-  });
-  const double bnorm = std::sqrt(dot(ws.rhs, ws.rhs, g));
-  double rnorm = std::sqrt(dot(ws.r, ws.r, g));
+    return s;
+  }));
+  Dots d = updateDots(0.0);
+  double rnorm = std::sqrt(d.rr);
   if (!(bnorm > 0)) {
     std::fill(ws.dv.begin(), ws.dv.end(), Vec3d::Zero());
     rnorm = 0;
   } else if (rnorm > p.cgTolerance * bnorm) {
-    parallelBlocks(n, g, [&](std::size_t lo, std::size_t hi) {
-      for (std::size_t i = lo; i < hi; ++i) ws.z[i] = ws.precond[i] * ws.r[i];
-    });
     ws.p = ws.z;
-    double rz = dot(ws.r, ws.z, g);
     int it = 0;
     while (it < p.cgMaxIterations && rnorm > p.cgTolerance * bnorm) {
-      applySystem(b, ws, diagScale, hScale, g, ws.p, ws.Ap);
-      const double pAp = dot(ws.p, ws.Ap, g);
+      const double pAp = applySystemDot(ws, g, ws.p, ws.Ap);
       if (!(pAp > 0)) break;
-      const double a = rz / pAp;
-      parallelBlocks(n, g, [&](std::size_t lo, std::size_t hi) {
-        for (std::size_t i = lo; i < hi; ++i) {
-          ws.dv[i] += a * ws.p[i];
-          ws.r[i] -= a * ws.Ap[i];
-          ws.z[i] = ws.precond[i] * ws.r[i];
-        }
-      });
-      const double rz1 = dot(ws.r, ws.z, g);
-      rnorm = std::sqrt(dot(ws.r, ws.r, g));
-      const double beta_cg = rz1 / rz;
-      rz = rz1;
+      const double a = d.rz / pAp;
+      const Dots d1 = updateDots(a);
+      rnorm = std::sqrt(d1.rr);
+      const double beta_cg = d1.rz / d.rz;
+      d = d1;
       parallelBlocks(n, g, [&](std::size_t lo, std::size_t hi) {
         for (std::size_t i = lo; i < hi; ++i) ws.p[i] = ws.z[i] + beta_cg * ws.p[i];
       });
@@ -473,7 +503,10 @@ ClothStepStats stepCloth(ClothBody& b, const ClothParams& p, const std::vector<S
     b.v[i] += ws.dv[i];
     ws.invMass[i] = b.mass[i] > 0 ? 1.0 / b.mass[i] : 0.0;
   }
+  const Clock::time_point t2 = Clock::now();
+  st.solveSeconds = seconds(t1, t2);
   st.collision = resolveClothCollisions(b.x, b.v, ws.invMass, b.tris, b.edges, obstacles, dt, p.collision, ws.collision);
+  st.collisionSeconds = seconds(t2, Clock::now());
   parallelBlocks(n, g, [&](std::size_t lo, std::size_t hi) {
     for (std::size_t i = lo; i < hi; ++i) b.x[i] += dt * b.v[i];
   });

@@ -89,7 +89,9 @@ struct ClothWorkspace {
   std::vector<std::int64_t> contrib;              ///< (element * 16 + a * 4 + b) * 2 + (1 for bending)
   std::vector<int> vtStart, vtElem;               ///< vertex -> (triangle * 3 + local)
   std::vector<int> vbStart, vbElem;               ///< vertex -> (bend * 4 + local)
-  std::vector<Eigen::Matrix3d> H;                 ///< stiffness blocks (Gauss-Newton, symmetric PSD)
+  /// Stiffness blocks (Gauss-Newton, symmetric PSD), overwritten in each step by the blocks of the
+  /// step's system matrix (mass + dt^2 stiffness, pinned rows and columns zero) that CG multiplies.
+  std::vector<Eigen::Matrix3d> H;
   std::vector<std::array<Vec3d, 3>> triForce;      ///< per triangle: forces on its vertices
   std::vector<Eigen::Matrix<double, 3, 2>> triR;    ///< per triangle: rotation of F = R S
   std::vector<Eigen::Matrix2d> triS2;               ///< per triangle: clamped 2nd Piola-Kirchhoff stress
@@ -105,7 +107,16 @@ struct ClothStepStats {
   int cgIterations = 0;
   double cgResidual = 0;  ///< relative
   ClothCollisionStats collision;
+  /// Wall seconds of the phases: element forces and the assembly of the linear system, the CG solve,
+  /// the collision passes (obstacles, proximity, continuous, zones).
+  double assemblySeconds = 0, solveSeconds = 0, collisionSeconds = 0;
 };
+
+/// Makes `ws` fit `body`'s topology, as stepCloth does first (a new topology rebuilds the matrix
+/// pattern and drops the warm start ws.dv). Call it before restoring ws.dv from a saved state, so a
+/// resumed step starts from the same warm start as the uninterrupted one.
+void prepareClothWorkspace(const ClothBody& body, ClothWorkspace& ws);
+
 
 /// One step of dt: backward Euler (M + dt alpha M + (dt^2 + dt beta) H) dv = dt (f - (dt + beta) H v
 /// - alpha M v) with f = elastic + bending + gravity and H a positive semidefinite stiffness (the

@@ -171,22 +171,31 @@ bool orientApproaching(const std::array<Vec3d, 4>& x0, const std::array<Vec3d, 4
 
 }  // namespace
 
-Impact pointTriangleImpact(const std::array<Vec3d, 4>& x0, const std::array<Vec3d, 4>& x1, double tol) {
+namespace {
+
+// The narrow phase shared by both primitive pairs (BFA02 section 6): at each candidate time of
+// coplanarity, in order, the closest points of the two primitives (closest(points at t) -> {distance,
+// weights w, unnormalised normal}) decide a hit: within tol, and the two groups approaching.
+struct FeatureClosest {
+  double distance;
+  std::array<double, 4> w;
+  Vec3d normal;
+};
+
+template <class Closest>
+Impact sweptImpact(const std::array<Vec3d, 4>& x0, const std::array<Vec3d, 4>& x1, double tol, const Closest& closest) {
   double ts[12];
   const int n = coplanarCandidates(x0, x1, tol, ts);
   for (int i = 0; i < n; ++i) {
     const double t = ts[i];
-    const Vec3d p = lerp(x0[0], x1[0], t), a = lerp(x0[1], x1[1], t), b = lerp(x0[2], x1[2], t),
-                c = lerp(x0[3], x1[3], t);
-    const PointTriangleClosest cl = closestPointTriangle(p, a, b, c);
-    if (cl.distance > tol) continue;
+    const std::array<Vec3d, 4> xt{lerp(x0[0], x1[0], t), lerp(x0[1], x1[1], t), lerp(x0[2], x1[2], t),
+                                  lerp(x0[3], x1[3], t)};
+    const FeatureClosest cl = closest(xt);
+    if (cl.distance > tol || cl.normal.squaredNorm() == 0) continue;
     Impact im;
     im.time = t;
-    im.w = {1, -cl.bary[0], -cl.bary[1], -cl.bary[2]};
-    Vec3d nrm = (b - a).cross(c - a);
-    if (nrm.squaredNorm() == 0) nrm = p - (cl.bary[0] * a + cl.bary[1] * b + cl.bary[2] * c);
-    if (nrm.squaredNorm() == 0) continue;
-    im.normal = nrm.normalized();
+    im.w = cl.w;
+    im.normal = cl.normal.normalized();
     if (!orientApproaching(x0, x1, im)) continue;
     im.hit = true;
     return im;
@@ -194,28 +203,27 @@ Impact pointTriangleImpact(const std::array<Vec3d, 4>& x0, const std::array<Vec3
   return {};
 }
 
+}  // namespace
+
+Impact pointTriangleImpact(const std::array<Vec3d, 4>& x0, const std::array<Vec3d, 4>& x1, double tol) {
+  return sweptImpact(x0, x1, tol, [](const std::array<Vec3d, 4>& x) {
+    const PointTriangleClosest cl = closestPointTriangle(x[0], x[1], x[2], x[3]);
+    // The triangle's normal; for a degenerate triangle the direction between the closest points.
+    Vec3d nrm = (x[2] - x[1]).cross(x[3] - x[1]);
+    if (nrm.squaredNorm() == 0) nrm = x[0] - (cl.bary[0] * x[1] + cl.bary[1] * x[2] + cl.bary[2] * x[3]);
+    return FeatureClosest{cl.distance, {1, -cl.bary[0], -cl.bary[1], -cl.bary[2]}, nrm};
+  });
+}
+
 Impact edgeEdgeImpact(const std::array<Vec3d, 4>& x0, const std::array<Vec3d, 4>& x1, double tol) {
-  double ts[12];
-  const int n = coplanarCandidates(x0, x1, tol, ts);
-  for (int i = 0; i < n; ++i) {
-    const double t = ts[i];
-    const Vec3d a0 = lerp(x0[0], x1[0], t), a1 = lerp(x0[1], x1[1], t), b0 = lerp(x0[2], x1[2], t),
-                b1 = lerp(x0[3], x1[3], t);
-    const SegmentClosest cl = closestSegmentSegment(a0, a1, b0, b1);
-    if (cl.distance > tol) continue;
-    Impact im;
-    im.time = t;
-    im.w = {1 - cl.s, cl.s, -(1 - cl.t), -cl.t};
-    Vec3d nrm = (a1 - a0).cross(b1 - b0);
-    if (nrm.squaredNorm() <= 1e-20 * (a1 - a0).squaredNorm() * (b1 - b0).squaredNorm())
-      nrm = (a0 + cl.s * (a1 - a0)) - (b0 + cl.t * (b1 - b0));  // parallel edges
-    if (nrm.squaredNorm() == 0) continue;
-    im.normal = nrm.normalized();
-    if (!orientApproaching(x0, x1, im)) continue;
-    im.hit = true;
-    return im;
-  }
-  return {};
+  return sweptImpact(x0, x1, tol, [](const std::array<Vec3d, 4>& x) {
+    const SegmentClosest cl = closestSegmentSegment(x[0], x[1], x[2], x[3]);
+    // The normal of both edges; for parallel edges the direction between the closest points.
+    Vec3d nrm = (x[1] - x[0]).cross(x[3] - x[2]);
+    if (nrm.squaredNorm() <= 1e-20 * (x[1] - x[0]).squaredNorm() * (x[3] - x[2]).squaredNorm())
+      nrm = (x[0] + cl.s * (x[1] - x[0])) - (x[2] + cl.t * (x[3] - x[2]));
+    return FeatureClosest{cl.distance, {1 - cl.s, cl.s, -(1 - cl.t), -cl.t}, nrm};
+  });
 }
 
 void buildSpatialHash(SpatialHash& h, const std::vector<Vec3d>& lo, const std::vector<Vec3d>& hi, double minCell) {
@@ -242,6 +250,178 @@ void buildSpatialHash(SpatialHash& h, const std::vector<Vec3d>& lo, const std::v
   h.items.resize(n);
   // Counting sort in box order: bucketStart[b + 1] is the fill cursor of bucket b, then its end.
   for (std::size_t i = 0; i < n; ++i) h.items[h.bucketStart[h.bucketOf[i] + 1]++] = int(i);
+  h.itemLo.resize(n);
+  h.itemHi.resize(n);
+  h.itemKey.resize(n);
+  for (std::size_t s = 0; s < n; ++s) {
+    const int i = h.items[s];
+    h.itemLo[s] = lo[i];
+    h.itemHi[s] = hi[i];
+    h.itemKey[s] = h.key[i];
+  }
+}
+
+void buildBoxTree(BoxTree& t, const std::vector<Vec3d>& centres, int leafSize) {
+  const int n = int(centres.size());
+  leafSize = std::max(leafSize, 1);
+  t.order.resize(n);
+  std::iota(t.order.begin(), t.order.end(), 0);
+  t.nodes.clear();
+  t.nodes.reserve(std::size_t(2 * (n / leafSize + 1)));
+  if (n == 0) {
+    t.lo.clear();
+    t.hi.clear();
+    return;
+  }
+  // Preorder, depth first with an explicit stack: a node is pushed before its children.
+  struct Range {
+    int node, first, count;
+  };
+  std::vector<Range> stack;
+  t.nodes.push_back({0, n, -1, -1});
+  stack.push_back({0, 0, n});
+  while (!stack.empty()) {
+    const Range r = stack.back();
+    stack.pop_back();
+    if (r.count <= leafSize) continue;
+    Vec3d lo = centres[t.order[r.first]], hi = lo;
+    for (int k = r.first; k < r.first + r.count; ++k) {
+      lo = lo.cwiseMin(centres[t.order[k]]);
+      hi = hi.cwiseMax(centres[t.order[k]]);
+    }
+    int axis;
+    (hi - lo).maxCoeff(&axis);
+    const int half = r.count / 2;
+    // Ties broken by id: the split, hence the tree, does not depend on the library's nth_element.
+    std::nth_element(t.order.begin() + r.first, t.order.begin() + r.first + half, t.order.begin() + r.first + r.count,
+                     [&](int a, int b) {
+                       return centres[a][axis] < centres[b][axis] || (centres[a][axis] == centres[b][axis] && a < b);
+                     });
+    const int left = int(t.nodes.size());
+    t.nodes.push_back({r.first, half, -1, -1});
+    const int right = int(t.nodes.size());
+    t.nodes.push_back({r.first + half, r.count - half, -1, -1});
+    t.nodes[r.node].left = left;
+    t.nodes[r.node].right = right;
+    stack.push_back({right, r.first + half, r.count - half});
+    stack.push_back({left, r.first, half});
+  }
+  t.lo.resize(t.nodes.size());
+  t.hi.resize(t.nodes.size());
+}
+
+void refitBoxTree(BoxTree& t, const std::vector<Vec3d>& lo, const std::vector<Vec3d>& hi) {
+  const std::size_t n = t.order.size();
+  t.itemLo.resize(n);
+  t.itemHi.resize(n);
+  for (std::size_t k = 0; k < n; ++k) {
+    t.itemLo[k] = lo[t.order[k]];
+    t.itemHi[k] = hi[t.order[k]];
+  }
+  // Children come after their parent: one backward sweep refits bottom-up.
+  for (std::size_t i = t.nodes.size(); i-- > 0;) {
+    const BoxTree::Node& nd = t.nodes[i];
+    if (nd.left < 0) {
+      Vec3d a = t.itemLo[nd.first], b = t.itemHi[nd.first];
+      for (int k = nd.first + 1; k < nd.first + nd.count; ++k) {
+        a = a.cwiseMin(t.itemLo[k]);
+        b = b.cwiseMax(t.itemHi[k]);
+      }
+      t.lo[i] = a;
+      t.hi[i] = b;
+    } else {
+      t.lo[i] = t.lo[nd.left].cwiseMin(t.lo[nd.right]);
+      t.hi[i] = t.hi[nd.left].cwiseMax(t.hi[nd.right]);
+    }
+  }
+}
+
+namespace {
+
+inline bool boxesOverlap(const Vec3d& alo, const Vec3d& ahi, const Vec3d& blo, const Vec3d& bhi) {
+  return (alo.array() <= bhi.array()).all() && (blo.array() <= ahi.array()).all();
+}
+
+// Descends node pairs (a of ta, b of tb) whose boxes overlap; with self (ta == tb) a node against
+// itself reports each unordered pair of its items once. f(item of ta, item of tb).
+template <class F>
+void traverse(const BoxTree& ta, int a, const BoxTree& tb, int b, bool self, const F& f) {
+  if (self && a == b) {
+    const BoxTree::Node& nd = ta.nodes[a];
+    if (nd.left < 0) {
+      for (int i = nd.first; i < nd.first + nd.count; ++i)
+        for (int j = i + 1; j < nd.first + nd.count; ++j)
+          if (boxesOverlap(ta.itemLo[i], ta.itemHi[i], ta.itemLo[j], ta.itemHi[j])) f(ta.order[i], ta.order[j]);
+      return;
+    }
+    traverse(ta, nd.left, tb, nd.left, true, f);
+    traverse(ta, nd.right, tb, nd.right, true, f);
+    traverse(ta, nd.left, tb, nd.right, false, f);
+    return;
+  }
+  if (!boxesOverlap(ta.lo[a], ta.hi[a], tb.lo[b], tb.hi[b])) return;
+  const BoxTree::Node& na = ta.nodes[a];
+  const BoxTree::Node& nb = tb.nodes[b];
+  if (na.left < 0 && nb.left < 0) {
+    for (int i = na.first; i < na.first + na.count; ++i) {
+      if (!boxesOverlap(ta.itemLo[i], ta.itemHi[i], tb.lo[b], tb.hi[b])) continue;
+      for (int j = nb.first; j < nb.first + nb.count; ++j)
+        if (boxesOverlap(ta.itemLo[i], ta.itemHi[i], tb.itemLo[j], tb.itemHi[j])) f(ta.order[i], tb.order[j]);
+    }
+    return;
+  }
+  // Split the node with more items (a leaf never splits).
+  if (nb.left < 0 || (na.left >= 0 && na.count >= nb.count)) {
+    traverse(ta, na.left, tb, b, false, f);
+    traverse(ta, na.right, tb, b, false, f);
+  } else {
+    traverse(ta, a, tb, nb.left, false, f);
+    traverse(ta, a, tb, nb.right, false, f);
+  }
+}
+
+// Splits the traversal from (a, b) into independent node pairs, breadth first, until there are
+// enough for the threads (or nothing left to split): the same list at any thread count.
+void splitTraversal(const BoxTree& ta, const BoxTree& tb, bool self, ClothCollisionWorkspace& ws) {
+  using NP = ClothCollisionWorkspace::NodePair;
+  ws.tasks.clear();
+  if (ta.nodes.empty() || tb.nodes.empty()) return;
+  ws.tasks.push_back({0, 0, self});
+  for (int round = 0; round < 24 && ws.tasks.size() < 512; ++round) {
+    ws.nextTasks.clear();
+    bool split = false;
+    for (const NP& t : ws.tasks) {
+      const BoxTree::Node& na = ta.nodes[t.a];
+      const BoxTree::Node& nb = tb.nodes[t.b];
+      if (t.self) {
+        if (na.left < 0) { ws.nextTasks.push_back(t); continue; }
+        ws.nextTasks.push_back({na.left, na.left, true});
+        ws.nextTasks.push_back({na.right, na.right, true});
+        ws.nextTasks.push_back({na.left, na.right, false});
+        split = true;
+        continue;
+      }
+      if (!boxesOverlap(ta.lo[t.a], ta.hi[t.a], tb.lo[t.b], tb.hi[t.b])) continue;
+      if (na.left < 0 && nb.left < 0) { ws.nextTasks.push_back(t); continue; }
+      split = true;
+      if (nb.left < 0 || (na.left >= 0 && na.count >= nb.count)) {
+        ws.nextTasks.push_back({na.left, t.b, false});
+        ws.nextTasks.push_back({na.right, t.b, false});
+      } else {
+        ws.nextTasks.push_back({t.a, nb.left, false});
+        ws.nextTasks.push_back({t.a, nb.right, false});
+      }
+    }
+    ws.tasks.swap(ws.nextTasks);
+    if (!split) break;
+  }
+}
+
+}  // namespace
+
+void overlappingPairs(const BoxTree& ta, const BoxTree& tb, bool self, const std::function<void(int, int)>& f) {
+  if (ta.nodes.empty() || tb.nodes.empty()) return;
+  traverse(ta, 0, tb, 0, self, f);
 }
 
 std::vector<std::array<int, 2>> triangleEdges(const std::vector<std::array<int, 3>>& tris) {
@@ -287,11 +467,27 @@ bool shares(const std::array<int, 3>& t, int v) { return t[0] == v || t[1] == v 
 
 // Candidate point-triangle and edge-edge pairs whose boxes over the step, x0 -> x1 and grown by
 // `pad`, overlap (BFA02 section 6 broad phase). Adjacent primitives (sharing a vertex) are skipped.
+// The trees of vertices, edges and triangles are built when the mesh changes and refit here; the
+// traversals (triangles against vertices, edges against edges) run as independent node pairs whose
+// outputs are concatenated in a fixed order.
 void candidatePairs(const std::vector<Vec3d>& x0, const std::vector<Vec3d>& x1,
                     const std::vector<std::array<int, 3>>& tris, const std::vector<std::array<int, 2>>& edges,
-                    double pad, double minCell, std::size_t grain, ClothCollisionWorkspace& ws) {
+                    double pad, std::size_t grain, ClothCollisionWorkspace& ws) {
   using Pair = ClothCollisionWorkspace::Pair;
-  const std::size_t nv = x0.size(), ne = edges.size();
+  const std::size_t nv = x0.size(), ne = edges.size(), nt = tris.size();
+  if (ws.treeTris != tris || ws.treeEdges != edges || ws.vertexTree.order.size() != nv) {
+    std::vector<Vec3d> c(nv);
+    for (std::size_t i = 0; i < nv; ++i) c[i] = x0[i];
+    buildBoxTree(ws.vertexTree, c);
+    c.resize(ne);
+    for (std::size_t e = 0; e < ne; ++e) c[e] = 0.5 * (x0[edges[e][0]] + x0[edges[e][1]]);
+    buildBoxTree(ws.edgeTree, c);
+    c.resize(nt);
+    for (std::size_t t = 0; t < nt; ++t) c[t] = (x0[tris[t][0]] + x0[tris[t][1]] + x0[tris[t][2]]) / 3.0;
+    buildBoxTree(ws.triTree, c);
+    ws.treeTris = tris;
+    ws.treeEdges = edges;
+  }
   ws.boxLo.resize(nv);
   ws.boxHi.resize(nv);
   parallelBlocks(nv, grain, [&](std::size_t b, std::size_t e) {
@@ -300,36 +496,41 @@ void candidatePairs(const std::vector<Vec3d>& x0, const std::vector<Vec3d>& x1,
       ws.boxHi[i] = x0[i].cwiseMax(x1[i]).array() + pad;
     }
   });
-  buildSpatialHash(ws.vertexHash, ws.boxLo, ws.boxHi, minCell);
-  std::vector<Pair>& ptPairs = ws.ptPairs;
-  gatherBlocks(tris.size(), grain, ws.blockPairs, ws.pairs, [&](std::size_t t, std::vector<Pair>& out) {
-    const auto& tri = tris[t];
-    Vec3d lo = ws.vertexHash.lo[tri[0]], hi = ws.vertexHash.hi[tri[0]];
-    for (int k = 1; k < 3; ++k) {
-      lo = lo.cwiseMin(ws.vertexHash.lo[tri[k]]);
-      hi = hi.cwiseMax(ws.vertexHash.hi[tri[k]]);
+  ws.edgeLo.resize(ne);
+  ws.edgeHi.resize(ne);
+  parallelBlocks(ne, grain, [&](std::size_t b, std::size_t e) {
+    for (std::size_t i = b; i < e; ++i) {
+      ws.edgeLo[i] = ws.boxLo[edges[i][0]].cwiseMin(ws.boxLo[edges[i][1]]);
+      ws.edgeHi[i] = ws.boxHi[edges[i][0]].cwiseMax(ws.boxHi[edges[i][1]]);
     }
-    querySpatialHash(ws.vertexHash, lo, hi, [&](int v) {
+  });
+  ws.triLo.resize(nt);
+  ws.triHi.resize(nt);
+  parallelBlocks(nt, grain, [&](std::size_t b, std::size_t e) {
+    for (std::size_t i = b; i < e; ++i) {
+      const auto& tr = tris[i];
+      ws.triLo[i] = ws.boxLo[tr[0]].cwiseMin(ws.boxLo[tr[1]]).cwiseMin(ws.boxLo[tr[2]]);
+      ws.triHi[i] = ws.boxHi[tr[0]].cwiseMax(ws.boxHi[tr[1]]).cwiseMax(ws.boxHi[tr[2]]);
+    }
+  });
+  refitBoxTree(ws.vertexTree, ws.boxLo, ws.boxHi);
+  refitBoxTree(ws.edgeTree, ws.edgeLo, ws.edgeHi);
+  refitBoxTree(ws.triTree, ws.triLo, ws.triHi);
+
+  std::vector<Pair>& ptPairs = ws.ptPairs;
+  splitTraversal(ws.triTree, ws.vertexTree, false, ws);
+  gatherBlocks(ws.tasks.size(), 1, ws.blockPairs, ptPairs, [&](std::size_t k, std::vector<Pair>& out) {
+    const auto& task = ws.tasks[k];
+    traverse(ws.triTree, task.a, ws.vertexTree, task.b, false, [&](int t, int v) {
+      const auto& tri = tris[t];
       if (!shares(tri, v)) out.push_back({{v, tri[0], tri[1], tri[2]}, false});
     });
   });
-  ptPairs.swap(ws.pairs);
-  // Edges: box of both endpoints' boxes.
-  ws.boxLo.resize(ne);
-  ws.boxHi.resize(ne);
-  const std::vector<Vec3d>& vlo = ws.vertexHash.lo;
-  const std::vector<Vec3d>& vhi = ws.vertexHash.hi;
-  parallelBlocks(ne, grain, [&](std::size_t b, std::size_t e) {
-    for (std::size_t i = b; i < e; ++i) {
-      ws.boxLo[i] = vlo[edges[i][0]].cwiseMin(vlo[edges[i][1]]);
-      ws.boxHi[i] = vhi[edges[i][0]].cwiseMax(vhi[edges[i][1]]);
-    }
-  });
-  buildSpatialHash(ws.edgeHash, ws.boxLo, ws.boxHi, minCell);
-  gatherBlocks(ne, grain, ws.blockPairs, ws.pairs, [&](std::size_t e, std::vector<Pair>& out) {
-    const auto& ea = edges[e];
-    querySpatialHash(ws.edgeHash, ws.edgeHash.lo[e], ws.edgeHash.hi[e], [&](int f) {
-      if (std::size_t(f) <= e) return;
+  splitTraversal(ws.edgeTree, ws.edgeTree, true, ws);
+  gatherBlocks(ws.tasks.size(), 1, ws.blockPairs, ws.pairs, [&](std::size_t k, std::vector<Pair>& out) {
+    const auto& task = ws.tasks[k];
+    traverse(ws.edgeTree, task.a, ws.edgeTree, task.b, task.self, [&](int e, int f) {
+      const auto& ea = edges[e];
       const auto& eb = edges[f];
       if (ea[0] == eb[0] || ea[0] == eb[1] || ea[1] == eb[0] || ea[1] == eb[1]) return;
       out.push_back({{ea[0], ea[1], eb[0], eb[1]}, true});
@@ -337,6 +538,8 @@ void candidatePairs(const std::vector<Vec3d>& x0, const std::vector<Vec3d>& x1,
   });
   ptPairs.insert(ptPairs.end(), ws.pairs.begin(), ws.pairs.end());
   ws.pairs.swap(ptPairs);
+  ws.candX1 = x1;
+  ws.candPad = pad;
 }
 
 // Relative velocity of a contact along its normal and the inverse effective mass sum w_i^2 / m_i.
@@ -351,17 +554,47 @@ double inverseMass(const std::array<int, 4>& v, const Impact& im, const std::vec
   return s;
 }
 
+// Whether the two groups of a pair (point | triangle, or edge | edge) can come within `gap` of each
+// other: their boxes over the step (of the positions in x0 and x1, which hold the linear trajectories)
+// grown by gap overlap. A cheap necessary test ahead of the exact ones, for candidates taken from a
+// coarser broad phase (the proximity pass's boxes are grown by h / 2 more than the continuous one's).
+bool groupsMayMeet(const std::array<int, 4>& v, bool edgeEdge, const std::vector<Vec3d>& x0,
+                   const std::vector<Vec3d>& x1, double gap) {
+  const int split = edgeEdge ? 2 : 1;
+  Vec3d alo = x0[v[0]].cwiseMin(x1[v[0]]), ahi = x0[v[0]].cwiseMax(x1[v[0]]);
+  Vec3d blo = x0[v[split]].cwiseMin(x1[v[split]]), bhi = x0[v[split]].cwiseMax(x1[v[split]]);
+  for (int k = 1; k < 4; ++k) {
+    if (k == split) continue;
+    Vec3d& lo = k < split ? alo : blo;
+    Vec3d& hi = k < split ? ahi : bhi;
+    lo = lo.cwiseMin(x0[v[k]]).cwiseMin(x1[v[k]]);
+    hi = hi.cwiseMax(x0[v[k]]).cwiseMax(x1[v[k]]);
+  }
+  return ((alo.array() - gap) <= bhi.array()).all() && ((ahi.array() + gap) >= blo.array()).all();
+}
+
 // All continuous collisions of the trajectories x -> x + dt v among the candidate pairs.
 void detectCollisions(const std::vector<Vec3d>& x, const std::vector<Vec3d>& v,
                       const std::vector<std::array<int, 3>>& tris, const std::vector<std::array<int, 2>>& edges,
-                      double dt, double minCell, const ClothCollisionParams& p, ClothCollisionWorkspace& ws,
-                      bool reusePairs) {
+                      double dt, const ClothCollisionParams& p, ClothCollisionWorkspace& ws) {
   using Hit = ClothCollisionWorkspace::Hit;
   ws.x1.resize(x.size());
-  for (std::size_t i = 0; i < x.size(); ++i) ws.x1[i] = x[i] + dt * v[i];
-  if (!reusePairs) candidatePairs(x, ws.x1, tris, edges, p.ccdTolerance, minCell, p.grain, ws);
+  ws.x1Frame.resize(x.size());
+  double shift = 0;
+  for (std::size_t i = 0; i < x.size(); ++i) {
+    ws.x1[i] = x[i] + dt * v[i];
+    ws.x1Frame[i] = x[i] + dt * (v[i] - ws.frameVelocity);
+    shift = std::max(shift, (ws.x1Frame[i] - ws.candX1[i]).cwiseAbs().maxCoeff());
+  }
+  // The candidates were found for end points candX1 with boxes grown by candPad. Boxes grown by tol
+  // around the present end points lie inside those while no end point moved by more than
+  // candPad - tol along any axis: the list is complete and one broad phase serves several passes.
+  // Otherwise rebuild it, again with the slack of h / 2 for the passes to come.
+  if (!(shift <= ws.candPad - p.ccdTolerance))
+    candidatePairs(x, ws.x1Frame, tris, edges, 0.5 * p.thickness + p.ccdTolerance, p.grain, ws);
   gatherBlocks(ws.pairs.size(), 256, ws.blockHits, ws.hits, [&](std::size_t i, std::vector<Hit>& out) {
     const auto& pr = ws.pairs[i];
+    if (!groupsMayMeet(pr.v, pr.edgeEdge, x, ws.x1Frame, 2 * p.ccdTolerance)) return;
     const std::array<Vec3d, 4> a{x[pr.v[0]], x[pr.v[1]], x[pr.v[2]], x[pr.v[3]]};
     const std::array<Vec3d, 4> b{ws.x1[pr.v[0]], ws.x1[pr.v[1]], ws.x1[pr.v[2]], ws.x1[pr.v[3]]};
     const Impact im = pr.edgeEdge ? edgeEdgeImpact(a, b, p.ccdTolerance) : pointTriangleImpact(a, b, p.ccdTolerance);
@@ -430,6 +663,28 @@ void rigidifyZones(const std::vector<Vec3d>& x, std::vector<Vec3d>& v, const std
   }
 }
 
+// A zone moves by x -> x + s dt (v_cm + omega x (x - x_cm)), an affine map A(s) = I + s dt [omega]x
+// with det A = 1 + (s dt |omega|)^2 > 0: the signed volume of any four of its points keeps its sign
+// over the step, so no point of a zone passes through one of its triangles, nor an edge through one
+// of its edges (BFA02 7.4). A "hit" with all four vertices in one zone is a pair that started within
+// the tolerance and stays there; counting it again would never let the zones converge.
+void dropZoneInternalHits(ClothCollisionWorkspace& ws) {
+  std::size_t keep = 0;
+  for (std::size_t i = 0; i < ws.hits.size(); ++i) {
+    const auto& v = ws.hits[i].v;
+    bool internal = true;
+    int r0 = -1;
+    for (int k = 0; k < 4 && internal; ++k) {
+      if (!ws.inZone[v[k]]) { internal = false; break; }
+      const int r = findRoot(ws.zoneParent, v[k]);
+      if (r0 < 0) r0 = r;
+      internal = r == r0;
+    }
+    if (!internal) ws.hits[keep++] = ws.hits[i];
+  }
+  ws.hits.resize(keep);
+}
+
 // Coulomb friction of BFA02 section 7.2: the tangential relative velocity drops by mu times the
 // normal change, never reversing.
 Vec3d frictionChange(const Vec3d& vrel, const Vec3d& n, double dvn, double mu) {
@@ -481,24 +736,31 @@ ClothCollisionStats resolveClothCollisions(const std::vector<Vec3d>& x, std::vec
   }
   if (!p.selfCollision || tris.empty()) return st;
 
-  double meanEdge = 0;
-  for (const auto& e : edges) meanEdge += (x[e[0]] - x[e[1]]).norm();
-  meanEdge = edges.empty() ? 1.0 : meanEdge / double(edges.size());
-  // Cells of about two edge lengths: a query of an edge-sized box then visits at most 2 cells per axis.
-  const double minCell = std::max(2 * meanEdge, 2 * p.thickness);
-
   // 2. Proximity (BFA02 7.2): pairs closer than h at the start of the step. An inelastic impulse stops
   //    their approach, then a spring impulse min(dt k d, m (0.1 d / dt - v_N)) pushes them apart,
   //    d = h - distance. Impulses are averaged per vertex (Jacobi) for stability. The candidates come
-  //    from the boxes of the whole step grown by h / 2 + tol, so that the first continuous pass can
-  //    reuse them when the repulsion moved no end point by more than h / 2.
-  ws.x1.resize(n);
-  for (std::size_t i = 0; i < n; ++i) ws.x1[i] = x[i] + dt * v[i];
-  const double slack = 0.5 * p.thickness;
-  candidatePairs(x, ws.x1, tris, edges, slack + p.ccdTolerance, minCell, p.grain, ws);
+  //    from the boxes of the whole step grown by h / 2 + tol, so that the continuous passes can
+  //    reuse them while no end point moved by more than h / 2 (see detectCollisions).
+  //    The broad phase works in a frame moving with the cloth's mean velocity u: every test of the
+  //    narrow phase depends only on the four points' relative positions at each time of the step,
+  //    which a common motion x + s dt u leaves unchanged, while the swept boxes shrink from the
+  //    cloth's whole motion to its motion relative to u (a falling sheet's boxes would otherwise
+  //    overlap several rings of neighbours).
+  Vec3d mv = Vec3d::Zero();
+  double mass = 0;
+  for (std::size_t i = 0; i < n; ++i)
+    if (invMass[i] > 0) {
+      mv += v[i] / invMass[i];
+      mass += 1 / invMass[i];
+    }
+  ws.frameVelocity = mass > 0 ? Vec3d(mv / mass) : Vec3d::Zero();
+  ws.x1Frame.resize(n);
+  for (std::size_t i = 0; i < n; ++i) ws.x1Frame[i] = x[i] + dt * (v[i] - ws.frameVelocity);
+  candidatePairs(x, ws.x1Frame, tris, edges, 0.5 * p.thickness + p.ccdTolerance, p.grain, ws);
   using Hit = ClothCollisionWorkspace::Hit;
   gatherBlocks(ws.pairs.size(), 256, ws.blockHits, ws.hits, [&](std::size_t i, std::vector<Hit>& out) {
     const auto& pr = ws.pairs[i];
+    if (!groupsMayMeet(pr.v, pr.edgeEdge, x, x, p.thickness)) return;
     Impact im;
     Vec3d r;
     if (pr.edgeEdge) {
@@ -545,16 +807,8 @@ ClothCollisionStats resolveClothCollisions(const std::vector<Vec3d>& x, std::vec
       ws.dvCount[h.v[k]]++;
     }
   }
-  double maxShift = 0;
   for (std::size_t i = 0; i < n; ++i)
-    if (ws.dvCount[i] > 0) {
-      const Vec3d d = ws.dv[i] / double(ws.dvCount[i]);
-      v[i] += d;
-      maxShift = std::max(maxShift, dt * d.norm());
-    }
-  // The new swept boxes grown by tol lie inside the old ones (grown by h/2 + tol) if no end point moved
-  // by more than h/2: the candidate list is still complete for the first continuous pass.
-  bool reusePairs = maxShift <= slack;
+    if (ws.dvCount[i] > 0) v[i] += ws.dv[i] / double(ws.dvCount[i]);
 
   // 3. Continuous collisions (BFA02 section 6): impulses pair by pair, in the detection order, so
   //    each colliding pair leaves with a small separating normal velocity. Then impact zones.
@@ -562,9 +816,10 @@ ClothCollisionStats resolveClothCollisions(const std::vector<Vec3d>& x, std::vec
   std::iota(ws.zoneParent.begin(), ws.zoneParent.end(), 0);
   ws.inZone.assign(n, 0);
   const double target = 0.1 * p.ccdTolerance / dt;
+  bool zones = false;
   for (int pass = 0; pass < p.impulseIterations + p.zoneIterations; ++pass) {
-    detectCollisions(x, v, tris, edges, dt, minCell, p, ws, reusePairs);
-    reusePairs = false;
+    detectCollisions(x, v, tris, edges, dt, p, ws);
+    if (zones) dropZoneInternalHits(ws);
     ++st.ccdPasses;
     if (pass == 0) st.collisions = int(ws.hits.size());
     if (ws.hits.empty()) return st;
@@ -580,10 +835,11 @@ ClothCollisionStats resolveClothCollisions(const std::vector<Vec3d>& x, std::vec
       continue;
     }
     // Impact zones (BFA02 7.4): merge every colliding pair's vertices, make each zone rigid, repeat.
+    // All four vertices join, a zero weight too: the pair's motion is the zone's only if all of its
+    // vertices move with the zone (an edge whose far end stays out can still swing through).
     for (const Hit& h : ws.hits) {
       int r0 = -1;
       for (int k = 0; k < 4; ++k) {
-        if (h.impact.w[k] == 0) continue;
         ws.inZone[h.v[k]] = 1;
         const int r = findRoot(ws.zoneParent, h.v[k]);
         if (r0 < 0) r0 = r;
@@ -596,10 +852,12 @@ ClothCollisionStats resolveClothCollisions(const std::vector<Vec3d>& x, std::vec
       }
     }
     rigidifyZones(x, v, invMass, ws, st.impactZones);
+    zones = true;
   }
   // Zones did not converge within the budget: stopping every vertex keeps x, which is
   // intersection-free, so the fail-safe holds at the price of a lost step of motion.
-  detectCollisions(x, v, tris, edges, dt, minCell, p, ws, false);
+  detectCollisions(x, v, tris, edges, dt, p, ws);
+  if (zones) dropZoneInternalHits(ws);
   if (!ws.hits.empty()) {
     st.failsafeStop = true;
     std::fill(v.begin(), v.end(), Vec3d::Zero());

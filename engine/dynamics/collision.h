@@ -4,13 +4,16 @@
 /// friction for cloth animation" (BFA02): kinematic obstacles given as signed distances (ShapeDef),
 /// proximity repulsion impulses between the cloth's own point-triangle and edge-edge pairs (BFA02
 /// section 7.2), continuous collision detection of the linear trajectories over the step (section 6)
-/// with impulses, and rigid impact zones as the fail-safe (section 7.4). Broad phase: a uniform spatial
-/// hash rebuilt per pass into reused buffers. Every pass is a parallel loop over fixed blocks whose
-/// outputs are concatenated in block order, and impulses are applied in that order, so the result is
-/// bit-identical at any thread count.
+/// with impulses, and rigid impact zones as the fail-safe (section 7.4). Broad phase: bounding volume
+/// trees of the vertices, edges and triangles (built per mesh, refit per pass) over swept boxes seen
+/// from a frame moving with the cloth's mean velocity; one candidate list serves the proximity pass and
+/// the continuous passes while no end point moved by more than h / 2 since it was found. Every pass is
+/// a parallel loop over fixed blocks (or fixed node pairs of the trees) whose outputs are concatenated
+/// in order, and impulses are applied in that order, so the result is bit-identical at any thread count.
 #include <array>
 #include <cmath>
 #include <cstdint>
+#include <functional>
 #include <vector>
 
 #include <Eigen/Geometry>
@@ -55,7 +58,9 @@ Impact edgeEdgeImpact(const std::array<Vec3d, 4>& x0, const std::array<Vec3d, 4>
 /// Uniform spatial hash of axis-aligned boxes. Each box is stored once, in the cell of its lower
 /// corner; the cell edge is at least the largest box extent, so a query only visits the cells that
 /// can hold an overlapping box's lower corner. Buckets are filled by a counting sort in box order
-/// (deterministic); the arrays are reused between builds.
+/// (deterministic); the arrays are reused between builds. The boxes are also kept in bucket order
+/// (itemLo/itemHi/itemKey beside items), so that a query streams through a bucket's boxes instead of
+/// gathering them from all over the box arrays.
 struct SpatialHash {
   double cell = 1;
   double maxExtent = 0;
@@ -65,6 +70,8 @@ struct SpatialHash {
   std::vector<std::uint32_t> bucketStart;  ///< size mask + 2
   std::vector<int> items;                  ///< box ids by bucket
   std::vector<std::uint32_t> bucketOf;
+  std::vector<Vec3d> itemLo, itemHi;       ///< lo, hi of items[s]
+  std::vector<Vec3i> itemKey;              ///< key of items[s]
 };
 
 /// Builds the hash of boxes [lo_i, hi_i] (the hash keeps copies); minCell bounds the cell edge below.
@@ -100,12 +107,38 @@ void querySpatialHash(const SpatialHash& h, const Vec3d& qlo, const Vec3d& qhi, 
         const Vec3i c(i, j, k);
         const std::uint32_t bk = spatialHashBucket(c, h.mask);
         for (std::uint32_t s = h.bucketStart[bk]; s < h.bucketStart[bk + 1]; ++s) {
-          const int id = h.items[s];
           // Several cells share a bucket: only the box's own cell reports it, so once.
-          if (h.key[id] == c && overlaps(id)) f(id);
+          if (h.itemKey[s] == c && (h.itemLo[s].array() <= qhi.array()).all() &&
+              (h.itemHi[s].array() >= qlo.array()).all())
+            f(h.items[s]);
         }
       }
 }
+
+/// Bounding volume hierarchy over a fixed list of primitives (the cloth's vertices, edges or
+/// triangles), the broad phase of the collision passes. Its topology is built once per mesh by median
+/// splits of the primitives' centres (nodes in preorder, children after their parent, leaves of a few
+/// primitives); every pass only refits the boxes. A cloth barely stretches, so primitives that share
+/// a subtree stay close and the refit boxes stay tight as it folds.
+struct BoxTree {
+  struct Node {
+    int first = 0, count = 0;  ///< leaf: its items are order[first, first + count)
+    int left = -1, right = -1;  ///< children (-1 for a leaf)
+  };
+  std::vector<Node> nodes;
+  std::vector<int> order;            ///< item ids in leaf order
+  std::vector<Vec3d> lo, hi;         ///< node boxes
+  std::vector<Vec3d> itemLo, itemHi;  ///< item boxes in leaf order
+};
+
+/// Builds the topology over items with the given centres (leafSize items per leaf at most).
+void buildBoxTree(BoxTree& t, const std::vector<Vec3d>& centres, int leafSize = 4);
+/// Refits the node boxes to item boxes [lo_i, hi_i].
+void refitBoxTree(BoxTree& t, const std::vector<Vec3d>& lo, const std::vector<Vec3d>& hi);
+/// Calls f(a, b) for every pair of items a of ta, b of tb whose boxes overlap, or (same tree, self)
+/// once for every unordered pair a != b of one tree. Serial; the collision passes split the
+/// traversal into independent node pairs and run those in parallel.
+void overlappingPairs(const BoxTree& ta, const BoxTree& tb, bool self, const std::function<void(int, int)>& f);
 
 /// Settings of the collision passes (lengths in m, the paper's shells are sheets of cloth or paper).
 struct ClothCollisionParams {
@@ -131,8 +164,23 @@ struct ClothCollisionStats {
 
 /// Scratch kept between steps (hash tables, pair lists, zone arrays); sizes settle after a few steps.
 struct ClothCollisionWorkspace {
-  SpatialHash vertexHash, edgeHash;
+  SpatialHash vertexHash, edgeHash;  ///< kept for callers of the hash; the passes use the trees
+  BoxTree vertexTree, edgeTree, triTree;
+  std::vector<std::array<int, 3>> treeTris;  ///< the mesh the trees were built for
+  std::vector<std::array<int, 2>> treeEdges;
+  std::vector<Vec3d> edgeLo, edgeHi, triLo, triHi;
+  struct NodePair {
+    int a, b;
+    bool self;
+  };
+  std::vector<NodePair> tasks, nextTasks;
   std::vector<Vec3d> boxLo, boxHi, x1;
+  /// The broad phase's frame moves with frameVelocity (the mean velocity of the free vertices):
+  /// x1Frame = x + dt (v - frameVelocity) are the step's end points seen from it.
+  Vec3d frameVelocity = Vec3d::Zero();
+  std::vector<Vec3d> x1Frame;
+  std::vector<Vec3d> candX1;  ///< x1Frame when the candidate pairs were last found, boxes grown by candPad
+  double candPad = 0;
   struct Pair {
     std::array<int, 4> v;
     bool edgeEdge;

@@ -1,8 +1,9 @@
 // Cloth collisions (issue 5; Bridson, Fedkiw, Anderson 2002): closest-point primitives, continuous
 // point-triangle and edge-edge impact times against configurations with known answers, the spatial
-// hash against brute force, and whole-cloth cases: a sheet dropped over a sphere drapes with no
+// hash and the box tree against brute force, and whole-cloth cases: a sheet dropped over a sphere drapes with no
 // self-intersection and no vertex inside the sphere; a sheet thrown fast through a pinned sheet is
-// stopped by the continuous pass; bit-identical results at 1 and 2 threads.
+// stopped by the continuous pass; two sheets in fast common motion (the broad phase's moving frame)
+// still collide; bit-identical results at 1 and 2 threads.
 #include "engine/dynamics/collision.h"
 
 #include <gtest/gtest.h>
@@ -14,6 +15,7 @@
 #include <set>
 
 #include "engine/dynamics/cloth.h"
+#include "tests/support/self_intersections.h"
 
 namespace mb {
 namespace {
@@ -133,6 +135,56 @@ TEST(SpatialHash, MatchesBruteForce) {
   }
 }
 
+TEST(BoxTree, OverlappingPairsMatchBruteForce) {
+  // Boxes along a crumpled strip (clustered, like a cloth's primitives) plus a few long ones.
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> U(-1, 1), S(0, 0.06);
+  auto boxes = [&](int n, std::vector<Vec3d>& lo, std::vector<Vec3d>& hi, std::vector<Vec3d>& c) {
+    lo.resize(n);
+    hi.resize(n);
+    c.resize(n);
+    for (int i = 0; i < n; ++i) {
+      const double s = double(i) / n;
+      lo[i] = Vec3d(std::sin(9 * s), std::cos(7 * s), s) + 0.1 * Vec3d(U(rng), U(rng), U(rng));
+      hi[i] = lo[i] + Vec3d(S(rng), S(rng), S(rng));
+      c[i] = 0.5 * (lo[i] + hi[i]);
+    }
+    hi[n / 3] = lo[n / 3] + Vec3d(0.9, 0.05, 0.05);
+  };
+  std::vector<Vec3d> alo, ahi, ac, blo, bhi, bc;
+  boxes(1500, alo, ahi, ac);
+  boxes(900, blo, bhi, bc);
+  BoxTree ta, tb;
+  buildBoxTree(ta, ac, 4);
+  buildBoxTree(tb, bc, 3);
+  // The topology comes from the centres; boxes moved after the build must still be found.
+  for (std::size_t i = 0; i < alo.size(); i += 7) {
+    alo[i] += Vec3d(0.3, 0, 0);
+    ahi[i] += Vec3d(0.3, 0, 0);
+  }
+  refitBoxTree(ta, alo, ahi);
+  refitBoxTree(tb, blo, bhi);
+  auto overlap = [](const Vec3d& a0, const Vec3d& a1, const Vec3d& b0, const Vec3d& b1) {
+    return (a0.array() <= b1.array()).all() && (b0.array() <= a1.array()).all();
+  };
+  std::multiset<std::pair<int, int>> got, want;
+  overlappingPairs(ta, tb, false, [&](int a, int b) { got.insert({a, b}); });
+  for (std::size_t a = 0; a < alo.size(); ++a)
+    for (std::size_t b = 0; b < blo.size(); ++b)
+      if (overlap(alo[a], ahi[a], blo[b], bhi[b])) want.insert({int(a), int(b)});
+  EXPECT_GT(want.size(), 200u);
+  EXPECT_EQ(got, want);
+  // Self: every unordered pair once.
+  got.clear();
+  want.clear();
+  overlappingPairs(ta, ta, true, [&](int a, int b) { got.insert({std::min(a, b), std::max(a, b)}); });
+  for (std::size_t a = 0; a < alo.size(); ++a)
+    for (std::size_t b = a + 1; b < alo.size(); ++b)
+      if (overlap(alo[a], ahi[a], alo[b], ahi[b])) want.insert({int(a), int(b)});
+  EXPECT_GT(want.size(), 200u);
+  EXPECT_EQ(got, want);
+}
+
 // --- Whole-cloth checks --------------------------------------------------------------------------
 
 struct Sheet {
@@ -162,49 +214,8 @@ Sheet bcsSheet(int n, double size, const Vec3d& origin) {
   return s;
 }
 
-double orient(const Vec3d& a, const Vec3d& b, const Vec3d& c, const Vec3d& d) {
-  return (b - a).cross(c - a).dot(d - a);
-}
-
-// Segment pq crosses triangle abc (strictly: touching and coplanar contacts are not counted).
-bool segmentCrossesTriangle(const Vec3d& p, const Vec3d& q, const Vec3d& a, const Vec3d& b, const Vec3d& c) {
-  const double sp = orient(a, b, c, p), sq = orient(a, b, c, q);
-  if (!((sp > 0 && sq < 0) || (sp < 0 && sq > 0))) return false;
-  const double s1 = orient(p, q, a, b), s2 = orient(p, q, b, c), s3 = orient(p, q, c, a);
-  return (s1 > 0 && s2 > 0 && s3 > 0) || (s1 < 0 && s2 < 0 && s3 < 0);
-}
-
-// Counts pairs of triangles sharing no vertex that intersect (an edge of one crosses the other),
-// with the engine's spatial hash for the broad phase.
-int selfIntersections(const std::vector<Vec3d>& x, const std::vector<std::array<int, 3>>& tris) {
-  std::vector<Vec3d> lo(tris.size()), hi(tris.size());
-  double meanEdge = 0;
-  for (std::size_t t = 0; t < tris.size(); ++t) {
-    lo[t] = x[tris[t][0]].cwiseMin(x[tris[t][1]]).cwiseMin(x[tris[t][2]]);
-    hi[t] = x[tris[t][0]].cwiseMax(x[tris[t][1]]).cwiseMax(x[tris[t][2]]);
-    meanEdge += (hi[t] - lo[t]).norm();
-  }
-  SpatialHash h;
-  buildSpatialHash(h, lo, hi, meanEdge / double(tris.size()));
-  int count = 0;
-  for (std::size_t t = 0; t < tris.size(); ++t) {
-    const auto& A = tris[t];
-    querySpatialHash(h, lo[t], hi[t], [&](int u) {
-      if (std::size_t(u) <= t) return;
-      const auto& B = tris[u];
-      for (int i = 0; i < 3; ++i)
-        for (int j = 0; j < 3; ++j)
-          if (A[i] == B[j]) return;
-      bool hit = false;
-      for (int k = 0; k < 3 && !hit; ++k) {
-        hit = segmentCrossesTriangle(x[A[k]], x[A[(k + 1) % 3]], x[B[0]], x[B[1]], x[B[2]]) ||
-              segmentCrossesTriangle(x[B[k]], x[B[(k + 1) % 3]], x[A[0]], x[A[1]], x[A[2]]);
-      }
-      count += hit;
-    });
-  }
-  return count;
-}
+// The intersection checker is shared with the engine's drape test (tests/support/self_intersections.h).
+using test::selfIntersections;
 
 TEST(ClothCollision, IntersectionCheckFindsACrossing) {
   // The checker itself: two triangles through one another are found, two apart are not.
@@ -259,6 +270,7 @@ TEST(ClothCollision, SheetDrapesOverSphereWithoutIntersections) {
   EXPECT_GT(minPhi, 0.0);
   EXPECT_LT(minY, -0.1);  // it draped: the free corners hang below the sphere's equator
   EXPECT_EQ(selfIntersections(b.x, b.tris), 0);
+  EXPECT_EQ(failsafe, 0);   // the impact zones converged every step
   EXPECT_GT(proximity, 0);  // the folds came into contact, so the self-collision passes were exercised
 }
 
@@ -316,6 +328,44 @@ TEST(ClothCollision, ImpactZonesAloneKeepSheetsApart) {
   int zones = 0;
   fastSheet(0, &zones);
   EXPECT_GT(zones, 0);
+}
+
+TEST(ClothCollision, FastCommonMotionDoesNotHideACollision) {
+  // Two sheets flying sideways at 25 m/s (0.25 m per step, many edge lengths) while the upper one
+  // drops onto the lower at 3 m/s (0.03 m per step, five times their gap). The broad phase works in a
+  // frame moving with the mean velocity; the collision must be found and resolved all the same.
+  Sheet lower = bcsSheet(6, 0.3, Vec3d(-0.15, 0, -0.15));
+  Sheet upper = bcsSheet(4, 0.2, Vec3d(-0.1, 0.006, -0.1));
+  std::vector<Vec3d> x = lower.x;
+  std::vector<std::array<int, 3>> tris = lower.tris;
+  const int off = int(x.size());
+  x.insert(x.end(), upper.x.begin(), upper.x.end());
+  for (auto t : upper.tris) tris.push_back({t[0] + off, t[1] + off, t[2] + off});
+  const ClothBody b = makeClothBody(x, tris, 0.2);
+  std::vector<Vec3d> v(x.size(), Vec3d(25, 0, 0));
+  for (std::size_t i = off; i < x.size(); ++i) v[i].y() = -3;
+  std::vector<double> invMass(x.size());
+  for (std::size_t i = 0; i < x.size(); ++i) invMass[i] = 1 / b.mass[i];
+  ClothCollisionParams p;
+  p.thickness = 0.002;
+  ClothCollisionWorkspace ws;
+  const double dt = 0.01;
+  const ClothCollisionStats st = resolveClothCollisions(x, v, invMass, tris, b.edges, {}, dt, p, ws);
+  EXPECT_GT(st.collisions, 0);
+  EXPECT_FALSE(st.failsafeStop);
+  std::vector<Vec3d> x1(x.size());
+  for (std::size_t i = 0; i < x.size(); ++i) x1[i] = x[i] + dt * v[i];
+  EXPECT_EQ(selfIntersections(x1, tris), 0);
+  // The upper sheet's centre ends above the lower one's (pushed down, not passed through), and the
+  // common motion is kept: impulses and rigid zones conserve momentum, so p_x is unchanged.
+  EXPECT_GT(x1[off + upper.corner(2, 2)].y(), x1[lower.corner(3, 3)].y());
+  EXPECT_LT(x1[off + upper.corner(2, 2)].y(), 0.006);  // it did move down towards the lower sheet
+  double px = 0, px0 = 0;
+  for (std::size_t i = 0; i < x.size(); ++i) {
+    px += b.mass[i] * v[i].x();
+    px0 += b.mass[i] * 25;
+  }
+  EXPECT_NEAR(px, px0, 1e-9 * px0);
 }
 
 std::vector<Vec3d> drapeAtThreads(int threads) {
