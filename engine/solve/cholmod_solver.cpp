@@ -19,6 +19,10 @@ struct CholmodSolver::Impl {
   mutable cholmod_dense* Y = nullptr;
   mutable cholmod_dense* E = nullptr;
   int n = 0;
+  // The pattern L was analysed for (CSC column starts and row indices of the lower triangle): a matrix
+  // with the same pattern (an FEM system every Newton iteration, a Poisson matrix with new weights)
+  // is refactored numerically only, skipping the fill-reducing ordering and symbolic analysis.
+  std::vector<int> patternP, patternI;
 
   Impl() {
     cholmod_start(&common);
@@ -36,24 +40,41 @@ struct CholmodSolver::Impl {
     if (Y) cholmod_free_dense(&Y, &common);
     if (E) cholmod_free_dense(&E, &common);
     n = 0;
+    patternP.clear();
+    patternI.clear();
+  }
+  bool samePattern(const cholmod_sparse* A) const {
+    if (!L || int(A->nrow) != n) return false;
+    const int* Ap = static_cast<const int*>(A->p);
+    const int* Ai = static_cast<const int*>(A->i);
+    const std::size_t nnz = std::size_t(Ap[A->ncol]);
+    return patternP.size() == A->ncol + 1 && patternI.size() == nnz && std::equal(Ap, Ap + A->ncol + 1, patternP.begin()) &&
+           std::equal(Ai, Ai + nnz, patternI.begin());
   }
   bool factorSparse(cholmod_sparse* A) {
-    // Small systems (a multigrid coarsest level, solved once per V-cycle): a simplicial factor needs
-    // no BLAS, whose supernodal calls (and OpenBLAS's own threads) cost more than the arithmetic here.
-    common.supernodal = A->nrow <= kSimplicialMax ? CHOLMOD_SIMPLICIAL : CHOLMOD_AUTO;
-    L = cholmod_analyze(A, &common);
-    if (!L || common.status < CHOLMOD_OK) { if (L) cholmod_free_factor(&L, &common); return false; }
+    if (!samePattern(A)) {
+      release();
+      // Small systems (a multigrid coarsest level, solved once per V-cycle): a simplicial factor needs
+      // no BLAS, whose supernodal calls (and OpenBLAS's own threads) cost more than the arithmetic here.
+      common.supernodal = A->nrow <= kSimplicialMax ? CHOLMOD_SIMPLICIAL : CHOLMOD_AUTO;
+      L = cholmod_analyze(A, &common);
+      if (!L || common.status < CHOLMOD_OK) { if (L) cholmod_free_factor(&L, &common); return false; }
+      const int* Ap = static_cast<const int*>(A->p);
+      const int* Ai = static_cast<const int*>(A->i);
+      patternP.assign(Ap, Ap + A->ncol + 1);
+      patternI.assign(Ai, Ai + Ap[A->ncol]);
+    }
     const int ok = cholmod_factorize(A, L, &common);
-    if (!ok || common.status != CHOLMOD_OK || L->minor < L->n) { cholmod_free_factor(&L, &common); return false; }
+    if (!ok || common.status != CHOLMOD_OK || L->minor < L->n) { release(); return false; }
     // A simplicial LDL' of an indefinite matrix can succeed with negative pivots: require D > 0.
     if (!L->is_super && !L->is_ll) {
       const int* Lp = static_cast<const int*>(L->p);
       const double* Lx = static_cast<const double*>(L->x);
       for (std::size_t j = 0; j < L->n; ++j)
-        if (!(Lx[Lp[j]] > 0.0)) { cholmod_free_factor(&L, &common); return false; }
+        if (!(Lx[Lp[j]] > 0.0)) { release(); return false; }
     }
     n = int(A->nrow);
-    B = cholmod_allocate_dense(std::size_t(n), 1, std::size_t(n), CHOLMOD_REAL, &common);
+    if (!B) B = cholmod_allocate_dense(std::size_t(n), 1, std::size_t(n), CHOLMOD_REAL, &common);
     return B != nullptr;
   }
 };
@@ -65,7 +86,6 @@ bool CholmodSolver::isFactored() const { return impl_->L != nullptr; }
 
 bool CholmodSolver::factor(int n, const std::vector<SparseEntry>& entries) {
   Impl& m = *impl_;
-  m.release();
   if (n <= 0) throw std::invalid_argument("CholmodSolver::factor: n must be positive");
   std::size_t lower = 0;
   for (const SparseEntry& e : entries) {
@@ -76,7 +96,7 @@ bool CholmodSolver::factor(int n, const std::vector<SparseEntry>& entries) {
   // stype = -1: symmetric, lower triangle stored.
   cholmod_triplet* T = cholmod_allocate_triplet(std::size_t(n), std::size_t(n), std::max<std::size_t>(lower, 1), -1,
                                                 CHOLMOD_REAL, &m.common);
-  if (!T) return false;
+  if (!T) { m.release(); return false; }
   int* ti = static_cast<int*>(T->i);
   int* tj = static_cast<int*>(T->j);
   double* tx = static_cast<double*>(T->x);
@@ -86,7 +106,7 @@ bool CholmodSolver::factor(int n, const std::vector<SparseEntry>& entries) {
   T->nnz = k;
   cholmod_sparse* A = cholmod_triplet_to_sparse(T, k, &m.common);
   cholmod_free_triplet(&T, &m.common);
-  if (!A) return false;
+  if (!A) { m.release(); return false; }
   const bool ok = m.factorSparse(A);
   cholmod_free_sparse(&A, &m.common);
   return ok;

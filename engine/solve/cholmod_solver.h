@@ -28,7 +28,9 @@ class CholmodSolver {
   CholmodSolver(const CholmodSolver&) = delete;
   CholmodSolver& operator=(const CholmodSolver&) = delete;
 
-  /// Analyses and factors the matrix. Only the lower triangle (row >= col) is read, so either the full
+  /// Analyses and factors the matrix; a matrix with the pattern of the last one factored (same n, same
+  /// nonzero positions once duplicates are summed) skips the analysis and is only refactored
+  /// numerically. Only the lower triangle (row >= col) is read, so either the full
   /// symmetric matrix or its lower half may be given. Returns false (and keeps no factor) if the matrix is
   /// not positive definite or CHOLMOD fails; throws std::invalid_argument for out-of-range indices.
   bool factor(int n, const std::vector<SparseEntry>& entries);

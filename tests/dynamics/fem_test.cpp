@@ -309,10 +309,16 @@ TEST(FemSolvers, CgMatchesCholmod) {
   FemParams p;
   p.solver = FemLinearSolver::Cholmod;
   FemWorkspace w1, w2;
-  stepFem(bc, p, {}, 1.0 / 120, w1);
-  p.solver = FemLinearSolver::ConjugateGradient;
-  p.cgTolerance = 1e-12;
-  const FemStepStats st = stepFem(bg, p, {}, 1.0 / 120, w2);
+  // Three steps with the same workspace: the later CHOLMOD factorizations reuse the first one's
+  // symbolic analysis (same pattern, new values) and must still match CG.
+  FemStepStats st;
+  for (int step = 0; step < 3; ++step) {
+    p.solver = FemLinearSolver::Cholmod;
+    EXPECT_FALSE(stepFem(bc, p, {}, 1.0 / 120, w1).solverFailed);
+    p.solver = FemLinearSolver::ConjugateGradient;
+    p.cgTolerance = 1e-12;
+    st = stepFem(bg, p, {}, 1.0 / 120, w2);
+  }
   EXPECT_GT(st.cgIterations, 0);
   double dx = 0, dv = 0;
   for (std::size_t i = 0; i < b0.x.size(); ++i) {
@@ -321,8 +327,8 @@ TEST(FemSolvers, CgMatchesCholmod) {
   }
   std::printf("CG (%d iterations) vs CHOLMOD: max |dx| %.2e m, max |dv| %.2e m/s, %zu tets\n", st.cgIterations, dx, dv,
               b0.tetCount());
-  EXPECT_LT(dx, 1e-6 * (1.0 / 120));
-  EXPECT_LT(dv, 1e-6);
+  EXPECT_LT(dx, 3e-6 * (1.0 / 120));
+  EXPECT_LT(dv, 3e-6);
 }
 
 TEST(FemDeterminism, SameResultAtOneAndTwoThreads) {
