@@ -292,6 +292,9 @@ FemBody makeFemBody(const std::vector<Vec3d>& rest, const std::vector<std::array
   b.mass.resize(rest.size());
   for (std::size_t i = 0; i < rest.size(); ++i) b.mass[i] = std::max(mass[i], floor);
   buildTopology(b);
+  b.tetBlock.assign(16 * nt, -1);
+  for (std::size_t k = 0; k + 1 < b.blockContribStart.size(); ++k)
+    for (int e = b.blockContribStart[k]; e < b.blockContribStart[k + 1]; ++e) b.tetBlock[std::size_t(b.blockContrib[std::size_t(e)])] = int(k);
   return b;
 }
 
@@ -344,8 +347,42 @@ FemStepStats stepFem(FemBody& b, const FemParams& p, const std::vector<Kinematic
   ws.rhs.resize(n);
   const double alpha = b.massDamping, beta = b.stiffnessDamping;
   const double t1 = p.time + dt;
-  ws.contactTarget.assign(n, std::numeric_limits<double>::infinity());
-  ws.contactNormal.resize(n);
+  // Contact points: the nodes, or the points embedded in the elements (see stepFem's header comment).
+  const bool embedded = !b.contactTet.empty();
+  const std::size_t nc = embedded ? b.contactTet.size() : n;
+  auto pointOf = [&](std::size_t c, const std::vector<Vec3d>& X) -> Vec3d {
+    if (!embedded) return X[c];
+    const auto& t = b.tets[std::size_t(b.contactTet[c])];
+    const auto& w = b.contactBary[c];
+    return w[0] * X[std::size_t(t[0])] + w[1] * X[std::size_t(t[1])] + w[2] * X[std::size_t(t[2])] + w[3] * X[std::size_t(t[3])];
+  };
+  auto pointFixed = [&](std::size_t c) {
+    if (!embedded) return b.fixed[c] != 0;
+    const auto& t = b.tets[std::size_t(b.contactTet[c])];
+    return b.fixed[std::size_t(t[0])] && b.fixed[std::size_t(t[1])] && b.fixed[std::size_t(t[2])] && b.fixed[std::size_t(t[3])];
+  };
+  ws.contactTarget.assign(nc, std::numeric_limits<double>::infinity());
+  ws.contactNormal.resize(nc);
+  ws.contactStiffness.assign(nc, 0.0);
+  ws.contactVelocity.assign(nc, Vec3d::Zero());
+  ws.contactFriction.assign(nc, 0.0);
+  ws.contactStick.assign(nc, 0);
+  auto pointNodes = [&](std::size_t c, std::array<int, 4>& nodes, std::array<double, 4>& w) {
+    if (!embedded) {
+      nodes[0] = int(c);
+      w[0] = 1.0;
+      return 1;
+    }
+    const auto& tet = b.tets[std::size_t(b.contactTet[c])];
+    for (int a = 0; a < 4; ++a) { nodes[a] = tet[a]; w[a] = b.contactBary[c][a]; }
+    return 4;
+  };
+  // The velocity a held point is driven to: the landing normal velocity, the object's tangential one.
+  auto contactGoal = [](const FemWorkspace& w, std::size_t c) {
+    const Vec3d& nn = w.contactNormal[c];
+    const Vec3d& vo = w.contactVelocity[c];
+    return Vec3d(vo - vo.dot(nn) * nn + w.contactTarget[c] * nn);
+  };
   double firstResidual = 0.0;
   for (int it = 0; it < std::max(1, p.newtonIterations); ++it) {
     // x_k = x0 + dt v_k; the residual of M (v - v0) = dt (f(x) - D v + M g).
@@ -380,32 +417,60 @@ FemStepStats stepFem(FemBody& b, const FemParams& p, const std::vector<Kinematic
           if (j == i) B.diagonal().array() += (b.fixed[i] ? 1.0 : 1.0 + dt * alpha) * b.mass[i];
         }
     });
-    // Active contacts for this iterate: nodes whose position x0 + dt v_k lies inside an object, plus
+    // Active contacts for this iterate: points whose position x0 + dt v_k lies inside an object, plus
     // those active before whose penalty still pushes. The landing velocity makes phi(x1) = 0:
-    // (v1 - v_obj) . n = -phi(x0) / dt.
+    // (v1 - v_obj) . n = -phi(x0) / dt. A new contact starts sticking (static friction).
     if (!objects.empty() && p.contactPenalty > 0.0)
-      parallelBlocks(n, p.grain, [&](std::size_t lo, std::size_t hi) {
-        for (std::size_t i = lo; i < hi; ++i) {
-          if (b.fixed[i]) continue;
-          const bool wasActive = std::isfinite(ws.contactTarget[i]);
-          const KinematicContact c = closestKinematic(objects, ws.x0[i] + dt * b.v[i], t1);
-          if (c.phi >= 0.0 && !wasActive) continue;
-          const double phi0 = closestKinematic(objects, ws.x0[i], t1, 1e-4, -1e30).phi;
-          ws.contactNormal[i] = c.normal;
-          ws.contactTarget[i] = c.velocity.dot(c.normal) - phi0 / dt;
+      parallelBlocks(nc, p.grain, [&](std::size_t lo, std::size_t hi) {
+        for (std::size_t c = lo; c < hi; ++c) {
+          if (pointFixed(c)) continue;
+          const bool wasActive = std::isfinite(ws.contactTarget[c]);
+          const Vec3d x0 = pointOf(c, ws.x0);
+          const KinematicContact k = closestKinematic(objects, x0 + dt * pointOf(c, b.v), t1);
+          if (k.phi >= 0.0 && !wasActive) continue;
+          const double phi0 = closestKinematic(objects, x0, t1, 1e-4, -1e30).phi;
+          ws.contactNormal[c] = k.normal;
+          ws.contactTarget[c] = k.velocity.dot(k.normal) - phi0 / dt;
+          ws.contactVelocity[c] = k.velocity;
+          ws.contactFriction[c] = std::max(b.friction, k.friction);
+          if (!wasActive) ws.contactStick[c] = 1;
         }
       });
-    if (!objects.empty() && p.contactPenalty > 0.0)
-      parallelBlocks(n, p.grain, [&](std::size_t lo, std::size_t hi) {
-        for (std::size_t i = lo; i < hi; ++i) {
-          if (!std::isfinite(ws.contactTarget[i])) continue;
-          const Vec3d& nn = ws.contactNormal[i];
-          Matrix3d& D = ws.blocks[std::size_t(b.diagBlock[i])];
-          const double k = p.contactPenalty * D.trace() / 3.0;
-          D.noalias() += k * nn * nn.transpose();
-          ws.rhs[i] += k * (ws.contactTarget[i] - b.v[i].dot(nn)) * nn;
+    if (!objects.empty() && p.contactPenalty > 0.0) {
+      // The penalty k/2 |P (v_p - g)|^2 on a point's velocity v_p = sum_a w_a v_a towards its goal g
+      // (normal part: the landing velocity; tangential part: the object's) adds k w_a w_c P to block
+      // (a, c) and k w_a P (g - v_p) to row a. P = n n^T for a sliding point; P = I for a sticking one,
+      // which static friction holds inside the implicit solve (an explicit friction filter after the
+      // solve could only stop the contact point's own small share of the mass). k scales with the
+      // mean diagonal of the point's nodes, read before any penalty is added.
+      ws.nodeScale.resize(n);
+      for (std::size_t i = 0; i < n; ++i) ws.nodeScale[i] = ws.blocks[std::size_t(b.diagBlock[i])].trace() / 3.0;
+      for (std::size_t c = 0; c < nc; ++c) {
+        if (!std::isfinite(ws.contactTarget[c])) continue;
+        const Vec3d& nn = ws.contactNormal[c];
+        const Matrix3d P = ws.contactStick[c] ? Matrix3d::Identity() : Matrix3d(nn * nn.transpose());
+        const Vec3d goal = contactGoal(ws, c);
+        std::array<int, 4> nodes{};
+        std::array<double, 4> w{};
+        const int count = pointNodes(c, nodes, w);
+        double scale = 0.0;
+        for (int a = 0; a < count; ++a) scale += w[a] * ws.nodeScale[std::size_t(nodes[a])];
+        const double k = p.contactPenalty * scale;
+        ws.contactStiffness[c] = k;
+        const Vec3d gap = P * (goal - pointOf(c, b.v));
+        for (int a = 0; a < count; ++a) {
+          const std::size_t ia = std::size_t(nodes[a]);
+          if (b.fixed[ia]) continue;
+          ws.rhs[ia] += k * w[a] * gap;
+          for (int d = 0; d < count; ++d) {
+            const std::size_t id = std::size_t(nodes[d]);
+            if (b.fixed[id]) continue;
+            const int blk = embedded ? b.tetBlock[16 * std::size_t(b.contactTet[c]) + 4 * std::size_t(a) + std::size_t(d)] : b.diagBlock[ia];
+            ws.blocks[std::size_t(blk)].noalias() += k * w[a] * w[d] * P;
+          }
         }
-      });
+      }
+    }
     bool failed = false;
     if (p.solver == FemLinearSolver::Cholmod) {
       failed = !solveCholmod(b, ws, ws.dv, ws.rhs);
@@ -416,38 +481,68 @@ FemStepStats stepFem(FemBody& b, const FemParams& p, const std::vector<Kinematic
     if (p.solver == FemLinearSolver::Cholmod && failed) break;
     for (std::size_t i = 0; i < n; ++i) b.v[i] += ws.dv[i];
     ++stats.newtonIterations;
-    // Active set: a contact whose penalty pulled the node towards the object (the node would leave
-    // on its own) is released for the next iteration: contact can only push.
-    for (std::size_t i = 0; i < n; ++i)
-      if (std::isfinite(ws.contactTarget[i]) && b.v[i].dot(ws.contactNormal[i]) > ws.contactTarget[i])
-        ws.contactTarget[i] = std::numeric_limits<double>::infinity();
+    // Active set: a contact whose penalty pulled the point towards the object (it would leave on its
+    // own) is released for the next iteration: contact can only push. A sticking contact whose
+    // tangential penalty force left the friction cone, |f_t| > mu f_n, slides from the next iteration.
+    for (std::size_t c = 0; c < nc; ++c) {
+      if (!std::isfinite(ws.contactTarget[c])) continue;
+      const Vec3d& nn = ws.contactNormal[c];
+      const Vec3d f = contactGoal(ws, c) - pointOf(c, b.v);  // force / k
+      const double fn = f.dot(nn);
+      if (fn < 0.0) { ws.contactTarget[c] = std::numeric_limits<double>::infinity(); continue; }
+      if (ws.contactStick[c] && (f - fn * nn).norm() > ws.contactFriction[c] * fn) ws.contactStick[c] = 0;
+    }
+    // Without contact one Newton iteration is the linearised backward Euler of Baraff and Witkin 1998;
+    // the further iterations are there to settle the contact active set.
+    if (p.linearWithoutContact &&
+        std::none_of(ws.contactTarget.begin(), ws.contactTarget.end(), [](double t) { return std::isfinite(t); }))
+      break;
   }
   parallelBlocks(n, p.grain, [&](std::size_t lo, std::size_t hi) {
     for (std::size_t i = lo; i < hi; ++i) b.x[i] = ws.x0[i] + dt * b.v[i];
   });
   // Contact (Bridson et al. 2002 sec. 7.2): project nodes found inside an object to its surface, remove
   // the approaching relative normal velocity and reduce the tangential one by mu |dv_n| (Coulomb).
+  // Contact (Bridson et al. 2002 sec. 7.2), points in order (serial: the points of one element share
+  // nodes): a point found inside an object is projected to its surface; its approaching relative normal
+  // velocity is removed, and its tangential velocity reduced by mu times the normal impulse of the step
+  // (Coulomb): the removed approach plus, for a point held by the penalty, the penalty's impulse
+  // k (target - v . n). A correction d of a point is spread as dx_a = (w_a / m_a) d / S over its free
+  // nodes, S = sum_c (w_c^2 / m_c), so the point itself moves by d; an impulse J changes its velocity by S J.
   int contacts = 0;
   if (!objects.empty()) {
-    contacts = int(deterministicSum(n, p.grain == 0 ? n + 1 : p.grain, [&](std::size_t lo, std::size_t hi) {
-      double count = 0.0;
-      for (std::size_t i = lo; i < hi; ++i) {
-        if (b.fixed[i]) continue;
-        const KinematicContact c = closestKinematic(objects, b.x[i], t1);
-        if (c.phi >= 0.0) continue;
-        count += 1.0;
-        b.x[i] -= c.phi * c.normal;
-        const Vec3d rel = b.v[i] - c.velocity;
-        const double vn = rel.dot(c.normal);
-        if (vn >= 0.0) continue;
-        Vec3d vt = rel - vn * c.normal;
-        const double vtn = vt.norm();
-        const double mu = std::max(b.friction, c.friction);
-        if (vtn > 0.0) vt *= std::max(0.0, 1.0 - mu * (-vn) / vtn);
-        b.v[i] = c.velocity + vt;
-      }
-      return count;
-    }));
+    std::array<int, 4> nodes{};
+    std::array<double, 4> w{};
+    for (std::size_t c = 0; c < nc; ++c) {
+      if (pointFixed(c)) continue;
+      const bool held = std::isfinite(ws.contactTarget[c]);
+      const KinematicContact k = closestKinematic(objects, pointOf(c, b.x), t1);
+      if (k.phi >= 0.0 && !held) continue;
+      ++contacts;
+      const int count = pointNodes(c, nodes, w);
+      double s = 0.0;
+      for (int a = 0; a < count; ++a)
+        if (!b.fixed[std::size_t(nodes[a])]) s += w[a] * w[a] / b.mass[std::size_t(nodes[a])];
+      if (!(s > 0.0)) continue;
+      auto spread = [&](std::vector<Vec3d>& X, const Vec3d& d) {
+        for (int a = 0; a < count; ++a) {
+          const std::size_t ia = std::size_t(nodes[a]);
+          if (!b.fixed[ia]) X[ia] += (w[a] / b.mass[ia] / s) * d;
+        }
+      };
+      const Vec3d n = k.phi < 0.0 || !held ? k.normal : ws.contactNormal[c];
+      if (k.phi < 0.0) spread(b.x, -k.phi * k.normal);
+      const Vec3d v = pointOf(c, b.v);
+      const Vec3d rel = v - k.velocity;
+      const double vn = rel.dot(n);
+      double pushed = std::max(0.0, -vn);
+      if (held) pushed += s * ws.contactStiffness[c] * std::max(0.0, ws.contactTarget[c] - v.dot(ws.contactNormal[c]));
+      Vec3d vt = rel - vn * n;
+      const double vtn = vt.norm();
+      const double mu = std::max(b.friction, k.friction);
+      if (vtn > 0.0) vt *= std::max(0.0, 1.0 - mu * pushed / vtn);
+      spread(b.v, vt + std::max(vn, 0.0) * n - rel);
+    }
   }
   stats.contacts = contacts;
   return stats;

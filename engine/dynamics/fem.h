@@ -83,6 +83,15 @@ struct FemBody {
   std::vector<int> blockContribStart, blockContrib;
   /// Corners of each node: entries nodeCornerStart[i] .. [i+1) of nodeCorner, each tet * 4 + corner.
   std::vector<int> nodeCornerStart, nodeCorner;
+  /// Block index of the pair (tets[t][a], tets[t][c]) at tetBlock[16 t + 4 a + c].
+  std::vector<int> tetBlock;
+
+  /// Contact points embedded in the elements (Losasso et al. 2006 section V: the embedded boundary
+  /// carries contact, so an embedded solid rests on its surface, not on the mesh nodes outside it):
+  /// point c lies in element contactTet[c] with barycentric weights contactBary[c]. Empty: the nodes
+  /// themselves collide.
+  std::vector<int> contactTet;
+  std::vector<std::array<double, 4>> contactBary;
 
   std::size_t nodeCount() const { return x.size(); }
   std::size_t tetCount() const { return tets.size(); }
@@ -116,6 +125,9 @@ struct FemParams {
   /// post-projection crushing the contact side. Large steps (1/30 s) need newtonIterations >= 3 for
   /// the active set to settle. 0 turns it off (post-projection only).
   double contactPenalty = 1e3;
+  /// Stop after a Newton iteration in which no contact was active (linearised backward Euler away from
+  /// contact; the iterations then serve only the contact active set).
+  bool linearWithoutContact = false;
   std::size_t grain = 1024;        ///< parallel grain (0 = serial, same result)
 };
 
@@ -137,8 +149,13 @@ struct FemWorkspace {
   std::vector<Eigen::Matrix3d> precond;               ///< inverted diagonal blocks
   std::vector<Vec3d> r, z, p, q;                      ///< CG vectors
   std::vector<SparseEntry> triplets;
-  std::vector<Vec3d> contactNormal;                   ///< per node, where contactTarget is finite
+  std::vector<Vec3d> contactNormal;                   ///< per contact point, where contactTarget is finite
   std::vector<double> contactTarget;                  ///< normal velocity the penalty aims at
+  std::vector<double> nodeScale;                      ///< mean diagonal of each node's block (penalty scale)
+  std::vector<double> contactStiffness;               ///< per contact point: the penalty k of the last solve
+  std::vector<Vec3d> contactVelocity;                 ///< the object's velocity at the point
+  std::vector<double> contactFriction;                ///< Coulomb coefficient of the contact
+  std::vector<std::uint8_t> contactStick;             ///< 1: static friction holds the point (P = I)
   CholmodSolver cholmod;
 };
 
@@ -154,7 +171,10 @@ double corotatedEnergyDensity(const Eigen::Matrix3d& F, const Eigen::Matrix3d& R
 /// Rotation part of F by the iteration of Mueller et al. 2016, starting from (and updating) R.
 void extractRotation(const Eigen::Matrix3d& F, Eigen::Quaterniond& R, int iterations);
 
-/// One backward Euler step of dt with contact against `objects` (at params.time + dt).
+/// One backward Euler step of dt with contact against `objects` (at params.time + dt). Contact acts at
+/// the nodes, or at body.contactTet/contactBary's points when there are any: a point's velocity and
+/// position corrections are spread over its element's nodes in proportion to weight / mass, so the point
+/// itself lands on the object (the impulse distribution of Bridson, Fedkiw, Anderson 2002, section 7.1).
 FemStepStats stepFem(FemBody& body, const FemParams& params, const std::vector<KinematicObject>& objects,
                      double dt, FemWorkspace& ws);
 
