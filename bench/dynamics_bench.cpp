@@ -7,11 +7,14 @@
 
 #include <map>
 #include <memory>
+#include <string>
 
+#include "engine/core/simulation.h"
 #include "engine/dynamics/fem.h"
 #include "engine/dynamics/rigid.h"
 #include "engine/levelset/shape.h"
 #include "engine/mesh/tet_mesh.h"
+#include "engine/scene/scene_json.h"
 
 namespace mb {
 namespace {
@@ -62,6 +65,9 @@ void BM_FemStep(benchmark::State& state) {
   p.solver = solver;
   const std::vector<KinematicObject> ground = {groundPlane(0.0)};
   long cgIterations = 0;
+  // One untimed step first: CHOLMOD analyses the pattern there once (the ordering and symbolic
+  // factorization); the timed steps refactor numerically, as every later step of a run does.
+  stepFem(b, p, ground, 1.0 / 240, ws);
   for (auto _ : state) {
     state.PauseTiming();
     b.x = start.x;
@@ -78,7 +84,7 @@ void BM_FemStep(benchmark::State& state) {
   state.counters["tets_per_s"] = benchmark::Counter(double(start.tetCount()), benchmark::Counter::kIsIterationInvariantRate);
 }
 // Args: mesh (0 = 22K, 1 = 160K), solver (0 = CG, 1 = CHOLMOD), threads.
-BENCHMARK(BM_FemStep)->ArgsProduct({{0}, {0, 1}, {1, 2}})->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_FemStep)->ArgsProduct({{0}, {0, 1}, {1, 2}})->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(1.0);
 BENCHMARK(BM_FemStep)->ArgsProduct({{1}, {0, 1}, {1, 2}})->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
 
 // An ice cube of edge 3 cm, faces split 6 x 6, with a grid level set of 2 mm cells (what a cube built
@@ -156,6 +162,34 @@ void BM_RigidIceCubes(benchmark::State& state) {
   state.counters["contacts"] = benchmark::Counter(double(contacts), benchmark::Counter::kAvgIterations);
 }
 BENCHMARK(BM_RigidIceCubes)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The shipped dynamics scenes through the engine: the dynamics system's time per substep (the fluid of
+// these scenes is a token 8-cell grid). The torus's FEM step differs from BM_FemStep's: three Newton
+// iterations and contact at every embedded surface vertex with static friction in the solve.
+void BM_DynamicsScene(benchmark::State& state) {
+  static const char* names[] = {"elastic_torus", "cloth_drape", "ice_stack", "pinned_sheet"};
+  const char* name = names[state.range(0)];
+  SceneDef s = loadScene(std::string(MELTBURN_SOURCE_DIR) + "/scenes/" + name + ".json");
+  SimulationOptions o;
+  o.threads = int(state.range(1));
+  Simulation sim(s, o);
+  for (int i = 0; i < 6; ++i) sim.stepFrame();  // past the first contact
+  double seconds = 0;
+  int substeps = 0;
+  std::size_t elements = 0;
+  for (auto _ : state) {
+    const FrameReport r = sim.stepFrame();
+    for (const auto& [sys, sec] : r.systemSeconds)
+      if (sys == "solid_dynamics" || sys == "cloth_dynamics") seconds += sec;
+    substeps += r.substeps;
+    elements = 0;
+    for (const auto& so : r.solids) elements += so.elements;
+  }
+  state.SetLabel(name);
+  state.counters["dynamics_ms_per_substep"] = 1e3 * seconds / substeps;
+  state.counters["elements"] = double(elements);
+}
+BENCHMARK(BM_DynamicsScene)->ArgsProduct({{0, 1, 2, 3}, {1, 2}})->Unit(benchmark::kMillisecond)->Iterations(4)->UseRealTime();
 
 }  // namespace
 }  // namespace mb

@@ -2,6 +2,7 @@
 /// \file
 /// A thin shell (paper section III): its level set on the finest BCS lattice points in 2D material
 /// space, its red-green triangle mesh, and the embedded pieces inside phi < 0 mapped into the world.
+#include <cstdint>
 #include <vector>
 
 #include "engine/core/fields.h"
@@ -28,7 +29,9 @@ struct SolidShell {
   std::vector<float> temperature, reaction;  ///< per node
   EmbeddedShell shell;                       ///< inside pieces and boundary curves, material space
   std::vector<Vec3f> shellWorld;             ///< shell vertices in the world
+  std::vector<Vec3f> nodeWorld, velocity;    ///< cloth: node world positions and velocities (else empty)
   double area = 0;                           ///< m^2 of material left (inside phi < 0)
+  std::uint64_t version = 0;                 ///< bumped whenever `mesh` is rebuilt
 };
 
 }  // namespace mb

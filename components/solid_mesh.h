@@ -1,7 +1,8 @@
 #pragma once
 /// \file
 /// A solid's simulation mesh (BCC red-green tetrahedra), its nodal data and the embedded boundary
-/// surface extracted from the material level set by marching tetrahedra. The mesh is rebuilt by the
+/// surface extracted from the material level set by marching tetrahedra, placed in the world by the
+/// solid's motion (components/solid_motion.h). The mesh is rebuilt by the
 /// remesh system from MaterialLevelSet; what it carries from mesh to mesh is State: the nodes' lattice
 /// points (so that a resumed run can check and rebuild the same mesh), temperature, reaction coordinate
 /// and persistent node ids (paper section III: "surviving nodes keep their identity").
@@ -30,7 +31,10 @@ struct SolidMesh {
   std::vector<std::int64_t> nodeKeys;
   EmbeddedSurface surface;           ///< vertices in material space; see surfaceWorld
   std::vector<Vec3f> surfaceWorld;   ///< surface vertices carried by the mesh into world space
+  std::vector<Vec3f> velocity;       ///< node world velocities (m/s; empty for a kinematic solid)
   double volume = 0;                 ///< m^3 enclosed by the embedded surface
+  /// Bumped whenever `mesh` is rebuilt, so the dynamics systems know when to rebuild their bodies.
+  std::uint64_t version = 0;
 
   /// True when `mesh` is not the mesh of the nodal arrays (after loading a checkpoint).
   bool stale() const {

@@ -1,11 +1,13 @@
 // Thin shells in material space (paper section III): a sheet's level set on the BCS lattice points,
-// a burnt-away region that only grows, and the red-green triangle mesh rebuilt from it each substep.
+// a burnt-away region that only grows, and the red-green triangle mesh rebuilt from it whenever it changes.
 #include <algorithm>
 #include <cmath>
 #include <limits>
 #include <memory>
+#include <stdexcept>
 
 #include "components/shell.h"
+#include "components/solid_motion.h"
 #include "engine/core/parallel.h"
 #include "systems/solid_systems.h"
 
@@ -41,7 +43,15 @@ void fillPhi(ShellLevelSet& ls, double t) {
   });
 }
 
-void remeshShell(const ShellLevelSet& ls, SolidShell& sh) {
+// The same lattice points in the same order: the motion arrays (and the solver's warm start) carry over.
+bool sameNodes(const TriMesh& a, const TriMesh& b) {
+  return a.nodeLattice == b.nodeLattice;
+}
+
+// Rebuilds the mesh from phi. A cloth shell's positions and velocities follow the node transfer when
+// the sheet burns (paper section III); after a checkpoint load (`motion` keys not those of the mesh in
+// hand) they already belong to the mesh of the loaded phi, which is checked.
+void remeshShell(const ShellLevelSet& ls, SolidShell& sh, ShellMotion* motion) {
   const double unit = ls.lattice.unit();
   const Vec2d origin = ls.lattice.origin;
   auto phiAt = [&](const Vec2d& p) -> double {
@@ -49,8 +59,31 @@ void remeshShell(const ShellLevelSet& ls, SolidShell& sh) {
     return ls.phi(int(std::lround(q.x())), int(std::lround(q.y())), 0);
   };
   TriMesh next = buildTriMesh(ls.lattice, phiAt);
-  transferNodalData(sh.mesh, next, float(ls.def.temperature), sh.temperature, sh.reaction);
+  bool loaded = false;
+  if (motion && !motion->nodeKeys.empty()) {
+    loaded = motion->nodeKeys.size() != sh.mesh.nodeCount();
+    for (std::size_t i = 0; !loaded && i < sh.mesh.nodeCount(); ++i)
+      loaded = motion->nodeKeys[i] != std::int64_t(latticeKey(sh.mesh.nodeLattice[i]));
+  }
+  NodeTransfer tr;
+  transferNodalData(sh.mesh, next, float(ls.def.temperature), sh.temperature, sh.reaction, nullptr, nullptr, &tr);
+  if (motion) {
+    if (loaded) {
+      bool match = motion->nodeKeys.size() == next.nodeCount() && motion->x.size() == 3 * next.nodeCount();
+      for (std::size_t i = 0; match && i < next.nodeCount(); ++i)
+        match = motion->nodeKeys[i] == std::int64_t(latticeKey(next.nodeLattice[i]));
+      if (!match) throw std::runtime_error("shell mesh: the loaded nodes do not match the mesh of the loaded level set");
+    } else if (!motion->x.empty() && tr.nodeCount() == next.nodeCount() && !sameNodes(sh.mesh, next)) {
+      std::vector<Vec3d> material(next.nodeCount());
+      for (std::size_t i = 0; i < material.size(); ++i) material[i] = toWorld(ls.def, next.nodeMaterial[i]).cast<double>();
+      transferMotion(tr, material, motion->x, motion->v);
+      motion->dv.clear();
+    }
+    motion->nodeKeys.resize(next.nodeCount());
+    for (std::size_t i = 0; i < next.nodeCount(); ++i) motion->nodeKeys[i] = std::int64_t(latticeKey(next.nodeLattice[i]));
+  }
   sh.mesh = std::move(next);
+  ++sh.version;
   sh.shell = marchingTriangles(sh.mesh, sh.mesh.nodePhi);
   sh.shellWorld.resize(sh.shell.vertices.size());
   for (std::size_t v = 0; v < sh.shellWorld.size(); ++v) sh.shellWorld[v] = toWorld(ls.def, sh.shell.vertices[v]);
@@ -75,7 +108,7 @@ void createShellEntities(World& world, const SceneDef& scene) {
                   -std::numeric_limits<float>::infinity());
     fillPhi(ls, 0.0);
     SolidShell sh;
-    remeshShell(ls, sh);
+    remeshShell(ls, sh, nullptr);
     const Entity e = world.create(def.name);
     world.add(e, std::move(ls));
     world.add(e, std::move(sh));
@@ -94,11 +127,19 @@ void registerShellSystems(Schedule& schedule, const SceneDef& scene) {
   schedule.add(std::move(evolve));
   SystemDesc remesh;
   remesh.name = "shell_remesh";
-  remesh.access.read<ShellLevelSet>().write<SolidShell>();
-  remesh.run = [](World& w, const StepContext&) {
+  remesh.access.read<ShellLevelSet>().write<SolidShell>().write<ShellMotion>();
+  // The mesh is a function of phi: it is rebuilt only when phi differs from the phi it was built from
+  // (the sheet burnt further, or a checkpoint was loaded). A sheet that does not burn keeps its mesh.
+  auto built = std::make_shared<std::vector<std::vector<float>>>(scene.shells.size());
+  remesh.run = [built](World& w, const StepContext&) {
     auto& sets = w.all<ShellLevelSet>();
     const auto& owners = w.owners<ShellLevelSet>();
-    for (std::size_t i = 0; i < sets.size(); ++i) remeshShell(sets[i], w.require<SolidShell>(owners[i]));
+    for (std::size_t i = 0; i < sets.size(); ++i) {
+      std::vector<float>& from = (*built)[i];
+      if (from == sets[i].phi.data) continue;
+      remeshShell(sets[i], w.require<SolidShell>(owners[i]), w.get<ShellMotion>(owners[i]));
+      from = sets[i].phi.data;
+    }
   };
   schedule.add(std::move(remesh));
 }

@@ -7,6 +7,7 @@
 
 #include "components/material_level_set.h"
 #include "components/solid_mesh.h"
+#include "components/solid_motion.h"
 #include "engine/core/parallel.h"
 #include "engine/levelset/shape.h"
 #include "engine/mesh/material_grid.h"
@@ -76,10 +77,21 @@ void buildMesh(const MaterialLevelSet& ls, TetMesher& mesher, TetMesh& out) {
 // Builds the mesh from phi and carries the nodal data of the old mesh over by the node transfer
 // (surviving nodes copy and keep their id, new nodes interpolate along their parent edge and take fresh
 // ids); the heat source then holds the nodes below its height at its temperature.
-void remesh(const MaterialLevelSet& ls, TetMesher& mesher, SolidMesh& sm, float defaultTemperature, TetMesh& next) {
+// A deformable solid's node positions and velocities follow the same transfer (paper section III: world
+// position and velocity are interpolated to new nodes); its elements' rotations start afresh.
+void remesh(const MaterialLevelSet& ls, TetMesher& mesher, SolidMesh& sm, float defaultTemperature, TetMesh& next,
+            SolidMotion* motion) {
   buildMesh(ls, mesher, next);
-  transferNodalData(sm.mesh, next, defaultTemperature, sm.temperature, sm.reaction, &sm.nodeId, &sm.nextNodeId.at(0));
+  NodeTransfer tr;
+  transferNodalData(sm.mesh, next, defaultTemperature, sm.temperature, sm.reaction, &sm.nodeId, &sm.nextNodeId.at(0), &tr);
+  if (motion && !motion->x.empty() && tr.nodeCount() == next.nodeCount()) {
+    std::vector<Vec3d> material(next.nodeCount());
+    for (std::size_t i = 0; i < material.size(); ++i) material[i] = next.nodeMaterial[i].cast<double>();
+    transferMotion(tr, material, motion->x, motion->v);
+    motion->rotation.clear();
+  }
   std::swap(sm.mesh, next);
+  ++sm.version;
   if (std::isfinite(ls.def.hotBandHeight))
     for (std::size_t i = 0; i < sm.mesh.nodeCount(); ++i)
       if (inHotBand(ls.def, sm.mesh.nodeMaterial[i].cast<double>()))
@@ -93,6 +105,7 @@ void remesh(const MaterialLevelSet& ls, TetMesher& mesher, SolidMesh& sm, float 
 // of the last step (the mesh is a deterministic function of phi): rebuild it and check that it is.
 void rebuildAfterLoad(const MaterialLevelSet& ls, TetMesher& mesher, SolidMesh& sm) {
   buildMesh(ls, mesher, sm.mesh);
+  ++sm.version;
   if (sm.stale() || sm.temperature.size() != sm.mesh.nodeCount() || sm.reaction.size() != sm.mesh.nodeCount() ||
       sm.nodeId.size() != sm.mesh.nodeCount() || sm.nextNodeId.size() != 1)
     throw std::runtime_error("solid mesh: the loaded nodes do not match the mesh of the loaded level set");
@@ -131,7 +144,7 @@ void createSolidEntities(World& world, const SceneDef& scene) {
     SolidMesh sm;
     TetMesher mesher;
     TetMesh scratch;
-    remesh(ls, mesher, sm, static_cast<float>(def.temperature), scratch);
+    remesh(ls, mesher, sm, static_cast<float>(def.temperature), scratch, nullptr);
     const Entity e = world.create(def.name);
     world.add(e, std::move(ls));
     world.add(e, std::move(sm));
@@ -140,8 +153,10 @@ void createSolidEntities(World& world, const SceneDef& scene) {
 
 void registerSolidSystems(Schedule& schedule, const SceneDef& scene) {
   if (scene.solids.empty()) return;
-  // One mesher per solid, shared by both systems (which the schedule orders, never run at once).
+  // One mesher per solid, shared by both systems (which the schedule orders, never run at once), and
+  // whether the level set changed this substep: a solid that does not melt keeps its mesh.
   auto meshers = std::make_shared<std::vector<TetMesher>>(scene.solids.size());
+  auto dirty = std::make_shared<std::vector<std::uint8_t>>(scene.solids.size(), 0);
   {
     SystemDesc d;
     d.name = "solid_level_set";
@@ -155,7 +170,7 @@ void registerSolidSystems(Schedule& schedule, const SceneDef& scene) {
     // normal (phi_t = S |grad phi|, WENO5 Godunov), followed by reinitialisation. Either way phi never
     // decreases: the solid only loses material.
     auto buffers = std::make_shared<std::vector<EvolveBuffers>>(scene.solids.size());
-    d.run = [buffers, meshers](World& w, const StepContext& ctx) {
+    d.run = [buffers, meshers, dirty](World& w, const StepContext& ctx) {
       auto& sets = w.all<MaterialLevelSet>();
       const auto& owners = w.owners<MaterialLevelSet>();
       for (std::size_t s = 0; s < sets.size(); ++s) {
@@ -168,6 +183,7 @@ void registerSolidSystems(Schedule& schedule, const SceneDef& scene) {
         if (def.meltCoefficient == 0) {
           const float add = static_cast<float>(def.meltRate * ctx.dt);
           if (add <= 0) continue;
+          (*dirty)[s] = 1;
           shiftBand(ls.phi, add);
           ls.shift.at(0) += add;
           if (ls.shift[0] >= shiftMargin(ls.lattice)) {
@@ -179,6 +195,7 @@ void registerSolidSystems(Schedule& schedule, const SceneDef& scene) {
         }
         // Extrapolation beyond the mesh only matters within the WENO5 stencils of the front (3 points)
         // and the reinitialisation's sub-cell crossings next to it: a few layers, then the initial temperature.
+        (*dirty)[s] = 1;
         fillBandFromMesh(ls.phi, sm.mesh, sm.temperature, static_cast<float>(def.temperature), b.temperature, b.ws,
                          kExtrapolationLayers);
         b.speed.resize(b.temperature.size());
@@ -198,15 +215,18 @@ void registerSolidSystems(Schedule& schedule, const SceneDef& scene) {
   {
     SystemDesc d;
     d.name = "remesh";
-    d.access.read<MaterialLevelSet>().write<SolidMesh>();
+    d.access.read<MaterialLevelSet>().write<SolidMesh>().write<SolidMotion>();
     std::vector<float> temps;
     for (const auto& s : scene.solids) temps.push_back(static_cast<float>(s.temperature));
     auto scratch = std::make_shared<std::vector<TetMesh>>(scene.solids.size());
-    d.run = [meshers, temps, scratch](World& w, const StepContext&) {
+    d.run = [meshers, temps, scratch, dirty](World& w, const StepContext&) {
       auto& sets = w.all<MaterialLevelSet>();
       const auto& owners = w.owners<MaterialLevelSet>();
-      for (std::size_t i = 0; i < sets.size(); ++i)
-        remesh(sets[i], (*meshers)[i], w.require<SolidMesh>(owners[i]), temps[i], (*scratch)[i]);
+      for (std::size_t i = 0; i < sets.size(); ++i) {
+        if (!(*dirty)[i]) continue;
+        (*dirty)[i] = 0;
+        remesh(sets[i], (*meshers)[i], w.require<SolidMesh>(owners[i]), temps[i], (*scratch)[i], w.get<SolidMotion>(owners[i]));
+      }
     };
     schedule.add(std::move(d));
   }

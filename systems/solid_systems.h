@@ -7,6 +7,7 @@
 
 #include "engine/core/schedule.h"
 #include "engine/core/world.h"
+#include "engine/grid/grid.h"
 #include "engine/mesh/node_transfer.h"
 #include "engine/scene/scene_def.h"
 
@@ -27,10 +28,13 @@ void registerShellSystems(Schedule& schedule, const SceneDef& scene);
 /// every node of a first mesh, take `initialTemperature` and Y = 0. Mesh is TetMesh or TriMesh. With `ids`
 /// (and its counter `nextId`), persistent node ids too: survivors keep theirs, new nodes take nextId,
 /// nextId + 1, ... in node order (engine/mesh/node_transfer.h, assignNodeIds).
+/// With `transfer`, the transfer itself is returned too (left empty for a first mesh), so that a moving
+/// solid's positions and velocities follow the same weights.
 template <class Mesh>
 void transferNodalData(const Mesh& from, const Mesh& to, float initialTemperature, std::vector<float>& temperature,
                        std::vector<float>& reaction, std::vector<std::int64_t>* ids = nullptr,
-                       std::int64_t* nextId = nullptr) {
+                       std::int64_t* nextId = nullptr, NodeTransfer* transfer = nullptr) {
+  if (transfer) *transfer = NodeTransfer{};
   if (from.nodeLattice.empty()) {
     temperature.assign(to.nodeCount(), initialTemperature);
     reaction.assign(to.nodeCount(), 0.0f);
@@ -53,6 +57,20 @@ void transferNodalData(const Mesh& from, const Mesh& to, float initialTemperatur
     assignNodeIds(tr, *ids, *nextId, next);
     *ids = std::move(next);
   }
+  if (transfer) *transfer = tr;
 }
+
+/// Carries flattened (x, y, z per node) world positions and velocities through a transfer. Nodes the
+/// transfer cannot resolve take their material position moved by the mean displacement of the resolved
+/// nodes and the mean velocity (a remesh of a shrinking solid leaves none in practice).
+void transferMotion(const NodeTransfer& tr, const std::vector<Vec3d>& newMaterial, std::vector<double>& x,
+                    std::vector<double>& v);
+
+/// One entity per moving solid or shell gets its SolidMotion / ShellMotion (initial positions and
+/// velocities); call after createSolidEntities and createShellEntities.
+void createDynamicsEntities(World& world, const SceneDef& scene);
+/// Registers solid_dynamics (deformable and rigid solids against the kinematic objects and each other)
+/// and cloth_dynamics (cloth shells), where the scene has them.
+void registerDynamicsSystems(Schedule& schedule, const SceneDef& scene);
 
 }  // namespace mb

@@ -152,8 +152,10 @@ void Simulation::build() {
     fluid_ = createFluidEntities(world_, scene_);
     createSolidEntities(world_, scene_);
     createShellEntities(world_, scene_);
+    createDynamicsEntities(world_, scene_);
     registerSolidSystems(schedule_, scene_);
     registerShellSystems(schedule_, scene_);
+    registerDynamicsSystems(schedule_, scene_);
     registerFluidSystems(schedule_, scene_, fluid_);
   });
   if (options_.checkFinite) {

@@ -37,6 +37,19 @@ Vec3d kinematicVelocity(const KinematicObject& o, double t) {
   return span > 0.0 ? Vec3d((b.offset - a.offset) / span) : Vec3d::Zero();
 }
 
+namespace {
+void translateShape(ShapeDef& s, const Vec3d& d) {
+  s.center += d;
+  for (ShapeDef& c : s.children) translateShape(c, d);
+}
+}  // namespace
+
+ShapeDef kinematicShapeAt(const KinematicObject& o, double t) {
+  ShapeDef s = o.shape;
+  translateShape(s, kinematicOffset(o, t));
+  return s;
+}
+
 double kinematicDistance(const KinematicObject& o, const Vec3d& p, double t) {
   return signedDistance(o.shape, p - kinematicOffset(o, t));
 }

@@ -32,6 +32,9 @@ Vec3d kinematicOffset(const KinematicObject& o, double t);
 /// Velocity of the object at time t (slope of the keyframe segment containing t; 0 outside).
 Vec3d kinematicVelocity(const KinematicObject& o, double t);
 
+/// The object's shape where it is at time t (the shape, CSG children included, translated by the path).
+ShapeDef kinematicShapeAt(const KinematicObject& o, double t);
+
 /// Signed distance (negative inside) of world point p to the object at time t.
 double kinematicDistance(const KinematicObject& o, const Vec3d& p, double t);
 

@@ -120,8 +120,17 @@ void removeStaleTemporaries(const fs::path& dir) {
   }
 }
 
-// Each solid's embedded boundary surface in world space, with per-vertex temperature and reaction
-// coordinate interpolated from the mesh nodes (DESIGN.md part 3: ENTITY.NNNN.ply).
+// Per-vertex velocity as the three float columns of a PLY.
+struct VelocityColumns {
+  std::vector<float> x, y, z;
+  explicit VelocityColumns(const std::vector<Vec3f>& v) : x(v.size()), y(v.size()), z(v.size()) {
+    for (std::size_t i = 0; i < v.size(); ++i) { x[i] = v[i].x(); y[i] = v[i].y(); z[i] = v[i].z(); }
+  }
+};
+
+// Each solid's embedded boundary surface in world space, with per-vertex temperature, reaction
+// coordinate and velocity interpolated from the mesh nodes (DESIGN.md part 3: ENTITY.NNNN.ply; the
+// velocity is zero for solids that do not move).
 void writeSolids(Simulation& sim, const fs::path& dir, int frame) {
   World& w = sim.world();
   const auto& owners = w.owners<SolidMesh>();
@@ -130,8 +139,11 @@ void writeSolids(Simulation& sim, const fs::path& dir, int frame) {
     const SolidMesh& sm = meshes[i];
     const std::vector<float> temperature = interpolateToSurface(sm.surface, sm.temperature);
     const std::vector<float> reaction = interpolateToSurface(sm.surface, sm.reaction);
+    const std::vector<Vec3f> velocity = sm.velocity.empty() ? std::vector<Vec3f>(sm.surface.vertices.size(), Vec3f::Zero())
+                                                            : interpolateToSurface(sm.surface, sm.velocity);
+    const VelocityColumns vel(velocity);
     writePly(dir / frameFileName(w.name(owners[i]), frame, "ply"), sm.surfaceWorld, sm.surface.triangles,
-             {{"temperature", &temperature}, {"reaction", &reaction}});
+             {{"temperature", &temperature}, {"reaction", &reaction}, {"vx", &vel.x}, {"vy", &vel.y}, {"vz", &vel.z}});
   }
   // Shells: the pieces of the sheet still inside phi < 0, in the world.
   const auto& shellOwners = w.owners<SolidShell>();
@@ -140,8 +152,11 @@ void writeSolids(Simulation& sim, const fs::path& dir, int frame) {
     const SolidShell& sh = shells[i];
     const std::vector<float> temperature = interpolateToShell(sh.shell, sh.temperature);
     const std::vector<float> reaction = interpolateToShell(sh.shell, sh.reaction);
+    const std::vector<Vec3f> velocity = sh.velocity.empty() ? std::vector<Vec3f>(sh.shell.vertices.size(), Vec3f::Zero())
+                                                            : interpolateToShell(sh.shell, sh.velocity);
+    const VelocityColumns vel(velocity);
     writePly(dir / frameFileName(w.name(shellOwners[i]), frame, "ply"), sh.shellWorld, sh.shell.triangles,
-             {{"temperature", &temperature}, {"reaction", &reaction}});
+             {{"temperature", &temperature}, {"reaction", &reaction}, {"vx", &vel.x}, {"vy", &vel.y}, {"vz", &vel.z}});
   }
 }
 

@@ -188,6 +188,20 @@ void validate(const SceneDef& s) {
     positive(so.meltTemperature, p + "/melt_temperature");
     positive(so.hotBandTemperature, p + "/hot_band/temperature");
     positive(so.temperature, p + "/temperature");
+    const SolidDynamicsDef& d = so.dynamics;
+    if (d.kind != SolidMotionKind::Kinematic) {
+      const std::string q = p + "/dynamics";
+      positive(d.density, q + "/density");
+      nonNegative(d.friction, q + "/friction");
+      if (d.kind == SolidMotionKind::Deformable) {
+        positive(d.youngsModulus, q + "/youngs_modulus");
+        if (!(d.poissonRatio >= 0 && d.poissonRatio < 0.5)) throw SceneError(q + "/poisson_ratio", "must be in [0, 0.5)");
+        nonNegative(d.massDamping, q + "/mass_damping");
+        nonNegative(d.stiffnessDamping, q + "/stiffness_damping");
+      }
+      if (!(d.restitution >= 0 && d.restitution <= 1)) throw SceneError(q + "/restitution", "must be in [0, 1]");
+      if (std::abs(d.rotationAxis.norm() - 1) > 1e-9) throw SceneError(q + "/rotation_axis", "must be a unit vector");
+    }
   }
   for (std::size_t i = 0; i < s.shells.size(); ++i) {
     const ShellDef& sh = s.shells[i];
@@ -206,6 +220,31 @@ void validate(const SceneDef& s) {
     if (sh.keep) validateShape(*sh.keep, p + "/keep");
     nonNegative(sh.burnStart, p + "/burn/start");
     positive(sh.temperature, p + "/temperature");
+    if (sh.cloth) {
+      const ClothDef& c = *sh.cloth;
+      const std::string q = p + "/cloth";
+      positive(c.density, q + "/density");
+      positive(c.stretchStiffness, q + "/stretch_stiffness");
+      if (!(c.poissonRatio >= 0 && c.poissonRatio < 0.5)) throw SceneError(q + "/poisson_ratio", "must be in [0, 0.5)");
+      nonNegative(c.bendingStiffness, q + "/bending_stiffness");
+      nonNegative(c.massDamping, q + "/mass_damping");
+      nonNegative(c.stiffnessDamping, q + "/stiffness_damping");
+      nonNegative(c.friction, q + "/friction");
+      positive(c.thickness, q + "/thickness");
+      nonNegative(c.pinRadius, q + "/pin_radius");
+      for (std::size_t k = 0; k < c.pins.size(); ++k)
+        if (std::abs(c.pins[k].x()) > 0.5 * sh.width + 1e-9 || std::abs(c.pins[k].y()) > 0.5 * sh.height + 1e-9)
+          throw SceneError(q + "/pins/" + std::to_string(k), "lies outside the sheet (material x, y from its centre)");
+    }
+  }
+  for (std::size_t i = 0; i < s.kinematics.size(); ++i) {
+    const KinematicDef& k = s.kinematics[i];
+    const std::string p = "/kinematic_objects/" + std::to_string(i);
+    validateShape(k.shape, p + "/shape");
+    nonNegative(k.friction, p + "/friction");
+    for (std::size_t q = 1; q < k.path.size(); ++q)
+      if (!(k.path[q].first > k.path[q - 1].first))
+        throw SceneError(p + "/path/" + std::to_string(q) + "/time", "keyframe times must increase");
   }
   if (s.output.checkpointEvery < 1) throw SceneError("/output/checkpoint_every", "must be >= 1");
   if (s.output.keepCheckpoints < 0) throw SceneError("/output/keep_checkpoints", "must be >= 0");
@@ -272,7 +311,17 @@ std::size_t estimateMemory(const SceneDef& s) {
     const double boxPoints = ((hi - lo).array() / unit + 4.0 * upc + 1.0).prod();
     bytes += bandPoints * (so.meltCoefficient != 0 ? 58.0 : 21.0) + 5.0 * boxPoints / 512.0;
     const double finest = 2.0 * unit;
-    bytes += 550.0 * 40.0 * area / (finest * finest);
+    // A deformable solid adds its finite-element body and step workspace, ~750 bytes per tetrahedron
+    // (rest gradients, rotations, the block matrix and its contribution lists, per-element forces).
+    const double perTet = so.dynamics.kind == SolidMotionKind::Deformable ? 1300.0 : 550.0;
+    bytes += perTet * 40.0 * area / (finest * finest);
+  }
+  // Cloth: about 4 triangles per finest lattice square, ~1.5 KB per triangle for the body, the implicit
+  // solve and the collision hash and pair lists.
+  for (const ShellDef& sh : s.shells) {
+    if (!sh.cloth) continue;
+    const double finest = sh.latticeSpacing / double(1 << sh.refinementLevels);
+    bytes += 1500.0 * 4.0 * sh.width * sh.height / (finest * finest);
   }
   constexpr double kLibraries = 40.0 * 1024 * 1024;      // code and libraries (OpenVDB, HDF5, TBB) resident
   return static_cast<std::size_t>(bytes + kLibraries);

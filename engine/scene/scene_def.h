@@ -86,9 +86,43 @@ struct ObstacleDef {
   ShapeDef shape;
 };
 
+/// How a solid moves (paper section V): kinematic solids stay where their shape puts them; deformable
+/// ones are hyperelastic finite elements on their red-green mesh (engine/dynamics/fem.h); rigid ones
+/// move as one body whose mass and inertia come from the embedded surface (engine/dynamics/rigid.h).
+enum class SolidMotionKind { Kinematic, Deformable, Rigid };
+
+/// Material and contact parameters of a solid that moves. Young's modulus, Poisson's ratio and the
+/// Rayleigh damping apply to deformable solids, restitution to rigid ones; density and friction to both.
+struct SolidDynamicsDef {
+  SolidMotionKind kind = SolidMotionKind::Kinematic;
+  double density = 1000.0;              ///< kg/m^3
+  double youngsModulus = 1e5;           ///< Pa
+  double poissonRatio = 0.3;
+  double massDamping = 0.0;             ///< Rayleigh alpha, 1/s
+  double stiffnessDamping = 0.0;        ///< Rayleigh beta, s
+  double friction = 0.5;                ///< Coulomb coefficient (combined with an object's as the max)
+  double restitution = 0.3;             ///< rigid collisions
+  Vec3d velocity = Vec3d::Zero();       ///< m/s at t = 0
+  Vec3d angularVelocity = Vec3d::Zero();///< rad/s at t = 0 (about the centre of mass)
+  /// The solid starts turned about its centre of mass by this rotation from where `shape` puts it
+  /// (shapes are axis-aligned: a cube resting on a tilted plane is a turned box).
+  Vec3d rotationAxis = Vec3d::UnitY();
+  double rotationDegrees = 0.0;
+};
+
+/// A kinematic collision object for the solids and shells (issue 5): the ground, a table, a tilted
+/// plane, a sphere to drape cloth over. Its shape moves rigidly along a keyframed translation (none:
+/// static). It is never pushed, and it is not a fluid obstacle (that is ObstacleDef).
+struct KinematicDef {
+  std::string name;
+  ShapeDef shape;
+  double friction = 0.5;
+  std::vector<std::pair<double, Vec3d>> path;  ///< (time s, offset m), sorted by time
+};
+
 /// A solid, meshed on a BCC lattice with red-green refinement near its boundary (paper section IV),
-/// its boundary the zero set of a level set in material space. This stage has kinematic (static)
-/// solids that melt at a constant rate (the paper's single torus, Fig. 7).
+/// its boundary the zero set of a level set in material space. It melts at a constant rate (the paper's
+/// single torus, Fig. 7) or at a temperature-driven speed, and moves as `dynamics` says.
 struct SolidDef {
   std::string name;
   ShapeDef shape;                      ///< the solid at t = 0, world = material coordinates
@@ -106,11 +140,31 @@ struct SolidDef {
   double hotBandTemperature = 373.15;  ///< K
   /// A fixed region that does not melt (CSG union with the evolving level set, paper section IX).
   std::optional<ShapeDef> keep;
+  SolidDynamicsDef dynamics;           ///< kind Kinematic: the solid does not move
+};
+
+/// A shell that moves as cloth or paper (paper section III and Figs. 1, 12, 14): corotated membrane,
+/// dihedral bending, implicit integration, contact with the kinematic objects and with itself. Pins
+/// hold the nodes within pinRadius of material points (x, y from the sheet's centre): the burning sheet
+/// hangs from its four corners.
+struct ClothDef {
+  double density = 0.1;                 ///< kg/m^2
+  double stretchStiffness = 1000.0;     ///< N/m: Young's modulus times thickness
+  double poissonRatio = 0.3;
+  double bendingStiffness = 1e-4;       ///< N m
+  double massDamping = 0.0;             ///< 1/s
+  double stiffnessDamping = 0.0;        ///< s
+  double friction = 0.3;
+  double thickness = 0.004;             ///< m, kept between cloth parts and from objects
+  bool selfCollision = true;
+  std::vector<Vec3d> pins;              ///< material (x, y); z unused
+  double pinRadius = 0.0;               ///< m; 0: the nearest lattice node of each pin point
 };
 
 /// A thin shell (paper section III): a rectangular sheet meshed in 2D material coordinates on a BCS
-/// lattice with red-green refinement, mapped onto a plane in the world. Kinematic for now; its boundary
-/// is set procedurally by a burnt-away region growing from a point (the solid only loses material).
+/// lattice with red-green refinement, mapped onto a plane in the world (where it stays unless it is
+/// cloth); its boundary is set procedurally by a burnt-away region growing from a point (the solid only
+/// loses material).
 struct ShellDef {
   std::string name;
   double width = 1.0, height = 0.6;    ///< m, material extent along the sheet's u and v axes
@@ -128,6 +182,7 @@ struct ShellDef {
   /// A fixed region that does not burn, in material coordinates (x, y, 0) from the sheet's centre:
   /// the paper's Fig. 12 prescores part of a sheet this way (CSG union with a fixed shape).
   std::optional<ShapeDef> keep;
+  std::optional<ClothDef> cloth;       ///< present: the sheet moves as cloth (engine/dynamics/cloth.h)
 };
 
 /// A velocity field prescribed instead of solved for: the validation cases by which level-set methods
@@ -176,6 +231,7 @@ struct SceneDef {
   std::vector<ObstacleDef> obstacles;
   std::vector<SolidDef> solids;
   std::vector<ShellDef> shells;
+  std::vector<KinematicDef> kinematics;  ///< collision objects of the moving solids and shells
   std::optional<LiquidDef> liquid;
   OutputDef output;
 };

@@ -261,6 +261,62 @@ const char* sourceKindName(SourceKind k) {
   }
 }
 
+// A solid's "dynamics" object: {"kind": "deformable" | "rigid" | "kinematic", material, initial motion}.
+void readSolidDynamics(const json& j, const std::string& path, SolidDynamicsDef& d) {
+  Reader r(j, path);
+  if (!r.has("kind")) throw SceneError(path + "/kind", "missing: \"deformable\", \"rigid\" or \"kinematic\"");
+  r.choice("kind", d.kind, {{"kinematic", SolidMotionKind::Kinematic}, {"deformable", SolidMotionKind::Deformable},
+                            {"rigid", SolidMotionKind::Rigid}});
+  r.number("density", d.density);
+  r.number("youngs_modulus", d.youngsModulus);
+  r.number("poisson_ratio", d.poissonRatio);
+  r.number("mass_damping", d.massDamping);
+  r.number("stiffness_damping", d.stiffnessDamping);
+  r.number("friction", d.friction);
+  r.number("restitution", d.restitution);
+  r.vec3("velocity", d.velocity);
+  r.vec3("angular_velocity", d.angularVelocity);
+  r.vec3("rotation_axis", d.rotationAxis);
+  r.number("rotation_degrees", d.rotationDegrees);
+  if (!(d.rotationAxis.norm() > 0)) throw SceneError(path + "/rotation_axis", "must be a non-zero vector");
+  d.rotationAxis.normalize();
+  r.finish();
+}
+
+// A shell's "cloth" object; pins are material (x, y) points from the sheet's centre.
+void readCloth(const json& j, const std::string& path, ClothDef& c) {
+  Reader r(j, path);
+  r.number("density", c.density);
+  r.number("stretch_stiffness", c.stretchStiffness);
+  r.number("poisson_ratio", c.poissonRatio);
+  r.number("bending_stiffness", c.bendingStiffness);
+  r.number("mass_damping", c.massDamping);
+  r.number("stiffness_damping", c.stiffnessDamping);
+  r.number("friction", c.friction);
+  r.number("thickness", c.thickness);
+  r.boolean("self_collision", c.selfCollision);
+  r.number("pin_radius", c.pinRadius);
+  if (const json* pins = r.find("pins")) {
+    if (!pins->is_array()) throw SceneError(path + "/pins", "expected an array of [x, y] material points");
+    for (std::size_t i = 0; i < pins->size(); ++i) {
+      const json& q = (*pins)[i];
+      if (!q.is_array() || q.size() != 2 || !q[0].is_number() || !q[1].is_number())
+        throw SceneError(path + "/pins/" + std::to_string(i), "expected an array of 2 numbers (material x, y from the centre)");
+      c.pins.emplace_back(q[0].get<double>(), q[1].get<double>(), 0.0);
+      if (!c.pins.back().allFinite()) throw SceneError(path + "/pins/" + std::to_string(i), "must be finite");
+    }
+  }
+  r.finish();
+}
+
+const char* motionKindName(SolidMotionKind k) {
+  switch (k) {
+    case SolidMotionKind::Deformable: return "deformable";
+    case SolidMotionKind::Rigid: return "rigid";
+    default: return "kinematic";
+  }
+}
+
 }  // namespace
 
 SceneDef parseScene(const std::string& text) {
@@ -315,6 +371,7 @@ SceneDef parseScene(const std::string& text) {
       rs.number("melt_coefficient", so.meltCoefficient);
       rs.number("melt_temperature", so.meltTemperature);
       if (const json* k = rs.find("keep")) so.keep = readShape(*k, p + "/keep");
+      if (const json* d = rs.find("dynamics")) readSolidDynamics(*d, p + "/dynamics", so.dynamics);
       if (const json* hb = rs.find("hot_band")) {
         Reader rh(*hb, p + "/hot_band");
         rh.number("height", so.hotBandHeight);
@@ -348,6 +405,7 @@ SceneDef parseScene(const std::string& text) {
       rs.integer("refinement_levels", sh.refinementLevels);
       rs.number("temperature", sh.temperature);
       if (const json* k = rs.find("keep")) sh.keep = readShape(*k, p + "/keep");
+      if (const json* c = rs.find("cloth")) { sh.cloth.emplace(); readCloth(*c, p + "/cloth", *sh.cloth); }
       if (const json* b = rs.find("burn")) {
         Reader rb(*b, p + "/burn");
         if (const json* pt = rb.find("point")) {
@@ -361,6 +419,34 @@ SceneDef parseScene(const std::string& text) {
       }
       rs.finish();
       s.shells.push_back(std::move(sh));
+    }
+  }
+  if (const json* a = r.find("kinematic_objects")) {
+    if (!a->is_array()) throw SceneError("/kinematic_objects", "expected an array");
+    for (std::size_t i = 0; i < a->size(); ++i) {
+      const std::string p = "/kinematic_objects/" + std::to_string(i);
+      Reader rk((*a)[i], p);
+      KinematicDef k;
+      rk.string("name", k.name);
+      const json* shape = rk.find("shape");
+      if (!shape) throw SceneError(p + "/shape", "missing: every kinematic object needs a shape");
+      k.shape = readShape(*shape, p + "/shape");
+      rk.number("friction", k.friction);
+      if (const json* path = rk.find("path")) {
+        if (!path->is_array()) throw SceneError(p + "/path", "expected an array of {time, offset}");
+        for (std::size_t q = 0; q < path->size(); ++q) {
+          Reader rp((*path)[q], p + "/path/" + std::to_string(q));
+          double t = 0;
+          Vec3d off = Vec3d::Zero();
+          if (!rp.has("time")) throw SceneError(p + "/path/" + std::to_string(q) + "/time", "missing");
+          rp.number("time", t);
+          rp.vec3("offset", off);
+          rp.finish();
+          k.path.emplace_back(t, off);
+        }
+      }
+      rk.finish();
+      s.kinematics.push_back(std::move(k));
     }
   }
   if (const json* o = r.find("output")) {
@@ -452,6 +538,15 @@ std::string sceneToJson(const SceneDef& s) {
                            {"melt_temperature", so.meltTemperature}});
   for (std::size_t i = 0; i < s.solids.size(); ++i)
     if (s.solids[i].keep) j["solids"][i]["keep"] = shapeToJson(*s.solids[i].keep);
+  for (std::size_t i = 0; i < s.solids.size(); ++i) {
+    const SolidDynamicsDef& d = s.solids[i].dynamics;
+    j["solids"][i]["dynamics"] = {{"kind", motionKindName(d.kind)}, {"density", d.density},
+                                  {"youngs_modulus", d.youngsModulus}, {"poisson_ratio", d.poissonRatio},
+                                  {"mass_damping", d.massDamping}, {"stiffness_damping", d.stiffnessDamping},
+                                  {"friction", d.friction}, {"restitution", d.restitution},
+                                  {"velocity", v(d.velocity)}, {"angular_velocity", v(d.angularVelocity)},
+                                  {"rotation_axis", v(d.rotationAxis)}, {"rotation_degrees", d.rotationDegrees}};
+  }
   for (std::size_t i = 0; i < s.solids.size(); ++i)
     if (std::isfinite(s.solids[i].hotBandHeight))
       j["solids"][i]["hot_band"] = {{"height", s.solids[i].hotBandHeight}, {"temperature", s.solids[i].hotBandTemperature}};
@@ -464,6 +559,24 @@ std::string sceneToJson(const SceneDef& s) {
                                      {"speed", sh.burnSpeed}, {"start", sh.burnStart}}}});
   for (std::size_t i = 0; i < s.shells.size(); ++i)
     if (s.shells[i].keep) j["shells"][i]["keep"] = shapeToJson(*s.shells[i].keep);
+  for (std::size_t i = 0; i < s.shells.size(); ++i) {
+    if (!s.shells[i].cloth) continue;
+    const ClothDef& c = *s.shells[i].cloth;
+    json pins = json::array();
+    for (const Vec3d& q : c.pins) pins.push_back(json::array({q.x(), q.y()}));
+    j["shells"][i]["cloth"] = {{"density", c.density}, {"stretch_stiffness", c.stretchStiffness},
+                               {"poisson_ratio", c.poissonRatio}, {"bending_stiffness", c.bendingStiffness},
+                               {"mass_damping", c.massDamping}, {"stiffness_damping", c.stiffnessDamping},
+                               {"friction", c.friction}, {"thickness", c.thickness},
+                               {"self_collision", c.selfCollision}, {"pins", pins}, {"pin_radius", c.pinRadius}};
+  }
+  j["kinematic_objects"] = json::array();
+  for (const KinematicDef& k : s.kinematics) {
+    json path = json::array();
+    for (const auto& [t, off] : k.path) path.push_back({{"time", t}, {"offset", v(off)}});
+    j["kinematic_objects"].push_back({{"name", k.name}, {"shape", shapeToJson(k.shape)}, {"friction", k.friction},
+                                      {"path", path}});
+  }
   j["output"] = {{"vdb", s.output.vdb}, {"checkpoint_every", s.output.checkpointEvery},
                  {"keep_checkpoints", s.output.keepCheckpoints}};
   return j.dump(2) + "\n";

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -121,6 +122,38 @@ TEST(Runner, LiquidRunWritesTheSurfaceTheSprayAndParticleCountsAndResumes) {
   const auto b = stats(parts);
   ASSERT_EQ(b.size(), 6u);
   for (int i = 0; i < 6; ++i) EXPECT_EQ(s[i]["state_hash"], b[i]["state_hash"]) << "frame " << i + 1;
+}
+
+// A moving solid's surface PLY carries the velocity of every vertex (issue 5): the elastic torus is still
+// in free fall at frame 2, every vertex moving at its launch speed sideways and -g t down; a resumed run
+// of the deformable body reaches the same hashes.
+TEST(Runner, MovingSolidWritesItsSurfaceWithVelocityAndResumes) {
+  nlohmann::json j = nlohmann::json::parse(slurp(scenePath("elastic_torus")));
+  j["solids"][0]["lattice_spacing"] = 0.08;
+  const fs::path scene = writeScene("small_torus", j.dump());
+  const fs::path whole = tempDir("torus_whole"), parts = tempDir("torus_parts");
+  ASSERT_EQ(cli("run " + scene.string() + " --out " + whole.string() + " --frames 4 --quiet").code, 0);
+  const mb::PlyMesh m = mb::readPly(whole / "frames" / "torus.0002.ply");
+  ASSERT_GT(m.vertices.size(), 100u);
+  ASSERT_EQ(m.vertexProps.size(), 5u);
+  EXPECT_EQ(m.vertexProps[2].first, "vx");
+  EXPECT_EQ(m.vertexProps[3].first, "vy");
+  EXPECT_EQ(m.vertexProps[4].first, "vz");
+  const double vx = j["solids"][0]["dynamics"]["velocity"][0].get<double>(), vy = -9.81 * 2.0 / 24.0;
+  for (std::size_t i = 0; i < m.vertices.size(); ++i) {
+    EXPECT_NEAR(m.vertexProps[2].second[i], vx, 1e-3 * vx);
+    EXPECT_NEAR(m.vertexProps[3].second[i], vy, 1e-3 * std::abs(vy));
+    EXPECT_NEAR(m.vertexProps[4].second[i], 0.0, 1e-3);
+  }
+  const auto s = stats(whole);
+  ASSERT_EQ(s.size(), 4u);
+  EXPECT_GT(s[3]["solid_elements"]["torus"].get<int>(), 0);
+  ASSERT_EQ(cli("run " + scene.string() + " --out " + parts.string() + " --frames 2 --quiet").code, 0);
+  const Result r = cli("run " + scene.string() + " --out " + parts.string() + " --frames 4 --resume --quiet");
+  ASSERT_EQ(r.code, 0) << r.err;
+  const auto b = stats(parts);
+  ASSERT_EQ(b.size(), 4u);
+  for (int i = 0; i < 4; ++i) EXPECT_EQ(s[i]["state_hash"], b[i]["state_hash"]) << "frame " << i + 1;
 }
 
 TEST(Runner, ResumeReachesTheSameHashAsAnUninterruptedRun) {

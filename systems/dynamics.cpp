@@ -1,0 +1,436 @@
+// Solid dynamics in the engine (paper section V): deformable solids are finite elements on their
+// red-green mesh, rigid solids one body each with mass properties from the embedded surface, cloth
+// shells a membrane with bending on theirs; all collide with the scene's kinematic objects through the
+// embedded boundary, rigid bodies with each other and cloth with itself. The bodies the numerics step
+// are rebuilt from the meshes when a mesh changes and take their positions and velocities from the
+// State components (SolidMotion, ShellMotion) every substep, so a resumed run steps exactly the same.
+#include <algorithm>
+#include <cmath>
+#include <memory>
+#include <numbers>
+#include <stdexcept>
+
+#include "components/material_level_set.h"
+#include "components/shell.h"
+#include "components/solid_mesh.h"
+#include "components/solid_motion.h"
+#include "engine/dynamics/cloth.h"
+#include "engine/dynamics/fem.h"
+#include "engine/dynamics/rigid.h"
+#include "engine/mesh/marching_tets.h"
+#include "systems/solid_systems.h"
+
+namespace mb {
+
+namespace {
+
+// Newton iterations of the implicit FEM step: the contact active set needs about three to settle at
+// frame-sized steps (fem.h, FemParams::contactPenalty).
+constexpr int kFemNewtonIterations = 3;
+// The contact penalty relative to a node's diagonal: 1e2 holds a resting torus's surface on the ground
+// to ~1e-4 of an element per step and needs half the CG iterations of 1e3 (the penalty couples an
+// element's four nodes, which block-Jacobi preconditioning does not see).
+constexpr double kFemContactPenalty = 1e2;
+// Sweeps of the polar decomposition for an element without a warm start (after a remesh).
+constexpr int kColdRotationIterations = 20;
+
+std::vector<KinematicObject> kinematicObjects(const SceneDef& scene) {
+  std::vector<KinematicObject> out;
+  for (const KinematicDef& k : scene.kinematics) {
+    KinematicObject o;
+    o.shape = k.shape;
+    o.friction = k.friction;
+    for (const auto& [t, off] : k.path) o.path.push_back({t, off});
+    out.push_back(std::move(o));
+  }
+  return out;
+}
+
+std::vector<Vec3d> unflatten(const std::vector<double>& a) {
+  std::vector<Vec3d> out(a.size() / 3);
+  for (std::size_t i = 0; i < out.size(); ++i) out[i] = Vec3d(a[3 * i], a[3 * i + 1], a[3 * i + 2]);
+  return out;
+}
+
+void flatten(const std::vector<Vec3d>& a, std::vector<double>& out) {
+  out.resize(3 * a.size());
+  for (std::size_t i = 0; i < a.size(); ++i)
+    for (int d = 0; d < 3; ++d) out[3 * i + std::size_t(d)] = a[i][d];
+}
+
+// World positions of the nodes and the surface carried by them, and the enclosed volume.
+void placeSolid(SolidMesh& sm, const std::vector<Vec3d>& x, const std::vector<Vec3d>& v) {
+  sm.world.resize(x.size());
+  sm.velocity.resize(v.size());
+  for (std::size_t i = 0; i < x.size(); ++i) {
+    sm.world[i] = x[i].cast<float>();
+    sm.velocity[i] = v[i].cast<float>();
+  }
+  sm.surfaceWorld.resize(sm.surface.vertices.size());
+  for (std::size_t s = 0; s < sm.surface.vertices.size(); ++s) {
+    const auto& t = sm.mesh.tets[std::size_t(sm.surface.vertexElement[s])];
+    const auto& b = sm.surface.vertexBary[s];
+    Vec3d p = Vec3d::Zero();
+    for (int a = 0; a < 4; ++a) p += double(b[a]) * x[std::size_t(t[a])];
+    sm.surfaceWorld[s] = p.cast<float>();
+  }
+  sm.volume = enclosedVolume(sm.surfaceWorld, sm.surface.triangles);
+}
+
+FemMaterial femMaterial(const SolidDynamicsDef& d) {
+  FemMaterial m;
+  m.youngsModulus = d.youngsModulus;
+  m.poissonRatio = d.poissonRatio;
+  m.density = d.density;
+  m.massDamping = d.massDamping;
+  m.stiffnessDamping = d.stiffnessDamping;
+  m.friction = d.friction;
+  return m;
+}
+
+// The rigid body's signed distance in material space: the analytic shape while nothing melts it, else
+// the material level set sampled at its lattice points (a cell-centred grid whose cell centres are the
+// points, so the rigid solver's trilinear lookup reads phi exactly there).
+RigidSdf rigidSdf(const MaterialLevelSet& ls) {
+  RigidSdf s;
+  const SolidDef& d = ls.def;
+  if (d.meltRate == 0 && d.meltCoefficient == 0) {
+    s.analytic = true;
+    s.shape = d.shape;
+    return s;
+  }
+  s.analytic = false;
+  const Vec3i n = ls.phi.dims;
+  s.grid.nx = n.x();
+  s.grid.ny = n.y();
+  s.grid.nz = n.z();
+  s.grid.dx = ls.lattice.unit();
+  s.grid.origin = ls.lattice.origin - Vec3d::Constant(0.5 * s.grid.dx);
+  s.phi.resize(n.x(), n.y(), n.z());
+  for (int k = 0; k < n.z(); ++k)
+    for (int j = 0; j < n.y(); ++j)
+      for (int i = 0; i < n.x(); ++i) s.phi(i, j, k) = ls.phi.atClamped(Vec3i(i, j, k));
+  return s;
+}
+
+struct FemCache {
+  std::uint64_t version = ~std::uint64_t(0);
+  FemBody body;
+  FemWorkspace ws;
+};
+
+struct RigidCache {
+  std::uint64_t version = ~std::uint64_t(0);
+  RigidSdf sdf;
+  std::vector<Vec3d> surface;  ///< embedded surface vertices, material space
+};
+
+struct DynamicsBuffers {
+  std::vector<std::unique_ptr<FemCache>> fem;  ///< per solid entity (indexed like owners<SolidMotion>)
+  std::vector<RigidCache> rigid;
+  RigidBodies bodies;
+  RigidWorkspace rigidWs;
+};
+
+// One implicit step of a deformable solid; contact at its embedded surface's vertices.
+void stepDeformable(World& w, Entity e, FemCache& c, const std::vector<KinematicObject>& objects, const Vec3d& gravity,
+                    const StepContext& ctx) {
+  const MaterialLevelSet& ls = w.require<MaterialLevelSet>(e);
+  SolidMesh& sm = w.require<SolidMesh>(e);
+  SolidMotion& m = w.require<SolidMotion>(e);
+  FemBody& b = c.body;
+  if (c.version != sm.version) {
+    b = makeFemBody(sm.mesh, femMaterial(ls.def.dynamics));
+    b.contactTet.assign(sm.surface.vertexElement.begin(), sm.surface.vertexElement.end());
+    b.contactBary.resize(sm.surface.vertexBary.size());
+    for (std::size_t s = 0; s < b.contactBary.size(); ++s)
+      for (int a = 0; a < 4; ++a) b.contactBary[s][a] = sm.surface.vertexBary[s][a];
+    c.version = sm.version;
+  }
+  if (m.x.size() != 3 * b.nodeCount() || m.v.size() != m.x.size())
+    throw std::runtime_error("solid '" + w.name(e) + "': its motion does not match its mesh");
+  b.x = unflatten(m.x);
+  b.v = unflatten(m.v);
+  if (m.rotation.size() == 4 * b.tetCount()) {
+    for (std::size_t t = 0; t < b.tetCount(); ++t)
+      b.rotation[t] = Eigen::Quaterniond(m.rotation[4 * t], m.rotation[4 * t + 1], m.rotation[4 * t + 2], m.rotation[4 * t + 3]);
+  } else {
+    // After a remesh: the rotations of the deformed elements from scratch (they were identity at rest).
+    for (std::size_t t = 0; t < b.tetCount(); ++t) {
+      Eigen::Matrix3d Ds;
+      for (int k = 0; k < 3; ++k) Ds.col(k) = b.x[std::size_t(b.tets[t][k + 1])] - b.x[std::size_t(b.tets[t][0])];
+      b.rotation[t] = Eigen::Quaterniond::Identity();
+      extractRotation(Ds * b.DmInv[t], b.rotation[t], kColdRotationIterations);
+    }
+  }
+  FemParams p;
+  p.gravity = gravity;
+  p.newtonIterations = kFemNewtonIterations;
+  p.linearWithoutContact = true;
+  p.contactPenalty = kFemContactPenalty;
+  p.time = ctx.time;
+  const FemStepStats st = stepFem(b, p, objects, ctx.dt, c.ws);
+  if (st.solverFailed)
+    throw std::runtime_error("solid_dynamics: the implicit step of solid '" + w.name(e) + "' did not converge");
+  flatten(b.x, m.x);
+  flatten(b.v, m.v);
+  m.rotation.resize(4 * b.tetCount());
+  for (std::size_t t = 0; t < b.tetCount(); ++t) {
+    const Eigen::Quaterniond& q = b.rotation[t];
+    m.rotation[4 * t] = q.w();
+    m.rotation[4 * t + 1] = q.x();
+    m.rotation[4 * t + 2] = q.y();
+    m.rotation[4 * t + 3] = q.z();
+  }
+  placeSolid(sm, b.x, b.v);
+}
+
+// World positions and velocities of a rigid solid's nodes from its body state.
+void placeRigid(SolidMesh& sm, const std::vector<double>& r) {
+  const Vec3d x(r[0], r[1], r[2]), v(r[7], r[8], r[9]), omega(r[10], r[11], r[12]), c(r[13], r[14], r[15]);
+  const Eigen::Quaterniond q(r[3], r[4], r[5], r[6]);
+  std::vector<Vec3d> X(sm.mesh.nodeCount()), V(sm.mesh.nodeCount());
+  for (std::size_t i = 0; i < X.size(); ++i) {
+    const Vec3d arm = q * (sm.mesh.nodeMaterial[i].cast<double>() - c);
+    X[i] = x + arm;
+    V[i] = v + omega.cross(arm);
+  }
+  placeSolid(sm, X, V);
+}
+
+// All rigid solids in one step (they collide with each other): bodies are assembled from the current
+// embedded surfaces (mass properties follow melting) and the State, stepped, and written back.
+void stepRigid(World& w, const std::vector<Entity>& rigid, DynamicsBuffers& buf, const std::vector<KinematicObject>& objects,
+               const Vec3d& gravity, const StepContext& ctx) {
+  RigidBodies& B = buf.bodies;
+  B = RigidBodies{};
+  for (std::size_t r = 0; r < rigid.size(); ++r) {
+    const Entity e = rigid[r];
+    const MaterialLevelSet& ls = w.require<MaterialLevelSet>(e);
+    const SolidMesh& sm = w.require<SolidMesh>(e);
+    const SolidMotion& m = w.require<SolidMotion>(e);
+    RigidCache& c = buf.rigid[r];
+    if (c.version != sm.version) {
+      c.sdf = rigidSdf(ls);
+      c.surface.resize(sm.surface.vertices.size());
+      for (std::size_t s = 0; s < c.surface.size(); ++s) c.surface[s] = sm.surface.vertices[s].cast<double>();
+      c.version = sm.version;
+    }
+    const Vec3d x(m.rigid[0], m.rigid[1], m.rigid[2]), cOld(m.rigid[13], m.rigid[14], m.rigid[15]);
+    const Eigen::Quaterniond q(m.rigid[3], m.rigid[4], m.rigid[5], m.rigid[6]);
+    const SolidDynamicsDef& d = ls.def.dynamics;
+    // Material point p sits at x + R (p - c): the frame translation x - R c places the (possibly new,
+    // after melting) centre of mass where the material carries it, and v follows to that point.
+    const int id = addRigidBody(B, c.surface, sm.surface.triangles, c.sdf, d.density, d.friction, d.restitution, q, x - (q * cOld));
+    const Vec3d omega(m.rigid[10], m.rigid[11], m.rigid[12]);
+    B.omega[std::size_t(id)] = omega;
+    B.v[std::size_t(id)] = Vec3d(m.rigid[7], m.rigid[8], m.rigid[9]) + omega.cross(B.x[std::size_t(id)] - x);
+  }
+  RigidParams p;
+  p.gravity = gravity;
+  p.time = ctx.time;
+  stepRigidBodies(B, p, objects, ctx.dt, buf.rigidWs);
+  for (std::size_t r = 0; r < rigid.size(); ++r) {
+    SolidMotion& m = w.require<SolidMotion>(rigid[r]);
+    const Vec3d& x = B.x[r];
+    const Eigen::Quaterniond q = B.q[r].normalized();
+    const Vec3d& c = B.sdfOffset[r];
+    m.rigid = {x.x(), x.y(), x.z(), q.w(), q.x(), q.y(), q.z(), B.v[r].x(), B.v[r].y(), B.v[r].z(),
+               B.omega[r].x(), B.omega[r].y(), B.omega[r].z(), c.x(), c.y(), c.z()};
+    placeRigid(w.require<SolidMesh>(rigid[r]), m.rigid);
+  }
+}
+
+struct ClothCache {
+  std::uint64_t version = ~std::uint64_t(0);
+  ClothBody body;
+  ClothWorkspace ws;
+};
+
+Vec3d shellWorld(const ShellDef& d, const Vec2f& m) { return d.center + d.uAxis * double(m.x()) + d.vAxis * double(m.y()); }
+
+// Pins: the nodes within pinRadius of each pin's material point, or the nearest node to it.
+void pinNodes(const ClothDef& c, const TriMesh& mesh, std::vector<std::uint8_t>& pinned) {
+  for (const Vec3d& pin : c.pins) {
+    const Vec2d q(pin.x(), pin.y());
+    std::size_t nearest = 0;
+    double best = 1e300;
+    for (std::size_t i = 0; i < mesh.nodeCount(); ++i) {
+      const double d = (mesh.nodeMaterial[i].cast<double>() - q).norm();
+      if (d <= c.pinRadius) pinned[i] = 1;
+      if (d < best) { best = d; nearest = i; }
+    }
+    if (mesh.nodeCount() > 0) pinned[nearest] = 1;
+  }
+}
+
+ClothParams clothParams(const ClothDef& c, const Vec3d& gravity) {
+  ClothParams p;
+  p.gravity = gravity;
+  p.stretchStiffness = c.stretchStiffness;
+  p.poissonRatio = c.poissonRatio;
+  p.bendingStiffness = c.bendingStiffness;
+  p.massDamping = c.massDamping;
+  p.stiffnessDamping = c.stiffnessDamping;
+  p.collision.thickness = c.thickness;
+  p.collision.obstacleThickness = c.thickness;
+  p.collision.friction = c.friction;
+  p.collision.selfCollision = c.selfCollision;
+  return p;
+}
+
+void stepShell(World& w, Entity e, ClothCache& c, const std::vector<KinematicObject>& objects, const Vec3d& gravity,
+               const StepContext& ctx) {
+  const ShellLevelSet& ls = w.require<ShellLevelSet>(e);
+  SolidShell& sh = w.require<SolidShell>(e);
+  ShellMotion& m = w.require<ShellMotion>(e);
+  const ClothDef& def = *ls.def.cloth;
+  ClothBody& b = c.body;
+  if (c.version != sh.version) {
+    b = makeClothFromShell(sh.mesh, ls.def.center, ls.def.uAxis, ls.def.vAxis, def.density);
+    pinNodes(def, sh.mesh, b.pinned);
+    c.version = sh.version;
+  }
+  if (m.x.size() != 3 * b.vertexCount() || m.v.size() != m.x.size())
+    throw std::runtime_error("shell '" + w.name(e) + "': its motion does not match its mesh");
+  b.x = unflatten(m.x);
+  b.v = unflatten(m.v);
+  // The implicit solve starts from the last step's velocity change (State, so a resume is exact).
+  prepareClothWorkspace(b, c.ws);
+  if (m.dv.size() == m.x.size()) c.ws.dv = unflatten(m.dv);
+  else c.ws.dv.clear();
+  std::vector<ShapeDef> obstacles;
+  for (const KinematicObject& o : objects) obstacles.push_back(kinematicShapeAt(o, ctx.time + ctx.dt));
+  stepCloth(b, clothParams(def, gravity), obstacles, ctx.dt, c.ws);
+  flatten(b.x, m.x);
+  flatten(b.v, m.v);
+  if (c.ws.dv.size() == b.vertexCount()) flatten(c.ws.dv, m.dv);
+  else m.dv.clear();
+  sh.nodeWorld.resize(b.vertexCount());
+  sh.velocity.resize(b.vertexCount());
+  for (std::size_t i = 0; i < b.vertexCount(); ++i) {
+    sh.nodeWorld[i] = b.x[i].cast<float>();
+    sh.velocity[i] = b.v[i].cast<float>();
+  }
+  sh.shellWorld = interpolateToShell(sh.shell, sh.nodeWorld);
+}
+
+}  // namespace
+
+void transferMotion(const NodeTransfer& tr, const std::vector<Vec3d>& newMaterial, std::vector<double>& x,
+                    std::vector<double>& v) {
+  const std::vector<Vec3d> X0 = unflatten(x), V0 = unflatten(v);
+  std::vector<Vec3d> X, V;
+  applyNodeTransfer(tr, X0, X);
+  applyNodeTransfer(tr, V0, V);
+  Vec3d shift = Vec3d::Zero(), vel = Vec3d::Zero();
+  std::size_t count = 0;
+  for (std::size_t i = 0; i < tr.nodeCount(); ++i)
+    if (tr.resolved[i]) {
+      shift += X[i] - newMaterial[i];
+      vel += V[i];
+      ++count;
+    }
+  if (count > 0) {
+    shift /= double(count);
+    vel /= double(count);
+  }
+  for (std::size_t i = 0; i < tr.nodeCount(); ++i)
+    if (!tr.resolved[i]) {
+      X[i] = newMaterial[i] + shift;
+      V[i] = vel;
+    }
+  flatten(X, x);
+  flatten(V, v);
+}
+
+void createDynamicsEntities(World& world, const SceneDef& scene) {
+  (void)scene;
+  const std::vector<Entity> solids = world.owners<MaterialLevelSet>();
+  for (const Entity e : solids) {
+    const MaterialLevelSet& ls = world.require<MaterialLevelSet>(e);
+    const SolidDynamicsDef& d = ls.def.dynamics;
+    if (d.kind == SolidMotionKind::Kinematic) continue;
+    SolidMesh& sm = world.require<SolidMesh>(e);
+    SolidMotion m;
+    const MassProperties mp = surfaceMassProperties(sm.surface.vertices, sm.surface.triangles, d.density);
+    const Eigen::Quaterniond q0(Eigen::AngleAxisd(d.rotationDegrees * std::numbers::pi / 180.0, d.rotationAxis));
+    if (d.kind == SolidMotionKind::Deformable) {
+      // Undeformed, turned about its centre of mass c, moving with the rigid field v + omega x (x - c).
+      std::vector<Vec3d> X(sm.mesh.nodeCount()), V(sm.mesh.nodeCount());
+      for (std::size_t i = 0; i < X.size(); ++i) {
+        X[i] = mp.centre + q0 * (sm.mesh.nodeMaterial[i].cast<double>() - mp.centre);
+        V[i] = d.velocity + d.angularVelocity.cross(X[i] - mp.centre);
+      }
+      flatten(X, m.x);
+      flatten(V, m.v);
+      m.rotation.assign(4 * sm.mesh.tetCount(), 0.0);
+      for (std::size_t t = 0; t < sm.mesh.tetCount(); ++t) m.rotation[4 * t] = 1.0;
+      placeSolid(sm, X, V);
+    } else {
+      const Vec3d& c = mp.centre;
+      m.rigid = {c.x(), c.y(), c.z(), q0.w(), q0.x(), q0.y(), q0.z(), d.velocity.x(), d.velocity.y(), d.velocity.z(),
+                 d.angularVelocity.x(), d.angularVelocity.y(), d.angularVelocity.z(), c.x(), c.y(), c.z()};
+      placeRigid(sm, m.rigid);
+    }
+    world.add(e, std::move(m));
+  }
+  const std::vector<Entity> shells = world.owners<ShellLevelSet>();
+  for (const Entity e : shells) {
+    const ShellLevelSet& ls = world.require<ShellLevelSet>(e);
+    if (!ls.def.cloth) continue;
+    SolidShell& sh = world.require<SolidShell>(e);
+    ShellMotion m;
+    std::vector<Vec3d> X(sh.mesh.nodeCount());
+    for (std::size_t i = 0; i < X.size(); ++i) X[i] = shellWorld(ls.def, sh.mesh.nodeMaterial[i]);
+    flatten(X, m.x);
+    m.v.assign(m.x.size(), 0.0);
+    m.nodeKeys.resize(sh.mesh.nodeCount());
+    for (std::size_t i = 0; i < sh.mesh.nodeCount(); ++i) m.nodeKeys[i] = std::int64_t(latticeKey(sh.mesh.nodeLattice[i]));
+    sh.nodeWorld.resize(X.size());
+    sh.velocity.assign(X.size(), Vec3f::Zero());
+    for (std::size_t i = 0; i < X.size(); ++i) sh.nodeWorld[i] = X[i].cast<float>();
+    world.add(e, std::move(m));
+  }
+}
+
+void registerDynamicsSystems(Schedule& schedule, const SceneDef& scene) {
+  const std::vector<KinematicObject> objects = kinematicObjects(scene);
+  const Vec3d gravity = scene.fluid.gravity;
+  bool solids = false, cloth = false;
+  for (const SolidDef& s : scene.solids) solids = solids || s.dynamics.kind != SolidMotionKind::Kinematic;
+  for (const ShellDef& s : scene.shells) cloth = cloth || bool(s.cloth);
+  if (solids) {
+    SystemDesc d;
+    d.name = "solid_dynamics";
+    d.access.read<MaterialLevelSet>().write<SolidMotion>().write<SolidMesh>();
+    auto buf = std::make_shared<DynamicsBuffers>();
+    d.run = [buf, objects, gravity](World& w, const StepContext& ctx) {
+      const std::vector<Entity>& owners = w.owners<SolidMotion>();
+      while (buf->fem.size() < owners.size()) buf->fem.push_back(std::make_unique<FemCache>());
+      std::vector<Entity> rigid;
+      for (std::size_t i = 0; i < owners.size(); ++i) {
+        const SolidMotionKind k = w.require<MaterialLevelSet>(owners[i]).def.dynamics.kind;
+        if (k == SolidMotionKind::Deformable) stepDeformable(w, owners[i], *buf->fem[i], objects, gravity, ctx);
+        else if (k == SolidMotionKind::Rigid) rigid.push_back(owners[i]);
+      }
+      buf->rigid.resize(rigid.size());
+      if (!rigid.empty()) stepRigid(w, rigid, *buf, objects, gravity, ctx);
+    };
+    schedule.add(std::move(d));
+  }
+  if (cloth) {
+    SystemDesc d;
+    d.name = "cloth_dynamics";
+    d.access.read<ShellLevelSet>().write<ShellMotion>().write<SolidShell>();
+    auto caches = std::make_shared<std::vector<std::unique_ptr<ClothCache>>>();
+    d.run = [caches, objects, gravity](World& w, const StepContext& ctx) {
+      const std::vector<Entity>& owners = w.owners<ShellMotion>();
+      while (caches->size() < owners.size()) caches->push_back(std::make_unique<ClothCache>());
+      for (std::size_t i = 0; i < owners.size(); ++i) stepShell(w, owners[i], *(*caches)[i], objects, gravity, ctx);
+    };
+    schedule.add(std::move(d));
+  }
+}
+
+}  // namespace mb

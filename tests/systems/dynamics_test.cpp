@@ -1,0 +1,306 @@
+// Solid dynamics through the engine (issue 5): the shipped scenes of a bouncing elastic torus, a sheet
+// pinned at its corners, cloth draped over a sphere, a stack of ice cubes on a table and a cube sliding
+// down a tilted plane, plus melting bodies that keep their motion through remeshes, determinism and resume.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <numbers>
+#include <string>
+
+#include "components/shell.h"
+#include "components/solid_mesh.h"
+#include "components/solid_motion.h"
+#include "engine/core/simulation.h"
+#include "engine/scene/scene_json.h"
+#include "tests/support/self_intersections.h"
+
+namespace mb {
+namespace {
+
+SceneDef scene(const char* name) { return loadScene(std::string(MELTBURN_SOURCE_DIR) + "/scenes/" + name + ".json"); }
+
+// A solid or shell by name.
+Entity entity(World& w, const std::string& name) {
+  for (const Entity e : w.owners<SolidMesh>())
+    if (w.name(e) == name) return e;
+  for (const Entity e : w.owners<SolidShell>())
+    if (w.name(e) == name) return e;
+  ADD_FAILURE() << "no entity " << name;
+  return Entity{};
+}
+
+Vec3d nodeMean(const std::vector<double>& a) {
+  Vec3d s = Vec3d::Zero();
+  for (std::size_t i = 0; i < a.size(); i += 3) s += Vec3d(a[i], a[i + 1], a[i + 2]);
+  return s / double(a.size() / 3);
+}
+
+double lowestSurfacePoint(const SolidMesh& sm) {
+  double m = 1e30;
+  for (const Vec3f& p : sm.surfaceWorld) m = std::min(m, double(p.y()));
+  return m;
+}
+
+// Angular velocity of a node cloud about its mean, least squares for a rigid motion: sum r x (v - v_mean)
+// = I omega with I the (unit-mass) inertia tensor.
+Vec3d meanAngularVelocity(const SolidMotion& m) {
+  const Vec3d c = nodeMean(m.x), vc = nodeMean(m.v);
+  Vec3d L = Vec3d::Zero();
+  Eigen::Matrix3d I = Eigen::Matrix3d::Zero();
+  for (std::size_t i = 0; i < m.x.size(); i += 3) {
+    const Vec3d r = Vec3d(m.x[i], m.x[i + 1], m.x[i + 2]) - c;
+    L += r.cross(Vec3d(m.v[i], m.v[i + 1], m.v[i + 2]) - vc);
+    I += r.squaredNorm() * Eigen::Matrix3d::Identity() - r * r.transpose();
+  }
+  return I.ldlt().solve(L);
+}
+
+// The paper's elastic tori (section V): dropped with a sideways speed it lands on its rim, bounces lower
+// than it fell (damping, inelastic contact) and rolls: ground friction turns it (omega_z < 0 for +x
+// motion). Contact is on the embedded surface, so the surface, not the mesh, rests on the ground.
+TEST(Dynamics, ElasticTorusBouncesLowerThanItFellAndRollsOnItsSurface) {
+  SceneDef s = scene("elastic_torus");
+  s.solids[0].latticeSpacing = 0.05;  // ~10K tetrahedra
+  s.frames = 30;
+  Simulation sim(s);
+  World& w = sim.world();
+  const Entity torus = entity(w, "torus");
+  const SolidMesh& sm = w.require<SolidMesh>(torus);
+  const SolidMotion& m = w.require<SolidMotion>(torus);
+  const double h0 = nodeMean(m.x).y(), rest = s.solids[0].shape.radius + s.solids[0].shape.minorRadius;
+  double lowest = 1e30, apexAfterBounce = -1e30, lowestCentre = 1e30, spin = 0;
+  bool landed = false, rising = false;
+  double prevY = h0;
+  while (sim.frame() < s.frames) {
+    sim.stepFrame();
+    lowest = std::min(lowest, lowestSurfacePoint(sm));
+    const double y = nodeMean(m.x).y();
+    lowestCentre = std::min(lowestCentre, y);
+    if (lowestSurfacePoint(sm) < 1e-3) landed = true;
+    if (landed && y > prevY) rising = true;
+    if (rising) apexAfterBounce = std::max(apexAfterBounce, y);
+    prevY = y;
+    spin = std::min(spin, meanAngularVelocity(m).z());
+  }
+  std::printf("torus: dropped from centre height %.3f m (rest %.3f), lowest centre %.3f, apex after the bounce %.3f, "
+              "lowest surface point %+.2e m, fastest omega_z %.2f rad/s, centre moved %.3f m in x\n",
+              h0, rest, lowestCentre, apexAfterBounce, lowest, spin, nodeMean(m.x).x());
+  EXPECT_TRUE(rising) << "the torus never bounced";
+  EXPECT_LT(apexAfterBounce, h0 - 0.05);        // bounces lower than it fell
+  EXPECT_GT(lowest, -2e-3);                     // the surface stays on the ground (finest unit 6 mm)
+  // Friction made it roll forward: rolling without slipping at 1.5 m/s on its 0.21 m rim is 7 rad/s.
+  EXPECT_LT(spin, -3.0);
+  EXPECT_GT(nodeMean(m.x).x(), 0.5);
+}
+
+double centreHeight(const ShellMotion& m, const SolidShell& sh) {
+  // The node nearest the sheet's material centre.
+  std::size_t best = 0;
+  for (std::size_t i = 0; i < sh.mesh.nodeCount(); ++i)
+    if (sh.mesh.nodeMaterial[i].squaredNorm() < sh.mesh.nodeMaterial[best].squaredNorm()) best = i;
+  return m.x[3 * best + 1];
+}
+
+double sagAtRest(double spacing, double* corner, double* speed) {
+  SceneDef s = scene("pinned_sheet");
+  s.shells[0].latticeSpacing = spacing;
+  s.frames = 72;  // 3 s: the damped sheet has come to rest
+  Simulation sim(s);
+  World& w = sim.world();
+  const Entity e = entity(w, "sheet");
+  const ShellMotion& m = w.require<ShellMotion>(e);
+  const SolidShell& sh = w.require<SolidShell>(e);
+  const std::vector<double> x0 = m.x;
+  while (sim.frame() < s.frames) sim.stepFrame();
+  *corner = 0;
+  *speed = 0;
+  for (std::size_t i = 0; i < m.x.size(); i += 3) {
+    *speed = std::max(*speed, Vec3d(m.v[i], m.v[i + 1], m.v[i + 2]).norm());
+    const Vec2f q = sh.mesh.nodeMaterial[i / 3];
+    if (std::abs(std::abs(q.x()) - 0.4f) < 1e-4f && std::abs(std::abs(q.y()) - 0.4f) < 1e-4f)
+      *corner = std::max(*corner, (Vec3d(m.x[i], m.x[i + 1], m.x[i + 2]) - Vec3d(x0[i], x0[i + 1], x0[i + 2])).norm());
+  }
+  return s.shells[0].center.y() - centreHeight(m, sh);
+}
+
+// The sheet hanging from its four corners (the burning sheet of the paper's Fig. 12 hangs so): the
+// corners stay put, the sheet sags, comes to rest, and the sag converges as the lattice is refined.
+TEST(Dynamics, SheetPinnedAtItsCornersSagsToARestThatConvergesWithTheLattice) {
+  double corner[2], speed[2];
+  const double coarse = sagAtRest(0.1, &corner[0], &speed[0]);
+  const double fine = sagAtRest(0.05, &corner[1], &speed[1]);
+  std::printf("pinned sheet: sag %.4f m (lattice 0.1 m), %.4f m (0.05 m); corners moved %.1e m; largest speed at rest "
+              "%.2e m/s\n", coarse, fine, std::max(corner[0], corner[1]), std::max(speed[0], speed[1]));
+  EXPECT_GT(fine, 0.01);
+  EXPECT_LT(std::abs(fine - coarse), 0.1 * fine);
+  EXPECT_EQ(std::max(corner[0], corner[1]), 0.0);
+  EXPECT_LT(std::max(speed[0], speed[1]), 0.02);
+}
+
+// Cloth dropped over a ball drapes around it: no node inside the ball or below the ground, and no two
+// triangles of the sheet cross (Bridson, Fedkiw, Anderson 2002).
+TEST(Dynamics, ClothDrapesOverASphereWithoutSelfIntersections) {
+  SceneDef s = scene("cloth_drape");
+  s.frames = 30;
+  Simulation sim(s);
+  World& w = sim.world();
+  const Entity e = entity(w, "cloth");
+  const ShellMotion& m = w.require<ShellMotion>(e);
+  const SolidShell& sh = w.require<SolidShell>(e);
+  const ShapeDef ball = s.kinematics[1].shape;
+  double deepest = 1e30, lowest = 1e30;
+  int crossings = 0;
+  while (sim.frame() < s.frames) {
+    sim.stepFrame();
+    std::vector<Vec3d> x(m.x.size() / 3);
+    for (std::size_t i = 0; i < x.size(); ++i) {
+      x[i] = Vec3d(m.x[3 * i], m.x[3 * i + 1], m.x[3 * i + 2]);
+      deepest = std::min(deepest, signedDistance(ball, x[i]));
+      lowest = std::min(lowest, x[i].y());
+    }
+    std::vector<std::array<int, 3>> tris(sh.mesh.tris.begin(), sh.mesh.tris.end());
+    crossings = std::max(crossings, test::selfIntersections(x, tris));
+  }
+  const double top = centreHeight(m, sh);
+  std::printf("drape: centre node at %.4f m (ball top %.4f), deepest node %+.2e m from the ball, lowest %.4f m, "
+              "%d crossing triangle pairs at worst\n", top, ball.center.y() + ball.radius, deepest, lowest, crossings);
+  EXPECT_EQ(crossings, 0);
+  EXPECT_GT(deepest, -1e-3);
+  EXPECT_GT(lowest, -1e-3);
+  EXPECT_NEAR(top, ball.center.y() + ball.radius, 0.02);  // it rests on the top of the ball
+}
+
+Vec3d rigidCentre(World& w, const char* name) {
+  const SolidMotion& m = w.require<SolidMotion>(entity(w, name));
+  return Vec3d(m.rigid[0], m.rigid[1], m.rigid[2]);
+}
+
+// Three ice cubes stacked (slightly off-centre) on a table settle and stay: after the first 0.25 s no
+// cube moves by more than 0.1 mm (Guendelman, Bridson, Fedkiw 2003: contact with shock propagation).
+TEST(Dynamics, AStackOfIceCubesRestsOnTheTable) {
+  SceneDef s = scene("ice_stack");
+  Simulation sim(s);
+  World& w = sim.world();
+  while (sim.time() < 0.25 - 1e-9) sim.stepFrame();
+  const char* names[] = {"cube0", "cube1", "cube2"};
+  Vec3d settled[3];
+  for (int c = 0; c < 3; ++c) settled[c] = rigidCentre(w, names[c]);
+  while (sim.frame() < s.frames) sim.stepFrame();
+  double drift = 0, speed = 0;
+  for (int c = 0; c < 3; ++c) {
+    drift = std::max(drift, (rigidCentre(w, names[c]) - settled[c]).norm());
+    const SolidMotion& m = w.require<SolidMotion>(entity(w, names[c]));
+    speed = std::max(speed, Vec3d(m.rigid[7], m.rigid[8], m.rigid[9]).norm());
+  }
+  const double tableTop = s.kinematics[0].shape.center.y() + s.kinematics[0].shape.halfExtents.y();
+  std::printf("ice stack: drift %.2e m over %.2f s, speed %.2e m/s, bottom cube %.5f m above the table\n", drift,
+              sim.time() - 0.25, speed, rigidCentre(w, "cube0").y() - 0.025 - tableTop);
+  EXPECT_LT(drift, 1e-4);
+  EXPECT_LT(speed, 1e-3);
+  EXPECT_NEAR(rigidCentre(w, "cube0").y(), tableTop + 0.025, 2e-3);
+  EXPECT_NEAR(rigidCentre(w, "cube2").y(), tableTop + 0.125, 4e-3);
+}
+
+// A cube on a 30 degree plane with friction 0.3 accelerates at g (sin 30 - 0.3 cos 30) = 2.356 m/s^2.
+TEST(Dynamics, ACubeSlidesDownATiltedPlaneAtTheAnalyticFrictionDeceleration) {
+  SceneDef s = scene("tilted_slide");
+  Simulation sim(s);
+  World& w = sim.world();
+  const Vec3d down(-std::cos(std::numbers::pi / 6), -std::sin(std::numbers::pi / 6), 0.0);
+  auto speed = [&] {
+    const SolidMotion& m = w.require<SolidMotion>(entity(w, "cube"));
+    return Vec3d(m.rigid[7], m.rigid[8], m.rigid[9]).dot(down);
+  };
+  while (sim.time() < 0.25 - 1e-9) sim.stepFrame();
+  const double t0 = sim.time(), v0 = speed();
+  while (sim.frame() < s.frames) sim.stepFrame();
+  const double a = (speed() - v0) / (sim.time() - t0);
+  const double expected = 9.81 * (0.5 - 0.3 * std::cos(std::numbers::pi / 6));
+  std::printf("tilted plane: a = %.4f m/s^2, analytic %.4f\n", a, expected);
+  EXPECT_NEAR(a, expected, 0.01 * expected);
+}
+
+// Melting while moving: an ice cube melting on the table keeps resting on it as its mass properties
+// shrink with the embedded surface; an elastic torus melting in free fall keeps falling at g through the
+// remeshes (positions and velocities carried to new nodes by the node transfer).
+TEST(Dynamics, MeltingBodiesKeepTheirMotionThroughRemeshes) {
+  {
+    SceneDef s = scene("ice_stack");
+    s.solids.resize(1);
+    s.solids[0].meltRate = 0.01;  // 1 cm/s: the 5 cm cube loses a quarter of its width per side in 0.6 s
+    s.frames = 15;
+    Simulation sim(s);
+    World& w = sim.world();
+    const SolidMesh& sm = w.require<SolidMesh>(entity(w, "cube0"));
+    const double v0 = sm.volume;
+    const double tableTop = s.kinematics[0].shape.center.y() + s.kinematics[0].shape.halfExtents.y();
+    double worst = 0;
+    while (sim.frame() < s.frames) {
+      sim.stepFrame();
+      worst = std::max(worst, std::abs(lowestSurfacePoint(sm) - tableTop));
+    }
+    const double side = 0.05 - 2 * 0.01 * sim.time();
+    std::printf("melting cube: volume %.3e -> %.3e m^3 (a cube of side %.4f: %.3e); bottom within %.1e m of the table\n",
+                v0, sm.volume, side, side * side * side, worst);
+    EXPECT_NEAR(sm.volume, side * side * side, 0.1 * side * side * side);
+    EXPECT_LT(worst, 2e-3);
+  }
+  {
+    SceneDef s = scene("elastic_torus");
+    s.kinematics.clear();
+    s.solids[0].latticeSpacing = 0.06;
+    s.solids[0].meltRate = 0.02;
+    s.solids[0].dynamics.velocity = Vec3d::Zero();
+    s.frames = 6;
+    Simulation sim(s);
+    World& w = sim.world();
+    const Entity e = entity(w, "torus");
+    const SolidMotion& m = w.require<SolidMotion>(e);
+    const std::uint64_t version0 = w.require<SolidMesh>(e).version;
+    while (sim.frame() < s.frames) sim.stepFrame();
+    const double vy = nodeMean(m.v).y();
+    std::printf("melting torus in free fall: %llu remeshes, mean node velocity %.4f m/s after %.3f s (g t = %.4f)\n",
+                static_cast<unsigned long long>(w.require<SolidMesh>(e).version - version0), vy, sim.time(), -9.81 * sim.time());
+    EXPECT_GT(w.require<SolidMesh>(e).version, version0 + 10);
+    EXPECT_NEAR(vy, -9.81 * sim.time(), 0.01 * 9.81 * sim.time());
+  }
+}
+
+// A scene with a deformable torus, rigid cubes and cloth: the same state hash at 1 and 2 threads, and
+// after a save and a load into a fresh simulation.
+TEST(Dynamics, SameHashAtOneAndTwoThreadsAndAfterAResume) {
+  SceneDef s = scene("ice_stack");
+  const SceneDef torus = scene("elastic_torus"), cloth = scene("cloth_drape");
+  s.solids.push_back(torus.solids[0]);
+  s.solids.back().latticeSpacing = 0.06;
+  s.solids.back().meltRate = 0.01;
+  s.solids.back().shape.center = Vec3d(0.0, 1.0, 0.0);
+  s.kinematics.push_back(torus.kinematics[0]);
+  s.shells.push_back(cloth.shells[0]);
+  s.shells.back().latticeSpacing = 0.1;
+  s.shells.back().center = Vec3d(0, 0.55, 0);
+  s.frames = 6;
+  std::uint64_t hash[2];
+  for (int t = 1; t <= 2; ++t) {
+    SimulationOptions o;
+    o.threads = t;
+    Simulation sim(s, o);
+    FrameReport rep;
+    while (sim.frame() < s.frames) rep = sim.stepFrame();
+    hash[t - 1] = rep.stateHash;
+  }
+  EXPECT_EQ(hash[0], hash[1]);
+  Simulation a(s);
+  for (int f = 0; f < 3; ++f) a.stepFrame();
+  const StateArchive saved = a.saveState();
+  Simulation b(s);
+  b.loadState(saved);
+  FrameReport rep;
+  while (b.frame() < s.frames) rep = b.stepFrame();
+  EXPECT_EQ(rep.stateHash, hash[0]);
+}
+
+}  // namespace
+}  // namespace mb
