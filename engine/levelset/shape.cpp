@@ -1,5 +1,7 @@
 #include "engine/levelset/shape.h"
 
+#include "engine/grid/interpolate.h"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -49,6 +51,17 @@ double signedDistance(const ShapeDef& s, const Vec3d& p) {
       double d = signedDistance(s.children.front(), p);
       for (std::size_t i = 1; i < s.children.size(); ++i) d = std::max(d, -signedDistance(s.children[i], p));
       return d;
+    }
+    case ShapeKind::Mesh: {
+      if (!s.mesh) return std::numeric_limits<double>::infinity();
+      // Inside the sampled box: trilinear. Beyond it (outside the mesh, at least `band` cells from its
+      // surface): the distance to the box's clamped point plus the value there, a bound that stays
+      // continuous and positive.
+      const ShapeMesh& m = *s.mesh;
+      const Vec3d q = p - s.center;
+      const Vec3d lo = m.grid.cellCenter(0, 0, 0), hi = m.grid.cellCenter(m.grid.nx - 1, m.grid.ny - 1, m.grid.nz - 1);
+      const Vec3d c = q.cwiseMax(lo).cwiseMin(hi);
+      return double(sampleCells(m.grid, m.phi, c)) + (q - c).norm();
     }
   }
   return std::numeric_limits<double>::infinity();
@@ -100,6 +113,11 @@ void shapeBounds(const ShapeDef& s, Vec3d& lo, Vec3d& hi) {
       if (s.children.empty()) { lo = Vec3d::Constant(inf); hi = Vec3d::Constant(-inf); return; }
       shapeBounds(s.children.front(), lo, hi);
       return;
+    case ShapeKind::Mesh:
+      if (!s.mesh) { lo = Vec3d::Constant(inf); hi = Vec3d::Constant(-inf); return; }
+      lo = s.mesh->lo + s.center;
+      hi = s.mesh->hi + s.center;
+      return;
   }
 }
 
@@ -124,6 +142,7 @@ const char* shapeKindName(ShapeKind k) {
     case ShapeKind::Union: return "union";
     case ShapeKind::Intersection: return "intersection";
     case ShapeKind::Difference: return "difference";
+    case ShapeKind::Mesh: return "mesh";
   }
   return "?";
 }

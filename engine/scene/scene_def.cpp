@@ -39,10 +39,20 @@ void validateShape(const ShapeDef& s, const std::string& path) {
       if (!(s.radius > s.minorRadius)) throw SceneError(path + "/radius", "must exceed minor_radius");
       break;
     case ShapeKind::Plane: break;
+    case ShapeKind::Mesh:
+      if (!s.mesh || s.mesh->phi.size() == 0) throw SceneError(path + "/file", "the mesh's distance grid was not built");
+      break;
     default:
       for (std::size_t i = 0; i < s.children.size(); ++i)
         validateShape(s.children[i], path + "/children/" + std::to_string(i));
   }
+}
+
+// A solid's mesher culls coarse elements by |phi| > h0, so a mesh shape's distance must be exact that far.
+void checkMeshBand(const ShapeDef& s, double h0, const std::string& path) {
+  if (s.kind == ShapeKind::Mesh && s.mesh && s.mesh->band * s.mesh->voxelSize < h0)
+    throw SceneError(path + "/band", "band * voxel_size must reach the solid's lattice_spacing (" + std::to_string(h0) + " m)");
+  for (std::size_t i = 0; i < s.children.size(); ++i) checkMeshBand(s.children[i], h0, path + "/children/" + std::to_string(i));
 }
 
 // True when the shape contains the centre of at least one cell of the grid.
@@ -179,6 +189,7 @@ void validate(const SceneDef& s) {
     shapeBounds(so.shape, lo, hi);
     if (!lo.allFinite() || !hi.allFinite()) throw SceneError(p + "/shape", "must be bounded (a plane is not a solid)");
     positive(so.latticeSpacing, p + "/lattice_spacing");
+    checkMeshBand(so.shape, so.latticeSpacing, p + "/shape");
     if (so.refinementLevels < 0 || so.refinementLevels > 5) throw SceneError(p + "/refinement_levels", "must be in 0..5");
     const double cubes = ((hi - lo) / so.latticeSpacing).array().ceil().prod();
     if (cubes > 4e6) throw SceneError(p + "/lattice_spacing", "too fine for the solid's size (over 4e6 coarse cubes)");

@@ -2,8 +2,12 @@
 
 #include <nlohmann/json.hpp>
 
+#include "engine/io/mesh_to_levelset.h"
+
 #include <cmath>
 #include <fstream>
+#include <limits>
+#include <memory>
 #include <set>
 #include <sstream>
 
@@ -91,16 +95,67 @@ class Reader {
   std::set<std::string> seen_;
 };
 
+// Relative mesh files are found next to the scene file being loaded (set by loadScene).
+thread_local std::filesystem::path gSceneDir;
+
+// {"type": "mesh", "file": OBJ, "voxel_size": m, "band": cells, "scale": s, "center": translation}: the
+// closed mesh's signed distance on a grid around it (OpenVDB's mesh-to-level-set), built here, once.
+std::shared_ptr<const ShapeMesh> readMeshShape(Reader& r, const std::string& path) {
+  auto m = std::make_shared<ShapeMesh>();
+  std::string file;
+  r.string("file", file);
+  if (file.empty()) throw SceneError(path + "/file", "missing: the OBJ file of the mesh");
+  r.number("scale", m->scale);
+  r.number("voxel_size", m->voxelSize);
+  m->band = 4;
+  r.integer("band", m->band);
+  if (!(m->scale > 0)) throw SceneError(path + "/scale", "must be positive");
+  if (!(m->voxelSize > 0)) throw SceneError(path + "/voxel_size", "missing or not positive: the spacing of the mesh's distance grid (m)");
+  if (m->band < 1 || m->band > 64) throw SceneError(path + "/band", "must be in 1..64");
+  std::filesystem::path f(file);
+  if (f.is_relative()) f = gSceneDir / f;
+  m->file = std::filesystem::absolute(f).lexically_normal().string();
+  TriangleMesh mesh;
+  try {
+    mesh = readObj(m->file);
+  } catch (const IoError& e) {
+    throw SceneError(path + "/file", e.what());
+  }
+  if (mesh.triangles.empty()) throw SceneError(path + "/file", "has no triangles: " + m->file);
+  m->lo = Vec3d::Constant(std::numeric_limits<double>::infinity());
+  m->hi = -m->lo;
+  for (Vec3f& v : mesh.vertices) {
+    v *= float(m->scale);
+    m->lo = m->lo.cwiseMin(v.cast<double>());
+    m->hi = m->hi.cwiseMax(v.cast<double>());
+  }
+  const double dx = m->voxelSize;
+  const int pad = m->band + 2;
+  m->grid.dx = dx;
+  m->grid.origin = m->lo - Vec3d::Constant(pad * dx);
+  const Vec3d cells = ((m->hi - m->lo) / dx).array().ceil() + 2.0 * pad;
+  if (cells.prod() > 1.5e8) throw SceneError(path + "/voxel_size", "too fine for the mesh's size (over 1.5e8 cells)");
+  m->grid.nx = int(cells.x());
+  m->grid.ny = int(cells.y());
+  m->grid.nz = int(cells.z());
+  try {
+    meshToLevelSet(mesh, m->grid, m->band, m->phi);
+  } catch (const std::exception& e) {
+    throw SceneError(path + "/file", e.what());
+  }
+  return m;
+}
+
 ShapeDef readShape(const json& j, const std::string& path) {
   Reader r(j, path);
   ShapeDef s;
   std::string type;
   r.string("type", type);
-  if (!r.has("type")) throw SceneError(r.at("type"), "missing: sphere, box, cylinder, torus, plane, union, intersection or difference");
+  if (!r.has("type")) throw SceneError(r.at("type"), "missing: sphere, box, cylinder, torus, plane, mesh, union, intersection or difference");
   static const std::pair<const char*, ShapeKind> kinds[] = {
       {"sphere", ShapeKind::Sphere}, {"box", ShapeKind::Box}, {"cylinder", ShapeKind::Cylinder},
       {"torus", ShapeKind::Torus}, {"plane", ShapeKind::Plane}, {"union", ShapeKind::Union},
-      {"intersection", ShapeKind::Intersection}, {"difference", ShapeKind::Difference}};
+      {"intersection", ShapeKind::Intersection}, {"difference", ShapeKind::Difference}, {"mesh", ShapeKind::Mesh}};
   bool found = false;
   for (auto& [n, k] : kinds)
     if (type == n) { s.kind = k; found = true; }
@@ -124,6 +179,7 @@ ShapeDef readShape(const json& j, const std::string& path) {
       r.number("minor_radius", s.minorRadius);
       break;
     case ShapeKind::Plane: r.vec3("point", s.center); r.vec3("normal", s.axis); break;
+    case ShapeKind::Mesh: s.mesh = readMeshShape(r, path); r.vec3("center", s.center); break;
     default: {
       const json* c = r.find("children");
       if (!c || !c->is_array() || c->empty()) throw SceneError(r.at("children"), "expected a non-empty array of shapes");
@@ -151,6 +207,13 @@ json shapeToJson(const ShapeDef& s) {
     case ShapeKind::Torus:
       j["center"] = v(s.center); j["axis"] = v(s.axis); j["radius"] = s.radius; j["minor_radius"] = s.minorRadius; break;
     case ShapeKind::Plane: j["point"] = v(s.center); j["normal"] = v(s.axis); break;
+    case ShapeKind::Mesh:
+      j["file"] = s.mesh ? s.mesh->file : "";
+      j["scale"] = s.mesh ? s.mesh->scale : 1.0;
+      j["voxel_size"] = s.mesh ? s.mesh->voxelSize : 0.0;
+      j["band"] = s.mesh ? s.mesh->band : 0;
+      j["center"] = v(s.center);
+      break;
     default:
       j["children"] = json::array();
       for (const auto& c : s.children) j["children"].push_back(shapeToJson(c));
@@ -466,6 +529,11 @@ SceneDef loadScene(const std::filesystem::path& file) {
   if (!in) throw SceneError("", "cannot read scene file " + file.string());
   std::stringstream ss;
   ss << in.rdbuf();
+  struct DirGuard {
+    std::filesystem::path saved = gSceneDir;
+    ~DirGuard() { gSceneDir = saved; }
+  } guard;
+  gSceneDir = file.parent_path();
   return parseScene(ss.str());
 }
 

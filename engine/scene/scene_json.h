@@ -10,6 +10,8 @@
 namespace mb {
 
 /// Parses and validates a scene; throws SceneError (path "" for a malformed file).
+/// Mesh shapes (`"type": "mesh"`) name OBJ files: relative to the current directory here, and relative
+/// to the scene file's directory when loaded with loadScene.
 SceneDef parseScene(const std::string& jsonText);
 SceneDef loadScene(const std::filesystem::path& file);
 /// The resolved scene, every default filled in, as pretty JSON (what DIR/scene.json holds).

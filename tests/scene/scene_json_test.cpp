@@ -104,5 +104,78 @@ TEST(SceneJson, BadInputNamesTheField) {
   expectError(R"({"solids": [{"name": "t", )" + torus + "}, {\"name\": \"t\", " + torus + "}]}", "/solids/1/name");
 }
 
+
+// A shape from an OBJ file, found next to the scene file: a 0.2 m cube whose distance grid (5 mm voxels,
+// 4 cells of exact band) matches the box's distance within the band to a fraction of a voxel, keeps the
+// sign beyond it, and bounds the distance outside the sampled box. The resolved scene names the file
+// absolutely and reloads; a missing file is refused at its field; the dynamics fields round-trip.
+TEST(SceneJson, MeshShapesComeFromObjFilesNextToTheScene) {
+  const std::filesystem::path dir = std::filesystem::temp_directory_path() / "meltburn_scene_mesh_test";
+  std::filesystem::create_directories(dir / "m");
+  {
+    std::ofstream obj(dir / "m" / "cube.obj");
+    for (int v = 0; v < 8; ++v) obj << "v " << (v & 4 ? 0.1 : -0.1) << " " << (v & 2 ? 0.1 : -0.1) << " " << (v & 1 ? 0.1 : -0.1) << "\n";
+    obj << "f 1 2 4 3\nf 5 7 8 6\nf 1 5 6 2\nf 3 4 8 7\nf 1 3 7 5\nf 2 6 8 4\n";
+  }
+  const std::string text = R"({"name": "m", "fluid": {"resolution": 8, "size": [1, 1, 1], "origin": [-0.5, -0.5, -0.5]},
+    "kinematic_objects": [{"name": "cube", "shape": {"type": "mesh", "file": "m/cube.obj", "voxel_size": 0.005, "center": [0.1, 0, 0]},
+                           "path": [{"time": 0, "offset": [0, 0, 0]}, {"time": 1, "offset": [0, 0.5, 0]}]}],
+    "solids": [{"name": "s", "shape": {"type": "box", "center": [0, 0.3, 0], "size": [0.1, 0.1, 0.1]},
+                "dynamics": {"kind": "rigid", "density": 917, "rotation_axis": [0, 0, 2], "rotation_degrees": 30}}],
+    "shells": [{"name": "c", "size": [0.4, 0.4], "center": [0, 0.4, 0], "v_axis": [0, 0, 1],
+                "cloth": {"pins": [[-0.2, -0.2], [0.2, 0.2]], "density": 0.2}}]})";
+  { std::ofstream(dir / "scene.json") << text; }
+  const SceneDef s = loadScene(dir / "scene.json");
+  const ShapeDef& cube = s.kinematics.at(0).shape;
+  ASSERT_EQ(cube.kind, ShapeKind::Mesh);
+  ASSERT_TRUE(cube.mesh);
+  const Vec3d c(0.1, 0, 0);
+  EXPECT_NEAR(signedDistance(cube, c + Vec3d(0.11, 0.0, 0.0)), 0.01, 0.0025);
+  EXPECT_NEAR(signedDistance(cube, c + Vec3d(0.0, 0.085, 0.0)), -0.015, 0.0025);
+  EXPECT_NEAR(signedDistance(cube, c + Vec3d(0.03, -0.02, 0.11)), 0.01, 0.0025);
+  EXPECT_LT(signedDistance(cube, c), 0.0);
+  EXPECT_GT(signedDistance(cube, c + Vec3d(1.0, 0.0, 0.0)), 0.8);
+  Vec3d lo, hi;
+  shapeBounds(cube, lo, hi);
+  EXPECT_NEAR(lo.x(), 0.0, 1e-6);
+  EXPECT_NEAR(hi.y(), 0.1, 1e-6);
+  EXPECT_EQ(s.solids[0].dynamics.kind, SolidMotionKind::Rigid);
+  EXPECT_NEAR(s.solids[0].dynamics.rotationAxis.z(), 1.0, 1e-12);
+  ASSERT_TRUE(s.shells[0].cloth);
+  EXPECT_EQ(s.shells[0].cloth->pins.size(), 2u);
+  // The resolved scene reloads from anywhere (the file is named absolutely) and prints the same.
+  const std::string resolved = sceneToJson(s);
+  EXPECT_NE(resolved.find((dir / "m" / "cube.obj").lexically_normal().string()), std::string::npos);
+  EXPECT_EQ(sceneToJson(parseScene(resolved)), resolved);
+  std::string missing = text;
+  missing.replace(missing.find("m/cube.obj"), 10, "m/none.obj");
+  { std::ofstream(dir / "missing.json") << missing; }
+  try {
+    loadScene(dir / "missing.json");
+    ADD_FAILURE() << "a missing OBJ file was accepted";
+  } catch (const SceneError& e) {
+    EXPECT_EQ(e.path, "/kinematic_objects/0/shape/file") << e.what();
+  }
+  std::filesystem::remove_all(dir);
+}
+
+TEST(SceneJson, BadDynamicsNamesTheField) {
+  expectError(R"({"solids": [{"name": "a", "shape": {"type": "box", "size": [0.1, 0.1, 0.1]}, "dynamics": {"density": 1}}]})",
+              "/solids/0/dynamics/kind");
+  expectError(R"({"solids": [{"name": "a", "shape": {"type": "box", "size": [0.1, 0.1, 0.1]}, "dynamics": {"kind": "soft"}}]})",
+              "/solids/0/dynamics/kind");
+  expectError(R"({"solids": [{"name": "a", "shape": {"type": "box", "size": [0.1, 0.1, 0.1]}, "dynamics": {"kind": "deformable", "poisson_ratio": 0.5}}]})",
+              "/solids/0/dynamics/poisson_ratio");
+  expectError(R"({"solids": [{"name": "a", "shape": {"type": "box", "size": [0.1, 0.1, 0.1]}, "dynamics": {"kind": "rigid", "restitution": 2}}]})",
+              "/solids/0/dynamics/restitution");
+  expectError(R"({"shells": [{"name": "c", "cloth": {"pins": [[2, 0]]}}]})", "/shells/0/cloth/pins/0");
+  expectError(R"({"shells": [{"name": "c", "cloth": {"stretch_stiffness": 0}}]})", "/shells/0/cloth/stretch_stiffness");
+  expectError(R"({"kinematic_objects": [{"name": "k"}]})", "/kinematic_objects/0/shape");
+  expectError(R"({"kinematic_objects": [{"name": "k", "shape": {"type": "plane", "normal": [0, 1, 0]}, "path": [{"time": 1}, {"time": 0}]}]})",
+              "/kinematic_objects/0/path/1/time");
+  expectError(R"({"kinematic_objects": [{"name": "k", "shape": {"type": "mesh", "file": "x.obj"}}]})",
+              "/kinematic_objects/0/shape/voxel_size");
+}
+
 }  // namespace
 }  // namespace mb

@@ -177,7 +177,7 @@ Vec3d rigidCentre(World& w, const char* name) {
   return Vec3d(m.rigid[0], m.rigid[1], m.rigid[2]);
 }
 
-// Three ice cubes stacked (slightly off-centre) on a table settle and stay: after the first 0.25 s no
+// Three ice cubes stacked (slightly off-centre) on a table (an OBJ mesh) settle and stay: after the first 0.25 s no
 // cube moves by more than 0.1 mm (Guendelman, Bridson, Fedkiw 2003: contact with shock propagation).
 TEST(Dynamics, AStackOfIceCubesRestsOnTheTable) {
   SceneDef s = scene("ice_stack");
@@ -194,7 +194,7 @@ TEST(Dynamics, AStackOfIceCubesRestsOnTheTable) {
     const SolidMotion& m = w.require<SolidMotion>(entity(w, names[c]));
     speed = std::max(speed, Vec3d(m.rigid[7], m.rigid[8], m.rigid[9]).norm());
   }
-  const double tableTop = s.kinematics[0].shape.center.y() + s.kinematics[0].shape.halfExtents.y();
+  const double tableTop = s.kinematics[0].shape.mesh->hi.y();  // scenes/meshes/table.obj
   std::printf("ice stack: drift %.2e m over %.2f s, speed %.2e m/s, bottom cube %.5f m above the table\n", drift,
               sim.time() - 0.25, speed, rigidCentre(w, "cube0").y() - 0.025 - tableTop);
   EXPECT_LT(drift, 1e-4);
@@ -235,7 +235,7 @@ TEST(Dynamics, MeltingBodiesKeepTheirMotionThroughRemeshes) {
     World& w = sim.world();
     const SolidMesh& sm = w.require<SolidMesh>(entity(w, "cube0"));
     const double v0 = sm.volume;
-    const double tableTop = s.kinematics[0].shape.center.y() + s.kinematics[0].shape.halfExtents.y();
+    const double tableTop = s.kinematics[0].shape.mesh->hi.y();
     double worst = 0;
     while (sim.frame() < s.frames) {
       sim.stepFrame();
