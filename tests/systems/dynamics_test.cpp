@@ -14,6 +14,7 @@
 #include "components/solid_motion.h"
 #include "engine/core/simulation.h"
 #include "engine/scene/scene_json.h"
+#include "tests/support/determinism.h"
 #include "tests/support/self_intersections.h"
 
 namespace mb {
@@ -282,24 +283,7 @@ TEST(Dynamics, SameHashAtOneAndTwoThreadsAndAfterAResume) {
   s.shells.back().latticeSpacing = 0.1;
   s.shells.back().center = Vec3d(0, 0.55, 0);
   s.frames = 6;
-  std::uint64_t hash[2];
-  for (int t = 1; t <= 2; ++t) {
-    SimulationOptions o;
-    o.threads = t;
-    Simulation sim(s, o);
-    FrameReport rep;
-    while (sim.frame() < s.frames) rep = sim.stepFrame();
-    hash[t - 1] = rep.stateHash;
-  }
-  EXPECT_EQ(hash[0], hash[1]);
-  Simulation a(s);
-  for (int f = 0; f < 3; ++f) a.stepFrame();
-  const StateArchive saved = a.saveState();
-  Simulation b(s);
-  b.loadState(saved);
-  FrameReport rep;
-  while (b.frame() < s.frames) rep = b.stepFrame();
-  EXPECT_EQ(rep.stateHash, hash[0]);
+  test::expectSameHashAtOneAndTwoThreadsAndAfterAResume(s, 3);
 }
 
 }  // namespace
