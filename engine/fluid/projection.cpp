@@ -70,6 +70,54 @@ void collectSurfaceFaces(int nx, int ny, int nz, const std::uint8_t* kind,
       }
 }
 
+/// Copies the box [lo, hi) of a full-grid array into `box` (resized to the box).
+template <class T>
+void gatherBox(const Array3<T>& full, const int* lo, const int* hi, Array3<T>& box) {
+  const int bx = hi[0] - lo[0], by = hi[1] - lo[1], bz = hi[2] - lo[2];
+  if (!(box.nx == bx && box.ny == by && box.nz == bz && box.size() == std::size_t(bx) * by * bz)) box.resize(bx, by, bz);
+  parallelBlocks(std::size_t(bz), 1, [&](std::size_t k0, std::size_t k1) {
+    for (int k = int(k0); k < int(k1); ++k)
+      for (int j = 0; j < by; ++j)
+        std::copy_n(&full.data[full.index(lo[0], lo[1] + j, lo[2] + k)], bx, &box.data[box.index(0, j, k)]);
+  });
+}
+
+/// Bounding box of the Fluid cells, grown by one cell and clamped to the grid ([lo, hi) per axis); false
+/// when there is no Fluid cell. Order-free min/max, so the same box at any thread count.
+bool fluidBox(const Array3u8& kind, int* lo, int* hi) {
+  const int nx = kind.nx, ny = kind.ny, nz = kind.nz;
+  struct Box { int lo[3], hi[3]; };
+  const Box none{{nx, ny, nz}, {-1, -1, -1}};
+  const Box b = deterministicReduce<Box>(
+      std::size_t(nz), 1, none,
+      [&](std::size_t k0, std::size_t k1) {
+        Box r = none;
+        for (int k = int(k0); k < int(k1); ++k)
+          for (int j = 0; j < ny; ++j) {
+            const std::uint8_t* row = kind.ptr() + kind.index(0, j, k);
+            for (int i = 0; i < nx; ++i)
+              if (row[i] == kFluid) {
+                r.lo[0] = std::min(r.lo[0], i); r.hi[0] = std::max(r.hi[0], i);
+                r.lo[1] = std::min(r.lo[1], j); r.hi[1] = std::max(r.hi[1], j);
+                r.lo[2] = std::min(r.lo[2], k); r.hi[2] = std::max(r.hi[2], k);
+              }
+          }
+        return r;
+      },
+      [](const Box& a, const Box& c) {
+        Box r;
+        for (int d = 0; d < 3; ++d) { r.lo[d] = std::min(a.lo[d], c.lo[d]); r.hi[d] = std::max(a.hi[d], c.hi[d]); }
+        return r;
+      });
+  if (b.hi[0] < 0) return false;
+  const int n[3] = {nx, ny, nz};
+  for (int d = 0; d < 3; ++d) {
+    lo[d] = std::max(0, b.lo[d] - 1);
+    hi[d] = std::min(n[d], b.hi[d] + 2);
+  }
+  return true;
+}
+
 }  // namespace
 
 void liquidCellKinds(const Array3f& phi, const Array3u8* solidMarks, Array3u8& kind) {
@@ -171,12 +219,36 @@ ProjectionStats PressureProjector::projectImpl(const GridShape& shape, const Arr
   MgpcgOptions mo;
   mo.tolerance = options_.tolerance;
   mo.maxIterations = options_.maxIterations;
+  // A liquid's Poisson unknowns are its Fluid cells; Air is Dirichlet. MGPCG then works on the Fluid
+  // cells' bounding box grown by one cell of Air or Solid: the system, the hierarchy and every CG vector
+  // shrink with the liquid (a dam break's column fills a quarter of its tank). The box's sides inside the
+  // grid are Open (Dirichlet ghosts), which the margin keeps away from every Fluid cell, so the finest
+  // operator is the full grid's restricted to the box; the domain's own sides keep their kinds.
   if (!direct && !mgpcgReady_) {
-    mgpcg_.setup(cellKind, bc, mo, ghost ? liquidPhi : nullptr, options_.thetaMin);
+    boxed_ = ghost && fluidBox(cellKind, boxLo_, boxHi_);
+    if (boxed_) {
+      const int n[3] = {nx, ny, nz};
+      DomainBoundary boxBc = bc;
+      for (int a = 0; a < 3; ++a) {
+        if (boxLo_[a] > 0) boxBc[std::size_t(2 * a)] = BoundaryKind::Open;
+        if (boxHi_[a] < n[a]) boxBc[std::size_t(2 * a + 1)] = BoundaryKind::Open;
+      }
+      gatherBox(cellKind, boxLo_, boxHi_, boxKind_);
+      gatherBox(*liquidPhi, boxLo_, boxHi_, boxPhi_);
+      mgpcg_.setup(boxKind_, boxBc, mo, &boxPhi_, options_.thetaMin);
+    } else {
+      mgpcg_.setup(cellKind, bc, mo, ghost ? liquidPhi : nullptr, options_.thetaMin);
+    }
     mgpcgReady_ = true;
     st.setupDone = true;
   } else if (!direct && ghost) {
-    mgpcg_.updateGhostFluid(*liquidPhi, options_.thetaMin);  // same pattern, new sub-cell positions
+    // Same pattern (so the same box), new sub-cell positions.
+    if (boxed_) {
+      gatherBox(*liquidPhi, boxLo_, boxHi_, boxPhi_);
+      mgpcg_.updateGhostFluid(boxPhi_, options_.thetaMin);
+    } else {
+      mgpcg_.updateGhostFluid(*liquidPhi, options_.thetaMin);
+    }
   }
   if (!direct) {
     MgpcgOptions cur = mgpcg_.options();
@@ -244,7 +316,22 @@ ProjectionStats PressureProjector::projectImpl(const GridShape& shape, const Arr
       throw std::runtime_error("pressure solve: non-finite solution of the direct (CHOLMOD) solve");
     st.relativeResidual = bb > 0.0 ? std::sqrt(rr / bb) : 0.0;
   } else {
-    const MgpcgStats ms = mgpcg_.solve(rhs_, phi_);
+    MgpcgStats ms;
+    if (boxed_) {
+      gatherBox(rhs_, boxLo_, boxHi_, boxRhs_);
+      ms = mgpcg_.solve(boxRhs_, boxX_);
+      // phi is 0 off the box (Air, Solid): clear it, then put the box's solution in place.
+      std::fill(phi_.data.begin(), phi_.data.end(), 0.0);
+      const int bx = boxHi_[0] - boxLo_[0], by = boxHi_[1] - boxLo_[1], bz = boxHi_[2] - boxLo_[2];
+      parallelBlocks(std::size_t(bz), 1, [&](std::size_t k0, std::size_t k1) {
+        for (int k = int(k0); k < int(k1); ++k)
+          for (int j = 0; j < by; ++j)
+            std::copy_n(&boxX_.data[boxX_.index(0, j, k)], bx,
+                        &phi_.data[phi_.index(boxLo_[0], boxLo_[1] + j, boxLo_[2] + k)]);
+      });
+    } else {
+      ms = mgpcg_.solve(rhs_, phi_);
+    }
     st.iterations = ms.iterations;
     st.relativeResidual = ms.relativeResidual;
     st.converged = ms.converged;

@@ -88,7 +88,9 @@ class PressureProjector {
   /// the caller's (add them to u, v, w first). Faces between two Air cells are left as they are: follow
   /// with extrapolateMacVelocity() (engine/levelset/extrapolate.h) to give them the liquid's velocity.
   /// The solver hierarchy is rebuilt only when the Fluid/Air/Solid pattern changes; a new phi with the
-  /// same pattern rewrites the finest level's diagonal only. `pressure` is 0 at Air and Solid cells.
+  /// same pattern rewrites the finest level's diagonal only. With MGPCG the system is the Fluid cells'
+  /// bounding box grown by one cell (Air is Dirichlet and carries no unknowns), so the solve's cost follows
+  /// the liquid, not the grid. `pressure` is 0 at Air and Solid cells.
   ProjectionStats projectFreeSurface(const GridShape& shape, const Array3f& liquidPhi, const Array3u8& solidMarks,
                                      const DomainBoundary& boundary, double dt, double density, Array3f& u,
                                      Array3f& v, Array3f& w, Array3f& pressure,
@@ -135,6 +137,13 @@ class PressureProjector {
   bool ghost_ = false;   // the cached pattern carries the ghost-fluid diagonal
   std::vector<FreeSurfaceFace> surfaceFaces_[3];  // per axis, built with the pattern
   std::vector<float> surfaceValues_[3];  // the ghost-fluid face values of one projection
+  // Free surface with MGPCG: the solve runs on the Fluid cells' bounding box grown by one cell (Air cells
+  // are Dirichlet and carry no unknowns, so the rest of the grid adds nothing to the system).
+  bool boxed_ = false;
+  int boxLo_[3] = {0, 0, 0}, boxHi_[3] = {0, 0, 0};  // [lo, hi) per axis
+  Array3u8 boxKind_;
+  Array3f boxPhi_;
+  Array3d boxRhs_, boxX_;
 
   ProjectionStats projectImpl(const GridShape& shape, const Array3u8& cellKind, const DomainBoundary& boundary,
                               const Array3f* liquidPhi, double dt, double density, Array3f& u, Array3f& v,
