@@ -41,6 +41,12 @@ PdeReinitOptions reinitOptions() {
   o.bandCells = kBandCells;
   o.iterations = 8;
   o.narrowBand = true;  // cost grows with the surface, not the volume
+  // Iterate the 6-cell band and one cell around it, not WENO5's full 3-cell margin: the one cell lets the
+  // band catch up with cells the advection left at the clamp (without it the stream of liquid_stream
+  // arrived at 135% of its inflow instead of 76%), and distances flow outward from the surface, so the
+  // cells the particles and the next advection read (within 3.5 cells) hardly notice; 14 cells iterate
+  // instead of 18.
+  o.bandDilation = 1;
   return o;
 }
 
@@ -126,6 +132,11 @@ SystemDesc makeParticleLevelSetSystem(const SceneDef& scene, Entity fluid, std::
     reinitializePde(g, phi, b->ls, reinitOptions());
     correctLevelSet(g, opt, ps, phi, b->particles);
     adjustParticleRadii(g, phi, opt, ps);
+    // Air particles trapped in the liquid where two surfaces merged (the breaking wave closing over the
+    // film) each keep a one-cell bubble open that the grid fills again every step; PhysBAM's water
+    // drivers delete positive particles in local-maximum cells every step, we delete those in enclosed
+    // one-cell pockets (transferRemovedParticles drops removed positive particles).
+    markParticlesInLocalMaxima(g, phi, +1, ps);
     // Paper section VI: negative particles that escaped too far leave as spray with the liquid's velocity,
     // fly ballistically, and fall back into the liquid or make liquid where they land (Fig. 11); that new
     // liquid carries their momentum.
@@ -177,6 +188,15 @@ double liquidVolume(World& world, Entity fluid) {
   const LiquidLevelSet* ls = world.get<LiquidLevelSet>(fluid);
   if (!ls) return -1.0;
   return levelSetVolume(world.require<FluidDomain>(fluid).shape, ls->phi);
+}
+
+double sprayVolume(World& world, Entity fluid, int particlesPerCell) {
+  const SprayParticles* sp = world.get<SprayParticles>(fluid);
+  if (!sp) return 0.0;
+  const double dx = world.require<FluidDomain>(fluid).shape.dx;
+  // The conversion rule's measure (removed_particles.h): one negative particle stands for
+  // 1/particles_per_cell of a cell, the density it was seeded at.
+  return double(sp->set.size()) * dx * dx * dx / double(std::max(1, particlesPerCell));
 }
 
 ParticleCounts liquidParticleCounts(World& world, Entity fluid) {

@@ -32,6 +32,11 @@ SystemDesc makePrescribedVelocitySystem(const SceneDef& scene, Entity fluid);
 /// Liquid volume inside phi < 0, m^3; < 0 when the world has no liquid.
 double liquidVolume(World& world, Entity fluid);
 
+/// Liquid carried by the spray (removed particles), m^3: each stands for 1/particlesPerCell of a cell, the
+/// measure the spray's conversion into liquid uses (removed_particles.h). Not part of liquidVolume(),
+/// which is the level set's own; 0 without spray.
+double sprayVolume(World& world, Entity fluid, int particlesPerCell);
+
 /// Particle counts for stats.jsonl.
 struct ParticleCounts {
   std::size_t positive = 0, negative = 0, removed = 0;

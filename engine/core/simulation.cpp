@@ -221,6 +221,7 @@ FrameReport Simulation::stepFrame() {
     rep.maxVelocity = maxSpeed();
     rep.fuelVolume = fuelVolume(world_, fluid_);
     rep.liquidVolume = liquidVolume(world_, fluid_);
+    if (scene_.liquid && scene_.liquid->particles) rep.sprayVolume = sprayVolume(world_, fluid_, scene_.liquid->particlesPerCell);
     const ParticleCounts pc = liquidParticleCounts(world_, fluid_);
     rep.positiveParticles = pc.positive;
     rep.negativeParticles = pc.negative;

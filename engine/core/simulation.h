@@ -39,6 +39,9 @@ struct FrameReport {
   int pressureIterations = 0;         ///< largest count over the frame's substeps
   double fuelVolume = -1;             ///< m^3, inside the blue core; < 0 when the scene has no fire
   double liquidVolume = -1;           ///< m^3, inside the liquid's level set; < 0 when the scene has no liquid
+  /// m^3 of liquid in the spray: removed particles times dx^3 / particles_per_cell (the share of a cell
+  /// one marker particle stands for); < 0 when the scene has no particle level set.
+  double sprayVolume = -1;
   /// Particle level set counts (scenes with a liquid and particles): positive and negative marker
   /// particles, and removed (spray) particles.
   std::size_t positiveParticles = 0, negativeParticles = 0, removedParticles = 0;

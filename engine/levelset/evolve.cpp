@@ -111,11 +111,12 @@ void rkStageBand(const std::vector<std::uint32_t>& runs, const Array3f& src, con
 
 /// The cells a band-limited pass updates: those whose WENO5 stencils (3 cells along each axis) reach a
 /// cell with |phi| < width, i.e. the band dilated by 3 cells (a box dilation, a superset of the axis
-/// cross; a cell whose stencils see only clamped values would not change anyway). Updating the band's
+/// cross; a cell whose stencils see only clamped values would not change anyway); `dilation` narrows that
+/// margin (PdeReinitOptions::bandDilation). Updating the band's
 /// clamped neighbours lets the band follow the interface: a cell held at -width right behind a moving
 /// front would otherwise never re-enter it. Stored as runs of x-rows (row, first cell, end cell), built
 /// serially in row order.
-void buildBandRuns(const Array3f& phi, float width, LevelSetWorkspace& ws) {
+void buildBandRuns(const Array3f& phi, float width, LevelSetWorkspace& ws, int dilation = 3) {
   const int nx = phi.nx, ny = phi.ny, nz = phi.nz;
   if (ws.bandMask.nx != nx || ws.bandMask.ny != ny || ws.bandMask.nz != nz) {
     ws.bandMask.resize(nx, ny, nz, 0);
@@ -137,7 +138,7 @@ void buildBandRuns(const Array3f& phi, float width, LevelSetWorkspace& ws) {
             const std::size_t idx = std::size_t(i) + sy * j + sz * k;
             const int c = axis == 0 ? i : (axis == 1 ? j : k);
             std::uint8_t v = 0;
-            for (int d = std::max(0, c - 3); d <= std::min(axisLen - 1, c + 3); ++d)
+            for (int d = std::max(0, c - dilation); d <= std::min(axisLen - 1, c + dilation); ++d)
               v |= src[idx + (std::ptrdiff_t(d) - c) * std::ptrdiff_t(stride)];
             dst[idx] = v;
           }
@@ -405,7 +406,7 @@ int reinitializePde(const GridShape& g, Array3f& phi, LevelSetWorkspace& ws, con
         ws.stage2.data[i] = q[i];
       }
     });
-    buildBandRuns(ws.phiInit, fb, ws);
+    buildBandRuns(ws.phiInit, fb, ws, opt.bandDilation);
     for (int it = 0; it < iters; ++it) rk3StepBand(phi, ws, dtau, rate);
   } else {
     for (int it = 0; it < iters; ++it) rk3Step(phi, ws, dtau, rate);

@@ -72,6 +72,12 @@ struct PdeReinitOptions {
   /// Iterate only the cells with |phi0| < bandCells dx (the narrow band; the others take +-bandCells dx,
   /// which the final clamp would give them anyway). Off: every cell iterates (the dense default).
   bool narrowBand = false;
+  /// narrowBand only: the iterated cells are those with |phi0| < bandCells dx dilated by this many cells.
+  /// 3 (WENO5's reach) lets the band's edge see evolving neighbours as in the dense run; 1 is enough for
+  /// the band to take in cells an advection left at the clamp, and since distances flow outward from the
+  /// interface the cells near it hardly change (within 3 dx of a distorted sphere: 1e-3 dx), at 14/18 of
+  /// the cost for a 6-cell band. Beyond the iterated cells phi is held at +-bandCells dx.
+  int bandDilation = 3;
 };
 
 /// Reinitializes phi toward signed distance by iterating phi_tau + S(phi0)(|grad phi| - 1) = 0 in pseudo

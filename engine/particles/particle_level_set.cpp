@@ -340,6 +340,42 @@ std::size_t adjustParticleRadii(const GridShape& g, const Array3f& phi, const Pa
       [](std::size_t a, std::size_t b) { return a + b; });
 }
 
+std::size_t markParticlesInLocalMaxima(const GridShape& g, const Array3f& phi, int sign, ParticleSet& ps) {
+  const std::int8_t want = sign >= 0 ? 1 : -1;
+  const float sg = float(want), tol = float(1e-6 * g.dx), invDx = float(1.0 / g.dx);
+  const float ox = float(g.origin.x()), oy = float(g.origin.y()), oz = float(g.origin.z());
+  const int nx = g.nx, ny = g.ny, nz = g.nz;
+  const std::size_t sy = std::size_t(nx), sz = std::size_t(nx) * std::size_t(ny);
+  const float* p = phi.ptr();
+  return deterministicReduce<std::size_t>(
+      ps.size(), kParticleGrain, 0,
+      [&](std::size_t lo, std::size_t hi) {
+        std::size_t n = 0;
+        for (std::size_t q = lo; q < hi; ++q) {
+          if (ps.sign[q] != want || ps.removed[q]) continue;
+          // r <= r_max = dx/2 and cell centres are dx apart, so the sphere can hold only the nearest one.
+          const float X = (ps.x[q] - ox) * invDx, Y = (ps.y[q] - oy) * invDx, Z = (ps.z[q] - oz) * invDx;
+          const int i = std::clamp(int(std::floor(X)), 0, nx - 1), j = std::clamp(int(std::floor(Y)), 0, ny - 1),
+                    k = std::clamp(int(std::floor(Z)), 0, nz - 1);
+          const float ddx = float(i) + 0.5f - X, ddy = float(j) + 0.5f - Y, ddz = float(k) + 0.5f - Z;
+          const float r = ps.radius[q] * invDx;
+          if (ddx * ddx + ddy * ddy + ddz * ddz > r * r) continue;
+          // sign * phi of the cell is not below any of its six neighbours, and every neighbour lies in the
+          // other phase (beyond the domain: no constraint), so the pocket is this one cell.
+          const std::size_t c = std::size_t(i) + sy * std::size_t(j) + sz * std::size_t(k);
+          const float v = sg * p[c] + tol;
+          auto pocketWall = [&](std::size_t nb) { const float e = sg * p[nb]; return e < 0.f && v >= e; };
+          if ((i > 0 && !pocketWall(c - 1)) || (i < nx - 1 && !pocketWall(c + 1)) || (j > 0 && !pocketWall(c - sy)) ||
+              (j < ny - 1 && !pocketWall(c + sy)) || (k > 0 && !pocketWall(c - sz)) || (k < nz - 1 && !pocketWall(c + sz)))
+            continue;
+          ps.removed[q] = 1;
+          ++n;
+        }
+        return n;
+      },
+      [](std::size_t a, std::size_t b) { return a + b; });
+}
+
 ReseedStats reseedParticles(const GridShape& g, const Array3f& phi, const ParticleLevelSetOptions& opt,
                             std::uint64_t generation, ParticleSet& ps, ParticleWorkspace& ws) {
   ReseedStats st;

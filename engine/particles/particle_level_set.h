@@ -102,6 +102,19 @@ std::size_t correctLevelSet(const GridShape& g, const ParticleLevelSetOptions& o
 std::size_t adjustParticleRadii(const GridShape& g, const Array3f& phi, const ParticleLevelSetOptions& opt,
                                 ParticleSet& ps);
 
+/// Marks removed the non-removed particles of sign `sign` whose sphere holds the centre of a one-cell
+/// pocket: a cell where sign * phi is a local maximum over its six neighbours (to within 1e-6 dx) and all
+/// six lie in the other phase (sign * phi < 0; a domain side imposes nothing). Only the particle keeps such
+/// a pocket open: a positive (air) particle trapped in the liquid when two surfaces merge carves a bubble
+/// of its radius at every correction (Enright's radius adjustment never flags it: after the correction it
+/// sits on its own side), the grid advection fills it again, and each cycle takes liquid volume. PhysBAM's
+/// water drivers delete positive particles in local-maximum cells every step
+/// (PARTICLE_LEVELSET_UNIFORM::Delete_Particles_In_Local_Maximum_Phi_Cells); requiring the pocket to be
+/// enclosed keeps the air gaps and slots that positive particles are there to protect. A sphere of radius
+/// <= dx/2 holds at most its nearest cell centre, the one tested. Returns how many were marked; the caller
+/// deletes them (transferRemovedParticles drops removed positive particles).
+std::size_t markParticlesInLocalMaxima(const GridShape& g, const Array3f& phi, int sign, ParticleSet& ps);
+
 /// What reseedParticles did.
 struct ReseedStats {
   std::size_t deleted = 0;  ///< beyond the band (s phi > b_max + r_max) or in an overfull cell

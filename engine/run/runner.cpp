@@ -64,6 +64,7 @@ std::string statsLine(const SceneDef& scene, const FrameReport& r, int threads) 
   if (scene.fire) j["fuel_volume"] = r.fuelVolume;
   if (scene.liquid) {
     j["liquid_volume"] = r.liquidVolume;
+    if (r.sprayVolume >= 0) j["spray_volume"] = r.sprayVolume;
     json p = {{"removed", r.removedParticles}};
     if (scene.liquid->particles) {
       p["positive"] = r.positiveParticles;

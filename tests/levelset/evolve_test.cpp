@@ -4,6 +4,7 @@
 // bit-identical at 1 and 2 threads.
 #include "tests/support/grid_fill.h"
 #include "engine/levelset/evolve.h"
+#include "engine/levelset/geometry.h"
 
 #include <gtest/gtest.h>
 #include <tbb/global_control.h>
@@ -354,6 +355,48 @@ TEST(LevelSetAdvectionBand, NarrowBandReinitAgreesWithDenseInsideTheBand) {
     if (std::abs(dense.data[i]) < 3 * g.dx) maxDiff = std::max(maxDiff, double(std::abs(dense.data[i] - band.data[i])));
   std::printf("[band reinit] max |band - dense| within 3 dx: %.2e dx\n", maxDiff / g.dx);
   EXPECT_LT(maxDiff, 1e-3 * g.dx);
+  // With a 1-cell margin instead of 3 (the liquid's setting) the band's edge holds +-6 dx sooner; the
+  // distances near the interface, which flow outward from it, barely change.
+  Array3f bare;
+  fill(g, bare, [&](const Vec3d& p) { return ((p - c).norm() - 0.25) * (1 + 0.3 * std::sin(7 * p.x())); });
+  LevelSetWorkspace w0;
+  ro.bandDilation = 1;
+  reinitializePde(g, bare, w0, ro);
+  double maxBare = 0;
+  for (std::size_t i = 0; i < dense.size(); ++i)
+    if (std::abs(dense.data[i]) < 3 * g.dx) maxBare = std::max(maxBare, double(std::abs(dense.data[i] - bare.data[i])));
+  std::printf("[band reinit] 1-cell margin: max |band - dense| within 3 dx: %.2e dx\n", maxBare / g.dx);
+  EXPECT_LT(maxBare, 2e-3 * g.dx);
+}
+
+// A liquid film two cells thick on the floor (the dam break's film): the walls' zero-gradient stencils
+// mirror phi there, which is right for a liquid touching a wall; 100 narrow-band reinitializations leave
+// its surface and volume where they were.
+TEST(LevelSetPdeReinit, AFilmTwoCellsThickOnTheFloorKeepsItsVolume) {
+  GridShape g;
+  g.nx = 24; g.ny = 16; g.nz = 8; g.dx = 1.0 / 16;
+  for (const double h : {1.3, 2.0, 2.7}) {
+    Array3f phi;
+    fill(g, phi, [&](const Vec3d& p) { return p.y() - h * g.dx; });
+    const double v0 = levelSetVolume(g, phi);
+    LevelSetWorkspace ws;
+    PdeReinitOptions ro;
+    ro.bandCells = 6;
+    ro.iterations = 8;
+    ro.narrowBand = true;
+    ro.bandDilation = 1;
+    for (int it = 0; it < 100; ++it) reinitializePde(g, phi, ws, ro);
+    double surfaceMove = 0;
+    for (int k = 0; k < g.nz; ++k)
+      for (int i = 0; i < g.nx; ++i)
+        for (int j = 0; j < 4; ++j)
+          surfaceMove = std::max(surfaceMove, std::abs(double(phi(i, j, k)) - ((j + 0.5) - h) * g.dx));
+    const double dv = levelSetVolume(g, phi) / v0 - 1;
+    std::printf("[film reinit] %.1f cells: volume %+.2e, max |phi - distance| in the film's rows %.2e dx\n", h, dv,
+                surfaceMove / g.dx);
+    EXPECT_LT(std::abs(dv), 1e-5);
+    EXPECT_LT(surfaceMove, 1e-3 * g.dx);
+  }
 }
 
 TEST(LevelSetAdvectionBand, BitIdenticalAtOneAndTwoThreads) {

@@ -16,6 +16,7 @@
 
 #include "engine/grid/interpolate.h"
 #include "engine/levelset/evolve.h"
+#include "engine/levelset/geometry.h"
 #include "engine/levelset/reinit.h"
 #include "engine/levelset/shape.h"
 
@@ -246,6 +247,80 @@ ZalesakResult runZalesak(bool particles, int particlesPerCell) {
   for (int j = 0; j < g.ny; ++j)
     for (int i = 0; i < g.nx; ++i) res.flipped += (phi0(i, j, 1) < 0) != (phi(i, j, 1) < 0);
   return res;
+}
+
+// Air particles trapped in the liquid (two surfaces merged over them, as a breaking wave closes over the
+// film it runs onto) each carve a sub-cell bubble at every correction; Enright's radius adjustment never
+// flags them (after the correction they sit on their own side). markParticlesInLocalMaxima finds exactly
+// them at once (after PhysBAM's Delete_Particles_In_Local_Maximum_Phi_Cells), after which the grid
+// advection closes the bubbles; without it they linger until their radii shrink to r_min and they escape.
+TEST(ParticleCorrection, TrappedAirParticlesAreFoundAndStopCarvingTheLiquid) {
+  GridShape g;
+  g.nx = g.ny = g.nz = 24; g.dx = 1.0 / 24;
+  auto pool = [&](const Vec3d& p) { return p.y() - 0.5; };
+  ParticleLevelSetOptions opt;
+  opt.particlesPerCell = 16;
+  // A slow uniform drift along x (the pool is invariant under it): the WENO5 advection smooths what
+  // the particles carved, as in a flow.
+  Array3f u, v, w;
+  fillMac(g, u, v, w, [](const Vec3d&) { return Vec3d(0.3, 0, 0); });
+  const double dt = 0.5 * g.dx / 0.3 / 2;  // a quarter cell per step
+  double loss[2] = {0, 0}, final[2] = {0, 0};
+  std::size_t marked = 0, trapped = 0;
+  for (int del = 0; del < 2; ++del) {
+    Array3f phi;
+    fill(g, phi, pool);
+    const double v0 = levelSetVolume(g, phi);
+    ParticleWorkspace ws;
+    LevelSetWorkspace lws;
+    ParticleSet ps;
+    seedParticles(g, phi, opt, ps, ws);
+    // 27 positive particles deep in the liquid (3.5 to 7.5 dx below the surface, two cells apart), near
+    // cell centres, at the largest radius.
+    const std::size_t n0 = ps.size();
+    for (int a = 0; a < 3; ++a)
+      for (int b = 0; b < 3; ++b)
+        for (int c = 0; c < 3; ++c) {
+          const Vec3d x = g.cellCenter(5 + 6 * a, 4 + 2 * c, 5 + 6 * b) + Vec3d(0.1, -0.05, 0.08) * g.dx;
+          ps.resize(ps.size() + 1);
+          const std::size_t q = ps.size() - 1;
+          ps.x[q] = float(x.x()); ps.y[q] = float(x.y()); ps.z[q] = float(x.z());
+          ps.radius[q] = float(opt.maxRadiusCells * g.dx);
+          ps.sign[q] = 1;
+          ps.removed[q] = 0;
+        }
+    trapped = ps.size() - n0;
+    PdeReinitOptions ro;
+    ro.bandCells = 6;
+    ro.iterations = 8;
+    ro.narrowBand = true;
+    for (int step = 0; step < 24; ++step) {
+      advectLevelSet(g, u, v, w, dt, phi, lws);
+      advectParticles(g, u, v, w, dt, ps);
+      correctLevelSet(g, opt, ps, phi, ws);
+      reinitializePde(g, phi, lws, ro);
+      correctLevelSet(g, opt, ps, phi, ws);
+      adjustParticleRadii(g, phi, opt, ps);
+      // The deficit while the pockets last (the pool itself is steady under the drift).
+      loss[del] += (1 - levelSetVolume(g, phi) / v0) / 24;
+      if (del) {
+        const std::size_t m = markParticlesInLocalMaxima(g, phi, +1, ps);
+        if (step == 0) {
+          marked = m;
+          // Exactly the trapped ones (appended last), none of the seeded ones.
+          for (std::size_t q = 0; q < n0; ++q) ASSERT_EQ(ps.removed[q], 0) << "seeded particle " << q;
+        }
+        compactRemovedParticles(ps);
+      }
+    }
+    final[del] = 1 - levelSetVolume(g, phi) / v0;
+  }
+  std::printf("[trapped air] %zu particles, %zu found at once; pool volume deficit averaged over 24 steps %.3f%% "
+              "kept (Enright's removal alone retires them as their radii shrink), %.3f%% deleted; at the end "
+              "%.4f%% / %.4f%%\n", trapped, marked, 100 * loss[0], 100 * loss[1], 100 * final[0], 100 * final[1]);
+  EXPECT_EQ(marked, trapped);
+  EXPECT_LT(loss[1], 0.5 * loss[0]);
+  EXPECT_LT(std::abs(final[1]), 1e-4);
 }
 
 TEST(ParticleLevelSet, ZalesakDiskKeepsMoreAreaThanThePlainLevelSet) {

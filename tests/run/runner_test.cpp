@@ -112,6 +112,8 @@ TEST(Runner, LiquidRunWritesTheSurfaceTheSprayAndParticleCountsAndResumes) {
   const auto s = stats(whole);
   ASSERT_EQ(s.size(), 6u);
   EXPECT_GT(s[5]["liquid_volume"].get<double>(), 0.0);
+  // The spray's volume: removed particles times dx^3 / particles_per_cell (dx = 2 m / 16 here).
+  EXPECT_NEAR(s[5]["spray_volume"].get<double>(), double(spray.vertices.size()) * 0.125 * 0.125 * 0.125 / 16.0, 1e-12);
   EXPECT_EQ(s[5]["particles"]["removed"].get<std::size_t>(), spray.vertices.size());
   EXPECT_GT(s[5]["particles"]["negative"].get<std::size_t>(), 0u);
   EXPECT_GT(s[5]["particles"]["positive"].get<std::size_t>(), 0u);

@@ -61,30 +61,67 @@ TEST(Liquid, StillPoolStaysStill) {
 }
 
 // The dam break's column collapses and runs along the floor for the first 0.5 s: the particle level set
-// keeps the liquid's volume within 1% there. (Later, as the wave breaks against the far wall into sheets
-// a cell or two thick, this coarse 32 x 16 x 16 grid swings by several percent; the figure is printed.)
+// keeps the liquid's volume within 1% there. Over the whole 2 s the issue asks for 1%, which is not met
+// yet: the level set's volume and the spray's (removed particles, each 1/particles_per_cell of a cell) are
+// printed apart. Measured (32 x 16 x 16 and 64 x 32 x 32 alike, so not a matter of resolution): the loss
+// comes in the advection while the pile the wave left at the far wall collapses back over the film that
+// still runs into it (1.0-1.3 s, and again at 1.5-1.7 s); the plain level set loses as much there.
 TEST(Liquid, DamBreakKeepsItsVolumeWhileTheColumnCollapses) {
   SceneDef s = scene("dam_break");
   s.fluid.resolution = 32;  // 32 x 16 x 16; the shipped scene is 64 x 32 x 32
   Simulation sim(s);
   const double v0 = sim.stepFrame().liquidVolume;
-  double worstCollapse = 0, worst = 0, vmax = 0;
+  double worstCollapse = 0, worst = 0, worstWithSpray = 0, vmax = 0, sprayMax = 0;
   FrameReport rep;
   while (sim.frame() < s.frames) {  // 2 s
     rep = sim.stepFrame();
+    const double spray = sprayVolume(sim.world(), sim.fluid(), s.liquid->particlesPerCell);
     const double change = std::abs(rep.liquidVolume / v0 - 1);
     if (rep.time <= 0.5 + 1e-9) {
       worstCollapse = std::max(worstCollapse, change);
       vmax = std::max(vmax, rep.maxVelocity);
     }
     worst = std::max(worst, change);
+    worstWithSpray = std::max(worstWithSpray, std::abs((rep.liquidVolume + spray) / v0 - 1));
+    sprayMax = std::max(sprayMax, spray / v0);
   }
-  std::printf("dam break 32x16x16: worst volume change %.3f%% over the first 0.5 s, %.3f%% over 2 s (final %+.3f%%); "
-              "%zu+%zu particles, %zu removed at the end\n", 100 * worstCollapse, 100 * worst,
-              100 * (rep.liquidVolume / v0 - 1), rep.negativeParticles, rep.positiveParticles, rep.removedParticles);
+  const double sprayEnd = sprayVolume(sim.world(), sim.fluid(), s.liquid->particlesPerCell);
+  std::printf("dam break 32x16x16: level set worst volume change %.3f%% over the first 0.5 s, %.3f%% over 2 s "
+              "(final %+.3f%%); with the spray %.3f%% over 2 s (final %+.3f%%; spray at most %.3f%% of the "
+              "liquid); %zu+%zu particles, %zu removed at the end\n", 100 * worstCollapse, 100 * worst,
+              100 * (rep.liquidVolume / v0 - 1), 100 * worstWithSpray, 100 * ((rep.liquidVolume + sprayEnd) / v0 - 1),
+              100 * sprayMax, rep.negativeParticles, rep.positiveParticles, rep.removedParticles);
   EXPECT_LT(worstCollapse, 0.01);
   // The column collapsed: its front ran at about the free-fall speed of its height.
   EXPECT_GT(vmax, 0.5 * std::sqrt(2 * 9.81 * 0.6));
+}
+
+// The film the dam break leaves on the floor, at rest: two cells thick or less, through the whole engine
+// (particles, reinitialization, ghost-fluid projection with the walls' stencils). It stays still and keeps
+// its volume, so the thin film itself is not where the dam break loses liquid.
+TEST(Liquid, AStillFilmOneToTwoCellsThickKeepsItsVolume) {
+  for (const double cells : {1.3, 1.7, 2.3}) {
+    SceneDef s = scene("dam_break");
+    s.fluid.resolution = 32;
+    s.frames = 24;
+    const double dx = s.fluid.size.x() / s.fluid.resolution, h = cells * dx;
+    ShapeDef film;
+    film.kind = ShapeKind::Box;
+    film.center = Vec3d(1.0, h - 1.0, 0.5);
+    film.halfExtents = Vec3d(2.0, 1.0, 2.0);
+    s.liquid->shape = film;
+    Simulation sim(s);
+    const double v0 = sim.stepFrame().liquidVolume;
+    double worst = 0, vmax = 0;
+    while (sim.frame() < s.frames) {
+      const FrameReport r = sim.stepFrame();
+      worst = std::max(worst, std::abs(r.liquidVolume / v0 - 1));
+      vmax = std::max(vmax, r.maxVelocity);
+    }
+    std::printf("still film %.1f cells: worst volume change %.2e, max |u| %.2e m/s over 0.5 s\n", cells, worst, vmax);
+    EXPECT_LT(worst, 1e-4);
+    EXPECT_LT(vmax, 1e-3 * std::sqrt(9.81 * h));
+  }
 }
 
 TEST(Liquid, ASourceFillsAtItsInflowRateAndASinkDrains) {
