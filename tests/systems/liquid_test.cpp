@@ -10,6 +10,7 @@
 #include "components/mac_velocity.h"
 #include "engine/core/simulation.h"
 #include "engine/scene/scene_json.h"
+#include "tests/support/determinism.h"
 #include "systems/liquid_systems.h"
 
 namespace mb {
@@ -198,25 +199,8 @@ TEST(Liquid, SameHashAtOneAndTwoThreadsAndAfterAResume) {
   SceneDef s = scene("dam_break");
   s.fluid.resolution = 16;
   s.frames = 6;
-  std::uint64_t hash[2];
-  for (int t = 1; t <= 2; ++t) {
-    SimulationOptions o;
-    o.threads = t;
-    Simulation sim(s, o);
-    FrameReport rep;
-    while (sim.frame() < s.frames) rep = sim.stepFrame();
-    hash[t - 1] = rep.stateHash;
-  }
-  EXPECT_EQ(hash[0], hash[1]);
-  // Save at frame 3 (particle arrays have changed length by then), restore into a fresh simulation.
-  Simulation a(s);
-  for (int f = 0; f < 3; ++f) a.stepFrame();
-  const StateArchive saved = a.saveState();
-  Simulation b(s);
-  b.loadState(saved);
-  FrameReport rep;
-  while (b.frame() < s.frames) rep = b.stepFrame();
-  EXPECT_EQ(rep.stateHash, hash[0]);
+  // Saved at frame 3: the particle arrays have changed length by then.
+  test::expectSameHashAtOneAndTwoThreadsAndAfterAResume(s, 3);
 }
 
 }  // namespace
