@@ -344,8 +344,7 @@ void transferMotion(const NodeTransfer& tr, const std::vector<Vec3d>& newMateria
   flatten(V, v);
 }
 
-void createDynamicsEntities(World& world, const SceneDef& scene) {
-  (void)scene;
+void createDynamicsEntities(World& world) {
   const std::vector<Entity> solids = world.owners<MaterialLevelSet>();
   for (const Entity e : solids) {
     const MaterialLevelSet& ls = world.require<MaterialLevelSet>(e);

@@ -67,8 +67,9 @@ void transferMotion(const NodeTransfer& tr, const std::vector<Vec3d>& newMateria
                     std::vector<double>& v);
 
 /// One entity per moving solid or shell gets its SolidMotion / ShellMotion (initial positions and
-/// velocities); call after createSolidEntities and createShellEntities.
-void createDynamicsEntities(World& world, const SceneDef& scene);
+/// velocities), from the definitions their level sets carry; call after createSolidEntities and
+/// createShellEntities.
+void createDynamicsEntities(World& world);
 /// Registers solid_dynamics (deformable and rigid solids against the kinematic objects and each other)
 /// and cloth_dynamics (cloth shells), where the scene has them.
 void registerDynamicsSystems(Schedule& schedule, const SceneDef& scene);

@@ -152,7 +152,7 @@ void Simulation::build() {
     fluid_ = createFluidEntities(world_, scene_);
     createSolidEntities(world_, scene_);
     createShellEntities(world_, scene_);
-    createDynamicsEntities(world_, scene_);
+    createDynamicsEntities(world_);
     registerSolidSystems(schedule_, scene_);
     registerShellSystems(schedule_, scene_);
     registerDynamicsSystems(schedule_, scene_);
