@@ -7,6 +7,7 @@
 #include <Eigen/Dense>
 #include <algorithm>
 #include <limits>
+#include <numbers>
 #include <numeric>
 
 #include "engine/core/parallel.h"
@@ -345,8 +346,10 @@ inline bool boxesOverlap(const Vec3d& alo, const Vec3d& ahi, const Vec3d& blo, c
 // Descends node pairs (a of ta, b of tb) whose boxes overlap; with self (ta == tb) a node against
 // itself reports each unordered pair of its items once. f(item of ta, item of tb).
 template <class F>
-void traverse(const BoxTree& ta, int a, const BoxTree& tb, int b, bool self, const F& f) {
+void traverse(const BoxTree& ta, int a, const BoxTree& tb, int b, bool self, const F& f,
+              const std::uint8_t* flat = nullptr) {
   if (self && a == b) {
+    if (flat && flat[a]) return;  // a flat patch cannot collide with itself (normal cones, see below)
     const BoxTree::Node& nd = ta.nodes[a];
     if (nd.left < 0) {
       for (int i = nd.first; i < nd.first + nd.count; ++i)
@@ -354,8 +357,8 @@ void traverse(const BoxTree& ta, int a, const BoxTree& tb, int b, bool self, con
           if (boxesOverlap(ta.itemLo[i], ta.itemHi[i], ta.itemLo[j], ta.itemHi[j])) f(ta.order[i], ta.order[j]);
       return;
     }
-    traverse(ta, nd.left, tb, nd.left, true, f);
-    traverse(ta, nd.right, tb, nd.right, true, f);
+    traverse(ta, nd.left, tb, nd.left, true, f, flat);
+    traverse(ta, nd.right, tb, nd.right, true, f, flat);
     traverse(ta, nd.left, tb, nd.right, false, f);
     return;
   }
@@ -382,7 +385,8 @@ void traverse(const BoxTree& ta, int a, const BoxTree& tb, int b, bool self, con
 
 // Splits the traversal from (a, b) into independent node pairs, breadth first, until there are
 // enough for the threads (or nothing left to split): the same list at any thread count.
-void splitTraversal(const BoxTree& ta, const BoxTree& tb, bool self, ClothCollisionWorkspace& ws) {
+void splitTraversal(const BoxTree& ta, const BoxTree& tb, bool self, ClothCollisionWorkspace& ws,
+                    const std::uint8_t* flat = nullptr) {
   using NP = ClothCollisionWorkspace::NodePair;
   ws.tasks.clear();
   if (ta.nodes.empty() || tb.nodes.empty()) return;
@@ -394,6 +398,7 @@ void splitTraversal(const BoxTree& ta, const BoxTree& tb, bool self, ClothCollis
       const BoxTree::Node& na = ta.nodes[t.a];
       const BoxTree::Node& nb = tb.nodes[t.b];
       if (t.self) {
+        if (flat && flat[t.a]) continue;
         if (na.left < 0) { ws.nextTasks.push_back(t); continue; }
         ws.nextTasks.push_back({na.left, na.left, true});
         ws.nextTasks.push_back({na.right, na.right, true});
@@ -465,26 +470,160 @@ void gatherBlocks(std::size_t n, std::size_t grain, std::vector<std::vector<T>>&
 
 bool shares(const std::array<int, 3>& t, int v) { return t[0] == v || t[1] == v || t[2] == v; }
 
+// Normal cones (Volino and Magnenat-Thalmann 1994, "Efficient self-collision detection on smoothly
+// discretized surface animations"): a connected patch whose normals all lie within less than 90 degrees
+// of one direction cannot intersect itself (their contour condition is left out, as in Provot 1997: the
+// tree's patches are compact pieces of the sheet, which barely stretches in its plane). Over a step the
+// normal of a triangle whose corners move linearly is the quadratic (1-t)^2 n0 + t (1-t) m + t^2 n1
+// (n0 = a x b at the start, n1 = a' x b' at the end, m = a x b' + a' x b for edges a, b), so it stays in
+// the cone of n0, m and n1: those three bound the triangle at every time of the step.
+// Flat angle: below 90 degrees by a margin for the contour condition and rounding.
+constexpr double kFlatConeAngle = 0.45 * std::numbers::pi;
+
+void computeNormalCones(const std::vector<Vec3d>& x0, const std::vector<Vec3d>& x1,
+                        const std::vector<std::array<int, 3>>& tris, std::size_t grain, ClothCollisionWorkspace& ws) {
+  const std::size_t nt = tris.size();
+  for (auto& c : ws.triNormal) c.resize(nt);
+  parallelBlocks(nt, grain, [&](std::size_t b, std::size_t e) {
+    for (std::size_t t = b; t < e; ++t) {
+      const auto& tr = tris[t];
+      const Vec3d a = x0[tr[1]] - x0[tr[0]], c = x0[tr[2]] - x0[tr[0]];
+      const Vec3d a1 = x1[tr[1]] - x1[tr[0]], c1 = x1[tr[2]] - x1[tr[0]];
+      const Vec3d n[3] = {a.cross(c), a.cross(c1) + a1.cross(c), a1.cross(c1)};
+      for (int k = 0; k < 3; ++k) {
+        const double len = n[k].norm();
+        // A zero start or end normal (a collapsed triangle) bounds nothing: mark it with a NaN.
+        ws.triNormal[k][t] = len > 0 ? Vec3d(n[k] / len) : (k == 1 ? Vec3d::Zero() : Vec3d::Constant(std::nan("")));
+      }
+    }
+  });
+  const BoxTree& tree = ws.triTree;
+  ws.coneAxis.resize(tree.nodes.size());
+  ws.coneAngle.resize(tree.nodes.size());
+  const double pi = std::numbers::pi;
+  auto angle = [](const Vec3d& a, const Vec3d& b) { return std::acos(std::clamp(a.dot(b), -1.0, 1.0)); };
+  for (std::size_t i = tree.nodes.size(); i-- > 0;) {
+    const BoxTree::Node& nd = tree.nodes[i];
+    Vec3d axis = Vec3d::Zero();
+    double half = 0;
+    if (nd.left < 0) {
+      for (int k = nd.first; k < nd.first + nd.count; ++k)
+        for (int c = 0; c < 3; ++c) axis += ws.triNormal[c][std::size_t(tree.order[k])];
+      const double len = axis.norm();
+      if (!(len > 1e-12)) {
+        half = pi;
+      } else {
+        axis /= len;
+        double minCos = 1;
+        for (int k = nd.first; k < nd.first + nd.count; ++k)
+          for (int c = 0; c < 3; ++c) {
+            const Vec3d& n = ws.triNormal[c][std::size_t(tree.order[k])];
+            if (n.squaredNorm() > 0) minCos = std::min(minCos, axis.dot(n));
+          }
+        half = std::acos(std::clamp(minCos, -1.0, 1.0));
+      }
+    } else {
+      const Vec3d sum = ws.coneAxis[nd.left] + ws.coneAxis[nd.right];
+      const double len = sum.norm();
+      if (!(len > 1e-12) || ws.coneAngle[nd.left] >= pi || ws.coneAngle[nd.right] >= pi) {
+        half = pi;
+      } else {
+        axis = sum / len;
+        half = std::max(angle(axis, ws.coneAxis[nd.left]) + ws.coneAngle[nd.left],
+                        angle(axis, ws.coneAxis[nd.right]) + ws.coneAngle[nd.right]);
+      }
+    }
+    ws.coneAxis[i] = axis;
+    ws.coneAngle[i] = std::isnan(half) ? pi : std::min(half, pi);
+  }
+}
+
+// Whether the patches whose self tests were skipped are still flat for the trajectories x0 -> x1.
+bool culledStillFlat(const std::vector<Vec3d>& x0, const std::vector<Vec3d>& x1,
+                     const std::vector<std::array<int, 3>>& tris, std::size_t grain, ClothCollisionWorkspace& ws) {
+  if (ws.culledNodes.empty()) return true;
+  computeNormalCones(x0, x1, tris, grain, ws);
+  for (int nd : ws.culledNodes)
+    if (!(ws.coneAngle[std::size_t(nd)] < kFlatConeAngle)) return false;
+  return true;
+}
+
 // Candidate point-triangle and edge-edge pairs whose boxes over the step, x0 -> x1 and grown by
 // `pad`, overlap (BFA02 section 6 broad phase). Adjacent primitives (sharing a vertex) are skipped.
-// The trees of vertices, edges and triangles are built when the mesh changes and refit here; the
-// traversals (triangles against vertices, edges against edges) run as independent node pairs whose
-// outputs are concatenated in a fixed order.
+// One tree over the triangles (built when the mesh changes, refit here) is traversed against itself;
+// each overlapping pair of triangles tests the vertices and edges each represents against the other,
+// and the self tests of flat patches are skipped (normal cones). The traversal runs as independent node
+// pairs whose outputs are concatenated in a fixed order.
 void candidatePairs(const std::vector<Vec3d>& x0, const std::vector<Vec3d>& x1,
                     const std::vector<std::array<int, 3>>& tris, const std::vector<std::array<int, 2>>& edges,
                     double pad, std::size_t grain, ClothCollisionWorkspace& ws) {
   using Pair = ClothCollisionWorkspace::Pair;
   const std::size_t nv = x0.size(), ne = edges.size(), nt = tris.size();
-  if (ws.treeTris != tris || ws.treeEdges != edges || ws.vertexTree.order.size() != nv) {
-    std::vector<Vec3d> c(nv);
-    for (std::size_t i = 0; i < nv; ++i) c[i] = x0[i];
-    buildBoxTree(ws.vertexTree, c);
-    c.resize(ne);
-    for (std::size_t e = 0; e < ne; ++e) c[e] = 0.5 * (x0[edges[e][0]] + x0[edges[e][1]]);
-    buildBoxTree(ws.edgeTree, c);
-    c.resize(nt);
+  if (ws.treeTris != tris || ws.treeEdges != edges) {
+    std::vector<Vec3d> c(nt);
     for (std::size_t t = 0; t < nt; ++t) c[t] = (x0[tris[t][0]] + x0[tris[t][1]] + x0[tris[t][2]]) / 3.0;
     buildBoxTree(ws.triTree, c);
+    // Representatives: a vertex or edge belongs to the first triangle that holds it.
+    std::vector<int> vOwner(nv, -1), eOwner(ne, -1);
+    for (std::size_t t = 0; t < nt; ++t)
+      for (int k = 0; k < 3; ++k) {
+        const int a = tris[t][k], b = tris[t][(k + 1) % 3];
+        if (vOwner[std::size_t(a)] < 0) vOwner[std::size_t(a)] = int(t);
+        const std::array<int, 2> key{std::min(a, b), std::max(a, b)};
+        const auto it = std::lower_bound(edges.begin(), edges.end(), key);
+        if (it != edges.end() && *it == key && eOwner[std::size_t(it - edges.begin())] < 0)
+          eOwner[std::size_t(it - edges.begin())] = int(t);
+      }
+    auto csr = [nt](const std::vector<int>& owner, std::vector<int>& start, std::vector<int>& items) {
+      start.assign(nt + 1, 0);
+      for (int o : owner)
+        if (o >= 0) start[std::size_t(o) + 1]++;
+      for (std::size_t t = 0; t < nt; ++t) start[t + 1] += start[t];
+      items.resize(std::size_t(start[nt]));
+      std::vector<int> cur(start.begin(), start.end() - 1);
+      for (std::size_t i = 0; i < owner.size(); ++i)
+        if (owner[i] >= 0) items[std::size_t(cur[std::size_t(owner[i])]++)] = int(i);
+    };
+    csr(vOwner, ws.repVertStart, ws.repVert);
+    csr(eOwner, ws.repEdgeStart, ws.repEdge);
+    // The cone test holds for connected patches only (two parallel sheets are each flat): a node is
+    // connected if its children are and share a vertex; a leaf if its triangles link up by vertices.
+    const BoxTree& tree = ws.triTree;
+    ws.connected.assign(tree.nodes.size(), 0);
+    std::vector<int> stamp(nv, -1);
+    auto touches = [&](int first, int count, int firstB, int countB, int mark) {
+      for (int k = first; k < first + count; ++k)
+        for (int v : tris[std::size_t(tree.order[std::size_t(k)])]) stamp[std::size_t(v)] = mark;
+      for (int k = firstB; k < firstB + countB; ++k)
+        for (int v : tris[std::size_t(tree.order[std::size_t(k)])])
+          if (stamp[std::size_t(v)] == mark) return true;
+      return false;
+    };
+    int mark = 0;
+    for (std::size_t i = tree.nodes.size(); i-- > 0;) {
+      const BoxTree::Node& nd = tree.nodes[i];
+      if (nd.left >= 0) {
+        const BoxTree::Node& l = tree.nodes[std::size_t(nd.left)];
+        const BoxTree::Node& r = tree.nodes[std::size_t(nd.right)];
+        ws.connected[i] = ws.connected[std::size_t(nd.left)] && ws.connected[std::size_t(nd.right)] &&
+                          touches(l.first, l.count, r.first, r.count, mark++);
+        continue;
+      }
+      // Leaf: grow the set linked to its first triangle until nothing joins.
+      std::uint32_t linked = 1;
+      for (bool grew = true; grew;) {
+        grew = false;
+        for (int a = 0; a < nd.count; ++a) {
+          if (linked >> a & 1) continue;
+          for (int b = 0; b < nd.count && !(linked >> a & 1); ++b)
+            if ((linked >> b & 1) && touches(nd.first + a, 1, nd.first + b, 1, mark++)) {
+              linked |= 1u << a;
+              grew = true;
+            }
+        }
+      }
+      ws.connected[i] = linked == (std::uint32_t(1) << nd.count) - 1;
+    }
     ws.treeTris = tris;
     ws.treeEdges = edges;
   }
@@ -513,31 +652,48 @@ void candidatePairs(const std::vector<Vec3d>& x0, const std::vector<Vec3d>& x1,
       ws.triHi[i] = ws.boxHi[tr[0]].cwiseMax(ws.boxHi[tr[1]]).cwiseMax(ws.boxHi[tr[2]]);
     }
   });
-  refitBoxTree(ws.vertexTree, ws.boxLo, ws.boxHi);
-  refitBoxTree(ws.edgeTree, ws.edgeLo, ws.edgeHi);
   refitBoxTree(ws.triTree, ws.triLo, ws.triHi);
-
-  std::vector<Pair>& ptPairs = ws.ptPairs;
-  splitTraversal(ws.triTree, ws.vertexTree, false, ws);
-  gatherBlocks(ws.tasks.size(), 1, ws.blockPairs, ptPairs, [&](std::size_t k, std::vector<Pair>& out) {
-    const auto& task = ws.tasks[k];
-    traverse(ws.triTree, task.a, ws.vertexTree, task.b, false, [&](int t, int v) {
-      const auto& tri = tris[t];
-      if (!shares(tri, v)) out.push_back({{v, tri[0], tri[1], tri[2]}, false});
-    });
-  });
-  splitTraversal(ws.edgeTree, ws.edgeTree, true, ws);
+  computeNormalCones(x0, x1, tris, grain, ws);
+  const BoxTree& tree = ws.triTree;
+  std::vector<std::uint8_t>& flat = ws.flat;
+  flat.resize(tree.nodes.size());
+  for (std::size_t i = 0; i < flat.size(); ++i) flat[i] = ws.connected[i] && ws.coneAngle[i] < kFlatConeAngle;
+  // The skipped self tests: flat nodes under no flat ancestor (children follow their parent).
+  ws.culledNodes.clear();
+  ws.cullParentFlat.assign(tree.nodes.size(), 0);
+  for (std::size_t i = 0; i < tree.nodes.size(); ++i) {
+    if (flat[i] && !ws.cullParentFlat[i]) ws.culledNodes.push_back(int(i));
+    const bool below = flat[i] || ws.cullParentFlat[i];
+    if (tree.nodes[i].left >= 0) ws.cullParentFlat[tree.nodes[i].left] = ws.cullParentFlat[tree.nodes[i].right] = below;
+  }
+  splitTraversal(tree, tree, true, ws, flat.data());
   gatherBlocks(ws.tasks.size(), 1, ws.blockPairs, ws.pairs, [&](std::size_t k, std::vector<Pair>& out) {
     const auto& task = ws.tasks[k];
-    traverse(ws.edgeTree, task.a, ws.edgeTree, task.b, task.self, [&](int e, int f) {
-      const auto& ea = edges[e];
-      const auto& eb = edges[f];
-      if (ea[0] == eb[0] || ea[0] == eb[1] || ea[1] == eb[0] || ea[1] == eb[1]) return;
-      out.push_back({{ea[0], ea[1], eb[0], eb[1]}, true});
-    });
+    traverse(tree, task.a, tree, task.b, task.self, [&](int t1, int t2) {
+      const auto& A = tris[std::size_t(t1)];
+      const auto& B = tris[std::size_t(t2)];
+      auto pointTriangle = [&](int owner, const std::array<int, 3>& T, int t) {
+        for (int r = ws.repVertStart[std::size_t(owner)]; r < ws.repVertStart[std::size_t(owner) + 1]; ++r) {
+          const int v = ws.repVert[std::size_t(r)];
+          if (!shares(T, v) && boxesOverlap(ws.boxLo[std::size_t(v)], ws.boxHi[std::size_t(v)], ws.triLo[std::size_t(t)], ws.triHi[std::size_t(t)]))
+            out.push_back({{v, T[0], T[1], T[2]}, false});
+        }
+      };
+      pointTriangle(t1, B, t2);
+      pointTriangle(t2, A, t1);
+      for (int r = ws.repEdgeStart[std::size_t(t1)]; r < ws.repEdgeStart[std::size_t(t1) + 1]; ++r) {
+        const std::size_t e = std::size_t(ws.repEdge[std::size_t(r)]);
+        const auto& ea = edges[e];
+        for (int q = ws.repEdgeStart[std::size_t(t2)]; q < ws.repEdgeStart[std::size_t(t2) + 1]; ++q) {
+          const std::size_t f = std::size_t(ws.repEdge[std::size_t(q)]);
+          const auto& eb = edges[f];
+          if (ea[0] == eb[0] || ea[0] == eb[1] || ea[1] == eb[0] || ea[1] == eb[1]) continue;
+          if (boxesOverlap(ws.edgeLo[e], ws.edgeHi[e], ws.edgeLo[f], ws.edgeHi[f]))
+            out.push_back({{ea[0], ea[1], eb[0], eb[1]}, true});
+        }
+      }
+    }, flat.data());
   });
-  ptPairs.insert(ptPairs.end(), ws.pairs.begin(), ws.pairs.end());
-  ws.pairs.swap(ptPairs);
   ws.candX1 = x1;
   ws.candPad = pad;
 }
@@ -590,7 +746,8 @@ void detectCollisions(const std::vector<Vec3d>& x, const std::vector<Vec3d>& v,
   // around the present end points lie inside those while no end point moved by more than
   // candPad - tol along any axis: the list is complete and one broad phase serves several passes.
   // Otherwise rebuild it, again with the slack of h / 2 for the passes to come.
-  if (!(shift <= ws.candPad - p.ccdTolerance))
+  // The patches skipped as flat must still be flat for the new end points.
+  if (!(shift <= ws.candPad - p.ccdTolerance) || !culledStillFlat(x, ws.x1Frame, tris, p.grain, ws))
     candidatePairs(x, ws.x1Frame, tris, edges, 0.5 * p.thickness + p.ccdTolerance, p.grain, ws);
   gatherBlocks(ws.pairs.size(), 256, ws.blockHits, ws.hits, [&](std::size_t i, std::vector<Hit>& out) {
     const auto& pr = ws.pairs[i];
@@ -821,6 +978,8 @@ ClothCollisionStats resolveClothCollisions(const std::vector<Vec3d>& x, std::vec
     detectCollisions(x, v, tris, edges, dt, p, ws);
     if (zones) dropZoneInternalHits(ws);
     ++st.ccdPasses;
+    st.candidatePairs = int(ws.pairs.size());
+    st.flatNodes = int(ws.culledNodes.size());
     if (pass == 0) st.collisions = int(ws.hits.size());
     if (ws.hits.empty()) return st;
     if (pass < p.impulseIterations) {

@@ -4,9 +4,11 @@
 /// friction for cloth animation" (BFA02): kinematic obstacles given as signed distances (ShapeDef),
 /// proximity repulsion impulses between the cloth's own point-triangle and edge-edge pairs (BFA02
 /// section 7.2), continuous collision detection of the linear trajectories over the step (section 6)
-/// with impulses, and rigid impact zones as the fail-safe (section 7.4). Broad phase: bounding volume
-/// trees of the vertices, edges and triangles (built per mesh, refit per pass) over swept boxes seen
-/// from a frame moving with the cloth's mean velocity; one candidate list serves the proximity pass and
+/// with impulses, and rigid impact zones as the fail-safe (section 7.4). Broad phase: a bounding volume
+/// tree of the triangles (built per mesh, refit per pass) traversed against itself, each triangle
+/// testing the vertices and edges it represents (representative triangles), skipping the self tests of
+/// connected patches whose normal cones over the step are narrow (Volino and Magnenat-Thalmann 1994),
+/// over swept boxes seen from a frame moving with the cloth's mean velocity; one candidate list serves the proximity pass and
 /// the continuous passes while no end point moved by more than h / 2 since it was found. Every pass is
 /// a parallel loop over fixed blocks (or fixed node pairs of the trees) whose outputs are concatenated
 /// in order, and impulses are applied in that order, so the result is bit-identical at any thread count.
@@ -160,14 +162,26 @@ struct ClothCollisionStats {
   int ccdPasses = 0;          ///< detection passes run
   int impactZones = 0;        ///< zones made rigid in the last zone pass
   bool failsafeStop = false;  ///< zones did not converge: all velocities zeroed (no motion, no crossing)
+  int candidatePairs = 0;     ///< broad-phase pairs of the last candidate search
+  int flatNodes = 0;          ///< tree nodes whose self test the normal cones skipped in that search
 };
 
 /// Scratch kept between steps (hash tables, pair lists, zone arrays); sizes settle after a few steps.
 struct ClothCollisionWorkspace {
-  SpatialHash vertexHash, edgeHash;  ///< kept for callers of the hash; the passes use the trees
-  BoxTree vertexTree, edgeTree, triTree;
-  std::vector<std::array<int, 3>> treeTris;  ///< the mesh the trees were built for
+  BoxTree triTree;
+  std::vector<std::array<int, 3>> treeTris;  ///< the mesh the tree was built for
   std::vector<std::array<int, 2>> treeEdges;
+  /// Representative triangles (Curtis, Tamstorf, Manocha 2008): each vertex and each edge belongs to
+  /// one of its triangles, so a pair of triangles whose boxes overlap yields each vertex-triangle and
+  /// edge-edge test once. CSR by triangle.
+  std::vector<int> repVertStart, repVert, repEdgeStart, repEdge;
+  /// Normal cones of the triangle tree's nodes over the step (Volino and Magnenat-Thalmann 1994): axis
+  /// and half angle bounding the normals of the node's triangles at every time of the step.
+  std::vector<Vec3d> triNormal[3], coneAxis;
+  std::vector<double> coneAngle;
+  std::vector<std::uint8_t> connected;  ///< per node: its triangles form one connected patch (by topology)
+  std::vector<std::uint8_t> flat, cullParentFlat;  ///< per node: cone below the flat angle; under a flat node
+  std::vector<int> culledNodes;  ///< nodes whose self test the last candidate search skipped as flat
   std::vector<Vec3d> edgeLo, edgeHi, triLo, triHi;
   struct NodePair {
     int a, b;

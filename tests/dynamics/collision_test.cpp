@@ -368,6 +368,55 @@ TEST(ClothCollision, FastCommonMotionDoesNotHideACollision) {
   EXPECT_NEAR(px, px0, 1e-9 * px0);
 }
 
+// Normal cones (collision.cpp): a flat sheet is one flat patch, so the broad phase reports nothing;
+// a sheet folded over itself (one connected mesh, both layers flat) is not flat as a whole, and its
+// upper layer driven down through the lower one is stopped all the same.
+TEST(ClothCollision, FlatPatchesAreSkippedButAFoldedSheetStillCollides) {
+  ClothCollisionParams p;
+  p.thickness = 0.004;
+  const double dt = 0.01;
+  {
+    Sheet s = bcsSheet(16, 1.0, Vec3d::Zero());
+    const ClothBody b = makeClothBody(s.x, s.tris, 0.2);
+    std::vector<Vec3d> v(s.x.size(), Vec3d(0.3, -0.2, 0.1));  // any common motion keeps it flat
+    const std::vector<double> invMass(s.x.size(), 1.0);
+    ClothCollisionWorkspace ws;
+    const ClothCollisionStats st = resolveClothCollisions(s.x, v, invMass, s.tris, b.edges, {}, dt, p, ws);
+    EXPECT_EQ(st.flatNodes, 1);
+    EXPECT_EQ(st.candidatePairs, 0);
+    EXPECT_EQ(st.collisions, 0);
+  }
+  // Fold x in [0, 1] at x = 0.4 around a half circle of radius r: the upper layer lies at y = 2 r.
+  Sheet s = bcsSheet(32, 1.0, Vec3d::Zero());
+  const double r = 0.02, arc = std::numbers::pi * r, x0 = 0.4;
+  std::vector<Vec3d> x(s.x.size()), v(s.x.size(), Vec3d::Zero());
+  for (std::size_t i = 0; i < x.size(); ++i) {
+    const double m = s.x[i].x(), z = s.x[i].z();
+    if (m <= x0) {
+      x[i] = Vec3d(m, 0, z);
+    } else if (m <= x0 + arc) {
+      const double th = (m - x0) / r;
+      x[i] = Vec3d(x0 + r * std::sin(th), r - r * std::cos(th), z);
+    } else {
+      x[i] = Vec3d(x0 - (m - x0 - arc), 2 * r, z);
+      // Driven through the lower layer within the step, by twice the gap.
+      if (m > x0 + arc + 0.1) v[i] = Vec3d(0, -4 * r / dt, 0);
+    }
+  }
+  const ClothBody b = makeClothBody(x, s.tris, 0.2);
+  std::vector<double> invMass(x.size());
+  for (std::size_t i = 0; i < x.size(); ++i) invMass[i] = 1 / b.mass[i];
+  ClothCollisionWorkspace ws;
+  const ClothCollisionStats st = resolveClothCollisions(x, v, invMass, s.tris, b.edges, {}, dt, p, ws);
+  std::printf("folded sheet: %d collisions, %d candidate pairs, %d flat patches skipped, %d zones\n", st.collisions,
+              st.candidatePairs, st.flatNodes, st.impactZones);
+  EXPECT_GT(st.collisions, 0);
+  EXPECT_GT(st.flatNodes, 1);
+  std::vector<Vec3d> x1(x.size());
+  for (std::size_t i = 0; i < x.size(); ++i) x1[i] = x[i] + dt * v[i];
+  EXPECT_EQ(selfIntersections(x1, s.tris), 0);
+}
+
 std::vector<Vec3d> drapeAtThreads(int threads) {
   tbb::global_control gc(tbb::global_control::max_allowed_parallelism, threads);
   Sheet s = bcsSheet(12, 0.8, Vec3d(-0.4, 0.33, -0.4));
