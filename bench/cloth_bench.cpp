@@ -57,12 +57,14 @@ void BM_ClothStep(benchmark::State& state) {
   const double dt = 1.0 / 240;
   // Warm up into contact so the timed steps see folds touching the sphere and themselves.
   for (int i = 0; i < 60; ++i) stepCloth(b, p, obstacles, dt, ws);
-  long cg = 0, pairs = 0, steps = 0, passes = 0, failsafe = 0;
+  long cg = 0, pairs = 0, candidates = 0, flat = 0, steps = 0, passes = 0, failsafe = 0;
   double assembly = 0, solve = 0, collision = 0;
   for (auto _ : state) {
     const ClothStepStats st = stepCloth(b, p, obstacles, dt, ws);
     cg += st.cgIterations;
     pairs += st.collision.proximityPairs;
+    candidates += st.collision.candidatePairs;
+    flat += st.collision.flatNodes;
     passes += st.collision.ccdPasses;
     failsafe += st.collision.failsafeStop;
     assembly += st.assemblySeconds;
@@ -75,6 +77,9 @@ void BM_ClothStep(benchmark::State& state) {
   state.counters["cg_iters"] = double(cg) * perStep;
   state.counters["prox_pairs"] = double(pairs) * perStep;
   state.counters["ccd_passes"] = double(passes) * perStep;
+  // Broad-phase candidates and the flat patches (normal cones) whose self tests were skipped.
+  state.counters["candidates"] = double(candidates) * perStep;
+  state.counters["flat_nodes"] = double(flat) * perStep;
   // Fail-safe stops lose a step of motion; a count above zero means the impact zones did not converge.
   state.counters["failsafe"] = double(failsafe);
   // The phases as fractions of the step (ratios stay meaningful on a loaded machine).
@@ -91,6 +96,7 @@ BENCHMARK(BM_ClothStep)
     ->ArgsProduct({{57, 96}, {1, 2}, {0, 1}})
     ->ArgNames({"n", "threads", "self"})
     ->Unit(benchmark::kMillisecond)
+    ->Iterations(30)  // the same 30 steps at every thread count: the cost depends on the folds reached
     ->UseRealTime();
 
 BENCHMARK_MAIN();

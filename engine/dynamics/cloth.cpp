@@ -257,7 +257,15 @@ void buildPattern(const ClothBody& b, ClothWorkspace& ws) {
       ws.contribStart.insert(ws.contribStart.begin() + ws.rowStart[i], ws.contribStart[ws.rowStart[i]]);
       for (std::size_t k = i + 1; k <= n; ++k) ws.rowStart[k]++;
     }
-  ws.H.resize(ws.col.size());
+  ws.A.assign(ws.col.size() * 9 + 3, 0.0f);
+  // The pattern is symmetric (elements couple their vertices both ways): find each block's transpose.
+  ws.transposeOf.assign(ws.col.size(), -1);
+  for (std::size_t i = 0; i < n; ++i)
+    for (int k = ws.rowStart[i]; k < ws.rowStart[i + 1]; ++k) {
+      const int j = ws.col[std::size_t(k)];
+      const auto first = ws.col.begin() + ws.rowStart[std::size_t(j)], last = ws.col.begin() + ws.rowStart[std::size_t(j) + 1];
+      ws.transposeOf[std::size_t(k)] = int(std::lower_bound(first, last, int(i)) - ws.col.begin());
+    }
   auto incidence = [n](std::size_t count, int per, auto vertexOf, std::vector<int>& start, std::vector<int>& elem) {
     start.assign(n + 1, 0);
     for (std::size_t e = 0; e < count; ++e)
@@ -290,8 +298,7 @@ void computeForces(const ClothBody& b, const ClothParams& p, ClothWorkspace& ws,
     }
   });
   ws.bendForce.resize(nb);
-  ws.bendGrad.resize(nb);
-  ws.bendCoef.resize(nb);
+  ws.bendRoot.resize(nb);
   parallelBlocks(nb, p.grain, [&](std::size_t lo, std::size_t hi) {
     for (std::size_t e = lo; e < hi; ++e) {
       const auto& be = b.bendingEdges[e];
@@ -301,8 +308,8 @@ void computeForces(const ClothBody& b, const ClothParams& p, ClothWorkspace& ws,
       // E = c/2 (theta - theta0)^2: force -c (theta - theta0) grad theta.
       const double s = -c * (th - b.bendRestAngle[e]);
       for (int a = 0; a < 4; ++a) ws.bendForce[e][a] = s * g[a];
-      ws.bendGrad[e] = g;
-      ws.bendCoef[e] = c;
+      const double root = std::sqrt(c);
+      for (int a = 0; a < 4; ++a) ws.bendRoot[e][a] = (root * g[a]).cast<float>();
     }
   });
   ws.force.resize(n);
@@ -329,72 +336,239 @@ Eigen::Matrix3d stiffnessBlock(const ClothBody& b, const ClothWorkspace& ws, int
     const std::size_t e = std::size_t(idx / 16);
     const int a = int(idx / 4 % 4), bb = int(idx % 4);
     if (code & 1) {
-      H.noalias() += ws.bendCoef[e] * ws.bendGrad[e][a] * ws.bendGrad[e][bb].transpose();
+      H.noalias() += (ws.bendRoot[e][a] * ws.bendRoot[e][bb].transpose()).cast<double>();
     } else {
+      // R K R^T with K = mu ((g_a . g_b) I + g_b g_a^T) + lambda g_a g_b^T, expanded with r_a = R g_a.
       const double A = b.restArea[e];
       const Vec2d& ga = b.restGrad[e][a];
       const Vec2d& gb = b.restGrad[e][bb];
-      const Eigen::Matrix2d K = mu * (ga.dot(gb) * Eigen::Matrix2d::Identity() + gb * ga.transpose()) +
-                                lambda * ga * gb.transpose();
-      H.noalias() += A * (ws.triR[e] * K * ws.triR[e].transpose());
+      const Eigen::Matrix<double, 3, 2>& R = ws.triR[e];
+      const Vec3d ra = R * ga, rb = R * gb;
+      H.noalias() += (A * mu * ga.dot(gb)) * (R * R.transpose());
+      H.noalias() += (A * mu) * rb * ra.transpose() + (A * lambda) * ra * rb.transpose();
       H.diagonal().array() += A * ga.dot(ws.triS2[e] * gb);
     }
   }
   return H;
 }
 
-// One pass over the rows builds the whole linear system of the step. Per row i: the stiffness
-// blocks H_ij; the right-hand side dt (f - (dt + beta) H v - alpha M v) (H v needs row i only); the
-// system blocks A_ij = (1 + dt alpha) m_i delta_ij I + (dt^2 + dt beta) H_ij, stored over H, with
-// the Baraff-Witkin filter applied once here (pinned rows and columns zero: those dv stay 0); and the
-// block-Jacobi preconditioner, the inverse of A_ii. CG then only streams A.
+inline Eigen::Map<Eigen::Matrix3f> blockOf(ClothWorkspace& ws, std::size_t k) { return Eigen::Map<Eigen::Matrix3f>(ws.A.data() + 9 * k); }
+
+// y = A x over the rows in fixed blocks, x given in single precision as xf; returns the deterministic
+// block sum of x . y (CG's p . Ap). A row's sum is three four-wide multiply-adds per block (SIMD on any
+// x86-64; the blocks are stored unpadded, 36 bytes, as the product is bound by memory), accumulated in
+// single precision: the product
+// is accurate to ~1e-7 |A| |x|, far below the 1e-3..1e-5 tolerances of the solve.
+double applySystemDot(const ClothWorkspace& ws, std::size_t grain, const std::vector<Vec3d>& x,
+                      const std::vector<Eigen::Vector4f>& xf, std::vector<Vec3d>& y) {
+  return deterministicSum(x.size(), grain, [&](std::size_t lo, std::size_t hi) {
+    double s = 0;
+    for (std::size_t i = lo; i < hi; ++i) {
+      using Column = Eigen::Map<const Eigen::Vector4f, Eigen::Unaligned>;
+      Eigen::Vector4f acc = Eigen::Vector4f::Zero();  // lane 3 sums the next column's first entries: unused
+      for (int k = ws.rowStart[i]; k < ws.rowStart[i + 1]; ++k) {
+        const float* m = ws.A.data() + 9 * std::size_t(k);
+        const Eigen::Vector4f& xv = xf[std::size_t(ws.col[std::size_t(k)])];
+        acc += Column(m) * xv[0] + Column(m + 3) * xv[1] + Column(m + 6) * xv[2];
+      }
+      const Vec3d a = acc.head<3>().cast<double>();
+      y[i] = a;
+      s += x[i].dot(a);
+    }
+    return s;
+  });
+}
+
+// The linear system of the step: the blocks A_ij = (1 + dt alpha) m_i delta_ij I + (dt^2 + dt beta) H_ij
+// in single precision, with the Baraff-Witkin filter applied once here (pinned rows and columns zero:
+// those dv stay 0), the block-Jacobi inverses of A_ii, and the right-hand side
+// dt (f - (dt + beta) H v - alpha M v). H is symmetric: one pass computes the blocks on and above the
+// diagonal, with their parts of H v in double (single-precision membrane blocks would perturb the
+// forces by ~1e-7 K |v|, more than the solve's tolerance for a fast sheet); a second fills the blocks
+// below from their transposes and adds their parts of H v.
 void assembleSystem(const ClothBody& b, const ClothParams& p, double dt, ClothWorkspace& ws) {
   double mu, lambda;
   lame(p, mu, lambda);
   const double alpha = p.massDamping, beta = p.stiffnessDamping;
   const double diagScale = 1 + dt * alpha, hScale = dt * dt + dt * beta;
-  parallelBlocks(b.x.size(), p.grain / 4 + 1, [&](std::size_t lo, std::size_t hi) {
+  const std::size_t n = b.x.size(), grain = p.grain / 4 + 1;
+  ws.HvUpper.resize(ws.col.size());
+  parallelBlocks(n, grain, [&](std::size_t lo, std::size_t hi) {
     for (std::size_t i = lo; i < hi; ++i) {
       const bool pinnedRow = b.pinned[i] != 0;
-      Vec3d Hv = Vec3d::Zero();
-      Eigen::Matrix3d D = Eigen::Matrix3d::Zero();
+      ws.precond[i].setZero();
+      Vec3d Hv = Vec3d::Zero();  // this row's sum over the blocks on and above the diagonal
       for (int k = ws.rowStart[i]; k < ws.rowStart[i + 1]; ++k) {
         const int j = ws.col[k];
+        if (j < int(i)) continue;
         if (pinnedRow || b.pinned[j]) {
-          ws.H[k].setZero();
+          blockOf(ws, k).setZero();
+          ws.HvUpper[k].setZero();
           continue;
         }
         const Eigen::Matrix3d H = stiffnessBlock(b, ws, k, mu, lambda);
         Hv.noalias() += H * b.v[j];
-        ws.H[k] = hScale * H;
+        ws.HvUpper[k].noalias() = H.transpose() * b.v[i];
+        Eigen::Matrix3d Aij = hScale * H;
         if (j == int(i)) {
-          ws.H[k].diagonal().array() += diagScale * b.mass[i];
-          D = ws.H[k];
+          Aij.diagonal().array() += diagScale * b.mass[i];
+          ws.precond[i] = Aij.inverse().cast<float>();
         }
+        blockOf(ws, k) = Aij.cast<float>();
       }
-      if (pinnedRow) {
-        ws.rhs[i] = Vec3d::Zero();
-        ws.precond[i].setZero();
-      } else {
-        ws.rhs[i] = dt * (ws.force[i] - (dt + beta) * Hv - alpha * b.mass[i] * b.v[i]);
-        ws.precond[i] = D.inverse();
-      }
+      ws.rhs[i] = Hv;
+    }
+  });
+  parallelBlocks(n, grain, [&](std::size_t lo, std::size_t hi) {
+    for (std::size_t i = lo; i < hi; ++i) {
+      Vec3d Hv = ws.rhs[i];
+      for (int k = ws.rowStart[i]; k < ws.rowStart[i + 1]; ++k)
+        if (ws.col[k] < int(i)) {
+          const std::size_t t = std::size_t(ws.transposeOf[std::size_t(k)]);
+          blockOf(ws, k) = blockOf(ws, t).transpose();
+          Hv += ws.HvUpper[t];
+        }
+      ws.rhs[i] = b.pinned[i] ? Vec3d::Zero() : Vec3d(dt * (ws.force[i] - (dt + beta) * Hv - alpha * b.mass[i] * b.v[i]));
     }
   });
 }
 
-// y = A x over the rows in fixed blocks; returns the deterministic block sum of x . y (CG's p . Ap).
-double applySystemDot(const ClothWorkspace& ws, std::size_t grain, const std::vector<Vec3d>& x, std::vector<Vec3d>& y) {
-  return deterministicSum(x.size(), grain, [&](std::size_t lo, std::size_t hi) {
-    double s = 0;
-    for (std::size_t i = lo; i < hi; ++i) {
-      Vec3d acc = Vec3d::Zero();
-      for (int k = ws.rowStart[i]; k < ws.rowStart[i + 1]; ++k) acc.noalias() += ws.H[k] * x[ws.col[k]];
-      y[i] = acc;
-      s += x[i].dot(acc);
+
+constexpr int kAggregationLevels = 2;
+
+// Two-level additive preconditioner: z = D^-1 r + P (P^T A P)^-1 P^T r, with D the 3x3 diagonal
+// blocks and P the piecewise-constant prolongation of vertex aggregates (the tentative prolongator of
+// smoothed aggregation, Vanek, Mandel and Brezina 1996, with the three translations as near kernel; as a
+// coarse space of an additive Schwarz method, Toselli and Widlund 2005 ch. 3). Block Jacobi alone leaves
+// the smooth modes, where the mass outweighs dt^2 K, at eigenvalues near m / (m + dt^2 K_ii), about
+// 1/400 for the 37K-triangle bench sheet, and CG needs ~80 iterations for 1e-3; the coarse space of
+// aggregates a few edges across takes those modes, and the small coarse system (one block per ~10
+// vertices) is factored directly.
+//
+// Aggregates (Vanek et al.'s greedy phases over the matrix graph, in vertex order: deterministic): a
+// free vertex whose neighbours are all free roots an aggregate of itself and them; the vertices left
+// join the aggregate of their first aggregated neighbour; any still left root aggregates of their own.
+// Pinned vertices (zero rows and columns of A) belong to none.
+// Vanek et al.'s greedy phases on a graph (CSR, neighbours may include the node itself); agg holds -1
+// for excluded nodes and -2 for the rest on entry, the aggregate of each node on return. Returns the count.
+int greedyAggregates(const std::vector<int>& start, const std::vector<int>& adj, std::vector<int>& agg) {
+  constexpr int kFree = -2;
+  const std::size_t n = agg.size();
+  int count = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (agg[i] != kFree) continue;
+    bool free = true;
+    for (int k = start[i]; k < start[i + 1] && free; ++k) free = agg[std::size_t(adj[std::size_t(k)])] < 0;
+    if (!free) continue;
+    for (int k = start[i]; k < start[i + 1]; ++k)
+      if (agg[std::size_t(adj[std::size_t(k)])] == kFree) agg[std::size_t(adj[std::size_t(k)])] = count;
+    agg[i] = count++;
+  }
+  const std::vector<int> rooted = agg;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (rooted[i] != kFree) continue;
+    for (int k = start[i]; k < start[i + 1]; ++k)
+      if (rooted[std::size_t(adj[std::size_t(k)])] >= 0) {
+        agg[i] = rooted[std::size_t(adj[std::size_t(k)])];
+        break;
+      }
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    if (agg[i] != kFree) continue;
+    for (int k = start[i]; k < start[i + 1]; ++k)
+      if (agg[std::size_t(adj[std::size_t(k)])] == kFree) agg[std::size_t(adj[std::size_t(k)])] = count;
+    agg[i] = count++;
+  }
+  return count;
+}
+
+void buildAggregates(const ClothBody& b, ClothWorkspace& ws) {
+  const std::size_t n = b.x.size();
+  ws.aggPinned = b.pinned;
+  ws.aggOf.assign(n, -2);
+  for (std::size_t i = 0; i < n; ++i)
+    if (b.pinned[i]) ws.aggOf[i] = -1;
+  int count = greedyAggregates(ws.rowStart, ws.col, ws.aggOf);
+  // Aggregates of aggregates. One level (a block per ~13 vertices, with the bending's two-ring
+  // couplings: 3267 unknowns for the 37K-triangle bench sheet) needs 35 CG iterations but a serial
+  // simplicial factorization of ~12 ms every step; two levels (a block per ~100 vertices) factor in
+  // ~0.5 ms and need 61 iterations of parallel work, which is faster on two threads (57-64 vs 61-74 ms
+  // per step) and about even on one.
+  for (int level = 1; level < kAggregationLevels; ++level) {
+    std::vector<std::array<int, 2>> links;
+    links.reserve(ws.col.size());
+    for (std::size_t i = 0; i < n; ++i)
+      for (int k = ws.rowStart[i]; k < ws.rowStart[i + 1]; ++k)
+        if (ws.aggOf[i] >= 0 && ws.aggOf[std::size_t(ws.col[std::size_t(k)])] >= 0)
+          links.push_back({ws.aggOf[i], ws.aggOf[std::size_t(ws.col[std::size_t(k)])]});
+    std::sort(links.begin(), links.end());
+    links.erase(std::unique(links.begin(), links.end()), links.end());
+    std::vector<int> start(std::size_t(count) + 1, 0), adj(links.size());
+    for (std::size_t l = 0; l < links.size(); ++l) {
+      start[std::size_t(links[l][0]) + 1]++;
+      adj[l] = links[l][1];
     }
-    return s;
+    for (int a = 0; a < count; ++a) start[std::size_t(a) + 1] += start[std::size_t(a)];
+    std::vector<int> up(std::size_t(count), -2);
+    count = greedyAggregates(start, adj, up);
+    for (int& a : ws.aggOf)
+      if (a >= 0) a = up[std::size_t(a)];
+  }
+  ws.aggStart.assign(std::size_t(count) + 1, 0);
+  for (std::size_t i = 0; i < n; ++i)
+    if (ws.aggOf[i] >= 0) ws.aggStart[std::size_t(ws.aggOf[i]) + 1]++;
+  for (int a = 0; a < count; ++a) ws.aggStart[std::size_t(a) + 1] += ws.aggStart[std::size_t(a)];
+  ws.aggMember.resize(std::size_t(ws.aggStart.back()));
+  std::vector<int> cur(ws.aggStart.begin(), ws.aggStart.end() - 1);
+  for (std::size_t i = 0; i < n; ++i)
+    if (ws.aggOf[i] >= 0) ws.aggMember[std::size_t(cur[std::size_t(ws.aggOf[i])]++)] = int(i);
+  // The coarse matrix's lower blocks (I >= J) and the fine blocks A_ij (i in I, j in J) each one sums,
+  // in column-major order of the coarse blocks as CHOLMOD takes them.
+  std::vector<std::array<int, 3>> triples;  // (J, I, fine block)
+  triples.reserve(ws.col.size() / 2 + n);
+  for (std::size_t i = 0; i < n; ++i) {
+    const int I = ws.aggOf[i];
+    if (I < 0) continue;
+    for (int k = ws.rowStart[i]; k < ws.rowStart[i + 1]; ++k) {
+      const int J = ws.aggOf[ws.col[k]];
+      if (J >= 0 && I >= J) triples.push_back({J, I, k});
+    }
+  }
+  std::sort(triples.begin(), triples.end());
+  ws.coarseBlock.clear();
+  ws.coarseStart.clear();
+  ws.coarseFine.resize(triples.size());
+  for (std::size_t t = 0; t < triples.size(); ++t) {
+    if (t == 0 || triples[t][0] != triples[t - 1][0] || triples[t][1] != triples[t - 1][1]) {
+      ws.coarseBlock.push_back({triples[t][1], triples[t][0]});
+      ws.coarseStart.push_back(int(t));
+    }
+    ws.coarseFine[t] = triples[t][2];
+  }
+  ws.coarseStart.push_back(int(triples.size()));
+  if (!ws.coarse) ws.coarse = std::make_unique<CholmodSolver>();
+}
+
+// The Galerkin coarse matrix P^T A P of this step's A (block sums), factored; false if it is not
+// positive definite (CG then runs with block Jacobi alone).
+bool factorCoarse(const ClothParams& p, ClothWorkspace& ws) {
+  const std::size_t nb = ws.coarseBlock.size();
+  if (nb == 0) return false;
+  ws.coarseEntries.resize(nb * 9);
+  parallelBlocks(nb, p.grain, [&](std::size_t lo, std::size_t hi) {
+    for (std::size_t c = lo; c < hi; ++c) {
+      Eigen::Matrix3d S = Eigen::Matrix3d::Zero();
+      for (int f = ws.coarseStart[c]; f < ws.coarseStart[c + 1]; ++f) S += blockOf(ws, std::size_t(ws.coarseFine[std::size_t(f)])).cast<double>();
+      const int I = ws.coarseBlock[c][0], J = ws.coarseBlock[c][1];
+      for (int r = 0; r < 3; ++r)
+        for (int q = 0; q < 3; ++q)  // diagonal blocks: the upper entries go in as zeros (CHOLMOD reads the lower)
+          ws.coarseEntries[c * 9 + std::size_t(r * 3 + q)] = {3 * I + r, 3 * J + q, (I > J || r >= q) ? S(r, q) : 0.0};
+    }
   });
+  const int dofs = 3 * (int(ws.aggStart.size()) - 1);
+  ws.coarseRhs.resize(std::size_t(dofs));
+  ws.coarseSol.resize(std::size_t(dofs));
+  return ws.coarse->factor(dofs, ws.coarseEntries);
 }
 
 }  // namespace
@@ -414,7 +588,9 @@ void prepareClothWorkspace(const ClothBody& b, ClothWorkspace& ws) {
     buildPattern(b, ws);
     ws.patternTris = b.tris;
     ws.dv.clear();
+    ws.aggOf.clear();
   }
+  if (ws.aggOf.size() != n || ws.aggPinned != b.pinned) buildAggregates(b, ws);
 }
 
 ClothStepStats stepCloth(ClothBody& b, const ClothParams& p, const std::vector<ShapeDef>& obstacles, double dt,
@@ -436,6 +612,7 @@ ClothStepStats stepCloth(ClothBody& b, const ClothParams& p, const std::vector<S
   const Clock::time_point t0 = Clock::now();
   computeForces(b, p, ws, true);
   assembleSystem(b, p, dt, ws);
+  const bool twoLevel = factorCoarse(p, ws);
   const Clock::time_point t1 = Clock::now();
   st.assemblySeconds = seconds(t0, t1);
   // Warm start from the previous step's dv: it changes little between steps (gravity and slowly
@@ -443,28 +620,56 @@ ClothStepStats stepCloth(ClothBody& b, const ClothParams& p, const std::vector<S
   if (ws.dv.size() != n) ws.dv.assign(n, Vec3d::Zero());
   for (std::size_t i = 0; i < n; ++i)
     if (b.pinned[i]) ws.dv[i] = Vec3d::Zero();
-  // Preconditioned CG (the system is symmetric positive definite: mass plus PSD stiffness). Each
-  // iteration is three passes: the matvec with p . Ap, the updates of dv, r, z with r . z and r . r,
-  // and the new direction; every sum is over fixed blocks (bit-identical at any thread count).
+  // Preconditioned CG (the system is symmetric positive definite: mass plus PSD stiffness) with the
+  // two-level preconditioner. Each iteration is the matvec with p . Ap, the updates of dv, r and the
+  // block-Jacobi z with r . r, the coarse correction of z with r . z, and the new direction; every sum is
+  // over fixed blocks (bit-identical at any thread count).
   struct Dots {
     double rz = 0, rr = 0;
   };
+  const std::size_t aggregates = ws.aggStart.size() - 1;
   const auto updateDots = [&](double a) {
-    return deterministicReduce<Dots>(n, g, Dots{}, [&](std::size_t lo, std::size_t hi) {
-      Dots d;
+    Dots d;
+    d.rr = deterministicSum(n, g, [&](std::size_t lo, std::size_t hi) {
+      double rr = 0;
       for (std::size_t i = lo; i < hi; ++i) {
         if (a != 0) {
           ws.dv[i] += a * ws.p[i];
           ws.r[i] -= a * ws.Ap[i];
         }
-        ws.z[i] = ws.precond[i] * ws.r[i];
-        d.rz += ws.r[i].dot(ws.z[i]);
-        d.rr += ws.r[i].squaredNorm();
+        ws.z[i] = ws.precond[i].cast<double>() * ws.r[i];
+        rr += ws.r[i].squaredNorm();
       }
-      return d;
-    }, [](Dots l, const Dots& r) { l.rz += r.rz; l.rr += r.rr; return l; });
+      return rr;
+    });
+    if (twoLevel) {
+      parallelBlocks(aggregates, g, [&](std::size_t lo, std::size_t hi) {
+        for (std::size_t c = lo; c < hi; ++c) {
+          Vec3d s = Vec3d::Zero();
+          for (int m = ws.aggStart[c]; m < ws.aggStart[c + 1]; ++m) s += ws.r[std::size_t(ws.aggMember[std::size_t(m)])];
+          for (int k = 0; k < 3; ++k) ws.coarseRhs[3 * c + std::size_t(k)] = s[k];
+        }
+      });
+      ws.coarse->solve(ws.coarseRhs.data(), ws.coarseSol.data());
+    }
+    d.rz = deterministicSum(n, g, [&](std::size_t lo, std::size_t hi) {
+      double rz = 0;
+      for (std::size_t i = lo; i < hi; ++i) {
+        if (twoLevel && ws.aggOf[i] >= 0) ws.z[i] += Eigen::Map<const Vec3d>(&ws.coarseSol[3 * std::size_t(ws.aggOf[i])]);
+        rz += ws.r[i].dot(ws.z[i]);
+      }
+      return rz;
+    });
+    return d;
   };
-  applySystemDot(ws, g, ws.dv, ws.Ap);
+  const auto toSingle = [&](const std::vector<Vec3d>& x) {
+    parallelBlocks(n, g, [&](std::size_t lo, std::size_t hi) {
+      for (std::size_t i = lo; i < hi; ++i) ws.pf[i] << x[i].cast<float>(), 0.0f;
+    });
+  };
+  ws.pf.resize(n);
+  toSingle(ws.dv);
+  applySystemDot(ws, g, ws.dv, ws.pf, ws.Ap);
   const double bnorm = std::sqrt(deterministicSum(n, g, [&](std::size_t lo, std::size_t hi) {
     double s = 0;
     for (std::size_t i = lo; i < hi; ++i) {
@@ -480,9 +685,10 @@ ClothStepStats stepCloth(ClothBody& b, const ClothParams& p, const std::vector<S
     rnorm = 0;
   } else if (rnorm > p.cgTolerance * bnorm) {
     ws.p = ws.z;
+    toSingle(ws.p);
     int it = 0;
     while (it < p.cgMaxIterations && rnorm > p.cgTolerance * bnorm) {
-      const double pAp = applySystemDot(ws, g, ws.p, ws.Ap);
+      const double pAp = applySystemDot(ws, g, ws.p, ws.pf, ws.Ap);
       if (!(pAp > 0)) break;
       const double a = d.rz / pAp;
       const Dots d1 = updateDots(a);
@@ -490,7 +696,10 @@ ClothStepStats stepCloth(ClothBody& b, const ClothParams& p, const std::vector<S
       const double beta_cg = d1.rz / d.rz;
       d = d1;
       parallelBlocks(n, g, [&](std::size_t lo, std::size_t hi) {
-        for (std::size_t i = lo; i < hi; ++i) ws.p[i] = ws.z[i] + beta_cg * ws.p[i];
+        for (std::size_t i = lo; i < hi; ++i) {
+          ws.p[i] = ws.z[i] + beta_cg * ws.p[i];
+          ws.pf[i] << ws.p[i].cast<float>(), 0.0f;
+        }
       });
       ++it;
     }

@@ -9,6 +9,7 @@
 /// proximity repulsion, continuous self-collision, impact zones).
 #include <array>
 #include <cstdint>
+#include <memory>
 #include <vector>
 
 #include <Eigen/Core>
@@ -17,6 +18,7 @@
 #include "engine/grid/grid.h"
 #include "engine/levelset/shape.h"
 #include "engine/mesh/tri_mesh.h"
+#include "engine/solve/cholmod_solver.h"
 
 namespace mb {
 
@@ -89,17 +91,36 @@ struct ClothWorkspace {
   std::vector<std::int64_t> contrib;              ///< (element * 16 + a * 4 + b) * 2 + (1 for bending)
   std::vector<int> vtStart, vtElem;               ///< vertex -> (triangle * 3 + local)
   std::vector<int> vbStart, vbElem;               ///< vertex -> (bend * 4 + local)
-  /// Stiffness blocks (Gauss-Newton, symmetric PSD), overwritten in each step by the blocks of the
-  /// step's system matrix (mass + dt^2 stiffness, pinned rows and columns zero) that CG multiplies.
-  std::vector<Eigen::Matrix3d> H;
+  /// The blocks of the step's system matrix (mass + dt^2 stiffness, pinned rows and columns zero) that
+  /// CG multiplies, in single precision: the matrix product streams them ~85 times a step and is bound
+  /// by memory bandwidth, and their rounding (6e-8 relative) is far below the solve's tolerance.
+  /// Block k is the 3x3 column-major single-precision matrix at A[9 k] (three floats of slack at the
+  /// end, so the product may load each column as four floats).
+  std::vector<float> A;
+  std::vector<Eigen::Vector4f> pf;  ///< the CG direction in single precision, padded, for the product
   std::vector<std::array<Vec3d, 3>> triForce;      ///< per triangle: forces on its vertices
   std::vector<Eigen::Matrix<double, 3, 2>> triR;    ///< per triangle: rotation of F = R S
   std::vector<Eigen::Matrix2d> triS2;               ///< per triangle: clamped 2nd Piola-Kirchhoff stress
-  std::vector<std::array<Vec3d, 4>> bendForce, bendGrad;
-  std::vector<double> bendCoef;
+  std::vector<std::array<Vec3d, 4>> bendForce;
+  /// Per bending element: sqrt(c) grad theta at its four vertices, whose outer products are its
+  /// Gauss-Newton stiffness blocks (single precision: half the memory the assembly streams; bending is
+  /// orders of magnitude softer than the membrane, so the rounding is invisible in H v).
+  std::vector<std::array<Eigen::Vector3f, 4>> bendRoot;
+  std::vector<int> transposeOf;  ///< per block (i, j): the index of block (j, i)
+  std::vector<Vec3d> HvUpper;    ///< per block (i, j) above the diagonal: H_ij^T v_i, for row j's H v
   std::vector<Vec3d> force, rhs, dv, r, z, p, Ap, tmp;
-  std::vector<Eigen::Matrix3d> precond;
+  std::vector<Eigen::Matrix3f> precond;  ///< block-Jacobi inverses of the diagonal blocks
   std::vector<double> invMass;
+  /// Two-level preconditioner (coarseCorrection in cloth.cpp): vertex aggregates, built once per
+  /// topology and set of pins, and the Galerkin coarse matrix P^T A P factored every step.
+  std::vector<std::uint8_t> aggPinned;             ///< the pins the aggregates were built for
+  std::vector<int> aggOf;                          ///< aggregate of each vertex (-1: pinned)
+  std::vector<int> aggStart, aggMember;            ///< vertices of each aggregate
+  std::vector<int> coarseStart, coarseFine;        ///< per coarse lower block: the fine blocks summed in it
+  std::vector<std::array<int, 2>> coarseBlock;     ///< (row, column) aggregate of each coarse lower block
+  std::vector<SparseEntry> coarseEntries;
+  std::vector<double> coarseRhs, coarseSol;
+  std::unique_ptr<CholmodSolver> coarse;
   ClothCollisionWorkspace collision;
 };
 
@@ -121,7 +142,8 @@ void prepareClothWorkspace(const ClothBody& body, ClothWorkspace& ws);
 /// One step of dt: backward Euler (M + dt alpha M + (dt^2 + dt beta) H) dv = dt (f - (dt + beta) H v
 /// - alpha M v) with f = elastic + bending + gravity and H a positive semidefinite stiffness (the
 /// membrane linearised about the current rotation plus the clamped geometric stiffness of tension,
-/// rank-one Gauss-Newton bending), solved by block-Jacobi PCG warm-started from the last dv, pinned
+/// rank-one Gauss-Newton bending), solved by PCG with a two-level preconditioner (block Jacobi plus an
+/// aggregation coarse space, cloth.cpp) warm-started from the last dv, pinned
 /// vertices filtered out; then collisions on the new velocities (collision.h) and x += dt v.
 /// Pinned vertices are static (velocity zero). The workspace rebuilds itself if the triangles change.
 ClothStepStats stepCloth(ClothBody& body, const ClothParams& params, const std::vector<ShapeDef>& obstacles,
