@@ -3,7 +3,9 @@
 #include <algorithm>
 #include <limits>
 #include <memory>
+#include <vector>
 
+#include "components/emitter.h"
 #include "components/fluid_domain.h"
 #include "components/liquid.h"
 #include "components/mac_velocity.h"
@@ -87,6 +89,13 @@ void createLiquidEntities(World& world, const SceneDef& scene, Entity fluid) {
     world.add(fluid, std::move(lp));
     world.add(fluid, SprayParticles{});
   }
+  if (l.volumeControl.enabled && !l.velocity) {
+    // The target starts at the liquid's volume at t = 0 (no spray yet); sources and sinks move it later.
+    LiquidVolumeControl vc;
+    vc.state.assign(3 + scene.sources.size(), 0.0);  // one "has started" flag per source (Emitter order)
+    vc.target() = vc.measured() = levelSetVolume(g, ls.phi);
+    world.add(fluid, std::move(vc));
+  }
   world.add(fluid, std::move(ls));
 }
 
@@ -96,8 +105,43 @@ SystemDesc makeLiquidAdvectionSystem(const SceneDef& scene, Entity fluid, std::s
   const bool particles = scene.liquid->particles;
   d.access.read<FluidDomain>().read<MacVelocity>().write<LiquidLevelSet>();
   if (particles) d.access.write<LiquidParticles>();
+  const bool control = scene.liquid->volumeControl.enabled && !scene.liquid->velocity;
+  const LiquidDef liquidDef = *scene.liquid;
+  auto outflux = std::make_shared<std::vector<double>>();  // per Emitter, m^3/s (static shapes: computed once)
+  if (control) {
+    d.access.write<LiquidVolumeControl>().read<Emitter>();
+    if (particles && liquidDef.volumeControl.countSpray) d.access.read<SprayParticles>();
+  }
   d.run = [=](World& w, const StepContext& ctx) {
     const GridShape& g = w.require<FluidDomain>(fluid).shape;
+    if (control) {
+      // Only the emission changed the liquid since the last projection measured it (delta). A source
+      // refills its whole region every substep, which restores whatever the level set lost there as well as
+      // what flowed out, so its inflow is taken as the liquid its velocity pushes out of the region
+      // (sourceOutflux dt), and the emission's whole change only on the substep it starts (the region's
+      // first fill). A sink removes -delta when no source runs; beside a running source, what delta falls
+      // short of the inflow. So the target follows inflow and outflow and the controller fights neither.
+      LiquidVolumeControl& vc = w.require<LiquidVolumeControl>(fluid);
+      const double delta = controlledLiquidVolume(w, fluid, liquidDef) - vc.measured();
+      const std::vector<Emitter>& emitters = w.all<Emitter>();
+      if (outflux->size() != emitters.size()) {
+        outflux->clear();
+        for (const Emitter& em : emitters) outflux->push_back(sourceOutflux(g, em));
+      }
+      bool running = false, started = false;
+      double inflow = 0;
+      for (std::size_t n = 0; n < emitters.size(); ++n) {
+        const SourceDef& src = emitters[n].def;
+        if (src.kind != SourceKind::Liquid || ctx.time < src.start || ctx.time >= src.end) continue;
+        running = true;
+        double& flag = vc.state.at(3 + n);
+        if (flag == 0.0) { flag = 1.0; started = true; }
+        inflow += (*outflux)[n] * ctx.dt;
+      }
+      if (started) vc.target() += delta;
+      else if (running) vc.target() += inflow + std::min(0.0, delta - inflow);
+      else vc.target() += delta;
+    }
     const MacVelocity& vel = w.require<MacVelocity>(fluid);
     advectLevelSetBand(g, vel.u, vel.v, vel.w, ctx.dt, w.require<LiquidLevelSet>(fluid).phi, b->ls, kBandCells);
     if (particles) advectParticles(g, vel.u, vel.v, vel.w, ctx.dt, w.require<LiquidParticles>(fluid).set);
@@ -197,6 +241,49 @@ double sprayVolume(World& world, Entity fluid, int particlesPerCell) {
   // The conversion rule's measure (removed_particles.h): one negative particle stands for
   // 1/particles_per_cell of a cell, the density it was seeded at.
   return double(sp->set.size()) * dx * dx * dx / double(std::max(1, particlesPerCell));
+}
+
+double sourceOutflux(const GridShape& g, const Emitter& em) {
+  const Vec3d V = em.def.velocity;
+  if (em.def.kind != SourceKind::Liquid || V.squaredNorm() == 0) return 0.0;
+  std::vector<std::uint32_t> inside;
+  for (std::size_t n = 0; n < em.cells.size(); ++n)
+    if (em.cellPhi[n] <= 0) inside.push_back(em.cells[n]);
+  std::sort(inside.begin(), inside.end());
+  auto in = [&](long long c) { return c >= 0 && std::binary_search(inside.begin(), inside.end(), std::uint32_t(c)); };
+  const long long sy = g.nx, sz = (long long)g.nx * g.ny;
+  double area = 0;  // sum of max(0, V . n) over the region's boundary faces, in units of dx^2 m/s
+  for (const std::uint32_t c : inside) {
+    const int ijk[3] = {int(c % g.nx), int((c / g.nx) % g.ny), int(c / sz)};
+    const int n[3] = {g.nx, g.ny, g.nz};
+    const long long stride[3] = {1, sy, sz};
+    for (int a = 0; a < 3; ++a)
+      for (int sgn = -1; sgn <= 1; sgn += 2) {
+        const int nb = ijk[a] + sgn;
+        const double vn = sgn * V[a];
+        // A face on the domain's side lets liquid out only if that side is open; the emission leaves
+        // closed sides to the projection, so count interior faces only.
+        if (vn <= 0 || nb < 0 || nb >= n[a] || in((long long)c + sgn * stride[a])) continue;
+        area += vn;
+      }
+  }
+  return area * g.dx * g.dx;
+}
+
+double controlledLiquidVolume(World& world, Entity fluid, const LiquidDef& liquid) {
+  const double v = std::max(0.0, liquidVolume(world, fluid));
+  return liquid.volumeControl.countSpray ? v + sprayVolume(world, fluid, liquid.particlesPerCell) : v;
+}
+
+double volumeControlDivergence(const LiquidVolumeControlDef& def, double cellVolume, double volume, double dt,
+                               LiquidVolumeControl& state) {
+  state.measured() = volume;
+  const double target = state.target();
+  if (!(target > cellVolume)) return 0.0;
+  const double x = volume / target - 1.0;
+  state.integral() += x * dt;
+  // 1 + x >= 0.1: a liquid that lost nearly everything is not asked for an unbounded expansion.
+  return -(def.proportionalGain * x + def.integralGain * state.integral()) / std::max(1.0 + x, 0.1);
 }
 
 ParticleCounts liquidParticleCounts(World& world, Entity fluid) {

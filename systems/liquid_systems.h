@@ -7,6 +7,7 @@
 
 #include "engine/core/schedule.h"
 #include "engine/core/world.h"
+#include "components/liquid.h"
 #include "engine/scene/scene_def.h"
 
 namespace mb {
@@ -36,6 +37,26 @@ double liquidVolume(World& world, Entity fluid);
 /// measure the spray's conversion into liquid uses (removed_particles.h). Not part of liquidVolume(),
 /// which is the level set's own; 0 without spray.
 double sprayVolume(World& world, Entity fluid, int particlesPerCell);
+
+struct Emitter;
+/// The liquid a liquid source's velocity V pushes out of its region per second (m^3/s): the sum over the
+/// faces between its cells and the cells outside of max(0, V . n) dx^2 (a cylinder along V: pi r^2 |V|).
+/// 0 for other kinds and for a source without velocity. The volume controller's inflow.
+double sourceOutflux(const GridShape& g, const Emitter& em);
+
+/// The liquid the volume controller watches, m^3: the level set's volume plus, with
+/// liquid.volumeControl.countSpray, the spray's (liquid that left the level set as removed particles is
+/// still liquid).
+double controlledLiquidVolume(World& world, Entity fluid, const LiquidDef& liquid);
+
+/// One step of the volume controller (Kim et al. 2007, LiquidVolumeControlDef): from the liquid's volume
+/// now (controlledLiquidVolume) the relative error x = (V - V_target) / V_target, its integral over dt,
+/// and the divergence c = -(k_P x + k_I int x dt) / (1 + x) (1/s) the projection imposes in every liquid
+/// cell; dividing by 1 + x makes dx/dt = c (1 + x) exactly linear in the gains. Records the volume as
+/// `measured` for the next substep's emission bookkeeping. 0 (and no integration) while the target is
+/// under one cell's volume (a scene that starts dry, before its source has run).
+double volumeControlDivergence(const LiquidVolumeControlDef& def, double cellVolume, double volume, double dt,
+                               LiquidVolumeControl& state);
 
 /// Particle counts for stats.jsonl.
 struct ParticleCounts {

@@ -9,7 +9,9 @@
 #include "components/pressure.h"
 #include "components/solver_stats.h"
 #include "engine/fluid/projection.h"
+#include "engine/core/parallel.h"
 #include "systems/fluid_systems.h"
+#include "systems/liquid_systems.h"
 
 namespace mb {
 
@@ -31,21 +33,55 @@ SystemDesc makeProjectionSystem(const SceneDef& scene, Entity fluid) {
   projector->setOptions(opt);
   const bool liquid = scene.liquid.has_value();
   if (liquid) d.access.read<LiquidLevelSet>();
+  // Volume control (Kim et al. 2007): a uniform divergence in the liquid's cells from the controller.
+  const bool control = liquid && scene.liquid->volumeControl.enabled && !scene.liquid->velocity;
+  const LiquidVolumeControlDef controlDef = liquid ? scene.liquid->volumeControl : LiquidVolumeControlDef{};
+  const LiquidDef liquidDef = liquid ? *scene.liquid : LiquidDef{};
+  if (control) {
+    d.access.write<LiquidVolumeControl>();
+    if (scene.liquid->particles && controlDef.countSpray) d.access.read<SprayParticles>();
+  }
+  auto controlledSource = std::make_shared<Array3f>();
   auto extrapolation = std::make_shared<MacExtrapolationWorkspace>();
+  auto airBand = std::make_shared<AirBandWorkspace>();
   d.run = [=](World& w, const StepContext& ctx) {
     const FluidDomain& dom = w.require<FluidDomain>(fluid);
     MacVelocity& vel = w.require<MacVelocity>(fluid);
+    const Array3f* source = &w.require<DivergenceSource>(fluid).value;
+    if (control) {
+      const GridShape& g = dom.shape;
+      const double c = volumeControlDivergence(controlDef, g.dx * g.dx * g.dx, controlledLiquidVolume(w, fluid, liquidDef),
+                                               ctx.dt, w.require<LiquidVolumeControl>(fluid));
+      // The projection reads the source at Fluid (liquid) cells only, so c may go everywhere.
+      Array3f& s = *controlledSource;
+      if (!(s.nx == g.nx && s.ny == g.ny && s.nz == g.nz && s.size() == std::size_t(g.nx) * g.ny * g.nz))
+        s.resize(g.nx, g.ny, g.nz);
+      const float* given = source->size() == s.size() ? source->ptr() : nullptr;
+      float* out = s.ptr();
+      const float cf = static_cast<float>(c);
+      parallelBlocks(s.size(), std::size_t(1) << 16, [&](std::size_t b, std::size_t e) {
+        for (std::size_t i = b; i < e; ++i) out[i] = (given ? given[i] : 0.0f) + cf;
+      });
+      source = &s;
+    }
     // With a liquid, the cells outside it are air, at p = 0 on the sub-cell surface (ghost fluid); the
     // liquid's velocity is then extended into the air for the next advection.
     const ProjectionStats st =
         liquid ? projector->projectFreeSurface(dom.shape, w.require<LiquidLevelSet>(fluid).phi, dom.cellKind, dom.boundary,
                                                ctx.dt, dom.gasDensity, vel.u, vel.v, vel.w, w.require<Pressure>(fluid).value,
-                                               &w.require<DivergenceSource>(fluid).value)
+                                               source)
                : projector->project(dom.shape, dom.cellKind, dom.boundary, ctx.dt, dom.gasDensity, vel.u, vel.v, vel.w,
                                     w.require<Pressure>(fluid).value, &w.require<DivergenceSource>(fluid).value);
-    if (liquid)
-      projector->extendLiquidVelocity(dom.shape, w.require<LiquidLevelSet>(fluid).phi, kExtrapolationBand, vel.u,
-                                      vel.v, vel.w, *extrapolation);
+    if (liquid) {
+      const Array3f& phi = w.require<LiquidLevelSet>(fluid).phi;
+      projector->extendLiquidVelocity(dom.shape, phi, kExtrapolationBand, vel.u, vel.v, vel.w, *extrapolation);
+      // The constant extension's divergence in the air next to the surface costs the level set volume in
+      // its advection (engine/fluid/projection.h; the 32 x 16 x 16 dam break's liquid plus spray: -16% over
+      // 2 s without this, -2% with it): one more solve over the band makes it divergence free, holding the
+      // liquid's and the walls' faces.
+      makeAirBandDivergenceFree(dom.shape, phi, dom.cellKind, dom.boundary, kExtrapolationBand, opt, vel.u, vel.v,
+                                vel.w, *airBand);
+    }
     SolverStats& ss = w.require<SolverStats>(fluid);
     ss.iterations = st.iterations;
     ss.relativeResidual = st.relativeResidual;

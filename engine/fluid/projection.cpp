@@ -479,4 +479,44 @@ std::size_t PressureProjector::extendLiquidVelocity(const GridShape& shape, cons
   return written;
 }
 
+ProjectionStats makeAirBandDivergenceFree(const GridShape& shape, const Array3f& liquidPhi, const Array3u8& solidMarks,
+                                          const DomainBoundary& boundary, int bandCells,
+                                          const ProjectionOptions& options, Array3f& u, Array3f& v, Array3f& w,
+                                          AirBandWorkspace& ws) {
+  const int nx = liquidPhi.nx, ny = liquidPhi.ny, nz = liquidPhi.nz;
+  if (liquidPhi.size() == 0) return {};
+  if (!(ws.kind.nx == nx && ws.kind.ny == ny && ws.kind.nz == nz && ws.kind.size() == liquidPhi.size()))
+    ws.kind.resize(nx, ny, nz);
+  const bool solids = solidMarks.nx == nx && solidMarks.ny == ny && solidMarks.nz == nz && solidMarks.size() == liquidPhi.size();
+  const float band = static_cast<float>(std::max(bandCells, 1) * shape.dx);
+  const float* p = liquidPhi.ptr();
+  const std::uint8_t* sm = solids ? solidMarks.ptr() : nullptr;
+  std::uint8_t* k = ws.kind.ptr();
+  // Liquid and solid cells are Solid for the band solve (all their faces held), the band's air is Fluid
+  // (the unknowns), the air beyond it Air (q = 0).
+  parallelBlocks(liquidPhi.size(), std::size_t(1) << 16, [&](std::size_t b, std::size_t e) {
+    for (std::size_t c = b; c < e; ++c)
+      k[c] = (sm && sm[c] == kSolid) || p[c] < 0.f ? kSolid : (p[c] <= band ? kFluid : kAir);
+  });
+  // The held faces keep their values: the projector's solid velocity is the velocity itself.
+  auto copy = [](const Array3f& from, Array3f& to) {
+    if (!to.sameShape(from)) to.resize(from.nx, from.ny, from.nz);
+    parallelBlocks(from.size(), std::size_t(1) << 16, [&](std::size_t b, std::size_t e) {
+      std::copy(from.data.begin() + std::ptrdiff_t(b), from.data.begin() + std::ptrdiff_t(e), to.data.begin() + std::ptrdiff_t(b));
+    });
+  };
+  copy(u, ws.heldU);
+  copy(v, ws.heldV);
+  copy(w, ws.heldW);
+  ProjectionOptions o = options;
+  o.ghostFluid = false;
+  // The band's pattern is new every substep: a direct factorization each time would cost far more than the
+  // liquid's own solve; MGPCG's setup is a few percent of a solve.
+  o.method = ProjectionOptions::Method::MGPCG;
+  ws.projector.setOptions(o);
+  // dt / rho = 1: q is a velocity potential (only its gradient is used).
+  return ws.projector.project(shape, ws.kind, boundary, 1.0, 1.0, u, v, w, ws.potential, nullptr, &ws.heldU,
+                              &ws.heldV, &ws.heldW);
+}
+
 }  // namespace mb

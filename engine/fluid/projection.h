@@ -151,4 +151,35 @@ class PressureProjector {
                               const Array3f* solidU, const Array3f* solidV, const Array3f* solidW);
 };
 
+/// Buffers of makeAirBandDivergenceFree, reused across calls: a projector of its own (the band's pattern
+/// changes every substep and must not evict the liquid projection's cached solver), the band's cell kinds,
+/// the held face values and the potential.
+struct AirBandWorkspace {
+  PressureProjector projector;
+  Array3u8 kind;
+  Array3f heldU, heldV, heldW, potential;
+};
+
+/// Divergence-free extension of a liquid's velocity into the air (after PressureProjector::
+/// extendLiquidVelocity). The constant extension along the normal (n . grad u = 0) is not divergence
+/// free: where the surface is curved, or two surfaces approach (a wave falling back onto the film), its
+/// divergence in the air cells next to the liquid is of the order of the velocity jump over a cell,
+/// whatever dx is, and the level set and the particles, advected through the faces on both sides of the
+/// interface, lose or gain volume at that rate (measured on the dam break, liquid plus spray over 2 s:
+/// -16% -> -2% at 32 x 16 x 16, -14% -> -10% at 48 x 24 x 24; at 64 x 32 x 32 the loss, -12%, has
+/// another cause). Here the Air cells within bandCells dx of the surface (0 <= liquidPhi <= bandCells dx,
+/// not Solid in `solidMarks`) are the unknowns of one Poisson solve, u -= grad q, with every face of a
+/// liquid cell (liquidPhi < 0) or a Solid cell and the Wall sides held at their current values (the
+/// liquid's projected velocity, the solid's; the faces the liquid projection made divergence free stay
+/// exactly as they are) and q = 0 in the Air beyond the band and at Open sides: the band's faces then
+/// change as little as a gradient can while making every band cell divergence free. An air region
+/// enclosed by liquid and walls (a trapped bubble) is compatible: its held faces carry no net flux (the
+/// liquid's cells are divergence free and the walls are closed), so the solve removes all of its
+/// divergence. The solver and tolerance are `options`' (no ghost fluid: the interface is not a boundary
+/// of the band, its faces are held). Returns the band solve's statistics (maxDivergence over the band).
+ProjectionStats makeAirBandDivergenceFree(const GridShape& shape, const Array3f& liquidPhi, const Array3u8& solidMarks,
+                                          const DomainBoundary& boundary, int bandCells,
+                                          const ProjectionOptions& options, Array3f& u, Array3f& v, Array3f& w,
+                                          AirBandWorkspace& ws);
+
 }  // namespace mb

@@ -201,6 +201,29 @@ struct PrescribedVelocityDef {
   double period = 8.0;                 ///< s (single vortex, deformation)
 };
 
+/// Volume control of a liquid (Kim, Liu, Llamas, Jiao, Rossignac 2007, "Simulation of bubbles in foam with
+/// the volume control method", section 4): a uniform divergence c = -(k_P x + k_I int x dt) / (1 + x) in
+/// the liquid's cells, x = (V - V_target) / V_target the relative volume error (V: the level set's volume,
+/// plus the spray's with countSpray), fed to the projection as a divergence source, so the liquid's own
+/// flow restores the volume the level set's advection loses. V_target is the volume at t = 0 plus what
+/// sources add (the liquid their velocity pushes out of their region, and their region's first fill) and
+/// sinks remove (the emission's change), so inflow and outflow are never fought (systems/liquid.cpp).
+struct LiquidVolumeControlDef {
+  bool enabled = false;
+  /// k_P, 1/s: the error decays by e in 1/k_P s. Kim et al. pick k_P = 2.3 / (25 dt) (90% of the error
+  /// gone in 25 steps); 4.4 /s is that at dt = 1/48 s, the default max_dt. A loss at rate r (1/s) leaves
+  /// an error of about r / k_P until the integral catches up: the dam break, which loses 20-30%/s while
+  /// its pile collapses, needs 40 /s for 1% (scenes/dam_break.json). The divergence acts on the volume one
+  /// substep later, so k_P dt should stay under 1 (at dt = max_dt).
+  double proportionalGain = 4.4;
+  /// k_I, 1/s^2: removes a steady loss rate. Kim et al.: k_I = (k_P / 8)^2 (0.3 for the default k_P);
+  /// k_P^2 / 4 is the critically damped choice (the dam break's 400).
+  double integralGain = 0.3;
+  /// true: V is the level set's volume plus the spray's (the liquid's mass: droplets in flight are liquid
+  /// too); false: the level set's alone (the surface keeps its volume and the spray comes on top of it).
+  bool countSpray = true;
+};
+
 /// A liquid (paper section VI): the zero set of a cell-centred level set, corrected by the particle
 /// level set (Enright et al. 2002), with removed particles as spray; free surface at ambient pressure.
 struct LiquidDef {
@@ -211,6 +234,7 @@ struct LiquidDef {
   int particlesPerCell = 64;           ///< per band cell (Enright: 64 in 3D)
   int reseedEvery = 1;                 ///< frames between reseedings
   std::optional<PrescribedVelocityDef> velocity;  ///< validation modes: no pressure solve
+  LiquidVolumeControlDef volumeControl;            ///< off by default; needs the solver (no `velocity`)
 };
 
 struct OutputDef {

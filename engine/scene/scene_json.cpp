@@ -312,6 +312,23 @@ void readLiquid(const json& j, LiquidDef& l) {
     rv.number("period", p.period);
     rv.finish();
   }
+  if (const json* vc = r.find("volume_control")) {
+    Reader rc(*vc, "/liquid/volume_control");
+    LiquidVolumeControlDef& c = l.volumeControl;
+    rc.boolean("enabled", c.enabled);
+    rc.number("proportional_gain", c.proportionalGain);
+    rc.number("integral_gain", c.integralGain);
+    rc.boolean("count_spray", c.countSpray);
+    rc.finish();
+    // The gains are rates (1/s, 1/s^2): negative ones would amplify the error; the controller acts through
+    // the pressure solve, which a prescribed velocity replaces.
+    if (!(std::isfinite(c.proportionalGain) && c.proportionalGain >= 0))
+      throw SceneError("/liquid/volume_control/proportional_gain", "must be a finite number >= 0 (1/s)");
+    if (!(std::isfinite(c.integralGain) && c.integralGain >= 0))
+      throw SceneError("/liquid/volume_control/integral_gain", "must be a finite number >= 0 (1/s^2)");
+    if (c.enabled && l.velocity)
+      throw SceneError("/liquid/volume_control/enabled", "needs the pressure solve: not with a prescribed /liquid/velocity");
+  }
   r.finish();
 }
 
@@ -577,6 +594,10 @@ std::string sceneToJson(const SceneDef& s) {
     const LiquidDef& l = *s.liquid;
     json jl = {{"density", l.density}, {"temperature", l.temperature}, {"particles", l.particles},
                {"particles_per_cell", l.particlesPerCell}, {"reseed_every", l.reseedEvery}};
+    jl["volume_control"] = {{"enabled", l.volumeControl.enabled},
+                            {"proportional_gain", l.volumeControl.proportionalGain},
+                            {"integral_gain", l.volumeControl.integralGain},
+                            {"count_spray", l.volumeControl.countSpray}};
     if (l.shape) jl["shape"] = shapeToJson(*l.shape);
     if (l.velocity) {
       const PrescribedVelocityDef& p = *l.velocity;

@@ -287,6 +287,75 @@ TEST(ProjectionFreeSurface, LiquidIsDivergenceFreeAndAgreesWithCholmod) {
     for (int j = 0; j < 28; ++j) ASSERT_EQ(a.u(5, j, k), 0.0f);
 }
 
+// The divergence-free extension into the air band: after the liquid's projection and the constant
+// extension, every Air cell within the band ends divergence free (to the solver's tolerance) while the
+// faces of liquid and Solid cells and the Wall sides keep their values bit for bit, and the faces beyond
+// the band are not touched.
+TEST(ProjectionFreeSurface, AirBandBecomesDivergenceFreeHoldingTheLiquidsFaces) {
+  Liquid L = damBreak(3);
+  PressureProjector pm;
+  pm.projectFreeSurface(L.g, L.phi, L.solid, L.bc, 0.01, 1000.0, L.u, L.v, L.w, L.p);
+  MacExtrapolationWorkspace ext;
+  const int band = 5;
+  pm.extendLiquidVelocity(L.g, L.phi, band, L.u, L.v, L.w, ext);
+  const Array3f u0 = L.u, v0 = L.v, w0 = L.w;
+  const float bandDist = float(band * L.g.dx);
+  auto bandCell = [&](int i, int j, int k) { return L.solid(i, j, k) != kS && L.phi(i, j, k) >= 0 && L.phi(i, j, k) <= bandDist; };
+  auto divergence = [&](int i, int j, int k) {
+    return (double(L.u(i + 1, j, k)) - L.u(i, j, k) + double(L.v(i, j + 1, k)) - L.v(i, j, k) +
+            double(L.w(i, j, k + 1)) - L.w(i, j, k)) / L.g.dx;
+  };
+  double before = 0;
+  for (int k = 0; k < L.g.nz; ++k)
+    for (int j = 0; j < L.g.ny; ++j)
+      for (int i = 0; i < L.g.nx; ++i)
+        if (bandCell(i, j, k)) before = std::max(before, std::fabs(divergence(i, j, k)));
+  AirBandWorkspace ws;
+  const ProjectionStats st = makeAirBandDivergenceFree(L.g, L.phi, L.solid, L.bc, band, pm.options(), L.u, L.v, L.w, ws);
+  double after = 0;
+  for (int k = 0; k < L.g.nz; ++k)
+    for (int j = 0; j < L.g.ny; ++j)
+      for (int i = 0; i < L.g.nx; ++i)
+        if (bandCell(i, j, k)) after = std::max(after, std::fabs(divergence(i, j, k)));
+  std::printf("[projection] air band of the dam break: max |div| %.3g -> %.3g 1/s (%d iterations)\n", before, after,
+              st.iterations);
+  EXPECT_GT(before, 1.0);  // the constant extension is far from divergence free here
+  EXPECT_LT(after, 1e-5 * before);
+  EXPECT_LT(maxLiquidDivergence(L), 1e-5 * before);  // the liquid's faces are held, so it stays divergence free
+  // A face is held if a liquid or Solid cell is on either side or it lies on a (Wall) side; it changes only
+  // if a band cell is on one of its sides.
+  int heldChanged = 0;
+  auto checkAxis = [&](const Array3f& now, const Array3f& was, int ax) {
+    const int n[3] = {L.g.nx, L.g.ny, L.g.nz};
+    int changed = 0;
+    for (int k = 0; k < now.nz; ++k)
+      for (int j = 0; j < now.ny; ++j)
+        for (int i = 0; i < now.nx; ++i) {
+          const int c[3] = {i, j, k};
+          const int a = c[ax];
+          int lo[3] = {i, j, k};
+          lo[ax] = a - 1;
+          bool held = a == 0 || a == n[ax], anyBand = false;
+          const int* cells[2] = {lo, c};
+          for (const int* cell : cells) {
+            if (cell[ax] < 0 || cell[ax] >= n[ax]) continue;
+            const int x = cell[0], y = cell[1], z = cell[2];
+            if (L.solid(x, y, z) == kS || L.phi(x, y, z) < 0) held = true;
+            if (bandCell(x, y, z)) anyBand = true;
+          }
+          if (held || !anyBand) {
+            if (now(i, j, k) != was(i, j, k)) ++heldChanged;
+          } else if (now(i, j, k) != was(i, j, k)) {
+            ++changed;
+          }
+        }
+    return changed;
+  };
+  const int changed = checkAxis(L.u, u0, 0) + checkAxis(L.v, v0, 1) + checkAxis(L.w, w0, 2);
+  EXPECT_EQ(heldChanged, 0) << "faces of liquid or Solid cells, Wall sides or beyond the band changed";
+  EXPECT_GT(changed, 0);
+}
+
 TEST(ProjectionFreeSurface, MovedSurfaceReusesTheHierarchy) {
   // Same Fluid/Air pattern, the surface shifted inside its cells: no new setup, and the same result as a
   // projector that starts from that phi.

@@ -64,6 +64,32 @@ TEST(SceneJson, ResolvedSceneKeepsOptionalParts) {
   EXPECT_EQ(r.liquid->velocity->period, 3.0);
 }
 
+// The liquid's volume control (Kim et al. 2007): off by default, its gains read and written back; gains
+// are non-negative rates, and a prescribed velocity (no pressure solve) cannot be volume controlled.
+TEST(SceneJson, LiquidVolumeControl) {
+  const SceneDef d = parseScene(R"({"liquid": {"shape": {"type": "sphere", "center": [0.5, 0.5, 0.5], "radius": 0.2}}})");
+  ASSERT_TRUE(d.liquid.has_value());
+  EXPECT_FALSE(d.liquid->volumeControl.enabled);
+  const SceneDef s = parseScene(R"({"liquid": {"shape": {"type": "sphere", "center": [0.5, 0.5, 0.5], "radius": 0.2},
+    "volume_control": {"enabled": true, "proportional_gain": 40, "integral_gain": 400, "count_spray": false}}})");
+  const SceneDef r = parseScene(sceneToJson(s));
+  EXPECT_TRUE(d.liquid->volumeControl.countSpray);
+  EXPECT_FALSE(r.liquid->volumeControl.countSpray);
+  EXPECT_TRUE(r.liquid->volumeControl.enabled);
+  EXPECT_EQ(r.liquid->volumeControl.proportionalGain, 40.0);
+  EXPECT_EQ(r.liquid->volumeControl.integralGain, 400.0);
+  const char* sphere = R"("shape": {"type": "sphere", "center": [0.5, 0.5, 0.5], "radius": 0.2})";
+  expectError(std::string(R"({"liquid": {)") + sphere + R"(, "volume_control": {"proportional_gain": -1}}})",
+              "/liquid/volume_control/proportional_gain");
+  expectError(std::string(R"({"liquid": {)") + sphere + R"(, "volume_control": {"integral_gain": -0.5}}})",
+              "/liquid/volume_control/integral_gain");
+  expectError(std::string(R"({"liquid": {)") + sphere + R"(, "volume_control": {"gain": 1}}})",
+              "/liquid/volume_control/gain");
+  expectError(std::string(R"({"liquid": {)") + sphere +
+                  R"(, "velocity": {"flow": "deformation", "period": 3}, "volume_control": {"enabled": true}}})",
+              "/liquid/volume_control/enabled");
+}
+
 TEST(SceneJson, BadInputNamesTheField) {
   expectError("{\"name\": \"t\", ", "");                                         // malformed
   expectError(R"({"fps": 24, "fsp": 1})", "/fsp");                               // unknown key

@@ -2,6 +2,7 @@
 // validation modes with a prescribed velocity, sources and sinks, and the liquid's state in checkpoints.
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <numbers>
@@ -61,40 +62,141 @@ TEST(Liquid, StillPoolStaysStill) {
   EXPECT_LT(vmax, 1e-3 * scale);
 }
 
-// The dam break's column collapses and runs along the floor for the first 0.5 s: the particle level set
-// keeps the liquid's volume within 1% there. Over the whole 2 s the issue asks for 1%, which is not met
-// yet: the level set's volume and the spray's (removed particles, each 1/particles_per_cell of a cell) are
-// printed apart. Measured (32 x 16 x 16 and 64 x 32 x 32 alike, so not a matter of resolution): the loss
-// comes in the advection while the pile the wave left at the far wall collapses back over the film that
-// still runs into it (1.0-1.3 s, and again at 1.5-1.7 s); the plain level set loses as much there.
-TEST(Liquid, DamBreakKeepsItsVolumeWhileTheColumnCollapses) {
+// What one dam-break run (32 x 16 x 16, the shipped scene's 2 s) did to the liquid's volume, relative to the
+// volume at t = 0: the level set's own and with the spray (removed particles, each 1/particles_per_cell of
+// a cell: still liquid, in flight).
+struct DamBreakVolumes {
+  double worstCollapse = 0;   // level set, first 0.5 s
+  double worst = 0;           // level set, 2 s
+  double worstWithSpray = 0;  // level set + spray, 2 s
+  double final = 0, finalWithSpray = 0, sprayMax = 0, vmax = 0;
+  double wallSeconds = 0;
+};
+
+DamBreakVolumes runDamBreak(bool volumeControl, bool countSpray = true) {
   SceneDef s = scene("dam_break");
   s.fluid.resolution = 32;  // 32 x 16 x 16; the shipped scene is 64 x 32 x 32
+  s.liquid->volumeControl.enabled = volumeControl;
+  s.liquid->volumeControl.countSpray = countSpray;
+  const auto t0 = std::chrono::steady_clock::now();
   Simulation sim(s);
-  const double v0 = sim.stepFrame().liquidVolume;
-  double worstCollapse = 0, worst = 0, worstWithSpray = 0, vmax = 0, sprayMax = 0;
-  FrameReport rep;
+  const double v0 = liquidVolume(sim.world(), sim.fluid());
+  DamBreakVolumes r;
   while (sim.frame() < s.frames) {  // 2 s
-    rep = sim.stepFrame();
+    const FrameReport rep = sim.stepFrame();
     const double spray = sprayVolume(sim.world(), sim.fluid(), s.liquid->particlesPerCell);
-    const double change = std::abs(rep.liquidVolume / v0 - 1);
+    const double change = rep.liquidVolume / v0 - 1, withSpray = (rep.liquidVolume + spray) / v0 - 1;
     if (rep.time <= 0.5 + 1e-9) {
-      worstCollapse = std::max(worstCollapse, change);
-      vmax = std::max(vmax, rep.maxVelocity);
+      r.worstCollapse = std::max(r.worstCollapse, std::abs(change));
+      r.vmax = std::max(r.vmax, rep.maxVelocity);
     }
-    worst = std::max(worst, change);
-    worstWithSpray = std::max(worstWithSpray, std::abs((rep.liquidVolume + spray) / v0 - 1));
-    sprayMax = std::max(sprayMax, spray / v0);
+    r.worst = std::max(r.worst, std::abs(change));
+    r.worstWithSpray = std::max(r.worstWithSpray, std::abs(withSpray));
+    r.sprayMax = std::max(r.sprayMax, spray / v0);
+    r.final = change;
+    r.finalWithSpray = withSpray;
   }
-  const double sprayEnd = sprayVolume(sim.world(), sim.fluid(), s.liquid->particlesPerCell);
-  std::printf("dam break 32x16x16: level set worst volume change %.3f%% over the first 0.5 s, %.3f%% over 2 s "
-              "(final %+.3f%%); with the spray %.3f%% over 2 s (final %+.3f%%; spray at most %.3f%% of the "
-              "liquid); %zu+%zu particles, %zu removed at the end\n", 100 * worstCollapse, 100 * worst,
-              100 * (rep.liquidVolume / v0 - 1), 100 * worstWithSpray, 100 * ((rep.liquidVolume + sprayEnd) / v0 - 1),
-              100 * sprayMax, rep.negativeParticles, rep.positiveParticles, rep.removedParticles);
-  EXPECT_LT(worstCollapse, 0.01);
+  r.wallSeconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  std::printf("dam break 32x16x16, volume control %s: level set worst %.2f%% over the first 0.5 s, %.2f%% over 2 s "
+              "(final %+.2f%%); level set + spray worst %.2f%% (final %+.2f%%), spray at most %.2f%%; %.1f s\n",
+              volumeControl ? (countSpray ? "on (level set + spray)" : "on (level set alone)") : "off",
+              100 * r.worstCollapse, 100 * r.worst, 100 * r.final, 100 * r.worstWithSpray,
+              100 * r.finalWithSpray, 100 * r.sprayMax, r.wallSeconds);
+  return r;
+}
+
+// The dam break over 2 s (the issue's 1%), both ways. Without volume control the particle level set alone
+// keeps the collapse (first 0.5 s) within 1.2% and, since the air band is made divergence free, loses about
+// 8% over 2 s at this resolution, most of it into the spray (liquid plus spray at worst -3%, -1.6% at the
+// end; before the divergence-free extension -16%, almost all of it lost outright); bounded here so it
+// cannot get worse than the 16-20% of before. With the shipped scene's volume control (Kim et al. 2007, a PI controller on
+// the liquid plus the spray) the liquid stays within 1% over the whole 2 s; the level set alone is then
+// short by what the spray carries, which is printed.
+TEST(Liquid, DamBreakKeepsItsVolumeWithin1PercentOver2sWithVolumeControl) {
+  const DamBreakVolumes off = runDamBreak(false);
+  // 0.73% before the air band was made divergence free, 1.15% with it (which in exchange keeps the 2 s
+  // loss of liquid plus spray at 3% instead of 16%).
+  EXPECT_LT(off.worstCollapse, 0.015);
+  EXPECT_LT(off.worstWithSpray, 0.20);
+  EXPECT_LT(off.worst, 0.20);
   // The column collapsed: its front ran at about the free-fall speed of its height.
-  EXPECT_GT(vmax, 0.5 * std::sqrt(2 * 9.81 * 0.6));
+  EXPECT_GT(off.vmax, 0.5 * std::sqrt(2 * 9.81 * 0.6));
+
+  const DamBreakVolumes on = runDamBreak(true);
+  EXPECT_LT(on.worstWithSpray, 0.01);
+  EXPECT_LT(on.worstCollapse, 0.01);
+  EXPECT_GT(on.vmax, 0.5 * std::sqrt(2 * 9.81 * 0.6));
+
+  // Controlling the level set alone (count_spray false) keeps the surface's own volume within 1% instead;
+  // the spray then comes on top of it (printed).
+  const DamBreakVolumes surface = runDamBreak(true, false);
+  EXPECT_LT(surface.worst, 0.01);
+}
+
+// The controller's step (Kim et al. 2007): no divergence at the target, expansion below it and
+// contraction above it, the integral carries a steady error, and dividing by 1 + x makes c (1 + x) exactly
+// the PI law; a target under one cell (a scene still dry) asks for nothing.
+TEST(Liquid, VolumeControllerStep) {
+  LiquidVolumeControlDef def;
+  def.proportionalGain = 40;
+  def.integralGain = 400;
+  LiquidVolumeControl st;
+  st.target() = 2.0;
+  EXPECT_EQ(volumeControlDivergence(def, 1e-3, 2.0, 0.01, st), 0.0);
+  EXPECT_EQ(st.integral(), 0.0);
+  EXPECT_EQ(st.measured(), 2.0);
+  const double c1 = volumeControlDivergence(def, 1e-3, 1.9, 0.01, st);  // 5% short
+  const double x = 1.9 / 2.0 - 1;
+  EXPECT_NEAR(st.integral(), x * 0.01, 1e-15);
+  EXPECT_NEAR(c1 * (1 + x), -(40 * x + 400 * x * 0.01), 1e-12);
+  EXPECT_GT(c1, 0.0);
+  const double c2 = volumeControlDivergence(def, 1e-3, 1.9, 0.01, st);  // still short: the integral grows
+  EXPECT_GT(c2, c1);
+  LiquidVolumeControl over;
+  over.target() = 2.0;
+  EXPECT_LT(volumeControlDivergence(def, 1e-3, 2.1, 0.01, over), 0.0);
+  LiquidVolumeControl dry;
+  EXPECT_EQ(volumeControlDivergence(def, 1e-3, 0.5, 0.01, dry), 0.0);
+  EXPECT_EQ(dry.integral(), 0.0);
+  EXPECT_EQ(dry.measured(), 0.5);
+}
+
+// With volume control on, a source's inflow and a still pool are left alone: the target follows what the
+// source adds (so the stream still fills at its inflow rate and ends at its target), and a pool at rest
+// stays at rest.
+TEST(Liquid, VolumeControlFollowsASourceAndLeavesAStillPoolStill) {
+  SceneDef s = scene("liquid_stream");
+  s.fluid.resolution = 24;
+  s.frames = 24;
+  s.liquid->volumeControl.enabled = true;
+  s.liquid->volumeControl.proportionalGain = 40;
+  s.liquid->volumeControl.integralGain = 400;
+  const SourceDef src = s.sources.at(0);
+  Simulation sim(s);
+  double v1 = 0;
+  for (int f = 0; f < 24; ++f) v1 = sim.stepFrame().liquidVolume;
+  const double area = std::numbers::pi * src.shape.radius * src.shape.radius;
+  const double expected = area * src.velocity.norm() * sim.time();
+  LiquidVolumeControl& vc = sim.world().require<LiquidVolumeControl>(sim.fluid());
+  const double withSpray = controlledLiquidVolume(sim.world(), sim.fluid(), *s.liquid);
+  std::printf("stream with volume control: %.5f m^3 (with spray %.5f) after %.2f s, target %.5f, inflow area x speed "
+              "x t = %.5f\n", v1, withSpray, sim.time(), vc.target(), expected);
+  // The target grew with the inflow (and the source region's first fill), not with what the jet's level
+  // set loses near the source and the emission refills; the liquid follows the target.
+  EXPECT_NEAR(vc.target() / expected, 1.0, 0.15);
+  EXPECT_NEAR(withSpray / vc.target(), 1.0, 0.02);
+  EXPECT_GT(v1 / expected, 0.5);
+
+  SceneDef p = stillPool(true);
+  p.liquid->volumeControl.enabled = true;
+  p.liquid->volumeControl.proportionalGain = 40;
+  p.liquid->volumeControl.integralGain = 400;
+  const double h = (6.5 + 0.3) / 16.0;
+  Simulation pool(p);
+  double vmax = 0;
+  for (int f = 0; f < p.frames; ++f) vmax = std::max(vmax, pool.stepFrame().maxVelocity);
+  std::printf("still pool with volume control: max |u| over 100 steps %.3g sqrt(g h)\n", vmax / std::sqrt(9.81 * h));
+  EXPECT_LT(vmax, 1e-3 * std::sqrt(9.81 * h));
 }
 
 // The film the dam break leaves on the floor, at rest: two cells thick or less, through the whole engine
@@ -133,11 +235,15 @@ TEST(Liquid, ASourceFillsAtItsInflowRateAndASinkDrains) {
   Simulation sim(s);
   double v1 = 0;
   for (int f = 0; f < 24; ++f) v1 = sim.stepFrame().liquidVolume;
-  // Inflow through the source's cross-section at its speed (the source region itself is liquid too).
+  // Inflow through the source's cross-section at its speed (the source region itself is liquid too). The
+  // jet is 1.4 cells in radius here: much of it breaks into spray (removed particles), which is liquid too.
   const double area = std::numbers::pi * src.shape.radius * src.shape.radius;
   const double expected = area * src.velocity.norm() * sim.time();
-  std::printf("stream: %.5f m^3 after %.2f s, inflow area x speed x t = %.5f\n", v1, sim.time(), expected);
-  EXPECT_NEAR(v1 / expected, 1.0, 0.25);
+  const double withSpray = v1 + sprayVolume(sim.world(), sim.fluid(), s.liquid->particlesPerCell);
+  std::printf("stream: %.5f m^3 in the level set, %.5f with the spray after %.2f s, inflow area x speed x t = %.5f\n",
+              v1, withSpray, sim.time(), expected);
+  EXPECT_NEAR(withSpray / expected, 1.0, 0.15);
+  EXPECT_GT(v1 / expected, 0.5);
 
   SceneDef d = stillPool(false);
   d.frames = 24;
