@@ -434,21 +434,23 @@ void assembleSystem(const ClothBody& b, const ClothParams& p, double dt, ClothWo
 }
 
 
-constexpr int kAggregationLevels = 2;
-
-// Two-level additive preconditioner: z = D^-1 r + P (P^T A P)^-1 P^T r, with D the 3x3 diagonal
-// blocks and P the piecewise-constant prolongation of vertex aggregates (the tentative prolongator of
-// smoothed aggregation, Vanek, Mandel and Brezina 1996, with the three translations as near kernel; as a
-// coarse space of an additive Schwarz method, Toselli and Widlund 2005 ch. 3). Block Jacobi alone leaves
-// the smooth modes, where the mass outweighs dt^2 K, at eigenvalues near m / (m + dt^2 K_ii), about
-// 1/400 for the 37K-triangle bench sheet, and CG needs ~80 iterations for 1e-3; the coarse space of
-// aggregates a few edges across takes those modes, and the small coarse system (one block per ~10
-// vertices) is factored directly.
+// Multilevel additive preconditioner (an additive Schwarz method with two coarse spaces, Toselli and
+// Widlund 2005 ch. 3): z = D^-1 r + P1 D1^-1 P1^T r + P2 (P2^T A P2)^-1 P2^T r, with D the 3x3 diagonal
+// blocks of A, P1 the piecewise-constant prolongation of vertex aggregates of ~13 vertices (the
+// tentative prolongator of smoothed aggregation, Vanek, Mandel and Brezina 1996, with the three
+// translations as near kernel) and D1 the diagonal blocks of P1^T A P1, and P2 the same for aggregates
+// of those aggregates (~100 vertices), whose Galerkin matrix is factored directly every step. Block
+// Jacobi alone leaves the smooth modes, where the mass outweighs dt^2 K, at eigenvalues near
+// m / (m + dt^2 K_ii), about 1/400 for the 37K-triangle bench sheet: 80 iterations to 1e-3. An exact
+// solve on the first aggregates takes 35 but its factorization (3267 unknowns) costs a serial 12 ms
+// every step; the second level alone factors in 0.5 ms and needs 61; with the first level's block
+// Jacobi term, 47.
 //
 // Aggregates (Vanek et al.'s greedy phases over the matrix graph, in vertex order: deterministic): a
 // free vertex whose neighbours are all free roots an aggregate of itself and them; the vertices left
 // join the aggregate of their first aggregated neighbour; any still left root aggregates of their own.
-// Pinned vertices (zero rows and columns of A) belong to none.
+// Pinned vertices (zero rows and columns of A) belong to none. The coarse aggregates apply the same
+// phases to the graph of the first ones.
 // Vanek et al.'s greedy phases on a graph (CSR, neighbours may include the node itself); agg holds -1
 // for excluded nodes and -2 for the rest on entry, the aggregate of each node on return. Returns the count.
 int greedyAggregates(const std::vector<int>& start, const std::vector<int>& adj, std::vector<int>& agg) {
@@ -489,12 +491,9 @@ void buildAggregates(const ClothBody& b, ClothWorkspace& ws) {
   for (std::size_t i = 0; i < n; ++i)
     if (b.pinned[i]) ws.aggOf[i] = -1;
   int count = greedyAggregates(ws.rowStart, ws.col, ws.aggOf);
-  // Aggregates of aggregates. One level (a block per ~13 vertices, with the bending's two-ring
-  // couplings: 3267 unknowns for the 37K-triangle bench sheet) needs 35 CG iterations but a serial
-  // simplicial factorization of ~12 ms every step; two levels (a block per ~100 vertices) factor in
-  // ~0.5 ms and need 61 iterations of parallel work, which is faster on two threads (57-64 vs 61-74 ms
-  // per step) and about even on one.
-  for (int level = 1; level < kAggregationLevels; ++level) {
+  ws.midOf = ws.aggOf;
+  const int midCount = count;
+  {
     std::vector<std::array<int, 2>> links;
     links.reserve(ws.col.size());
     for (std::size_t i = 0; i < n; ++i)
@@ -514,14 +513,22 @@ void buildAggregates(const ClothBody& b, ClothWorkspace& ws) {
     for (int& a : ws.aggOf)
       if (a >= 0) a = up[std::size_t(a)];
   }
-  ws.aggStart.assign(std::size_t(count) + 1, 0);
-  for (std::size_t i = 0; i < n; ++i)
-    if (ws.aggOf[i] >= 0) ws.aggStart[std::size_t(ws.aggOf[i]) + 1]++;
-  for (int a = 0; a < count; ++a) ws.aggStart[std::size_t(a) + 1] += ws.aggStart[std::size_t(a)];
-  ws.aggMember.resize(std::size_t(ws.aggStart.back()));
-  std::vector<int> cur(ws.aggStart.begin(), ws.aggStart.end() - 1);
-  for (std::size_t i = 0; i < n; ++i)
-    if (ws.aggOf[i] >= 0) ws.aggMember[std::size_t(cur[std::size_t(ws.aggOf[i])]++)] = int(i);
+  auto members = [n](const std::vector<int>& of, int groups, std::vector<int>& start, std::vector<int>& member) {
+    start.assign(std::size_t(groups) + 1, 0);
+    for (std::size_t i = 0; i < n; ++i)
+      if (of[i] >= 0) start[std::size_t(of[i]) + 1]++;
+    for (int a = 0; a < groups; ++a) start[std::size_t(a) + 1] += start[std::size_t(a)];
+    member.resize(std::size_t(start.back()));
+    std::vector<int> cur(start.begin(), start.end() - 1);
+    for (std::size_t i = 0; i < n; ++i)
+      if (of[i] >= 0) member[std::size_t(cur[std::size_t(of[i])]++)] = int(i);
+  };
+  members(ws.midOf, midCount, ws.midStart, ws.midMember);
+  ws.midUp.resize(std::size_t(midCount));
+  for (int c = 0; c < midCount; ++c) ws.midUp[std::size_t(c)] = ws.aggOf[std::size_t(ws.midMember[std::size_t(ws.midStart[std::size_t(c)])])];
+  ws.midInverse.resize(std::size_t(midCount));
+  ws.midSum.resize(std::size_t(midCount));
+  members(ws.aggOf, count, ws.aggStart, ws.aggMember);
   // The coarse matrix's lower blocks (I >= J) and the fine blocks A_ij (i in I, j in J) each one sums,
   // in column-major order of the coarse blocks as CHOLMOD takes them.
   std::vector<std::array<int, 3>> triples;  // (J, I, fine block)
@@ -563,6 +570,17 @@ bool factorCoarse(const ClothParams& p, ClothWorkspace& ws) {
       for (int r = 0; r < 3; ++r)
         for (int q = 0; q < 3; ++q)  // diagonal blocks: the upper entries go in as zeros (CHOLMOD reads the lower)
           ws.coarseEntries[c * 9 + std::size_t(r * 3 + q)] = {3 * I + r, 3 * J + q, (I > J || r >= q) ? S(r, q) : 0.0};
+    }
+  });
+  parallelBlocks(ws.midInverse.size(), p.grain, [&](std::size_t lo, std::size_t hi) {
+    for (std::size_t c = lo; c < hi; ++c) {
+      Eigen::Matrix3d S = Eigen::Matrix3d::Zero();
+      for (int m = ws.midStart[c]; m < ws.midStart[c + 1]; ++m) {
+        const std::size_t i = std::size_t(ws.midMember[std::size_t(m)]);
+        for (int k = ws.rowStart[i]; k < ws.rowStart[i + 1]; ++k)
+          if (ws.midOf[std::size_t(ws.col[std::size_t(k)])] == int(c)) S += blockOf(ws, std::size_t(k)).cast<double>();
+      }
+      ws.midInverse[c] = S.inverse();
     }
   });
   const int dofs = 3 * (int(ws.aggStart.size()) - 1);
@@ -612,7 +630,7 @@ ClothStepStats stepCloth(ClothBody& b, const ClothParams& p, const std::vector<S
   const Clock::time_point t0 = Clock::now();
   computeForces(b, p, ws, true);
   assembleSystem(b, p, dt, ws);
-  const bool twoLevel = factorCoarse(p, ws);
+  const bool multilevel = factorCoarse(p, ws);
   const Clock::time_point t1 = Clock::now();
   st.assemblySeconds = seconds(t0, t1);
   // Warm start from the previous step's dv: it changes little between steps (gravity and slowly
@@ -621,13 +639,12 @@ ClothStepStats stepCloth(ClothBody& b, const ClothParams& p, const std::vector<S
   for (std::size_t i = 0; i < n; ++i)
     if (b.pinned[i]) ws.dv[i] = Vec3d::Zero();
   // Preconditioned CG (the system is symmetric positive definite: mass plus PSD stiffness) with the
-  // two-level preconditioner. Each iteration is the matvec with p . Ap, the updates of dv, r and the
+  // multilevel preconditioner. Each iteration is the matvec with p . Ap, the updates of dv, r and the
   // block-Jacobi z with r . r, the coarse correction of z with r . z, and the new direction; every sum is
   // over fixed blocks (bit-identical at any thread count).
   struct Dots {
     double rz = 0, rr = 0;
   };
-  const std::size_t aggregates = ws.aggStart.size() - 1;
   const auto updateDots = [&](double a) {
     Dots d;
     d.rr = deterministicSum(n, g, [&](std::size_t lo, std::size_t hi) {
@@ -642,20 +659,27 @@ ClothStepStats stepCloth(ClothBody& b, const ClothParams& p, const std::vector<S
       }
       return rr;
     });
-    if (twoLevel) {
-      parallelBlocks(aggregates, g, [&](std::size_t lo, std::size_t hi) {
+    if (multilevel) {
+      parallelBlocks(ws.midSum.size(), g, [&](std::size_t lo, std::size_t hi) {
         for (std::size_t c = lo; c < hi; ++c) {
           Vec3d s = Vec3d::Zero();
-          for (int m = ws.aggStart[c]; m < ws.aggStart[c + 1]; ++m) s += ws.r[std::size_t(ws.aggMember[std::size_t(m)])];
-          for (int k = 0; k < 3; ++k) ws.coarseRhs[3 * c + std::size_t(k)] = s[k];
+          for (int m = ws.midStart[c]; m < ws.midStart[c + 1]; ++m) s += ws.r[std::size_t(ws.midMember[std::size_t(m)])];
+          ws.midSum[c] = s;
         }
       });
+      // The coarse aggregates are unions of the middle ones: restrict from their sums, in a fixed order.
+      std::fill(ws.coarseRhs.begin(), ws.coarseRhs.end(), 0.0);
+      for (std::size_t c = 0; c < ws.midSum.size(); ++c) {
+        Eigen::Map<Vec3d>(&ws.coarseRhs[3 * std::size_t(ws.midUp[c])]) += ws.midSum[c];
+        ws.midSum[c] = ws.midInverse[c] * ws.midSum[c];
+      }
       ws.coarse->solve(ws.coarseRhs.data(), ws.coarseSol.data());
     }
     d.rz = deterministicSum(n, g, [&](std::size_t lo, std::size_t hi) {
       double rz = 0;
       for (std::size_t i = lo; i < hi; ++i) {
-        if (twoLevel && ws.aggOf[i] >= 0) ws.z[i] += Eigen::Map<const Vec3d>(&ws.coarseSol[3 * std::size_t(ws.aggOf[i])]);
+        if (multilevel && ws.aggOf[i] >= 0)
+          ws.z[i] += Eigen::Map<const Vec3d>(&ws.coarseSol[3 * std::size_t(ws.aggOf[i])]) + ws.midSum[std::size_t(ws.midOf[i])];
         rz += ws.r[i].dot(ws.z[i]);
       }
       return rz;

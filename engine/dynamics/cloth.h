@@ -111,11 +111,15 @@ struct ClothWorkspace {
   std::vector<Vec3d> force, rhs, dv, r, z, p, Ap, tmp;
   std::vector<Eigen::Matrix3f> precond;  ///< block-Jacobi inverses of the diagonal blocks
   std::vector<double> invMass;
-  /// Two-level preconditioner (coarseCorrection in cloth.cpp): vertex aggregates, built once per
-  /// topology and set of pins, and the Galerkin coarse matrix P^T A P factored every step.
+  /// Multilevel preconditioner (cloth.cpp): vertex aggregates and aggregates of those, built once per
+  /// topology and set of pins, and the Galerkin coarse matrix P^T A P of the second factored every step.
   std::vector<std::uint8_t> aggPinned;             ///< the pins the aggregates were built for
   std::vector<int> aggOf;                          ///< aggregate of each vertex (-1: pinned)
   std::vector<int> aggStart, aggMember;            ///< vertices of each aggregate
+  /// The first level's aggregates, whose 3x3 Galerkin diagonal blocks act as a middle level.
+  std::vector<int> midOf, midStart, midMember, midUp;  ///< midUp: the coarse aggregate holding each
+  std::vector<Eigen::Matrix3d> midInverse;
+  std::vector<Vec3d> midSum;
   std::vector<int> coarseStart, coarseFine;        ///< per coarse lower block: the fine blocks summed in it
   std::vector<std::array<int, 2>> coarseBlock;     ///< (row, column) aggregate of each coarse lower block
   std::vector<SparseEntry> coarseEntries;
@@ -142,8 +146,8 @@ void prepareClothWorkspace(const ClothBody& body, ClothWorkspace& ws);
 /// One step of dt: backward Euler (M + dt alpha M + (dt^2 + dt beta) H) dv = dt (f - (dt + beta) H v
 /// - alpha M v) with f = elastic + bending + gravity and H a positive semidefinite stiffness (the
 /// membrane linearised about the current rotation plus the clamped geometric stiffness of tension,
-/// rank-one Gauss-Newton bending), solved by PCG with a two-level preconditioner (block Jacobi plus an
-/// aggregation coarse space, cloth.cpp) warm-started from the last dv, pinned
+/// rank-one Gauss-Newton bending), solved by PCG with a multilevel preconditioner (block Jacobi plus
+/// two aggregation coarse spaces, cloth.cpp) warm-started from the last dv, pinned
 /// vertices filtered out; then collisions on the new velocities (collision.h) and x += dt v.
 /// Pinned vertices are static (velocity zero). The workspace rebuilds itself if the triangles change.
 ClothStepStats stepCloth(ClothBody& body, const ClothParams& params, const std::vector<ShapeDef>& obstacles,

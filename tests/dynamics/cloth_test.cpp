@@ -211,10 +211,11 @@ TEST(Cloth, UndampedSwingingSheetDoesNotGainEnergy) {
   EXPECT_LT(maxGain, 1e-3 * scale);
 }
 
-// The backward Euler solve's two-level preconditioner (block Jacobi plus the aggregation coarse space,
-// cloth.cpp), step after step as a stiff sheet falls and swings from two pinned corners: 91 iterations
-// to 1e-6 at most, where block Jacobi alone needs 165 (measured with the coarse correction disabled).
-TEST(Cloth, TwoLevelSolveConvergesInFewIterations) {
+// The backward Euler solve's multilevel preconditioner (block Jacobi plus two aggregation coarse
+// spaces, cloth.cpp), step after step as a stiff sheet falls and swings from two pinned corners: 64
+// iterations to 1e-6 at most, where block Jacobi alone needs 165 and the coarsest space alone 91
+// (measured with the other terms disabled).
+TEST(Cloth, MultilevelSolveConvergesInFewIterations) {
   Sheet s = bcsSheet(40, 1.0, Vec3d::Zero(), Vec3d::UnitX(), Vec3d::UnitZ());
   ClothBody b = makeClothBody(s.x, s.tris, 0.2);
   pinVerticesNear(b, s.x[s.corner(0, 0)], 1e-9);
@@ -231,8 +232,8 @@ TEST(Cloth, TwoLevelSolveConvergesInFewIterations) {
     EXPECT_LE(st.cgResidual, 1e-6) << "step " << step;
     worst = std::max(worst, st.cgIterations);
   }
-  std::printf("two-level CG on a 6400-triangle sheet: at most %d iterations to 1e-6\n", worst);
-  EXPECT_LT(worst, 120);
+  std::printf("multilevel CG on a 6400-triangle sheet: at most %d iterations to 1e-6\n", worst);
+  EXPECT_LT(worst, 90);
 }
 
 TEST(Cloth, ShellMeshMapsIntoTheWorld) {
