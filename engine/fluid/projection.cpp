@@ -224,8 +224,11 @@ ProjectionStats PressureProjector::projectImpl(const GridShape& shape, const Arr
   // shrink with the liquid (a dam break's column fills a quarter of its tank). The box's sides inside the
   // grid are Open (Dirichlet ghosts), which the margin keeps away from every Fluid cell, so the finest
   // operator is the full grid's restricted to the box; the domain's own sides keep their kinds.
+  // The same holds for any system with Air cells whose Fluid cells leave part of the grid out (the air
+  // band next to a liquid's surface, makeAirBandDivergenceFree); a smoke fills the grid (not boxed).
   if (!direct && !mgpcgReady_) {
-    boxed_ = ghost && fluidBox(cellKind, boxLo_, boxHi_);
+    boxed_ = fluidBox(cellKind, boxLo_, boxHi_) &&
+             (ghost || boxLo_[0] > 0 || boxLo_[1] > 0 || boxLo_[2] > 0 || boxHi_[0] < nx || boxHi_[1] < ny || boxHi_[2] < nz);
     if (boxed_) {
       const int n[3] = {nx, ny, nz};
       DomainBoundary boxBc = bc;
@@ -234,8 +237,8 @@ ProjectionStats PressureProjector::projectImpl(const GridShape& shape, const Arr
         if (boxHi_[a] < n[a]) boxBc[std::size_t(2 * a + 1)] = BoundaryKind::Open;
       }
       gatherBox(cellKind, boxLo_, boxHi_, boxKind_);
-      gatherBox(*liquidPhi, boxLo_, boxHi_, boxPhi_);
-      mgpcg_.setup(boxKind_, boxBc, mo, &boxPhi_, options_.thetaMin);
+      if (ghost) gatherBox(*liquidPhi, boxLo_, boxHi_, boxPhi_);
+      mgpcg_.setup(boxKind_, boxBc, mo, ghost ? &boxPhi_ : nullptr, options_.thetaMin);
     } else {
       mgpcg_.setup(cellKind, bc, mo, ghost ? liquidPhi : nullptr, options_.thetaMin);
     }

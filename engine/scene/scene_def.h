@@ -213,11 +213,12 @@ struct LiquidVolumeControlDef {
   /// k_P, 1/s: the error decays by e in 1/k_P s. Kim et al. pick k_P = 2.3 / (25 dt) (90% of the error
   /// gone in 25 steps); 4.4 /s is that at dt = 1/48 s, the default max_dt. A loss at rate r (1/s) leaves
   /// an error of about r / k_P until the integral catches up: the dam break, which loses 20-30%/s while
-  /// its pile collapses, needs 40 /s for 1% (scenes/dam_break.json). The divergence acts on the volume one
-  /// substep later, so k_P dt should stay under 1 (at dt = max_dt).
+  /// its pile collapses, needs 40-50 /s for 1% (scenes/dam_break.json: 50, worst 0.46% at 32 x 16 x 16;
+  /// 40 gave 0.66-0.98% as the solver changed, the error being chaotic). The divergence acts on the
+  /// volume one substep later, so k_P dt should stay about 1 or less (at dt = max_dt: 1.04 for 50).
   double proportionalGain = 4.4;
   /// k_I, 1/s^2: removes a steady loss rate. Kim et al.: k_I = (k_P / 8)^2 (0.3 for the default k_P);
-  /// k_P^2 / 4 is the critically damped choice (the dam break's 400).
+  /// k_P^2 / 4 is the critically damped choice (the dam break's 625).
   double integralGain = 0.3;
   /// true: V is the level set's volume plus the spray's (the liquid's mass: droplets in flight are liquid
   /// too); false: the level set's alone (the surface keeps its volume and the spray comes on top of it).

@@ -106,8 +106,8 @@ DamBreakVolumes runDamBreak(bool volumeControl, bool countSpray = true) {
 }
 
 // The dam break over 2 s (the 1%), both ways. Without volume control the particle level set alone
-// keeps the collapse (first 0.5 s) within 1.2% and, since the air band is made divergence free, loses about
-// 8% over 2 s at this resolution, most of it into the spray (liquid plus spray at worst -3%, -1.6% at the
+// keeps the collapse (first 0.5 s) within 1.2% and, since the air band is made divergence free, loses 6-8%
+// over 2 s at this resolution, most of it into the spray (liquid plus spray at worst -3%, -1.6% at the
 // end; before the divergence-free extension -16%, almost all of it lost outright); bounded here so it
 // cannot get worse than the 16-20% of before. With the shipped scene's volume control (Kim et al. 2007, a PI controller on
 // the liquid plus the spray) the liquid stays within 1% over the whole 2 s; the level set alone is then
