@@ -480,13 +480,27 @@ bool shares(const std::array<int, 3>& t, int v) { return t[0] == v || t[1] == v 
 // Flat angle: below 90 degrees by a margin for the contour condition and rounding.
 constexpr double kFlatConeAngle = 0.45 * std::numbers::pi;
 
+// The cones of the triangle tree for trajectories x0 -> x1. With `update`, the cones hold those of
+// the end points ws.coneX1 (the same x0) and only the triangles with a moved end point, and the nodes
+// above them, are recomputed (a later collision pass changes the velocities of a few vertices).
 void computeNormalCones(const std::vector<Vec3d>& x0, const std::vector<Vec3d>& x1,
-                        const std::vector<std::array<int, 3>>& tris, std::size_t grain, ClothCollisionWorkspace& ws) {
-  const std::size_t nt = tris.size();
+                        const std::vector<std::array<int, 3>>& tris, std::size_t grain, bool update,
+                        ClothCollisionWorkspace& ws) {
+  const std::size_t nt = tris.size(), nv = x1.size();
+  const BoxTree& tree = ws.triTree;
+  update = update && ws.coneX1.size() == nv && ws.coneAxis.size() == tree.nodes.size() && ws.triNormal[0].size() == nt;
   for (auto& c : ws.triNormal) c.resize(nt);
+  ws.triDirty.resize(nt);
+  ws.vertexMoved.resize(nv);
+  if (update)
+    parallelBlocks(nv, grain, [&](std::size_t b, std::size_t e) {
+      for (std::size_t i = b; i < e; ++i) ws.vertexMoved[i] = x1[i] != ws.coneX1[i];
+    });
   parallelBlocks(nt, grain, [&](std::size_t b, std::size_t e) {
     for (std::size_t t = b; t < e; ++t) {
       const auto& tr = tris[t];
+      ws.triDirty[t] = !update || ws.vertexMoved[tr[0]] || ws.vertexMoved[tr[1]] || ws.vertexMoved[tr[2]];
+      if (!ws.triDirty[t]) continue;
       const Vec3d a = x0[tr[1]] - x0[tr[0]], c = x0[tr[2]] - x0[tr[0]];
       const Vec3d a1 = x1[tr[1]] - x1[tr[0]], c1 = x1[tr[2]] - x1[tr[0]];
       const Vec3d n[3] = {a.cross(c), a.cross(c1) + a1.cross(c), a1.cross(c1)};
@@ -497,22 +511,25 @@ void computeNormalCones(const std::vector<Vec3d>& x0, const std::vector<Vec3d>& 
       }
     }
   });
-  const BoxTree& tree = ws.triTree;
   ws.coneAxis.resize(tree.nodes.size());
   ws.coneAngle.resize(tree.nodes.size());
+  ws.nodeDirty.resize(tree.nodes.size());
   const double pi = std::numbers::pi;
-  auto angle = [](const Vec3d& a, const Vec3d& b) { return std::acos(std::clamp(a.dot(b), -1.0, 1.0)); };
-  for (std::size_t i = tree.nodes.size(); i-- > 0;) {
-    const BoxTree::Node& nd = tree.nodes[i];
-    Vec3d axis = Vec3d::Zero();
-    double half = 0;
-    if (nd.left < 0) {
+  // Leaves in parallel (most of the work), then the inner nodes bottom-up.
+  parallelBlocks(ws.leafNodes.size(), grain, [&](std::size_t b, std::size_t e) {
+    for (std::size_t l = b; l < e; ++l) {
+      const std::size_t i = std::size_t(ws.leafNodes[l]);
+      const BoxTree::Node& nd = tree.nodes[i];
+      bool dirty = false;
+      for (int k = nd.first; k < nd.first + nd.count; ++k) dirty = dirty || ws.triDirty[std::size_t(tree.order[k])];
+      ws.nodeDirty[i] = dirty;
+      if (!dirty) continue;
+      Vec3d axis = Vec3d::Zero();
       for (int k = nd.first; k < nd.first + nd.count; ++k)
         for (int c = 0; c < 3; ++c) axis += ws.triNormal[c][std::size_t(tree.order[k])];
       const double len = axis.norm();
-      if (!(len > 1e-12)) {
-        half = pi;
-      } else {
+      double half = pi;
+      if (len > 1e-12) {
         axis /= len;
         double minCos = 1;
         for (int k = nd.first; k < nd.first + nd.count; ++k)
@@ -522,27 +539,36 @@ void computeNormalCones(const std::vector<Vec3d>& x0, const std::vector<Vec3d>& 
           }
         half = std::acos(std::clamp(minCos, -1.0, 1.0));
       }
-    } else {
-      const Vec3d sum = ws.coneAxis[nd.left] + ws.coneAxis[nd.right];
-      const double len = sum.norm();
-      if (!(len > 1e-12) || ws.coneAngle[nd.left] >= pi || ws.coneAngle[nd.right] >= pi) {
-        half = pi;
-      } else {
-        axis = sum / len;
-        half = std::max(angle(axis, ws.coneAxis[nd.left]) + ws.coneAngle[nd.left],
-                        angle(axis, ws.coneAxis[nd.right]) + ws.coneAngle[nd.right]);
-      }
+      ws.coneAxis[i] = axis;
+      ws.coneAngle[i] = std::isnan(half) ? pi : half;
+    }
+  });
+  auto angle = [](const Vec3d& a, const Vec3d& b) { return std::acos(std::clamp(a.dot(b), -1.0, 1.0)); };
+  for (std::size_t i = tree.nodes.size(); i-- > 0;) {
+    const BoxTree::Node& nd = tree.nodes[i];
+    if (nd.left < 0) continue;
+    ws.nodeDirty[i] = ws.nodeDirty[std::size_t(nd.left)] || ws.nodeDirty[std::size_t(nd.right)];
+    if (!ws.nodeDirty[i]) continue;
+    const Vec3d sum = ws.coneAxis[nd.left] + ws.coneAxis[nd.right];
+    const double len = sum.norm();
+    Vec3d axis = Vec3d::Zero();
+    double half = pi;
+    if (len > 1e-12 && ws.coneAngle[nd.left] < pi && ws.coneAngle[nd.right] < pi) {
+      axis = sum / len;
+      half = std::max(angle(axis, ws.coneAxis[nd.left]) + ws.coneAngle[nd.left],
+                      angle(axis, ws.coneAxis[nd.right]) + ws.coneAngle[nd.right]);
     }
     ws.coneAxis[i] = axis;
     ws.coneAngle[i] = std::isnan(half) ? pi : std::min(half, pi);
   }
+  ws.coneX1 = x1;
 }
 
 // Whether the patches whose self tests were skipped are still flat for the trajectories x0 -> x1.
 bool culledStillFlat(const std::vector<Vec3d>& x0, const std::vector<Vec3d>& x1,
                      const std::vector<std::array<int, 3>>& tris, std::size_t grain, ClothCollisionWorkspace& ws) {
   if (ws.culledNodes.empty()) return true;
-  computeNormalCones(x0, x1, tris, grain, ws);
+  computeNormalCones(x0, x1, tris, grain, true, ws);
   for (int nd : ws.culledNodes)
     if (!(ws.coneAngle[std::size_t(nd)] < kFlatConeAngle)) return false;
   return true;
@@ -563,6 +589,9 @@ void candidatePairs(const std::vector<Vec3d>& x0, const std::vector<Vec3d>& x1,
     std::vector<Vec3d> c(nt);
     for (std::size_t t = 0; t < nt; ++t) c[t] = (x0[tris[t][0]] + x0[tris[t][1]] + x0[tris[t][2]]) / 3.0;
     buildBoxTree(ws.triTree, c);
+    ws.leafNodes.clear();
+    for (std::size_t i = 0; i < ws.triTree.nodes.size(); ++i)
+      if (ws.triTree.nodes[i].left < 0) ws.leafNodes.push_back(int(i));
     // Representatives: a vertex or edge belongs to the first triangle that holds it.
     std::vector<int> vOwner(nv, -1), eOwner(ne, -1);
     for (std::size_t t = 0; t < nt; ++t)
@@ -653,7 +682,7 @@ void candidatePairs(const std::vector<Vec3d>& x0, const std::vector<Vec3d>& x1,
     }
   });
   refitBoxTree(ws.triTree, ws.triLo, ws.triHi);
-  computeNormalCones(x0, x1, tris, grain, ws);
+  computeNormalCones(x0, x1, tris, grain, false, ws);
   const BoxTree& tree = ws.triTree;
   std::vector<std::uint8_t>& flat = ws.flat;
   flat.resize(tree.nodes.size());

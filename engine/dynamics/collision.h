@@ -179,6 +179,9 @@ struct ClothCollisionWorkspace {
   /// and half angle bounding the normals of the node's triangles at every time of the step.
   std::vector<Vec3d> triNormal[3], coneAxis;
   std::vector<double> coneAngle;
+  std::vector<Vec3d> coneX1;                    ///< the end points the cones were computed for
+  std::vector<int> leafNodes;                   ///< the tree's leaves (their cones are computed in parallel)
+  std::vector<std::uint8_t> triDirty, nodeDirty, vertexMoved;
   std::vector<std::uint8_t> connected;  ///< per node: its triangles form one connected patch (by topology)
   std::vector<std::uint8_t> flat, cullParentFlat;  ///< per node: cone below the flat angle; under a flat node
   std::vector<int> culledNodes;  ///< nodes whose self test the last candidate search skipped as flat
