@@ -639,60 +639,71 @@ ClothStepStats stepCloth(ClothBody& b, const ClothParams& p, const std::vector<S
   for (std::size_t i = 0; i < n; ++i)
     if (b.pinned[i]) ws.dv[i] = Vec3d::Zero();
   // Preconditioned CG (the system is symmetric positive definite: mass plus PSD stiffness) with the
-  // multilevel preconditioner. Each iteration is the matvec with p . Ap, the updates of dv, r and the
-  // block-Jacobi z with r . r, the coarse correction of z with r . z, and the new direction; every sum is
-  // over fixed blocks (bit-identical at any thread count).
+  // multilevel preconditioner z = zJ + P1 t + P2 y (zJ = D^-1 r, t = D1^-1 P1^T r, y the coarse solve).
+  // r . z needs no pass over z: r . P1 t = (P1^T r) . t and r . P2 y = (P2^T r) . y, sums over the
+  // aggregates. So an iteration streams the vertices three times: the matvec with p . Ap; the updates of
+  // dv, r and zJ with r . r and r . zJ; and the new direction p = zJ + P1 t + P2 y + beta p. Every sum is
+  // over fixed blocks or in a fixed order (bit-identical at any thread count).
   struct Dots {
     double rz = 0, rr = 0;
   };
   const auto updateDots = [&](double a) {
-    Dots d;
-    d.rr = deterministicSum(n, g, [&](std::size_t lo, std::size_t hi) {
-      double rr = 0;
+    struct Pair {
+      double rr = 0, rz = 0;
+    };
+    const Pair s = deterministicReduce<Pair>(n, g, Pair{}, [&](std::size_t lo, std::size_t hi) {
+      Pair q;
       for (std::size_t i = lo; i < hi; ++i) {
         if (a != 0) {
           ws.dv[i] += a * ws.p[i];
           ws.r[i] -= a * ws.Ap[i];
         }
         ws.z[i] = ws.precond[i].cast<double>() * ws.r[i];
-        rr += ws.r[i].squaredNorm();
+        q.rr += ws.r[i].squaredNorm();
+        q.rz += ws.r[i].dot(ws.z[i]);
       }
-      return rr;
-    });
+      return q;
+    }, [](Pair l, const Pair& r) { l.rr += r.rr; l.rz += r.rz; return l; });
+    Dots d;
+    d.rr = s.rr;
+    d.rz = s.rz;
     if (multilevel) {
       parallelBlocks(ws.midSum.size(), g, [&](std::size_t lo, std::size_t hi) {
         for (std::size_t c = lo; c < hi; ++c) {
-          Vec3d s = Vec3d::Zero();
-          for (int m = ws.midStart[c]; m < ws.midStart[c + 1]; ++m) s += ws.r[std::size_t(ws.midMember[std::size_t(m)])];
-          ws.midSum[c] = s;
+          Vec3d sum = Vec3d::Zero();
+          for (int m = ws.midStart[c]; m < ws.midStart[c + 1]; ++m) sum += ws.r[std::size_t(ws.midMember[std::size_t(m)])];
+          ws.midSum[c] = sum;
         }
       });
       // The coarse aggregates are unions of the middle ones: restrict from their sums, in a fixed order.
       std::fill(ws.coarseRhs.begin(), ws.coarseRhs.end(), 0.0);
       for (std::size_t c = 0; c < ws.midSum.size(); ++c) {
         Eigen::Map<Vec3d>(&ws.coarseRhs[3 * std::size_t(ws.midUp[c])]) += ws.midSum[c];
-        ws.midSum[c] = ws.midInverse[c] * ws.midSum[c];
+        const Vec3d t = ws.midInverse[c] * ws.midSum[c];
+        d.rz += ws.midSum[c].dot(t);
+        ws.midSum[c] = t;
       }
       ws.coarse->solve(ws.coarseRhs.data(), ws.coarseSol.data());
+      for (std::size_t k = 0; k < ws.coarseRhs.size(); ++k) d.rz += ws.coarseRhs[k] * ws.coarseSol[k];
     }
-    d.rz = deterministicSum(n, g, [&](std::size_t lo, std::size_t hi) {
-      double rz = 0;
-      for (std::size_t i = lo; i < hi; ++i) {
-        if (multilevel && ws.aggOf[i] >= 0)
-          ws.z[i] += Eigen::Map<const Vec3d>(&ws.coarseSol[3 * std::size_t(ws.aggOf[i])]) + ws.midSum[std::size_t(ws.midOf[i])];
-        rz += ws.r[i].dot(ws.z[i]);
-      }
-      return rz;
-    });
     return d;
   };
-  const auto toSingle = [&](const std::vector<Vec3d>& x) {
+  // p = z + beta p (first: p = z), and its single-precision copy for the product.
+  const auto newDirection = [&](double beta, bool first) {
     parallelBlocks(n, g, [&](std::size_t lo, std::size_t hi) {
-      for (std::size_t i = lo; i < hi; ++i) ws.pf[i] << x[i].cast<float>(), 0.0f;
+      for (std::size_t i = lo; i < hi; ++i) {
+        Vec3d z = ws.z[i];
+        if (multilevel && ws.aggOf[i] >= 0)
+          z += Eigen::Map<const Vec3d>(&ws.coarseSol[3 * std::size_t(ws.aggOf[i])]) + ws.midSum[std::size_t(ws.midOf[i])];
+        ws.p[i] = first ? z : Vec3d(z + beta * ws.p[i]);
+        ws.pf[i] << ws.p[i].cast<float>(), 0.0f;
+      }
     });
   };
   ws.pf.resize(n);
-  toSingle(ws.dv);
+  parallelBlocks(n, g, [&](std::size_t lo, std::size_t hi) {
+    for (std::size_t i = lo; i < hi; ++i) ws.pf[i] << ws.dv[i].cast<float>(), 0.0f;
+  });
   applySystemDot(ws, g, ws.dv, ws.pf, ws.Ap);
   const double bnorm = std::sqrt(deterministicSum(n, g, [&](std::size_t lo, std::size_t hi) {
     double s = 0;
@@ -708,8 +719,7 @@ ClothStepStats stepCloth(ClothBody& b, const ClothParams& p, const std::vector<S
     std::fill(ws.dv.begin(), ws.dv.end(), Vec3d::Zero());
     rnorm = 0;
   } else if (rnorm > p.cgTolerance * bnorm) {
-    ws.p = ws.z;
-    toSingle(ws.p);
+    newDirection(0.0, true);
     int it = 0;
     while (it < p.cgMaxIterations && rnorm > p.cgTolerance * bnorm) {
       const double pAp = applySystemDot(ws, g, ws.p, ws.pf, ws.Ap);
@@ -719,13 +729,8 @@ ClothStepStats stepCloth(ClothBody& b, const ClothParams& p, const std::vector<S
       rnorm = std::sqrt(d1.rr);
       const double beta_cg = d1.rz / d.rz;
       d = d1;
-      parallelBlocks(n, g, [&](std::size_t lo, std::size_t hi) {
-        for (std::size_t i = lo; i < hi; ++i) {
-          ws.p[i] = ws.z[i] + beta_cg * ws.p[i];
-          ws.pf[i] << ws.p[i].cast<float>(), 0.0f;
-        }
-      });
       ++it;
+      if (rnorm > p.cgTolerance * bnorm && it < p.cgMaxIterations) newDirection(beta_cg, false);
     }
     st.cgIterations = it;
   }
