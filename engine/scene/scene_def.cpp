@@ -276,6 +276,9 @@ std::size_t estimateMemory(const SceneDef& s) {
   // correction's phi+ and phi- and reseeding's per-cell counts and offsets, the velocity extrapolation's
   // face phi and masks, and the liquid cell kinds.
   if (liquid) transient += 7.25 + 5 + 3.75 + 0.25;
+  // The divergence-free air band (makeAirBandDivergenceFree): the held faces, its cell kinds and velocity
+  // potential, and its own MGPCG (as the projection's below; on the band's box, at worst the grid).
+  if (liquid) transient += 3 + 0.25 + 1 + 12 + 5.7;
   const double advection = 2 * scalars /*result + MacCormack scratch*/ + (fire ? 3 : 0) +
                            3 /*the departure points shared by the scalars*/;
   // MGPCG: x, r, p, q and the right-hand side and solution in double (12 floats), the float V-cycle
