@@ -161,13 +161,23 @@ TEST(Liquid, VolumeControllerStep) {
   EXPECT_EQ(dry.measured(), 0.5);
 }
 
+// The stream of liquid_stream at 24 cells for one second, and the liquid its source lets in by time t:
+// the inflow through its cross-section at its speed (the source region itself is liquid too).
+SceneDef streamScene() {
+  SceneDef s = scene("liquid_stream");
+  s.fluid.resolution = 24;
+  s.frames = 24;
+  return s;
+}
+double inflowVolume(const SourceDef& src, double t) {
+  return std::numbers::pi * src.shape.radius * src.shape.radius * src.velocity.norm() * t;
+}
+
 // With volume control on, a source's inflow and a still pool are left alone: the target follows what the
 // source adds (so the stream still fills at its inflow rate and ends at its target), and a pool at rest
 // stays at rest.
 TEST(Liquid, VolumeControlFollowsASourceAndLeavesAStillPoolStill) {
-  SceneDef s = scene("liquid_stream");
-  s.fluid.resolution = 24;
-  s.frames = 24;
+  SceneDef s = streamScene();
   s.liquid->volumeControl.enabled = true;
   s.liquid->volumeControl.proportionalGain = 40;
   s.liquid->volumeControl.integralGain = 400;
@@ -175,8 +185,7 @@ TEST(Liquid, VolumeControlFollowsASourceAndLeavesAStillPoolStill) {
   Simulation sim(s);
   double v1 = 0;
   for (int f = 0; f < 24; ++f) v1 = sim.stepFrame().liquidVolume;
-  const double area = std::numbers::pi * src.shape.radius * src.shape.radius;
-  const double expected = area * src.velocity.norm() * sim.time();
+  const double expected = inflowVolume(src, sim.time());
   LiquidVolumeControl& vc = sim.world().require<LiquidVolumeControl>(sim.fluid());
   const double withSpray = controlledLiquidVolume(sim.world(), sim.fluid(), *s.liquid);
   std::printf("stream with volume control: %.5f m^3 (with spray %.5f) after %.2f s, target %.5f, inflow area x speed "
@@ -228,17 +237,13 @@ TEST(Liquid, AStillFilmOneToTwoCellsThickKeepsItsVolume) {
 }
 
 TEST(Liquid, ASourceFillsAtItsInflowRateAndASinkDrains) {
-  SceneDef s = scene("liquid_stream");
-  s.fluid.resolution = 24;
-  s.frames = 24;
+  SceneDef s = streamScene();
   const SourceDef src = s.sources.at(0);
   Simulation sim(s);
   double v1 = 0;
   for (int f = 0; f < 24; ++f) v1 = sim.stepFrame().liquidVolume;
-  // Inflow through the source's cross-section at its speed (the source region itself is liquid too). The
-  // jet is 1.4 cells in radius here: much of it breaks into spray (removed particles), which is liquid too.
-  const double area = std::numbers::pi * src.shape.radius * src.shape.radius;
-  const double expected = area * src.velocity.norm() * sim.time();
+  // The jet is 1.4 cells in radius here: much of it breaks into spray (removed particles), liquid too.
+  const double expected = inflowVolume(src, sim.time());
   const double withSpray = v1 + sprayVolume(sim.world(), sim.fluid(), s.liquid->particlesPerCell);
   std::printf("stream: %.5f m^3 in the level set, %.5f with the spray after %.2f s, inflow area x speed x t = %.5f\n",
               v1, withSpray, sim.time(), expected);
