@@ -10,6 +10,7 @@
 #include "components/obstacle.h"
 #include "components/pressure.h"
 #include "components/smoke_density.h"
+#include "components/solid_boundary.h"
 #include "components/solver_stats.h"
 #include "components/temperature.h"
 #include "engine/core/parallel.h"
@@ -92,6 +93,7 @@ Entity createFluidEntities(World& world, const SceneDef& scene) {
   div.value.resize(g.nx, g.ny, g.nz);
   world.add(fluid, std::move(div));
   world.add(fluid, SolverStats{});
+  if (solidsBoundFluid(scene)) world.add(fluid, SolidBoundary{});
   if (scene.fire) {
     Fuel fuel;
     // No fuel yet: phi at the edge of the band that the output and the level-set tools use.
@@ -132,8 +134,17 @@ void registerFluidSystems(Schedule& s, const SceneDef& scene, Entity fluid) {
     s.add(makeFuelAdvectionSystem(scene, fluid));
     s.add(makeCombustionSystem(scene, fluid));
   }
-  if (prescribed) return;
-  s.add(makeVelocitySystem(scene, fluid));
+  if (!prescribed) s.add(makeVelocitySystem(scene, fluid));
+}
+
+bool solidsBoundFluid(const SceneDef& scene) {
+  return scene.coupling != CouplingKind::None && !(scene.liquid && scene.liquid->velocity) &&
+         !(scene.solids.empty() && scene.kinematics.empty());
+}
+
+void registerProjectionSystems(Schedule& s, const SceneDef& scene, Entity fluid) {
+  if (scene.liquid && scene.liquid->velocity) return;  // validation modes: the velocity is prescribed
+  if (solidsBoundFluid(scene)) s.add(makeRasterizeSolidsSystem(scene, fluid));
   s.add(makeProjectionSystem(scene, fluid));
 }
 

@@ -14,9 +14,17 @@ Entity createFluidEntities(World& world, const SceneDef& scene);
 
 /// Registers, in step order: emission, prescribed_velocity (validation modes only), scalar advection
 /// (smoke density, temperature and the reaction coordinate share one backtrace), cooling (when the scene
-/// cools), the liquid (advect_liquid, particle_level_set), the fuel level set and combustion (fire), the
-/// intermediate velocity (advection and forces at the nodes) and projection (not in validation modes).
+/// cools), the liquid (advect_liquid, particle_level_set), the fuel level set and combustion (fire) and
+/// the intermediate velocity (advection and forces at the nodes; not in validation modes).
 void registerFluidSystems(Schedule& schedule, const SceneDef& scene, Entity fluid);
+
+/// True when the scene's solids and kinematic objects are boundaries of its fluid (scene.coupling is not
+/// None, the velocity is solved for, and there is a solid or a kinematic object).
+bool solidsBoundFluid(const SceneDef& scene);
+
+/// Registers what ends the substep, after the solids' dynamics: rasterize_solids (where
+/// solidsBoundFluid) and projection (not in validation modes).
+void registerProjectionSystems(Schedule& schedule, const SceneDef& scene, Entity fluid);
 
 // One factory per system (systems/<name>.cpp), each declaring its reads and writes.
 SystemDesc makeEmissionSystem(const SceneDef& scene, Entity fluid);
@@ -26,6 +34,9 @@ SystemDesc makeFuelAdvectionSystem(const SceneDef& scene, Entity fluid);
 SystemDesc makeCombustionSystem(const SceneDef& scene, Entity fluid);
 SystemDesc makeVelocitySystem(const SceneDef& scene, Entity fluid);
 SystemDesc makeProjectionSystem(const SceneDef& scene, Entity fluid);
+/// rasterize_solids (systems/coupling.cpp): SolidBoundary from the solids' embedded surfaces and the
+/// kinematic objects at the end of the substep.
+SystemDesc makeRasterizeSolidsSystem(const SceneDef& scene, Entity fluid);
 
 /// Fuel volume inside the blue core (m^3), for stats; < 0 when the world has no fuel.
 double fuelVolume(World& world, Entity fluid);

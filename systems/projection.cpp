@@ -7,6 +7,7 @@
 #include "components/liquid.h"
 #include "components/mac_velocity.h"
 #include "components/pressure.h"
+#include "components/solid_boundary.h"
 #include "components/solver_stats.h"
 #include "engine/fluid/projection.h"
 #include "engine/core/parallel.h"
@@ -29,6 +30,9 @@ SystemDesc makeProjectionSystem(const SceneDef& scene, Entity fluid) {
                                                                    : ProjectionOptions::Method::Cholmod;
   opt.tolerance = scene.fluid.pressureTolerance;
   opt.maxIterations = scene.fluid.pressureMaxIterations;
+  // Moving solids and kinematic objects (systems/coupling.cpp): their cells are Solid, their faces move.
+  const bool bound = solidsBoundFluid(scene);
+  if (bound) d.access.read<SolidBoundary>();
   auto projector = std::make_shared<PressureProjector>();
   projector->setOptions(opt);
   const bool liquid = scene.liquid.has_value();
@@ -48,6 +52,11 @@ SystemDesc makeProjectionSystem(const SceneDef& scene, Entity fluid) {
     const FluidDomain& dom = w.require<FluidDomain>(fluid);
     MacVelocity& vel = w.require<MacVelocity>(fluid);
     const Array3f* source = &w.require<DivergenceSource>(fluid).value;
+    const SolidBoundary* sb = bound ? &w.require<SolidBoundary>(fluid) : nullptr;
+    const Array3u8& kinds = sb ? sb->cellKind : dom.cellKind;
+    const Array3f* su = sb ? &sb->u : nullptr;
+    const Array3f* sv = sb ? &sb->v : nullptr;
+    const Array3f* sw = sb ? &sb->w : nullptr;
     if (control) {
       const GridShape& g = dom.shape;
       const double c = volumeControlDivergence(controlDef, g.dx * g.dx * g.dx, controlledLiquidVolume(w, fluid, liquidDef),
@@ -67,19 +76,19 @@ SystemDesc makeProjectionSystem(const SceneDef& scene, Entity fluid) {
     // With a liquid, the cells outside it are air, at p = 0 on the sub-cell surface (ghost fluid); the
     // liquid's velocity is then extended into the air for the next advection.
     const ProjectionStats st =
-        liquid ? projector->projectFreeSurface(dom.shape, w.require<LiquidLevelSet>(fluid).phi, dom.cellKind, dom.boundary,
+        liquid ? projector->projectFreeSurface(dom.shape, w.require<LiquidLevelSet>(fluid).phi, kinds, dom.boundary,
                                                ctx.dt, dom.gasDensity, vel.u, vel.v, vel.w, w.require<Pressure>(fluid).value,
-                                               source)
-               : projector->project(dom.shape, dom.cellKind, dom.boundary, ctx.dt, dom.gasDensity, vel.u, vel.v, vel.w,
-                                    w.require<Pressure>(fluid).value, &w.require<DivergenceSource>(fluid).value);
+                                               source, su, sv, sw)
+               : projector->project(dom.shape, kinds, dom.boundary, ctx.dt, dom.gasDensity, vel.u, vel.v, vel.w,
+                                    w.require<Pressure>(fluid).value, &w.require<DivergenceSource>(fluid).value, su, sv, sw);
     if (liquid) {
       const Array3f& phi = w.require<LiquidLevelSet>(fluid).phi;
-      projector->extendLiquidVelocity(dom.shape, phi, kExtrapolationBand, vel.u, vel.v, vel.w, *extrapolation);
+      projector->extendLiquidVelocity(dom.shape, phi, kExtrapolationBand, vel.u, vel.v, vel.w, *extrapolation, su, sv, sw);
       // The constant extension's divergence in the air next to the surface costs the level set volume in
       // its advection (engine/fluid/projection.h; the 32 x 16 x 16 dam break's liquid plus spray: -16% over
       // 2 s without this, -2% with it): one more solve over the band makes it divergence free, holding the
       // liquid's and the walls' faces.
-      makeAirBandDivergenceFree(dom.shape, phi, dom.cellKind, dom.boundary, kExtrapolationBand, opt, vel.u, vel.v,
+      makeAirBandDivergenceFree(dom.shape, phi, kinds, dom.boundary, kExtrapolationBand, opt, vel.u, vel.v,
                                 vel.w, *airBand);
     }
     SolverStats& ss = w.require<SolverStats>(fluid);

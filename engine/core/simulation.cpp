@@ -155,8 +155,11 @@ void Simulation::build() {
     createDynamicsEntities(world_);
     registerSolidSystems(schedule_, scene_);
     registerShellSystems(schedule_, scene_);
-    registerDynamicsSystems(schedule_, scene_);
+    // The solids move over the substep before the projection sees them (paper section VIII): the fluid's
+    // velocity is made divergence free against their effective velocity.
     registerFluidSystems(schedule_, scene_, fluid_);
+    registerDynamicsSystems(schedule_, scene_);
+    registerProjectionSystems(schedule_, scene_, fluid_);
   });
   if (options_.checkFinite) {
     schedule_.setAfterSystem([](World& w, const StepContext&, const SystemDesc& s) {

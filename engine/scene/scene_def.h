@@ -238,6 +238,12 @@ struct LiquidDef {
   LiquidVolumeControlDef volumeControl;            ///< off by default; needs the solver (no `velocity`)
 };
 
+/// How solids and fluids meet (paper section VIII). OneWay: every solid (deformable, rigid, shell,
+/// kinematic object) is a moving boundary of the fluid, which sees its embedded surface and its effective
+/// velocity; the fluid exerts no force on it. None: they pass through each other (the solids are still
+/// the solids' own collision objects).
+enum class CouplingKind { None, OneWay };
+
 struct OutputDef {
   bool vdb = true;
   int checkpointEvery = 1;              ///< frames between checkpoints (resume goes back to the last one)
@@ -258,6 +264,7 @@ struct SceneDef {
   std::vector<ShellDef> shells;
   std::vector<KinematicDef> kinematics;  ///< collision objects of the moving solids and shells
   std::optional<LiquidDef> liquid;
+  CouplingKind coupling = CouplingKind::OneWay;
   OutputDef output;
 };
 

@@ -413,6 +413,7 @@ SceneDef parseScene(const std::string& text) {
   r.integer("frames", s.frames);
   r.number("cfl", s.cfl);
   r.number("max_dt", s.maxDt);
+  r.choice("coupling", s.coupling, {{"none", CouplingKind::None}, {"one_way", CouplingKind::OneWay}});
   if (const json* f = r.find("fluid")) readFluid(*f, s.fluid);
   if (const json* f = r.find("fire")) { s.fire.emplace(); readFire(*f, *s.fire); }
   if (const json* l = r.find("liquid")) { s.liquid.emplace(); readLiquid(*l, *s.liquid); }
@@ -562,6 +563,7 @@ std::string sceneToJson(const SceneDef& s) {
   j["frames"] = s.frames;
   j["cfl"] = s.cfl;
   j["max_dt"] = s.maxDt;
+  j["coupling"] = s.coupling == CouplingKind::None ? "none" : "one_way";
   const FluidDef& f = s.fluid;
   json fl;
   fl["origin"] = v(f.origin);
