@@ -148,13 +148,19 @@ void assemblePoissonMatrix(const PoissonSystem& s, std::vector<SparseEntry>& ent
     const std::size_t c = cells[u];
     const int i = int(c % sy), j = int((c / sy) % std::size_t(s.ny)), k = int(c / sz);
     entries.push_back(SparseEntry{int(u), int(u), double(s.diag.data[c])});
-    // Lower triangle: neighbours with a larger unknown index (they come later in linear order).
-    auto nb = [&](bool inside, std::size_t m) {
-      if (inside && unknown[m] > int(u)) entries.push_back(SparseEntry{unknown[m], int(u), -1.0});
+    // Lower triangle: neighbours with a larger unknown index (they come later in linear order). The
+    // off-diagonal is -w_f with face weights (a closed face, w_f = 0, adds nothing), else -1.
+    float wxp = 1.0f, wyp = 1.0f, wzp = 1.0f;
+    if (s.weighted) {
+      const FaceRowWeights W = faceRowWeights(s, c / sy);
+      wxp = W.x[i + 1]; wyp = W.yhi[i]; wzp = W.zhi[i];
+    }
+    auto nb = [&](bool inside, std::size_t m, float wf) {
+      if (inside && unknown[m] > int(u) && wf > 0.0f) entries.push_back(SparseEntry{unknown[m], int(u), -double(wf)});
     };
-    nb(i < s.nx - 1, c + 1);
-    nb(j < s.ny - 1, c + sy);
-    nb(k < s.nz - 1, c + sz);
+    nb(i < s.nx - 1, c + 1, wxp);
+    nb(j < s.ny - 1, c + sy, wyp);
+    nb(k < s.nz - 1, c + sz, wzp);
   }
 }
 

@@ -102,6 +102,102 @@ void residualRow(int nx, const float* __restrict d, const float* __restrict b, c
   cell(nx - 1, x[nx - 2], 0.f);
 }
 
+/// The weighted neighbour sum of cell c of a row: sum over its faces of w_f x_n (W from faceRowWeights).
+inline float weightedNeighbours(const FaceRowWeights& W, int c, float left, float right, const float* ym,
+                                const float* yp, const float* zm, const float* zp) {
+  return (W.x[c] * left + W.x[c + 1] * right) + (W.ylo[c] * ym[c] + W.yhi[c] * yp[c]) +
+         (W.zlo[c] * zm[c] + W.zhi[c] * zp[c]);
+}
+
+/// jacobiRow with face weights (the same operations in the same order: with unit weights, bit-identical).
+void jacobiRowWeighted(int nx, float w, const float* __restrict d, const float* __restrict id,
+                       const float* __restrict b, const FaceRowWeights& W, const float* __restrict x,
+                       const float* __restrict ym, const float* __restrict yp, const float* __restrict zm,
+                       const float* __restrict zp, float* __restrict t) {
+  auto cell = [&](int i, float left, float right) {
+    const float nb = weightedNeighbours(W, i, left, right, ym, yp, zm, zp);
+    t[i] = x[i] + w * id[i] * (b[i] - d[i] * x[i] + nb);
+  };
+  if (nx == 1) { cell(0, 0.f, 0.f); return; }
+  cell(0, 0.f, x[1]);
+  int i = 1;
+  for (; i + kRowChunk <= nx - 1; i += kRowChunk)
+    for (int l = 0; l < kRowChunk; ++l) {
+      const int c = i + l;
+      const float nb = weightedNeighbours(W, c, x[c - 1], x[c + 1], ym, yp, zm, zp);
+      t[c] = x[c] + w * id[c] * (b[c] - d[c] * x[c] + nb);
+    }
+  for (; i < nx - 1; ++i) cell(i, x[i - 1], x[i + 1]);
+  cell(nx - 1, x[nx - 2], 0.f);
+}
+
+/// residualRow with face weights.
+void residualRowWeighted(int nx, const float* __restrict d, const float* __restrict b, const FaceRowWeights& W,
+                         const float* __restrict x, const float* __restrict ym, const float* __restrict yp,
+                         const float* __restrict zm, const float* __restrict zp, float* __restrict t) {
+  auto cell = [&](int i, float left, float right) {
+    const float nb = weightedNeighbours(W, i, left, right, ym, yp, zm, zp);
+    t[i] = b[i] - (d[i] > 0.f ? d[i] * x[i] - nb : 0.f);
+  };
+  if (nx == 1) { cell(0, 0.f, 0.f); return; }
+  cell(0, 0.f, x[1]);
+  int i = 1;
+  for (; i + kRowChunk <= nx - 1; i += kRowChunk)
+    for (int l = 0; l < kRowChunk; ++l) {
+      const int c = i + l;
+      const float nb = weightedNeighbours(W, c, x[c - 1], x[c + 1], ym, yp, zm, zp);
+      t[c] = b[c] - (d[c] > 0.f ? d[c] * x[c] - nb : 0.f);
+    }
+  for (; i < nx - 1; ++i) cell(i, x[i - 1], x[i + 1]);
+  cell(nx - 1, x[nx - 2], 0.f);
+}
+
+/// Coarse face weights (the rediscretization of a variable-coefficient operator, McAdams, Sifakis, Teran
+/// 2010): a coarse face covers 2 x 2 fine faces of the same axis, and its weight is their mean, fine faces
+/// beyond the fine grid (odd sizes) counting 0. On the coarse face's own axis it sits on fine face 2I (the
+/// fine domain side for the last face of an odd size). Unit fine weights give unit coarse weights exactly.
+/// Parallel over coarse rows.
+void coarsenFaceWeights(const FaceWeights& f, int fnx, int fny, int fnz, int cnx, int cny, int cnz, FaceWeights& c) {
+  auto ensure = [](Array3f& a, int x, int y, int z) {
+    if (!(a.nx == x && a.ny == y && a.nz == z && a.size() == std::size_t(x) * y * z)) a.resize(x, y, z, 0.0f);
+  };
+  ensure(c.x, cnx + 1, cny, cnz);
+  ensure(c.y, cnx, cny + 1, cnz);
+  ensure(c.z, cnx, cny, cnz + 1);
+  // One axis: coarse face (I,J,K) of dims (cx,cy,cz) from fine faces of dims (fx,fy,fz); `normal` is the
+  // axis the faces are normal to; the two others take fine indices 2I, 2I+1 (0 beyond the fine grid).
+  auto one = [](const Array3f& fa, Array3f& ca, int normal, int fnNormal) {
+    const int cx = ca.nx, cy = ca.ny, cz = ca.nz, fx = fa.nx, fy = fa.ny, fz = fa.nz;
+    parallelBlocks(std::size_t(cy) * cz, poissonRowGrain(fx), [&](std::size_t r0, std::size_t r1) {
+      for (std::size_t r = r0; r < r1; ++r) {
+        const int J = int(r % std::size_t(cy)), K = int(r / std::size_t(cy));
+        float* out = ca.ptr() + r * std::size_t(cx);
+        for (int I = 0; I < cx; ++I) {
+          const int idx[3] = {I, J, K};
+          int lo[3], n[3];
+          const int fdim[3] = {fx, fy, fz};
+          for (int a = 0; a < 3; ++a) {
+            if (a == normal) { lo[a] = std::min(2 * idx[a], fnNormal); n[a] = 1; }
+            else { lo[a] = 2 * idx[a]; n[a] = std::min(2, fdim[a] - lo[a]); }
+          }
+          // Fixed order: (w00 + w10) + (w01 + w11) over the two transverse axes.
+          float part[2] = {0.0f, 0.0f};
+          for (int ck = 0; ck < n[2]; ++ck)
+            for (int cj = 0; cj < n[1]; ++cj)
+              for (int ci = 0; ci < n[0]; ++ci) {
+                const int t = normal == 2 ? cj : ck;  // the outer transverse axis picks the partial sum
+                part[t] += fa(lo[0] + ci, lo[1] + cj, lo[2] + ck);
+              }
+          out[I] = 0.25f * (part[0] + part[1]);
+        }
+      }
+    });
+  };
+  one(f.x, c.x, 0, fnx);
+  one(f.y, c.y, 1, fny);
+  one(f.z, c.z, 2, fnz);
+}
+
 /// line[0..n) += w * row[0..n), chunked for the vectorizer.
 inline void axpyLine(int n, float w, const float* __restrict row, float* __restrict line) {
   int i = 0;
@@ -141,6 +237,8 @@ struct MgpcgSolver::Impl {
   Array3u8 factoredKind;
   DomainBoundary factoredBoundary{};
   float factoredGhostWeight = 0.0f;
+  bool factoredWeighted = false;
+  FaceWeights factoredWeights;  // the coarsest level's weights at the last factorization (<= ~512 cells)
   bool factorValid = false;
   int factorizations = 0;
   // Coarsest level: reduced SPD matrix (one pinned cell per enclosed component), factored at setup.
@@ -206,12 +304,18 @@ void MgpcgSolver::Impl::buildCoarseSolver() {
     const std::size_t c = coarseCells[std::size_t(u)];
     const int i = int(c % sy), j = int((c / sy) % std::size_t(s.ny)), k = int(c / sz);
     trip.push_back({u, u, double(s.diag.data[c])});
-    auto nb = [&](bool inside, std::size_t m) {
-      if (inside && unknown[m] >= 0) trip.push_back({u, unknown[m], -1.0});
+    // Off-diagonals -w_f (the level's weighted operator), -1 without weights; closed faces add nothing.
+    float w6[6] = {1.f, 1.f, 1.f, 1.f, 1.f, 1.f};
+    if (s.weighted) {
+      const FaceRowWeights W = faceRowWeights(s, c / sy);
+      w6[0] = W.x[i]; w6[1] = W.x[i + 1]; w6[2] = W.ylo[i]; w6[3] = W.yhi[i]; w6[4] = W.zlo[i]; w6[5] = W.zhi[i];
+    }
+    auto nb = [&](bool inside, std::size_t m, float wf) {
+      if (inside && unknown[m] >= 0 && wf > 0.0f) trip.push_back({u, unknown[m], -double(wf)});
     };
-    nb(i > 0, c - 1); nb(i < s.nx - 1, c + 1);
-    nb(j > 0, c - sy); nb(j < s.ny - 1, c + sy);
-    nb(k > 0, c - sz); nb(k < s.nz - 1, c + sz);
+    nb(i > 0, c - 1, w6[0]); nb(i < s.nx - 1, c + 1, w6[1]);
+    nb(j > 0, c - sy, w6[2]); nb(j < s.ny - 1, c + sy, w6[3]);
+    nb(k > 0, c - sz, w6[4]); nb(k < s.nz - 1, c + sz, w6[5]);
   }
   coarseB.assign(std::size_t(n), 0.0);
   coarseX.assign(std::size_t(n), 0.0);
@@ -224,15 +328,22 @@ void MgpcgSolver::Impl::updateCoarseSolver() {
   const PoissonSystem& s = levels.back().sys;
   // A coarse level's diagonal is a function of its kinds, the sides and the Open-ghost weight only; the
   // finest level (when it is the coarsest) may carry the ghost-fluid diagonal, so it is always refactored.
+  // With weights, the coarsest level's (coarsened) weights must also be the factored ones.
   const bool same = factorValid && !s.ghostFluid && levels.size() > 1 && factoredKind.nx == s.nx &&
                     factoredKind.ny == s.ny && factoredKind.nz == s.nz && factoredBoundary == s.boundary &&
-                    factoredGhostWeight == s.openGhostWeight && factoredKind.data == s.kind.data;
+                    factoredGhostWeight == s.openGhostWeight && factoredKind.data == s.kind.data &&
+                    factoredWeighted == s.weighted &&
+                    (!s.weighted || (factoredWeights.x.data == s.weights.x.data &&
+                                     factoredWeights.y.data == s.weights.y.data &&
+                                     factoredWeights.z.data == s.weights.z.data));
   if (same) return;
   factorValid = false;
   buildCoarseSolver();
   factoredKind = s.kind;
   factoredBoundary = s.boundary;
   factoredGhostWeight = s.openGhostWeight;
+  factoredWeighted = s.weighted;
+  factoredWeights = s.weights;
   factorValid = true;
 }
 
@@ -273,7 +384,10 @@ void MgpcgSolver::Impl::smooth(Level& L, int sweeps, bool fromZero) {
       for (std::size_t r = r0; r < r1; ++r) {
         const StencilRow<float> R = stencilRow(s, x, r);
         const std::size_t o = R.base;
-        jacobiRow(s.nx, w, d + o, id + o, b + o, R.c, R.ym, R.yp, R.zm, R.zp, t + o);
+        if (s.weighted)
+          jacobiRowWeighted(s.nx, w, d + o, id + o, b + o, faceRowWeights(s, r), R.c, R.ym, R.yp, R.zm, R.zp, t + o);
+        else
+          jacobiRow(s.nx, w, d + o, id + o, b + o, R.c, R.ym, R.yp, R.zm, R.zp, t + o);
       }
     });
     std::swap(L.x.data, L.t.data);
@@ -290,7 +404,10 @@ void MgpcgSolver::Impl::residual(Level& L) {
     for (std::size_t r = r0; r < r1; ++r) {
       const StencilRow<float> R = stencilRow(s, x, r);
       const std::size_t o = R.base;
-      residualRow(s.nx, d + o, b + o, R.c, R.ym, R.yp, R.zm, R.zp, t + o);
+      if (s.weighted)
+        residualRowWeighted(s.nx, d + o, b + o, faceRowWeights(s, r), R.c, R.ym, R.yp, R.zm, R.zp, t + o);
+      else
+        residualRow(s.nx, d + o, b + o, R.c, R.ym, R.yp, R.zm, R.zp, t + o);
     }
   });
 }
@@ -412,7 +529,7 @@ void MgpcgSolver::updateGhostFluid(const Array3f& liquidPhi, float thetaMin) {
 }
 
 void MgpcgSolver::setup(const Array3u8& kind, const DomainBoundary& boundary, const MgpcgOptions& options,
-                        const Array3f* liquidPhi, float thetaMin) {
+                        const Array3f* liquidPhi, float thetaMin, const FaceWeights* weights) {
   setOptions(options);
   Impl& m = *impl_;
   m.ready = false;
@@ -423,7 +540,8 @@ void MgpcgSolver::setup(const Array3u8& kind, const DomainBoundary& boundary, co
     if (m.levels.size() <= count) m.levels.emplace_back();
     return m.levels[count++];
   };
-  buildPoissonSystem(kind, boundary, nextLevel().sys);
+  buildPoissonSystem(kind, boundary, nextLevel().sys, 1.0f, weights);
+  const bool weighted = m.levels[0].sys.weighted;
   if (liquidPhi) applyGhostFluid(m.levels[0].sys, *liquidPhi, thetaMin);
   // Coarsen while the level is large and every axis can halve (McAdams et al. 2010, section 3).
   while (true) {
@@ -465,7 +583,12 @@ void MgpcgSolver::setup(const Array3u8& kind, const DomainBoundary& boundary, co
     // Open-side ghost weight h_l / (h_l/2 + h_0/2): the Dirichlet value stays h_0/2 beyond the face.
     const double ratio = double(1u << count);
     Impl::Level& next = nextLevel();  // (may reallocate m.levels: fl is not used below)
-    buildPoissonSystem(ck, boundary, next.sys, float(1.0 / (0.5 + 0.5 / ratio)));
+    if (weighted) {
+      // Coarsened weights, written in place into the coarse system (buildPoissonSystem then copies nothing).
+      const PoissonSystem& fs = m.levels[count - 2].sys;
+      coarsenFaceWeights(fs.weights, fs.nx, fs.ny, fs.nz, cx, cy, cz, next.sys.weights);
+    }
+    buildPoissonSystem(ck, boundary, next.sys, float(1.0 / (0.5 + 0.5 / ratio)), weighted ? &next.sys.weights : nullptr);
   }
   m.levels.resize(count);
   // Level vectors and the CG vectors: every kernel writes them in full before reading them (the V-cycle
@@ -562,7 +685,7 @@ MgpcgStats MgpcgSolver::solve(const Array3d& bIn, Array3d& xOut) {
       double acc[4] = {0, 0, 0, 0};
       for (std::size_t r = r0; r < r1; ++r) {
         const StencilRow<double> R = stencilRow(s, static_cast<const double*>(p), r);
-        poissonApplyRow(s.nx, s.diag.ptr() + R.base, R.c, R.ym, R.yp, R.zm, R.zp, q + R.base);
+        poissonApplyRowOf(s, R, r, static_cast<double*>(q));
         const double* pr = R.c;
         const double* qr = q + R.base;
         int i = 0;

@@ -5,7 +5,8 @@
 /// (SCA 2010). The preconditioner is one V-cycle:
 ///  - levels coarsen by 2 per axis (ceil, so any size works); a coarse cell is Air (Dirichlet) if any child
 ///    is Air, else Fluid if any child is Fluid, else Solid (their section 3); domain sides keep their kind;
-///    each level is rediscretized with the same 7-point operator (unit spacing);
+///    each level is rediscretized with the same 7-point operator (unit spacing); with per-face weights
+///    (variable density, closed shell faces) a coarse face's weight is the mean of the fine faces it covers;
 ///  - smoothing: damped Jacobi, the same number of sweeps before and after the coarse correction, so the
 ///    V-cycle is a symmetric operator and CG stays valid;
 ///  - transfers: cell-centred trilinear prolongation P (weights 3/4, 1/4 per axis, clamped at the domain
@@ -64,8 +65,13 @@ class MgpcgSolver {
   /// Builds the hierarchy for cell kinds `kind` (CellKind per cell) and domain sides `boundary`. With
   /// `liquidPhi` (cell-centred liquid level set, phi < 0 liquid) the finest level gets the ghost-fluid
   /// diagonal of applyGhostFluid(); the cell kinds are still the caller's (see liquidCellKinds()).
+  /// `weights` (poisson.h FaceWeights, optional): per-face coefficients of the finest operator, e.g. 1/rho
+  /// of variable-density coupling or 0 on faces a thin shell closes. Coarse levels get coarsened weights
+  /// (a coarse face's weight is the mean of the 2 x 2 fine faces it covers) with the Jacobi diagonal and the
+  /// coarsest factorization following; transfers are unchanged, so the V-cycle stays symmetric.
   void setup(const Array3u8& kind, const DomainBoundary& boundary, const MgpcgOptions& options = {},
-             const Array3f* liquidPhi = nullptr, float thetaMin = kGhostFluidThetaMin);
+             const Array3f* liquidPhi = nullptr, float thetaMin = kGhostFluidThetaMin,
+             const FaceWeights* weights = nullptr);
 
   /// A new liquid phi for the same cell-kind pattern: rewrites the finest level's ghost-fluid diagonal
   /// only (coarse levels depend on the kinds alone), which costs one pass over the grid instead of a setup.

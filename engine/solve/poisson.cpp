@@ -3,7 +3,9 @@
 #include "engine/core/parallel.h"
 
 #include <cmath>
+#include <sstream>
 #include <stdexcept>
+#include <type_traits>
 
 namespace mb {
 
@@ -12,12 +14,62 @@ constexpr std::uint8_t kFluid = std::uint8_t(CellKind::Fluid);
 constexpr std::uint8_t kSolid = std::uint8_t(CellKind::Solid);
 constexpr std::uint8_t kAir = std::uint8_t(CellKind::Air);
 constexpr std::size_t kRunBlock = 256;  // runs per block of the per-component sums (fixed: determinism)
+
+/// The weights of the six faces of cell i of row r (order -x, +x, -y, +y, -z, +z).
+inline void cellFaceWeights(const FaceWeights& w, int nx, int ny, std::size_t r, int i, float* w6) {
+  const std::size_t sx = std::size_t(nx), j = r % std::size_t(ny), k = r / std::size_t(ny);
+  const std::size_t fx = r * (sx + 1) + std::size_t(i);
+  const std::size_t fy = sx * (j + (std::size_t(ny) + 1) * k) + std::size_t(i);
+  const std::size_t fz = r * sx + std::size_t(i);
+  w6[0] = w.x.data[fx]; w6[1] = w.x.data[fx + 1];
+  w6[2] = w.y.data[fy]; w6[3] = w.y.data[fy + sx];
+  w6[4] = w.z.data[fz]; w6[5] = w.z.data[fz + sx * std::size_t(ny)];
+}
 }  // namespace
 
+void validateFaceWeights(const FaceWeights& w, int nx, int ny, int nz, const char* who) {
+  auto check = [who](const Array3f& a, int fx, int fy, int fz, const char* axis) {
+    if (a.nx != fx || a.ny != fy || a.nz != fz || a.size() != std::size_t(fx) * fy * fz) {
+      std::ostringstream m;
+      m << who << ": FaceWeights::" << axis << " is " << a.nx << "x" << a.ny << "x" << a.nz << ", expected "
+        << fx << "x" << fy << "x" << fz;
+      throw std::invalid_argument(m.str());
+    }
+    const float* p = a.ptr();
+    const std::size_t none = a.size();
+    const std::size_t bad = deterministicReduce<std::size_t>(
+        a.size(), std::size_t(1) << 16, none,
+        [&](std::size_t b, std::size_t e) {
+          for (std::size_t c = b; c < e; ++c)
+            if (!(p[c] >= 0.0f) || !std::isfinite(p[c])) return c;
+          return none;
+        },
+        [](std::size_t x, std::size_t y) { return std::min(x, y); });
+    if (bad == none) return;
+    const std::size_t i = bad % std::size_t(fx), j = (bad / std::size_t(fx)) % std::size_t(fy),
+                      k = bad / (std::size_t(fx) * std::size_t(fy));
+    std::ostringstream m;
+    m << who << ": face weight " << axis << "(" << i << "," << j << "," << k << ") = " << p[bad]
+      << ": weights must be finite and >= 0";
+    throw std::invalid_argument(m.str());
+  };
+  check(w.x, nx + 1, ny, nz, "x");
+  check(w.y, nx, ny + 1, nz, "y");
+  check(w.z, nx, ny, nz + 1, "z");
+}
+
 void buildPoissonSystem(const Array3u8& kind, const DomainBoundary& boundary, PoissonSystem& s,
-                        float openGhostWeight) {
+                        float openGhostWeight, const FaceWeights* weights) {
   const int nx = kind.nx, ny = kind.ny, nz = kind.nz;
   if (nx <= 0 || ny <= 0 || nz <= 0) throw std::invalid_argument("buildPoissonSystem: empty grid");
+  const bool weighted = weights && !weights->empty();
+  if (weighted) {
+    validateFaceWeights(*weights, nx, ny, nz, "buildPoissonSystem");
+    if (weights != &s.weights) s.weights = *weights;  // copy-assignment keeps the allocation
+  } else {
+    s.weights = FaceWeights{};
+  }
+  s.weighted = weighted;
   const bool sameShape = s.nx == nx && s.ny == ny && s.nz == nz && s.diag.size() == kind.size() &&
                          s.invDiag.size() == kind.size() && s.component.size() == kind.size();
   s.nx = nx; s.ny = ny; s.nz = nz;
@@ -48,9 +100,61 @@ void buildPoissonSystem(const Array3u8& kind, const DomainBoundary& boundary, Po
   PoissonSetupWorkspace& ws = s.setupWork;
   ws.rowRunStart.resize(rows + 1);
   std::size_t* rowRuns = ws.rowRunStart.data();
-  const std::size_t fluid = deterministicReduce<std::size_t>(rows, grain, 0, [&](std::size_t r0, std::size_t r1) {
+  const FaceWeights& fw = s.weights;
+  if (weighted) ws.rowFacesOpen.resize(rows);
+  // Unit and weighted variants of the row pass (the unit one is the original, untouched).
+  auto pass1 = [&](auto weightedTag) {
+    constexpr bool W = decltype(weightedTag)::value;
+    return deterministicReduce<std::size_t>(rows, grain, 0, [&](std::size_t r0, std::size_t r1) {
     std::size_t count = 0;
     for (std::size_t r = r0; r < r1; ++r) {
+      if constexpr (W) {
+        // Whether every face to the row below (y) and behind (z) is open: the run join can skip the scan.
+        const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
+        bool yOpen = true, zOpen = true;
+        const float* wy = fw.y.ptr() + sy * (std::size_t(j) + (std::size_t(ny) + 1) * std::size_t(k));
+        const float* wz = fw.z.ptr() + r * sy;
+        for (int i = 0; i < nx; ++i) { yOpen = yOpen && wy[i] > 0.0f; zOpen = zOpen && wz[i] > 0.0f; }
+        ws.rowFacesOpen[r] = std::uint8_t((yOpen ? 1 : 0) | (zOpen ? 2 : 0));
+        std::size_t runs = 0;
+        bool prevFluid = false;
+        for (int i = 0; i < nx; ++i) {
+          const std::size_t c = r * sy + std::size_t(i);
+          if (kd[c] != kFluid) { diag[c] = 0.0f; inv[c] = 0.0f; label[c] = -1; prevFluid = false; continue; }
+          ++count;
+          float w6[6];
+          cellFaceWeights(fw, nx, ny, r, i, w6);
+          // A run ends at a closed x-face as at a non-Fluid cell.
+          runs += (prevFluid && w6[0] > 0.0f) ? 0 : 1;
+          prevFluid = true;
+          float cnt = 0.0f;
+          bool dir = false;
+          // As below, each face weighted; a face of weight 0 counts nothing and reaches no Dirichlet value.
+          auto visit = [&](bool inside, std::size_t n, bool sideOpen, float wf) {
+            if (!(wf > 0.0f)) return;
+            if (inside) {
+              const std::uint8_t kn = kd[n];
+              if (kn == kSolid) return;
+              cnt += wf;
+              if (kn == kAir) dir = true;
+            } else if (sideOpen) {
+              cnt += wf * openGhostWeight;
+              dir = true;
+            }
+          };
+          visit(i > 0, c - 1, open[0], w6[0]);
+          visit(i < nx - 1, c + 1, open[1], w6[1]);
+          visit(j > 0, c - sy, open[2], w6[2]);
+          visit(j < ny - 1, c + sy, open[3], w6[3]);
+          visit(k > 0, c - sz, open[4], w6[4]);
+          visit(k < nz - 1, c + sz, open[5], w6[5]);
+          diag[c] = cnt;
+          inv[c] = cnt > 0.0f ? 1.0f / cnt : 0.0f;
+          label[c] = dir ? -3 : -2;
+        }
+        rowRuns[r] = runs;
+        continue;
+      }
       const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
       std::size_t runs = 0;
       bool prevFluid = false;
@@ -89,6 +193,8 @@ void buildPoissonSystem(const Array3u8& kind, const DomainBoundary& boundary, Po
     }
     return count;
   }, [](std::size_t a, std::size_t b) { return a + b; });
+  };
+  const std::size_t fluid = weighted ? pass1(std::true_type{}) : pass1(std::false_type{});
   s.fluidCount = fluid;
 
   // Row offsets of the runs (exclusive prefix sum, serial over rows: ny * nz entries).
@@ -109,12 +215,17 @@ void buildPoissonSystem(const Array3u8& kind, const DomainBoundary& boundary, Po
       // Runs from the kind bytes (a quarter of the label bytes); labels are read at Fluid cells only.
       const std::uint8_t* kr = kd + r * sy;
       const std::int32_t* lr = label + r * sy;
+      const float* wxr = weighted ? fw.x.ptr() + r * (sy + 1) : nullptr;  // x-face e is the low face of cell e
       int i = 0;
       while (i < nx) {
         if (kr[i] != kFluid) { ++i; continue; }
         int e = i;
         bool dir = false;
-        while (e < nx && kr[e] == kFluid) { dir |= lr[e] == -3; ++e; }
+        if (wxr) {
+          do { dir |= lr[e] == -3; ++e; } while (e < nx && kr[e] == kFluid && wxr[e] > 0.0f);
+        } else {
+          while (e < nx && kr[e] == kFluid) { dir |= lr[e] == -3; ++e; }
+        }
         x0[u] = i; x1[u] = e; rdir[u] = dir ? 1 : 0; parent[u] = std::uint32_t(u);
         ++u;
         i = e;
@@ -136,18 +247,31 @@ void buildPoissonSystem(const Array3u8& kind, const DomainBoundary& boundary, Po
     if (a == b) return;
     if (a < b) parent[b] = a; else parent[a] = b;
   };
-  auto joinRows = [&](std::size_t ra, std::size_t rb) {  // runs of two neighbouring rows
+  // faces: with weights, the faces between the two rows (x-aligned, nx of them) unless all are open; two
+  // overlapping runs are then joined only through a face of positive weight.
+  auto joinRows = [&](std::size_t ra, std::size_t rb, const float* faces) {  // runs of two neighbouring rows
     std::size_t a = rowRuns[ra], ae = rowRuns[ra + 1], b = rowRuns[rb], be = rowRuns[rb + 1];
     while (a < ae && b < be) {
-      if (x0[a] < x1[b] && x0[b] < x1[a]) unite(std::uint32_t(a), std::uint32_t(b));
+      if (x0[a] < x1[b] && x0[b] < x1[a]) {
+        bool joined = faces == nullptr;
+        for (int i = std::max(x0[a], x0[b]), e = std::min(x1[a], x1[b]); !joined && i < e; ++i) joined = faces[i] > 0.0f;
+        if (joined) unite(std::uint32_t(a), std::uint32_t(b));
+      }
       if (x1[a] < x1[b]) ++a; else ++b;
     }
   };
   for (std::size_t r = 0; r < rows; ++r) {
     if (rowRuns[r] == rowRuns[r + 1]) continue;
     const std::size_t j = r % std::size_t(ny);
-    if (j > 0) joinRows(r - 1, r);
-    if (r >= std::size_t(ny)) joinRows(r - std::size_t(ny), r);
+    const float* yFaces = nullptr;
+    const float* zFaces = nullptr;
+    if (weighted) {
+      const std::size_t k = r / std::size_t(ny);
+      if (!(ws.rowFacesOpen[r] & 1)) yFaces = fw.y.ptr() + sy * (j + (std::size_t(ny) + 1) * k);
+      if (!(ws.rowFacesOpen[r] & 2)) zFaces = fw.z.ptr() + r * sy;
+    }
+    if (j > 0) joinRows(r - 1, r, yFaces);
+    if (r >= std::size_t(ny)) joinRows(r - std::size_t(ny), r, zFaces);
   }
   // Component ids in run order; a component is open if any of its runs touches a Dirichlet value.
   ws.runComponent.resize(total);
@@ -221,22 +345,45 @@ void applyGhostFluid(PoissonSystem& s, const Array3f& liquidPhi, float thetaMin)
         // The same neighbour order as buildPoissonSystem; an Air neighbour weighs 1/theta.
         float count = 0.0f;
         bool air = false;
-        auto visit = [&](bool inside, std::size_t n, bool sideOpen) {
-          if (inside) {
-            const std::uint8_t kn = kind[n];
-            if (kn == kSolid) return;
-            if (kn == kAir) { count += ghostFluidWeight(phi[c], phi[n], thetaMin); air = true; }
-            else ++count;
-          } else if (sideOpen) {
-            count += ghost;
-          }
-        };
-        visit(i > 0, c - 1, open[0]);
-        visit(i < nx - 1, c + 1, open[1]);
-        visit(j > 0, c - sy, open[2]);
-        visit(j < ny - 1, c + sy, open[3]);
-        visit(k > 0, c - sz, open[4]);
-        visit(k < nz - 1, c + sz, open[5]);
+        if (s.weighted) {
+          // The face weight times 1/theta on Air faces; closed faces (weight 0) count nothing.
+          float w6[6];
+          cellFaceWeights(s.weights, nx, ny, r, i, w6);
+          auto visitW = [&](bool inside, std::size_t n, bool sideOpen, float wf) {
+            if (!(wf > 0.0f)) return;
+            if (inside) {
+              const std::uint8_t kn = kind[n];
+              if (kn == kSolid) return;
+              if (kn == kAir) { count += wf * ghostFluidWeight(phi[c], phi[n], thetaMin); air = true; }
+              else count += wf;
+            } else if (sideOpen) {
+              count += wf * ghost;
+            }
+          };
+          visitW(i > 0, c - 1, open[0], w6[0]);
+          visitW(i < nx - 1, c + 1, open[1], w6[1]);
+          visitW(j > 0, c - sy, open[2], w6[2]);
+          visitW(j < ny - 1, c + sy, open[3], w6[3]);
+          visitW(k > 0, c - sz, open[4], w6[4]);
+          visitW(k < nz - 1, c + sz, open[5], w6[5]);
+        } else {
+          auto visit = [&](bool inside, std::size_t n, bool sideOpen) {
+            if (inside) {
+              const std::uint8_t kn = kind[n];
+              if (kn == kSolid) return;
+              if (kn == kAir) { count += ghostFluidWeight(phi[c], phi[n], thetaMin); air = true; }
+              else ++count;
+            } else if (sideOpen) {
+              count += ghost;
+            }
+          };
+          visit(i > 0, c - 1, open[0]);
+          visit(i < nx - 1, c + 1, open[1]);
+          visit(j > 0, c - sy, open[2]);
+          visit(j < ny - 1, c + sy, open[3]);
+          visit(k > 0, c - sz, open[4]);
+          visit(k < nz - 1, c + sz, open[5]);
+        }
         if (!air) continue;
         diag[c] = count;
         inv[c] = 1.0f / count;
@@ -252,7 +399,7 @@ void applyPoisson(const PoissonSystem& s, const T* x, T* y) {
   parallelBlocks(rows, poissonRowGrain(s.nx), [&](std::size_t r0, std::size_t r1) {
     for (std::size_t r = r0; r < r1; ++r) {
       const StencilRow<T> R = stencilRow(s, x, r);
-      poissonApplyRow(s.nx, s.diag.ptr() + R.base, R.c, R.ym, R.yp, R.zm, R.zp, y + R.base);
+      poissonApplyRowOf(s, R, r, y);
     }
   });
 }

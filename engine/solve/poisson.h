@@ -14,8 +14,14 @@
 /// one-sided difference (0 - p_c) / (theta dx) makes that face's diagonal term 1/theta instead of 1 and
 /// leaves the off-diagonals alone (the Air neighbour carries no unknown), so applyGhostFluid() only rewrites
 /// `diag` and `invDiag` of the Fluid cells that touch Air: every kernel below is unchanged and A stays SPD.
-/// Variable density (not built) would need per-face coefficients beside `diag` (three face arrays), with
-/// the off-diagonal sum in the row kernel weighted by them.
+///
+/// Per-face coefficients (FaceWeights, optional): (A p)_c = sum over the faces f of c of w_f (p_c - p_n) with
+/// the same neighbour rules, a face of weight 0 closed like a Solid neighbour (Neumann). This is the
+/// variable-density operator div (grad p / rho) of two-way solid-fluid coupling (the paper's section VIII
+/// after Guendelman, Selle, Losasso, Fedkiw 2005: w_f = rho_ref / rho_f, the face density the fluid's or the
+/// solid's), and it closes the MAC faces a thin shell crosses without filling a cell. A stays symmetric
+/// (A_cn = -w_f both ways) and diagonally dominant, so SPD on every component that reaches a Dirichlet value
+/// through faces of positive weight. Without weights the unit kernels below run unchanged.
 ///
 /// Singular pieces: a connected component of Fluid cells with no Air neighbour and no Open ghost (an
 /// "enclosed" component) has the constant vector in the null space. Such components are recorded as lists
@@ -49,6 +55,17 @@ struct PoissonSetupWorkspace {
   std::vector<std::uint8_t> componentOpen;
   std::vector<std::int32_t> compIndex;
   std::vector<std::size_t> cursor;
+  /// Weighted systems: per row r, bit 0 set if every y-face between rows r - 1 and r has weight > 0, bit 1
+  /// the same for the z-faces between rows r - ny and r (then the run join needs no face scan).
+  std::vector<std::uint8_t> rowFacesOpen;
+};
+
+/// Per-face coefficients of the operator on the MAC face layouts (components/mac_velocity.h): x is
+/// (nx+1,ny,nz), y (nx,ny+1,nz), z (nx,ny,nz+1). Weights are finite and >= 0; 0 closes the face. An empty
+/// struct (all three arrays empty) means every weight is 1.
+struct FaceWeights {
+  Array3f x, y, z;
+  bool empty() const { return x.size() == 0 && y.size() == 0 && z.size() == 0; }
 };
 
 /// One grid level of the Poisson problem: cell kinds, the diagonal and the enclosed components.
@@ -56,7 +73,8 @@ struct PoissonSystem {
   int nx = 0, ny = 0, nz = 0;
   DomainBoundary boundary{};
   Array3u8 kind;  ///< CellKind per cell
-  Array3f diag;   ///< A's diagonal: number of neighbours that are neither Solid nor a Wall ghost; 0 off Fluid
+  Array3f diag;   ///< A's diagonal: sum of the weights of the faces to neighbours that are neither Solid nor a
+                  ///< Wall ghost (their number without weights); 0 off Fluid
   Array3f invDiag;  ///< 1/diag where diag > 0, else 0 (smoothers)
   std::size_t fluidCount = 0;  ///< number of unknowns
   /// Enclosed components: runs of component c are enclosedRuns[enclosedOffsets[c] .. enclosedOffsets[c+1]).
@@ -67,6 +85,8 @@ struct PoissonSystem {
   std::vector<double> zeroRow;  ///< nx zeros: stands in for the row beyond the domain in the kernels
   float openGhostWeight = 1.0f;  ///< diagonal weight of an Open-side ghost (see buildPoissonSystem)
   bool ghostFluid = false;       ///< true once applyGhostFluid() has set sub-cell Air weights
+  bool weighted = false;         ///< true: the off-diagonals are -weights (else -1, and weights is empty)
+  FaceWeights weights;           ///< the face weights when weighted
   PoissonSetupWorkspace setupWork;  ///< buildPoissonSystem's scratch (reused for a new pattern)
 
   std::size_t cellCount() const { return std::size_t(nx) * ny * nz; }
@@ -83,8 +103,16 @@ struct PoissonSystem {
 /// `openGhostWeight` is the coefficient of an Open-side ghost in the diagonal: 1 on the finest grid (p = 0 at
 /// the ghost cell centre, h/2 beyond the face). Coarse multigrid levels pass h_l / (h_l/2 + h_0/2) so that
 /// every level puts the Dirichlet value at the same place.
+/// `weights` (optional, may point at out.weights: then nothing is copied): per-face coefficients; a face of
+/// weight 0 is closed for the diagonal and for the component search (a closed sheet of them splits a region
+/// into separate components). Null or empty: unit weights, the unit kernels. Throws std::invalid_argument for
+/// a wrong shape or a negative / non-finite weight (naming the axis and the face).
 void buildPoissonSystem(const Array3u8& kind, const DomainBoundary& boundary, PoissonSystem& out,
-                        float openGhostWeight = 1.0f);
+                        float openGhostWeight = 1.0f, const FaceWeights* weights = nullptr);
+
+/// Throws std::invalid_argument unless w has the face layouts of an (nx,ny,nz) grid and every weight is
+/// finite and >= 0; the message starts with `who` and names the axis and the first bad face in linear order.
+void validateFaceWeights(const FaceWeights& w, int nx, int ny, int nz, const char* who);
 
 /// Smallest theta the ghost fluid uses. Clamping moves the Dirichlet point by at most 1e-3 dx (a pressure
 /// error of ~1e-3 of one cell's hydrostatic step), while an unclamped 1/theta grows without bound as the
@@ -106,7 +134,8 @@ inline float ghostFluidWeight(float phiFluid, float phiAir, float thetaMin = kGh
 }
 
 /// Rewrites diag and invDiag of every Fluid cell of s that has an Air neighbour: each Air face weighs
-/// ghostFluidWeight(phi_c, phi_air) instead of 1 (the other neighbours as in buildPoissonSystem). Idempotent
+/// ghostFluidWeight(phi_c, phi_air) instead of 1, times the face weight when s is weighted (the other
+/// neighbours as in buildPoissonSystem). Idempotent
 /// (the row is recomputed, not updated), so it can follow a new phi without rebuilding the pattern; cells
 /// without Air neighbours keep their values bit for bit. liquidPhi has the grid's shape (invalid_argument
 /// otherwise). Parallel over rows.
@@ -175,6 +204,64 @@ inline void poissonApplyRow(int nx, const float* __restrict d, const T* __restri
     }
   for (; i < nx - 1; ++i) cell(i, x[i - 1], x[i + 1]);
   cell(nx - 1, x[nx - 2], T(0));
+}
+
+/// The face weights around row r = j + ny k of a weighted system: x has nx+1 entries (face i is the low
+/// face of cell i), ylo/yhi and zlo/zhi nx each (the faces below/above the row in y and in z).
+struct FaceRowWeights {
+  const float* x;
+  const float* ylo;
+  const float* yhi;
+  const float* zlo;
+  const float* zhi;
+};
+
+inline FaceRowWeights faceRowWeights(const PoissonSystem& s, std::size_t r) {
+  const std::size_t nx = std::size_t(s.nx), ny = std::size_t(s.ny);
+  const std::size_t j = r % ny, k = r / ny;
+  const float* y = s.weights.y.ptr() + nx * (j + (ny + 1) * k);
+  const float* z = s.weights.z.ptr() + r * nx;
+  return FaceRowWeights{s.weights.x.ptr() + r * (nx + 1), y, y + nx, z, z + nx * ny};
+}
+
+/// poissonApplyRow with face weights W (faceRowWeights). With every weight 1 it performs the same
+/// operations in the same order, so it is bit-identical to the unit kernel.
+template <class T>
+inline void poissonApplyRowWeighted(int nx, const float* __restrict d, const FaceRowWeights& W,
+                                    const T* __restrict x, const T* __restrict ym, const T* __restrict yp,
+                                    const T* __restrict zm, const T* __restrict zp, T* __restrict y) {
+  const float* __restrict wx = W.x;
+  const float* __restrict wyl = W.ylo;
+  const float* __restrict wyh = W.yhi;
+  const float* __restrict wzl = W.zlo;
+  const float* __restrict wzh = W.zhi;
+  auto cell = [&](int i, T left, T right) {
+    const T nb = (T(wx[i]) * left + T(wx[i + 1]) * right) + (T(wyl[i]) * ym[i] + T(wyh[i]) * yp[i]) +
+                 (T(wzl[i]) * zm[i] + T(wzh[i]) * zp[i]);
+    y[i] = d[i] > 0.0f ? T(d[i]) * x[i] - nb : T(0);
+  };
+  if (nx == 1) { cell(0, T(0), T(0)); return; }
+  cell(0, T(0), x[1]);
+  int i = 1;
+  for (; i + kRowChunk <= nx - 1; i += kRowChunk)
+    for (int l = 0; l < kRowChunk; ++l) {
+      const int c = i + l;
+      const T nb = (T(wx[c]) * x[c - 1] + T(wx[c + 1]) * x[c + 1]) + (T(wyl[c]) * ym[c] + T(wyh[c]) * yp[c]) +
+                   (T(wzl[c]) * zm[c] + T(wzh[c]) * zp[c]);
+      y[c] = d[c] > 0.0f ? T(d[c]) * x[c] - nb : T(0);
+    }
+  for (; i < nx - 1; ++i) cell(i, x[i - 1], x[i + 1]);
+  cell(nx - 1, x[nx - 2], T(0));
+}
+
+/// y = A x on row r of s, through the unit or the weighted kernel.
+template <class T>
+inline void poissonApplyRowOf(const PoissonSystem& s, const StencilRow<T>& R, std::size_t r, T* y) {
+  if (s.weighted)
+    poissonApplyRowWeighted(s.nx, s.diag.ptr() + R.base, faceRowWeights(s, r), R.c, R.ym, R.yp, R.zm, R.zp,
+                            y + R.base);
+  else
+    poissonApplyRow(s.nx, s.diag.ptr() + R.base, R.c, R.ym, R.yp, R.zm, R.zp, y + R.base);
 }
 
 }  // namespace mb

@@ -4,14 +4,17 @@
 #include "engine/solve/cholmod_solver.h"
 #include "engine/solve/mgpcg.h"
 
+#include <Eigen/SparseCholesky>
 #include <gtest/gtest.h>
 #include <tbb/global_control.h>
+#include <tbb/task_arena.h>
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <random>
+#include <vector>
 
 namespace mb {
 namespace {
@@ -461,6 +464,266 @@ TEST(MgpcgFreeSurface, BitIdenticalAtOneAndTwoThreads) {
     return x;
   };
   EXPECT_EQ(run(1).data, run(2).data);
+}
+
+// ---- Per-face weights (variable density, closed shell faces: poisson.h FaceWeights) ----
+
+FaceWeights constantWeights(int nx, int ny, int nz, float value) {
+  FaceWeights w;
+  w.x.resize(nx + 1, ny, nz, value);
+  w.y.resize(nx, ny + 1, nz, value);
+  w.z.resize(nx, ny, nz + 1, value);
+  return w;
+}
+
+/// Face weights rhoRef / rho_f for a sphere of density rhoIn (radius r cells, centred) in a medium of
+/// density rhoOut: a face is inside when its centre is. rhoRef = max(rhoIn, rhoOut), so weights are <= 1.
+FaceWeights sphereDensityWeights(int n, double r, double rhoIn, double rhoOut) {
+  FaceWeights w = constantWeights(n, n, n, 1.0f);
+  const double ref = std::max(rhoIn, rhoOut);
+  const float in = float(ref / rhoIn), out = float(ref / rhoOut);
+  auto fill = [&](Array3f& a, double ox, double oy, double oz) {
+    for (int k = 0; k < a.nz; ++k)
+      for (int j = 0; j < a.ny; ++j)
+        for (int i = 0; i < a.nx; ++i) {
+          const double x = i + ox - n / 2.0, y = j + oy - n / 2.0, z = k + oz - n / 2.0;
+          a(i, j, k) = x * x + y * y + z * z < r * r ? in : out;
+        }
+  };
+  fill(w.x, 0.0, 0.5, 0.5);
+  fill(w.y, 0.5, 0.0, 0.5);
+  fill(w.z, 0.5, 0.5, 0.0);
+  return w;
+}
+
+/// Independent reference: the weighted matrix assembled here from the kinds and weights (not through
+/// poisson.h), one pinned cell per enclosed component, solved by Eigen's SimplicialLDLT; the solution is
+/// then projected to mean zero per enclosed component (as the engine's solvers do). The diagonal is summed in
+/// float in the engine's face order, as PoissonSystem stores it (a double sum differs by float rounding,
+/// which the 1:1000 weights amplify to ~1e-7 in the solution).
+Array3d directWeightedSolve(const PoissonSystem& s, const Array3u8& kind, const DomainBoundary& bc,
+                            const FaceWeights& w, const Array3d& b) {
+  const int nx = kind.nx, ny = kind.ny, nz = kind.nz;
+  std::vector<int> unknown(kind.size(), -1);
+  std::vector<std::uint8_t> pinned(kind.size(), 0);
+  for (int c = 0; c < s.enclosedComponentCount(); ++c) pinned[s.enclosedRuns[s.enclosedOffsets[std::size_t(c)]].begin] = 1;
+  std::vector<std::size_t> cells;
+  for (std::size_t c = 0; c < kind.size(); ++c)
+    if (kind.data[c] == kF && !pinned[c]) { unknown[c] = int(cells.size()); cells.push_back(c); }
+  std::vector<Eigen::Triplet<double>> t;
+  Eigen::VectorXd rhs(Eigen::Index(cells.size()));
+  Array3d pb = b;
+  for (std::size_t c = 0; c < pb.size(); ++c) if (kind.data[c] != kF) pb.data[c] = 0.0;
+  removeEnclosedMeans(s, pb.ptr());
+  for (std::size_t u = 0; u < cells.size(); ++u) {
+    const std::size_t c = cells[u];
+    const int i = int(c % nx), j = int((c / nx) % ny), k = int(c / (std::size_t(nx) * ny));
+    const int di[6] = {-1, 1, 0, 0, 0, 0}, dj[6] = {0, 0, -1, 1, 0, 0}, dk[6] = {0, 0, 0, 0, -1, 1};
+    const float wf[6] = {w.x(i, j, k), w.x(i + 1, j, k), w.y(i, j, k), w.y(i, j + 1, k), w.z(i, j, k), w.z(i, j, k + 1)};
+    float d = 0.0f;
+    for (int f = 0; f < 6; ++f) {
+      if (wf[f] == 0.0f) continue;
+      const int a = i + di[f], bb = j + dj[f], cc = k + dk[f];
+      if (a < 0 || a >= nx || bb < 0 || bb >= ny || cc < 0 || cc >= nz) {
+        if (bc[std::size_t(f)] == BoundaryKind::Open) d += wf[f];
+        continue;
+      }
+      const std::size_t m = kind.index(a, bb, cc);
+      if (kind.data[m] == kS) continue;
+      d += wf[f];
+      if (unknown[m] >= 0) t.emplace_back(int(u), unknown[m], -double(wf[f]));
+    }
+    t.emplace_back(int(u), int(u), double(d));
+    rhs[Eigen::Index(u)] = pb.data[c];
+  }
+  Eigen::SparseMatrix<double> A(Eigen::Index(cells.size()), Eigen::Index(cells.size()));
+  A.setFromTriplets(t.begin(), t.end());
+  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> ldlt(A);
+  EXPECT_EQ(ldlt.info(), Eigen::Success);
+  const Eigen::VectorXd sol = ldlt.solve(rhs);
+  Array3d x;
+  x.resize(nx, ny, nz, 0.0);
+  for (std::size_t u = 0; u < cells.size(); ++u) x.data[cells[u]] = sol[Eigen::Index(u)];
+  removeEnclosedMeans(s, x.ptr());
+  return x;
+}
+
+/// Mixed weights on a 20 x 18 x 16 grid: a Solid sphere, an Air layer on top, an Open XMin side, weights
+/// spanning 1:1000 and a few closed faces.
+struct MixedCase {
+  Array3u8 kind;
+  DomainBoundary bc;
+  FaceWeights w;
+};
+MixedCase mixedCase() {
+  MixedCase m;
+  m.kind = sphereKinds(20, 18, 16, 4.0);
+  for (int k = 0; k < 16; ++k)
+    for (int i = 0; i < 20; ++i) m.kind(i, 17, k) = kA;
+  m.bc.fill(BoundaryKind::Wall);
+  m.bc[int(Side::XMin)] = BoundaryKind::Open;
+  m.w = constantWeights(20, 18, 16, 1.0f);
+  std::mt19937 gen(12);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  for (Array3f* a : {&m.w.x, &m.w.y, &m.w.z})
+    for (float& v : a->data) {
+      const double r = u(gen);
+      v = r < 0.03 ? 0.0f : (r < 0.3 ? 1e-3f * float(1.0 + r) : float(0.5 + r));
+    }
+  return m;
+}
+
+TEST(MgpcgWeighted, AgreesWithAnIndependentDirectSolve) {
+  const MixedCase m = mixedCase();
+  MgpcgSolver mg;
+  MgpcgOptions o;
+  o.tolerance = 1e-10;
+  mg.setup(m.kind, m.bc, o, nullptr, kGhostFluidThetaMin, &m.w);
+  ASSERT_TRUE(mg.system().weighted);
+  const Array3d b = randomRhs(m.kind, 13);
+  Array3d x;
+  const MgpcgStats st = mg.solve(b, x);
+  std::printf("[mgpcg] mixed weights 20x18x16: %d iterations to 1e-10, %d enclosed components\n", st.iterations,
+              mg.system().enclosedComponentCount());
+  ASSERT_TRUE(st.converged);
+  const Array3d xe = directWeightedSolve(mg.system(), m.kind, m.bc, m.w, b);
+  EXPECT_LT(relativeDifference(x, xe), 1e-6);
+  // The engine's own direct path (CHOLMOD, assemblePoissonMatrix with weights) gives the same.
+  CholmodPoissonSolver ch;
+  ch.setup(mg.system());
+  Array3d xd;
+  ch.solve(b, xd);
+  EXPECT_LT(relativeDifference(xd, xe), 1e-9);
+  EXPECT_LT(trueRelativeResidual(mg.system(), b, xd), 1e-10);
+}
+
+TEST(MgpcgWeighted, PreconditionerIsSymmetricWithWeights) {
+  const MixedCase m = mixedCase();
+  MgpcgSolver mg;
+  mg.setup(m.kind, m.bc, {}, nullptr, kGhostFluidThetaMin, &m.w);
+  const Array3d a = randomRhs(m.kind, 91), c = randomRhs(m.kind, 92);
+  Array3d ma, mc;
+  mg.applyPreconditioner(a, ma);
+  mg.applyPreconditioner(c, mc);
+  double d1 = 0, d2 = 0, n1 = 0, n2 = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    d1 += ma.data[i] * c.data[i]; d2 += a.data[i] * mc.data[i];
+    n1 += ma.data[i] * a.data[i]; n2 += mc.data[i] * c.data[i];
+  }
+  EXPECT_GT(n1, 0.0);
+  EXPECT_GT(n2, 0.0);
+  // The V-cycle runs in float: symmetric to float rounding.
+  EXPECT_NEAR(d1, d2, 1e-5 * std::sqrt(n1 * n2));
+}
+
+TEST(MgpcgWeighted, DensityRatiosConvergeInFewIterations) {
+  // Variable-density Poisson of solid-fluid coupling: all cells carry unknowns, face weights rho_ref / rho_f.
+  // A sphere (radius n/5) of density 1000 in air of density 1, and ice (917) in water (1000). Walls, Open top.
+  struct Case { const char* name; double rhoIn, rhoOut; int n; int bound; };
+  const Case cases[] = {{"1000 in 1", 1000.0, 1.0, 32, 40},    {"1000 in 1", 1000.0, 1.0, 64, 40},
+                        {"1 in 1000", 1.0, 1000.0, 32, 40},    {"1 in 1000", 1.0, 1000.0, 64, 40},
+                        {"917 in 1000", 917.0, 1000.0, 32, 12}, {"917 in 1000", 917.0, 1000.0, 64, 12},
+                        {"1000 in 1", 1000.0, 1.0, 128, 40}};
+  for (const Case& c : cases) {
+    Array3u8 kind;
+    kind.resize(c.n, c.n, c.n, kF);
+    const FaceWeights w = sphereDensityWeights(c.n, c.n / 5.0, c.rhoIn, c.rhoOut);
+    MgpcgSolver mg;
+    mg.setup(kind, wallsOpenTop(), {}, nullptr, kGhostFluidThetaMin, &w);
+    const Array3d b = randomRhs(kind, 100 + unsigned(c.n));
+    Array3d x;
+    const MgpcgStats st = mg.solve(b, x);
+    std::printf("[mgpcg] density %s, %d^3: %d iterations, residual %.2e\n", c.name, c.n, st.iterations,
+                st.relativeResidual);
+    EXPECT_TRUE(st.converged) << c.name << " " << c.n;
+    EXPECT_LE(st.iterations, c.bound) << c.name << " " << c.n;
+    EXPECT_LT(trueRelativeResidual(mg.system(), b, x), 1e-6) << c.name << " " << c.n;
+  }
+}
+
+TEST(MgpcgWeighted, UnitWeightsAreBitIdenticalToTheUnitPath) {
+  // Even sizes (coarse faces cover 2 x 2 fine faces everywhere): unit weights coarsen to unit weights, and
+  // the weighted kernels do the unit kernels' operations in the same order.
+  const Array3u8 kind = sphereKinds(40, 32, 24, 6.0);
+  const FaceWeights w = constantWeights(40, 32, 24, 1.0f);
+  const Array3d b = randomRhs(kind, 17);
+  MgpcgSolver unit, weighted;
+  unit.setup(kind, wallsOpenTop());
+  weighted.setup(kind, wallsOpenTop(), {}, nullptr, kGhostFluidThetaMin, &w);
+  ASSERT_TRUE(weighted.system().weighted);
+  ASSERT_EQ(unit.levelCount(), weighted.levelCount());
+  Array3d xu, xw;
+  const MgpcgStats su = unit.solve(b, xu), sw = weighted.solve(b, xw);
+  EXPECT_EQ(su.iterations, sw.iterations);
+  EXPECT_EQ(su.relativeResidual, sw.relativeResidual);
+  EXPECT_EQ(std::memcmp(xu.ptr(), xw.ptr(), xu.size() * sizeof(double)), 0);
+  // Also with the ghost-fluid diagonal on the finest level.
+  const Array3f phi = damBreakPhi(32);
+  const Array3u8 lk = kindsFromPhi(phi);
+  const FaceWeights w32 = constantWeights(32, 32, 32, 1.0f);
+  unit.setup(lk, closedTank(), {}, &phi);
+  weighted.setup(lk, closedTank(), {}, &phi, kGhostFluidThetaMin, &w32);
+  const Array3d b2 = randomRhs(lk, 18);
+  unit.solve(b2, xu);
+  weighted.solve(b2, xw);
+  EXPECT_EQ(std::memcmp(xu.ptr(), xw.ptr(), xu.size() * sizeof(double)), 0);
+}
+
+TEST(MgpcgWeighted, ClosedSheetSplitsTheBoxAndIsolatesASource) {
+  // A closed box, all Fluid, cut by a plane of zero-weight x-faces: two enclosed components. A source on the
+  // left leaves the right side's solution 0. The plane on an even face (a coarse face) and on an odd one
+  // (inside a coarse cell: the coarse levels do not see it, the preconditioner couples the two sides).
+  const int n = 32;
+  for (const int cut : {16, 13}) {
+    Array3u8 kind;
+    kind.resize(n, n, n, kF);
+    FaceWeights w = constantWeights(n, n, n, 1.0f);
+    for (int k = 0; k < n; ++k)
+      for (int j = 0; j < n; ++j) w.x(cut, j, k) = 0.0f;
+    MgpcgSolver mg;
+    MgpcgOptions o;
+    o.tolerance = 1e-10;  // the right side's error is of the order of the tolerance times the left's size
+    mg.setup(kind, closedTank(), o, nullptr, kGhostFluidThetaMin, &w);
+    ASSERT_EQ(mg.system().enclosedComponentCount(), 2);
+    Array3d b = randomRhs(kind, 30 + unsigned(cut));
+    for (int k = 0; k < n; ++k)
+      for (int j = 0; j < n; ++j)
+        for (int i = cut; i < n; ++i) b(i, j, k) = 0.0;
+    Array3d x;
+    const MgpcgStats st = mg.solve(b, x);
+    double left = 0.0, right = 0.0;
+    for (int k = 0; k < n; ++k)
+      for (int j = 0; j < n; ++j)
+        for (int i = 0; i < n; ++i) (i < cut ? left : right) = std::max(i < cut ? left : right, std::fabs(x(i, j, k)));
+    std::printf("[mgpcg] closed sheet at x-face %d: %d iterations, max |x| left %.3e right %.3e\n", cut, st.iterations,
+                left, right);
+    EXPECT_TRUE(st.converged) << cut;
+    EXPECT_LE(st.iterations, 40) << cut;
+    EXPECT_LT(trueRelativeResidual(mg.system(), b, x), 1e-10) << cut;
+    EXPECT_GT(left, 0.1);
+    EXPECT_LT(right, 1e-8 * left) << cut;
+  }
+}
+
+TEST(MgpcgWeighted, BitIdenticalAtOneAndTwoThreads) {
+  const int n = 40;
+  Array3u8 kind = sphereKinds(n, n, n, 5.0);
+  const FaceWeights w = sphereDensityWeights(n, n / 4.0, 1000.0, 1.0);
+  const Array3d b = randomRhs(kind, 120);
+  auto run = [&](int threads, MgpcgStats& st) {
+    tbb::task_arena arena(threads);
+    Array3d x;
+    arena.execute([&] {
+      MgpcgSolver mg;
+      mg.setup(kind, wallsOpenTop(), {}, nullptr, kGhostFluidThetaMin, &w);
+      st = mg.solve(b, x);
+    });
+    return x;
+  };
+  MgpcgStats s1, s2;
+  const Array3d x1 = run(1, s1), x2 = run(2, s2);
+  EXPECT_EQ(s1.iterations, s2.iterations);
+  EXPECT_EQ(x1.data, x2.data);
 }
 
 }  // namespace
