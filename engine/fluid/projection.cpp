@@ -24,10 +24,11 @@ void checkShape(const Array3f& a, int x, int y, int z, const char* what) {
 }
 
 /// Collects the solid faces of one axis in increasing index order: a face is solid if a Solid cell is on
-/// either side or it lies on a Wall side of the domain. Serial; runs once per cell-kind pattern.
+/// either side, it lies on a Wall side of the domain, or its weight (if `weight` is given) is 0. Serial;
+/// runs once per cell-kind pattern.
 template <int axis>
 void collectSolidFaces(int nx, int ny, int nz, const std::uint8_t* kind, const DomainBoundary& bc,
-                       std::vector<std::size_t>& out) {
+                       const float* weight, std::vector<std::size_t>& out) {
   out.clear();
   const int fx = nx + (axis == 0), fy = ny + (axis == 1), fz = nz + (axis == 2);
   const std::size_t csy = std::size_t(nx), csz = std::size_t(nx) * ny;
@@ -44,14 +45,15 @@ void collectSolidFaces(int nx, int ny, int nz, const std::uint8_t* kind, const D
         bool solid = (a == 0 && wallLo) || (a == n && wallHi);
         if (a > 0 && kind[cell - step] == kSolid) solid = true;
         if (a < n && kind[cell] == kSolid) solid = true;
+        if (weight && !(weight[face] > 0.0f)) solid = true;
         if (solid) out.push_back(face);
       }
 }
 
 /// Collects the faces of one axis between a Fluid and an Air cell (inside the domain), in increasing face
-/// order. Serial; runs once per cell-kind pattern.
+/// order, leaving out closed faces (weight 0, when `weight` is given). Serial; runs once per pattern.
 template <int axis>
-void collectSurfaceFaces(int nx, int ny, int nz, const std::uint8_t* kind,
+void collectSurfaceFaces(int nx, int ny, int nz, const std::uint8_t* kind, const float* weight,
                          std::vector<FreeSurfaceFace>& out) {
   out.clear();
   const int fx = nx + (axis == 0), fy = ny + (axis == 1), fz = nz + (axis == 2);
@@ -64,6 +66,7 @@ void collectSurfaceFaces(int nx, int ny, int nz, const std::uint8_t* kind,
       for (int i = 0; i < fx; ++i, ++face) {
         const int a = axis == 0 ? i : (axis == 1 ? j : k);
         if (a == 0 || a == n) continue;
+        if (weight && !(weight[face] > 0.0f)) continue;
         const std::size_t hi = std::size_t(i) + csy * std::size_t(j) + csz * std::size_t(k), lo = hi - step;
         if (kind[lo] == kFluid && kind[hi] == kAir) out.push_back({face, lo, hi, +1});
         else if (kind[lo] == kAir && kind[hi] == kFluid) out.push_back({face, hi, lo, -1});
@@ -80,6 +83,21 @@ void gatherBox(const Array3<T>& full, const int* lo, const int* hi, Array3<T>& b
       for (int j = 0; j < by; ++j)
         std::copy_n(&full.data[full.index(lo[0], lo[1] + j, lo[2] + k)], bx, &box.data[box.index(0, j, k)]);
   });
+}
+
+/// Copies the faces of the box [lo, hi) (cells) of full-grid face weights into `box` (the box's face layouts).
+void gatherBoxFaces(const FaceWeights& full, const int* lo, const int* hi, FaceWeights& box) {
+  const int hiX[3] = {hi[0] + 1, hi[1], hi[2]}, hiY[3] = {hi[0], hi[1] + 1, hi[2]}, hiZ[3] = {hi[0], hi[1], hi[2] + 1};
+  gatherBox(full.x, lo, hiX, box.x);
+  gatherBox(full.y, lo, hiY, box.y);
+  gatherBox(full.z, lo, hiZ, box.z);
+}
+
+bool sameWeights(const FaceWeights& a, const FaceWeights& b) {
+  auto same = [](const Array3f& x, const Array3f& y) {
+    return x.sameShape(y) && x.size() == y.size() && std::memcmp(x.ptr(), y.ptr(), x.size() * sizeof(float)) == 0;
+  };
+  return same(a.x, b.x) && same(a.y, b.y) && same(a.z, b.z);
 }
 
 /// Bounding box of the Fluid cells, grown by one cell and clamped to the grid ([lo, hi) per axis); false
@@ -142,15 +160,17 @@ void PressureProjector::setOptions(const ProjectionOptions& o) {
 ProjectionStats PressureProjector::project(const GridShape& shape, const Array3u8& cellKind, const DomainBoundary& bc,
                                            double dt, double density, Array3f& u, Array3f& v, Array3f& w,
                                            Array3f& pressure, const Array3f* source, const Array3f* solidU,
-                                           const Array3f* solidV, const Array3f* solidW) {
-  return projectImpl(shape, cellKind, bc, nullptr, dt, density, u, v, w, pressure, source, solidU, solidV, solidW);
+                                           const Array3f* solidV, const Array3f* solidW, const FaceWeights* weights) {
+  return projectImpl(shape, cellKind, bc, nullptr, dt, density, u, v, w, pressure, source, solidU, solidV, solidW,
+                     weights);
 }
 
 ProjectionStats PressureProjector::projectFreeSurface(const GridShape& shape, const Array3f& liquidPhi,
                                                       const Array3u8& solidMarks, const DomainBoundary& bc, double dt,
                                                       double density, Array3f& u, Array3f& v, Array3f& w,
                                                       Array3f& pressure, const Array3f* source, const Array3f* solidU,
-                                                      const Array3f* solidV, const Array3f* solidW) {
+                                                      const Array3f* solidV, const Array3f* solidW,
+                                                      const FaceWeights* weights) {
   const auto t0 = std::chrono::steady_clock::now();
   if (liquidPhi.nx != shape.nx || liquidPhi.ny != shape.ny || liquidPhi.nz != shape.nz ||
       liquidPhi.size() != shape.cellCount())
@@ -159,7 +179,7 @@ ProjectionStats PressureProjector::projectFreeSurface(const GridShape& shape, co
     throw std::invalid_argument("PressureProjector::projectFreeSurface: solidMarks has the wrong shape");
   liquidCellKinds(liquidPhi, &solidMarks, liquidKind_);
   ProjectionStats st = projectImpl(shape, liquidKind_, bc, &liquidPhi, dt, density, u, v, w, pressure, source,
-                                   solidU, solidV, solidW);
+                                   solidU, solidV, solidW, weights);
   st.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return st;
 }
@@ -168,7 +188,8 @@ ProjectionStats PressureProjector::projectImpl(const GridShape& shape, const Arr
                                                const DomainBoundary& bc, const Array3f* liquidPhi, double dt,
                                                double density, Array3f& u, Array3f& v, Array3f& w,
                                                Array3f& pressure, const Array3f* source, const Array3f* solidU,
-                                               const Array3f* solidV, const Array3f* solidW) {
+                                               const Array3f* solidV, const Array3f* solidW,
+                                               const FaceWeights* weights) {
   const auto t0 = std::chrono::steady_clock::now();
   const int nx = shape.nx, ny = shape.ny, nz = shape.nz;
   if (cellKind.nx != nx || cellKind.ny != ny || cellKind.nz != nz)
@@ -184,32 +205,45 @@ ProjectionStats PressureProjector::projectImpl(const GridShape& shape, const Arr
   if (solidU) checkShape(*solidU, nx + 1, ny, nz, "solidU");
   if (solidV) checkShape(*solidV, nx, ny + 1, nz, "solidV");
   if (solidW) checkShape(*solidW, nx, ny, nz + 1, "solidW");
+  const bool weighted = weights && !weights->empty();
+  if (weighted) {
+    checkShape(weights->x, nx + 1, ny, nz, "weights.x");
+    checkShape(weights->y, nx, ny + 1, nz, "weights.y");
+    checkShape(weights->z, nx, ny, nz + 1, "weights.z");
+  }
   ProjectionStats st;
 
-  // Re-run the setup only for a new pattern (shape, sides, cell kinds).
+  // Re-run the setup only for a new pattern (shape, sides, cell kinds, face weights).
   const bool samePattern = nx == nx_ && ny == ny_ && nz == nz_ && bc == boundary_ && ghost == ghost_ &&
-                           std::memcmp(kind_.ptr(), cellKind.ptr(), cellKind.size()) == 0;
+                           std::memcmp(kind_.ptr(), cellKind.ptr(), cellKind.size()) == 0 &&
+                           weighted == weighted_ && (!weighted || sameWeights(*weights, weights_));
   if (!samePattern) {
+    if (weighted) validateFaceWeights(*weights, nx, ny, nz, "PressureProjector::project");
     nx_ = nx; ny_ = ny; nz_ = nz; boundary_ = bc; kind_ = cellKind; ghost_ = ghost;
+    weighted_ = weighted;
+    if (weighted) weights_ = *weights;
+    else weights_ = FaceWeights{};
     mgpcgReady_ = cholmodReady_ = false;
     rhs_.resize(nx, ny, nz, 0.0);
     phi_.resize(nx, ny, nz, 0.0);
     zeroRow_.assign(std::size_t(nx), 0.0);
-    collectSolidFaces<0>(nx, ny, nz, cellKind.ptr(), bc, solidFaces_[0]);
-    collectSolidFaces<1>(nx, ny, nz, cellKind.ptr(), bc, solidFaces_[1]);
-    collectSolidFaces<2>(nx, ny, nz, cellKind.ptr(), bc, solidFaces_[2]);
+    const float* wf[3] = {weighted ? weights_.x.ptr() : nullptr, weighted ? weights_.y.ptr() : nullptr,
+                          weighted ? weights_.z.ptr() : nullptr};
+    collectSolidFaces<0>(nx, ny, nz, cellKind.ptr(), bc, wf[0], solidFaces_[0]);
+    collectSolidFaces<1>(nx, ny, nz, cellKind.ptr(), bc, wf[1], solidFaces_[1]);
+    collectSolidFaces<2>(nx, ny, nz, cellKind.ptr(), bc, wf[2], solidFaces_[2]);
     for (int a = 0; a < 3; ++a) surfaceFaces_[a].clear();
     if (ghost) {
-      collectSurfaceFaces<0>(nx, ny, nz, cellKind.ptr(), surfaceFaces_[0]);
-      collectSurfaceFaces<1>(nx, ny, nz, cellKind.ptr(), surfaceFaces_[1]);
-      collectSurfaceFaces<2>(nx, ny, nz, cellKind.ptr(), surfaceFaces_[2]);
+      collectSurfaceFaces<0>(nx, ny, nz, cellKind.ptr(), wf[0], surfaceFaces_[0]);
+      collectSurfaceFaces<1>(nx, ny, nz, cellKind.ptr(), wf[1], surfaceFaces_[1]);
+      collectSurfaceFaces<2>(nx, ny, nz, cellKind.ptr(), wf[2], surfaceFaces_[2]);
     }
     for (int a = 0; a < 3; ++a) surfaceValues_[a].resize(surfaceFaces_[a].size());
   }
   const bool direct = options_.method == ProjectionOptions::Method::Cholmod;
   // With the ghost fluid the direct factor depends on phi (its diagonal), so it is redone every call.
   if (direct && (!cholmodReady_ || ghost)) {
-    buildPoissonSystem(cellKind, bc, directSys_);
+    buildPoissonSystem(cellKind, bc, directSys_, 1.0f, weighted_ ? &weights_ : nullptr);
     if (ghost) applyGhostFluid(directSys_, *liquidPhi, options_.thetaMin);
     cholmod_.setup(directSys_);
     resid_.resize(nx, ny, nz, 0.0);
@@ -238,9 +272,11 @@ ProjectionStats PressureProjector::projectImpl(const GridShape& shape, const Arr
       }
       gatherBox(cellKind, boxLo_, boxHi_, boxKind_);
       if (ghost) gatherBox(*liquidPhi, boxLo_, boxHi_, boxPhi_);
-      mgpcg_.setup(boxKind_, boxBc, mo, ghost ? &boxPhi_ : nullptr, options_.thetaMin);
+      if (weighted_) gatherBoxFaces(weights_, boxLo_, boxHi_, boxWeights_);
+      mgpcg_.setup(boxKind_, boxBc, mo, ghost ? &boxPhi_ : nullptr, options_.thetaMin,
+                   weighted_ ? &boxWeights_ : nullptr);
     } else {
-      mgpcg_.setup(cellKind, bc, mo, ghost ? liquidPhi : nullptr, options_.thetaMin);
+      mgpcg_.setup(cellKind, bc, mo, ghost ? liquidPhi : nullptr, options_.thetaMin, weighted_ ? &weights_ : nullptr);
     }
     mgpcgReady_ = true;
     st.setupDone = true;
@@ -363,6 +399,8 @@ ProjectionStats PressureProjector::projectImpl(const GridShape& shape, const Arr
   const double* zero = zeroRow_.data();
   // Fluid-Air faces (ghost fluid): the one-sided gradient (0 - phi_c) / theta, from u* before the pass below
   // overwrites them with the cell-centred difference; written back after it.
+  const float* faceW[3] = {weighted_ ? weights_.x.ptr() : nullptr, weighted_ ? weights_.y.ptr() : nullptr,
+                           weighted_ ? weights_.z.ptr() : nullptr};
   if (ghost) {
     const float* lphi = liquidPhi->ptr();
     const float thetaMin = options_.thetaMin;
@@ -373,7 +411,9 @@ ProjectionStats PressureProjector::projectImpl(const GridShape& shape, const Arr
       parallelBlocks(faces.size(), std::size_t(1) << 14, [&](std::size_t a, std::size_t e) {
         for (std::size_t n = a; n < e; ++n) {
           const FreeSurfaceFace& sf = faces[n];
-          const double wgt = double(ghostFluidWeight(lphi[sf.fluidCell], lphi[sf.airCell], thetaMin));
+          // The operator's face term: 1/theta, times the face weight (in float, as in applyGhostFluid).
+          const float g = ghostFluidWeight(lphi[sf.fluidCell], lphi[sf.airCell], thetaMin);
+          const double wgt = double(faceW[axis] ? faceW[axis][sf.face] * g : g);
           out[n] = float(double(f[sf.face]) + double(sf.sign) * wgt * phi[sf.fluidCell]);
         }
       });
@@ -382,7 +422,33 @@ ProjectionStats PressureProjector::projectImpl(const GridShape& shape, const Arr
   auto subtractRow = [](int n, float* __restrict f, const double* lo, const double* hi) {
     for (int i = 0; i < n; ++i) f[i] = float(double(f[i]) - (hi[i] - lo[i]));
   };
-  parallelBlocks(std::size_t(nz + 1), 1, [&](std::size_t k0, std::size_t k1) {
+  // With face weights: u_f -= w_f (phi_high - phi_low), the gradient of the weighted operator.
+  auto subtractRowW = [](int n, float* __restrict f, const float* __restrict wr, const double* lo, const double* hi) {
+    for (int i = 0; i < n; ++i) f[i] = float(double(f[i]) - double(wr[i]) * (hi[i] - lo[i]));
+  };
+  if (weighted_) parallelBlocks(std::size_t(nz + 1), 1, [&](std::size_t k0, std::size_t k1) {
+    for (int k = int(k0); k < int(k1); ++k) {
+      const double* plane = phi + csz * std::size_t(k);
+      const double* below = k > 0 ? plane - csz : nullptr;
+      if (k < nz)
+        for (int j = 0; j <= ny; ++j) {
+          if (j < ny) {  // x-faces of row (j, k)
+            float* f = u.ptr() + fsyU * j + fszU * k;
+            const float* wr = faceW[0] + fsyU * j + fszU * k;
+            const double* p = plane + csy * std::size_t(j);
+            f[0] = float(double(f[0]) - double(wr[0]) * (p[0] - 0.0));
+            for (int i = 1; i < nx; ++i) f[i] = float(double(f[i]) - double(wr[i]) * (p[i] - p[i - 1]));
+            f[nx] = float(double(f[nx]) - double(wr[nx]) * (0.0 - p[nx - 1]));
+          }
+          subtractRowW(nx, v.ptr() + fsyV * j + fszV * k, faceW[1] + fsyV * j + fszV * k,
+                       j > 0 ? plane + csy * std::size_t(j - 1) : zero, j < ny ? plane + csy * std::size_t(j) : zero);
+        }
+      for (int j = 0; j < ny; ++j)
+        subtractRowW(nx, w.ptr() + fsyW * j + fszW * k, faceW[2] + fsyW * j + fszW * k,
+                     below ? below + csy * std::size_t(j) : zero, k < nz ? plane + csy * std::size_t(j) : zero);
+    }
+  });
+  else parallelBlocks(std::size_t(nz + 1), 1, [&](std::size_t k0, std::size_t k1) {
     for (int k = int(k0); k < int(k1); ++k) {
       const double* plane = phi + csz * std::size_t(k);
       const double* below = k > 0 ? plane - csz : nullptr;

@@ -14,6 +14,13 @@
 /// updated with the same one-sided difference, u -= dt/rho (0 - p_c) / (theta dx) (sign by the side the
 /// liquid is on), so the liquid cells end divergence free to the solver tolerance and a hydrostatic pool
 /// with its surface anywhere inside a cell is an exact discrete equilibrium.
+///
+/// Face weights (poisson.h FaceWeights, optional): the variable-density projection of two-way solid-fluid
+/// coupling (the paper's section VIII, after Guendelman, Selle, Losasso, Fedkiw 2005), with w_f = density /
+/// rho_f for the face density rho_f (the fluid's or the solid's) and `density` the reference: the operator
+/// is div (w grad) and the update u_f -= dt/density * w_f (p_n - p_c)/dx uses the same w_f, so the result is
+/// discretely divergence free. A face of weight 0 is closed (a thin shell crossing it): it takes the solid
+/// velocity like the faces of Solid cells.
 #include "engine/grid/array3.h"
 #include "engine/grid/grid.h"
 #include "engine/levelset/extrapolate.h"
@@ -74,12 +81,17 @@ class PressureProjector {
   /// On an enclosed fluid region (no Air, no Open side) the compatible part of the right-hand side is
   /// solved: its mean over the region (the net inflow of the given solid velocities, or rounding) stays in
   /// the divergence, and shows in maxDivergence.
+  /// `weights` (optional, MAC face layouts): per-face coefficients w_f = density / rho_f (see the file
+  /// comment); faces of weight 0 are solid faces. The solver is rebuilt when the weights differ from the
+  /// last call's (compared in full, about a millisecond at 128^3).
   /// Throws std::runtime_error("pressure solve: ...") naming the iteration and the first non-finite cell
-  /// if the residual becomes non-finite (NaN/Inf input); std::invalid_argument for mismatched shapes.
+  /// if the residual becomes non-finite (NaN/Inf input); std::invalid_argument for mismatched shapes and
+  /// negative or non-finite weights.
   ProjectionStats project(const GridShape& shape, const Array3u8& cellKind, const DomainBoundary& boundary,
                           double dt, double density, Array3f& u, Array3f& v, Array3f& w, Array3f& pressure,
                           const Array3f* divergenceSource = nullptr, const Array3f* solidU = nullptr,
-                          const Array3f* solidV = nullptr, const Array3f* solidW = nullptr);
+                          const Array3f* solidV = nullptr, const Array3f* solidW = nullptr,
+                          const FaceWeights* weights = nullptr);
 
   /// The free-surface projection of a liquid: cell kinds from `liquidPhi` and the Solid cells of
   /// `solidMarks` (liquidCellKinds(); other values there are ignored), p = 0 at the sub-cell interface
@@ -90,12 +102,14 @@ class PressureProjector {
   /// The solver hierarchy is rebuilt only when the Fluid/Air/Solid pattern changes; a new phi with the
   /// same pattern rewrites the finest level's diagonal only. With MGPCG the system is the Fluid cells'
   /// bounding box grown by one cell (Air is Dirichlet and carries no unknowns), so the solve's cost follows
-  /// the liquid, not the grid. `pressure` is 0 at Air and Solid cells.
+  /// the liquid, not the grid. `pressure` is 0 at Air and Solid cells. `weights` as in project(); on a
+  /// Fluid-Air face the ghost-fluid term is w_f / theta.
   ProjectionStats projectFreeSurface(const GridShape& shape, const Array3f& liquidPhi, const Array3u8& solidMarks,
                                      const DomainBoundary& boundary, double dt, double density, Array3f& u,
                                      Array3f& v, Array3f& w, Array3f& pressure,
                                      const Array3f* divergenceSource = nullptr, const Array3f* solidU = nullptr,
-                                     const Array3f* solidV = nullptr, const Array3f* solidW = nullptr);
+                                     const Array3f* solidV = nullptr, const Array3f* solidW = nullptr,
+                                     const FaceWeights* weights = nullptr);
 
   /// The cell kinds of the last projectFreeSurface() call.
   const Array3u8& liquidKinds() const { return liquidKind_; }
@@ -123,6 +137,8 @@ class PressureProjector {
   int nx_ = -1, ny_ = -1, nz_ = -1;
   DomainBoundary boundary_{};
   Array3u8 kind_;
+  bool weighted_ = false;  // the cached pattern has face weights (weights_)
+  FaceWeights weights_;    // the last call's weights (full grid), part of the pattern
   bool mgpcgReady_ = false, cholmodReady_ = false;
   MgpcgSolver mgpcg_;
   CholmodPoissonSolver cholmod_;
@@ -144,11 +160,13 @@ class PressureProjector {
   Array3u8 boxKind_;
   Array3f boxPhi_;
   Array3d boxRhs_, boxX_;
+  FaceWeights boxWeights_;  // weights_ on the box's faces
 
   ProjectionStats projectImpl(const GridShape& shape, const Array3u8& cellKind, const DomainBoundary& boundary,
                               const Array3f* liquidPhi, double dt, double density, Array3f& u, Array3f& v,
                               Array3f& w, Array3f& pressure, const Array3f* divergenceSource,
-                              const Array3f* solidU, const Array3f* solidV, const Array3f* solidW);
+                              const Array3f* solidU, const Array3f* solidV, const Array3f* solidW,
+                              const FaceWeights* weights);
 };
 
 /// Buffers of makeAirBandDivergenceFree, reused across calls: a projector of its own (the band's pattern

@@ -9,6 +9,7 @@
 
 #include <gtest/gtest.h>
 #include <tbb/global_control.h>
+#include <tbb/task_arena.h>
 
 #include <algorithm>
 #include <cmath>
@@ -508,6 +509,245 @@ TEST(ProjectionFreeSurface, HydrostaticPressureUnderTiltedSurface) {
       EXPECT_LT(worstDeep, 0.26);  // at most dx / d = 1/4 deeper than 4 dx
     }
   }
+}
+
+// ---- Face weights (variable density of solid-fluid coupling, closed shell faces) ----
+
+FaceWeights constantWeights(int nx, int ny, int nz, float value) {
+  FaceWeights fw;
+  fw.x.resize(nx + 1, ny, nz, value);
+  fw.y.resize(nx, ny + 1, nz, value);
+  fw.z.resize(nx, ny, nz + 1, value);
+  return fw;
+}
+
+/// The coupling solve's scene: an n^3 box of fluid (all cells unknowns), Walls, Open top, a sphere of radius
+/// 0.2 n (face centres inside it) of density rhoSolid in a fluid of density rhoFluid: w_f = rhoFluid / rho_f.
+Scene couplingScene(int n, double rhoSolid, double rhoFluid, unsigned seed, FaceWeights& fw) {
+  Scene s;
+  s.g.nx = s.g.ny = s.g.nz = n;
+  s.g.dx = 1.0 / n;
+  s.kind.resize(n, n, n, kF);
+  s.bc.fill(BoundaryKind::Wall);
+  s.bc[int(Side::YMax)] = BoundaryKind::Open;
+  fw = constantWeights(n, n, n, 1.0f);
+  const double r = 0.2 * n;
+  const float in = float(rhoFluid / rhoSolid);
+  auto mark = [&](Array3f& a, double ox, double oy, double oz) {
+    for (int k = 0; k < a.nz; ++k)
+      for (int j = 0; j < a.ny; ++j)
+        for (int i = 0; i < a.nx; ++i) {
+          const double x = i + ox - n / 2.0, y = j + oy - n / 2.0, z = k + oz - n / 2.0;
+          if (x * x + y * y + z * z < r * r) a(i, j, k) = in;
+        }
+  };
+  mark(fw.x, 0.0, 0.5, 0.5);
+  mark(fw.y, 0.5, 0.0, 0.5);
+  mark(fw.z, 0.5, 0.5, 0.0);
+  std::mt19937 gen(seed);
+  std::uniform_real_distribution<float> d(-1.0f, 1.0f);
+  s.u.resize(n + 1, n, n); s.v.resize(n, n + 1, n); s.w.resize(n, n, n + 1);
+  for (auto* a : {&s.u, &s.v, &s.w}) for (float& x : a->data) x = d(gen);
+  return s;
+}
+
+TEST(ProjectionWeighted, DensityJumpOf1000EndsDivergenceFree) {
+  // Both directions of a 1:1000 jump: a light sphere (density 1) in water (1000), and a heavy sphere (1000)
+  // in air (1). The update u_f -= dt/rho w_f (p_n - p_c)/dx uses the operator's weights: divergence free to
+  // the solver tolerance, and each face's change is exactly the weighted pressure difference.
+  struct Case { double rhoSolid, rhoFluid; };
+  for (const Case c : {Case{1.0, 1000.0}, Case{1000.0, 1.0}}) {
+    FaceWeights fw;
+    Scene s = couplingScene(32, c.rhoSolid, c.rhoFluid, 7, fw);
+    const Scene before = s;
+    const double div0 = maxDivergence(s);
+    PressureProjector proj;
+    ProjectionOptions o;
+    o.tolerance = 1e-8;
+    proj.setOptions(o);
+    const double dt = 0.01;
+    const ProjectionStats st = proj.project(s.g, s.kind, s.bc, dt, c.rhoFluid, s.u, s.v, s.w, s.p, nullptr, nullptr,
+                                            nullptr, nullptr, &fw);
+    const double div1 = maxDivergence(s);
+    std::printf("[projection] sphere %.0f in %.0f, 32^3: %d iterations, max |div| %.2e -> %.2e\n", c.rhoSolid,
+                c.rhoFluid, st.iterations, div0, div1);
+    EXPECT_TRUE(st.converged);
+    EXPECT_LT(div1, 1e-6 * div0);
+    EXPECT_NEAR(st.maxDivergence, div1, 1e-9 * div0);
+    // Interior x-faces: u - u* = -dt/rho w_f (p_i - p_{i-1}) / dx (p is float: compare to its rounding).
+    double maxErr = 0.0, maxChange = 0.0;
+    for (int k = 0; k < 32; ++k)
+      for (int j = 0; j < 32; ++j)
+        for (int i = 1; i < 32; ++i) {
+          const double change = double(s.u(i, j, k)) - double(before.u(i, j, k));
+          const double expect = -dt / c.rhoFluid * double(fw.x(i, j, k)) * (double(s.p(i, j, k)) - double(s.p(i - 1, j, k))) / s.g.dx;
+          maxErr = std::max(maxErr, std::fabs(change - expect));
+          maxChange = std::max(maxChange, std::fabs(change));
+        }
+    EXPECT_GT(maxChange, 0.1);
+    EXPECT_LT(maxErr, 1e-5 * maxChange);
+  }
+}
+
+TEST(ProjectionWeighted, CholmodAndMgpcgAgreeWithWeights) {
+  FaceWeights fw;
+  Scene a = couplingScene(20, 1000.0, 1.0, 8, fw);
+  Scene b = a;
+  PressureProjector pm, pc;
+  ProjectionOptions o;
+  o.tolerance = 1e-9;
+  pm.setOptions(o);
+  o.method = ProjectionOptions::Method::Cholmod;
+  pc.setOptions(o);
+  pm.project(a.g, a.kind, a.bc, 0.01, 1.0, a.u, a.v, a.w, a.p, nullptr, nullptr, nullptr, nullptr, &fw);
+  const ProjectionStats sc = pc.project(b.g, b.kind, b.bc, 0.01, 1.0, b.u, b.v, b.w, b.p, nullptr, nullptr, nullptr, nullptr, &fw);
+  EXPECT_LT(sc.relativeResidual, 1e-10);
+  double dp = 0, pmax = 0, du = 0, umax = 0;
+  for (std::size_t c = 0; c < a.p.size(); ++c) { dp = std::max(dp, double(std::fabs(a.p.data[c] - b.p.data[c]))); pmax = std::max(pmax, double(std::fabs(b.p.data[c]))); }
+  for (std::size_t c = 0; c < a.u.size(); ++c) { du = std::max(du, double(std::fabs(a.u.data[c] - b.u.data[c]))); umax = std::max(umax, double(std::fabs(b.u.data[c]))); }
+  EXPECT_LT(dp, 1e-5 * pmax);
+  EXPECT_LT(du, 1e-5 * umax);
+}
+
+TEST(ProjectionWeighted, ClosedSheetTakesTheSolidVelocityAndIsolatesTheOtherSide) {
+  // A closed box cut by a plane of zero-weight x-faces at i = 8 (a shell across the box): two enclosed
+  // components, the sheet's faces solid.
+  const int n = 16, cut = 8;
+  Scene s;
+  s.g.nx = s.g.ny = s.g.nz = n;
+  s.g.dx = 0.1;
+  s.kind.resize(n, n, n, kF);
+  s.bc.fill(BoundaryKind::Wall);
+  FaceWeights fw = constantWeights(n, n, n, 1.0f);
+  Array3f su;
+  su.resize(n + 1, n, n, 0.0f);
+  for (int k = 0; k < n; ++k)
+    for (int j = 0; j < n; ++j) { fw.x(cut, j, k) = 0.0f; su(cut, j, k) = 0.25f; }
+  // 1. Random u*: the sheet's faces take the given solid velocity, the walls theirs (0).
+  std::mt19937 gen(9);
+  std::uniform_real_distribution<float> d(-1.0f, 1.0f);
+  s.u.resize(n + 1, n, n); s.v.resize(n, n + 1, n); s.w.resize(n, n, n + 1);
+  for (auto* a : {&s.u, &s.v, &s.w}) for (float& x : a->data) x = d(gen);
+  PressureProjector proj;
+  ProjectionOptions o;
+  o.tolerance = 1e-10;
+  proj.setOptions(o);
+  proj.project(s.g, s.kind, s.bc, 0.01, 1.0, s.u, s.v, s.w, s.p, nullptr, &su, nullptr, nullptr, &fw);
+  EXPECT_EQ(proj.solver().system().enclosedComponentCount(), 2);
+  for (int k = 0; k < n; ++k)
+    for (int j = 0; j < n; ++j) {
+      ASSERT_EQ(s.u(cut, j, k), 0.25f) << j << "," << k;
+      ASSERT_EQ(s.u(0, j, k), 0.0f);
+      ASSERT_EQ(s.u(n, j, k), 0.0f);
+    }
+  // 2. At rest, a compatible source on the left only (+S and -S halves), the sheet at rest: the right side
+  //    keeps p = 0 and u = 0, the left meets its source.
+  for (auto* a : {&s.u, &s.v, &s.w}) std::fill(a->data.begin(), a->data.end(), 0.0f);
+  std::fill(su.data.begin(), su.data.end(), 0.0f);
+  Array3f src;
+  src.resize(n, n, n, 0.0f);
+  for (int k = 2; k < 6; ++k)
+    for (int j = 2; j < 14; ++j)
+      for (int i = 1; i < 7; ++i) src(i, j, k) = (j < 8 ? 10.0f : -10.0f);
+  const ProjectionStats st = proj.project(s.g, s.kind, s.bc, 0.01, 1.0, s.u, s.v, s.w, s.p, &src, &su, nullptr, nullptr, &fw);
+  EXPECT_FALSE(st.setupDone);  // same kinds and weights
+  double pl = 0, pr = 0, ur = 0, ul = 0;
+  for (int k = 0; k < n; ++k)
+    for (int j = 0; j < n; ++j)
+      for (int i = 0; i < n; ++i) (i < cut ? pl : pr) = std::max(i < cut ? pl : pr, double(std::fabs(s.p(i, j, k))));
+  for (int k = 0; k < n; ++k)
+    for (int j = 0; j < n; ++j)
+      for (int i = 0; i <= n; ++i) (i <= cut ? ul : ur) = std::max(i <= cut ? ul : ur, double(std::fabs(s.u(i, j, k))));
+  for (int k = 0; k < n; ++k)
+    for (int j = 0; j <= n; ++j)
+      for (int i = cut; i < n; ++i) ur = std::max(ur, double(std::fabs(s.v(i, j, k))));
+  std::printf("[projection] closed sheet: max |p| left %.3e right %.3e, max |u| left %.3e right %.3e\n", pl, pr, ul, ur);
+  EXPECT_GT(pl, 0.0);
+  EXPECT_LT(pr, 1e-8 * pl);
+  EXPECT_LT(ur, 1e-8 * ul);
+  EXPECT_LT(maxDivergence(s, &src), 1e-6 * 10.0);
+  for (int k = 0; k < n; ++k)
+    for (int j = 0; j < n; ++j) ASSERT_EQ(s.u(cut, j, k), 0.0f);
+}
+
+TEST(ProjectionWeighted, RebuildsWhenTheWeightsChange) {
+  Scene s = obstacleScene(10);
+  FaceWeights fw = constantWeights(36, 32, 28, 1.0f);
+  PressureProjector proj;
+  auto run = [&](const FaceWeights* w) {
+    return proj.project(s.g, s.kind, s.bc, 0.01, 1.0, s.u, s.v, s.w, s.p, nullptr, nullptr, nullptr, nullptr, w).setupDone;
+  };
+  EXPECT_TRUE(run(&fw));
+  EXPECT_FALSE(run(&fw));
+  fw.y(3, 4, 5) = 0.5f;  // a shell moved by one face
+  EXPECT_TRUE(run(&fw));
+  EXPECT_FALSE(run(&fw));
+  EXPECT_TRUE(run(nullptr));  // back to the unit operator
+  fw.z(1, 2, 3) = -1.0f;
+  EXPECT_THROW(run(&fw), std::invalid_argument);
+}
+
+TEST(ProjectionWeighted, UnitWeightsAreBitIdenticalToTheUnitProjection) {
+  // 36 x 32 x 28 coarsens through even sizes only (to 9 x 8 x 7): unit weights give the unit hierarchy.
+  Scene a = obstacleScene(11), b = obstacleScene(11);
+  const FaceWeights fw = constantWeights(36, 32, 28, 1.0f);
+  PressureProjector pa, pb;
+  const ProjectionStats sa = pa.project(a.g, a.kind, a.bc, 0.01, 1.0, a.u, a.v, a.w, a.p);
+  const ProjectionStats sb = pb.project(b.g, b.kind, b.bc, 0.01, 1.0, b.u, b.v, b.w, b.p, nullptr, nullptr, nullptr, nullptr, &fw);
+  EXPECT_EQ(sa.iterations, sb.iterations);
+  EXPECT_EQ(a.u.data, b.u.data);
+  EXPECT_EQ(a.v.data, b.v.data);
+  EXPECT_EQ(a.w.data, b.w.data);
+  EXPECT_EQ(a.p.data, b.p.data);
+}
+
+TEST(ProjectionWeighted, BitIdenticalAtOneAndTwoThreads) {
+  auto run = [](int threads) {
+    tbb::task_arena arena(threads);
+    Scene s;
+    arena.execute([&] {
+      FaceWeights fw;
+      s = couplingScene(40, 1.0, 1000.0, 12, fw);
+      PressureProjector proj;
+      proj.project(s.g, s.kind, s.bc, 0.01, 1000.0, s.u, s.v, s.w, s.p, nullptr, nullptr, nullptr, nullptr, &fw);
+    });
+    return s;
+  };
+  const Scene a = run(1), b = run(2);
+  EXPECT_EQ(a.u.data, b.u.data);
+  EXPECT_EQ(a.v.data, b.v.data);
+  EXPECT_EQ(a.w.data, b.w.data);
+  EXPECT_EQ(a.p.data, b.p.data);
+}
+
+TEST(ProjectionWeighted, FreeSurfaceWithWeightsIsDivergenceFreeAndAgreesWithCholmod) {
+  // The dam break with weights in [0.5, 2] on every face and a few closed ones: the ghost-fluid face term is
+  // w_f / theta in both the operator and the update, so the liquid ends divergence free.
+  Liquid a = damBreak(5);
+  FaceWeights fw = constantWeights(32, 28, 24, 1.0f);
+  std::mt19937 gen(13);
+  std::uniform_real_distribution<float> d(0.5f, 2.0f);
+  for (Array3f* arr : {&fw.x, &fw.y, &fw.z}) for (float& x : arr->data) x = d(gen);
+  fw.y(20, 12, 5) = 0.0f;
+  Liquid b = a;
+  PressureProjector pm, pc;
+  ProjectionOptions o;
+  o.tolerance = 1e-9;
+  pm.setOptions(o);
+  o.method = ProjectionOptions::Method::Cholmod;
+  pc.setOptions(o);
+  const double before = maxLiquidDivergence(a);
+  const ProjectionStats sm = pm.projectFreeSurface(a.g, a.phi, a.solid, a.bc, 0.01, 1000.0, a.u, a.v, a.w, a.p,
+                                                   nullptr, nullptr, nullptr, nullptr, &fw);
+  pc.projectFreeSurface(b.g, b.phi, b.solid, b.bc, 0.01, 1000.0, b.u, b.v, b.w, b.p, nullptr, nullptr, nullptr, nullptr, &fw);
+  EXPECT_TRUE(sm.converged);
+  // Float face velocities (|u| ~ 1, dx = 0.05) round the divergence to ~1e-5 1/s, ~1e-7 of before.
+  EXPECT_LT(maxLiquidDivergence(a), 1e-6 * before);
+  EXPECT_LT(maxLiquidDivergence(b), 1e-6 * before);
+  double dp = 0, pmax = 0;
+  for (std::size_t c = 0; c < a.p.size(); ++c) { dp = std::max(dp, double(std::fabs(a.p.data[c] - b.p.data[c]))); pmax = std::max(pmax, double(std::fabs(b.p.data[c]))); }
+  EXPECT_LT(dp, 1e-5 * pmax);
+  if (pm.liquidKinds()(20, 12, 5) == kF || pm.liquidKinds()(20, 11, 5) == kF) EXPECT_EQ(a.v(20, 12, 5), 0.0f);
 }
 
 }  // namespace
