@@ -5,7 +5,8 @@
 // Fluid/Air pattern only rewrites the finest diagonal), and the setup a new pattern costs; and the extension
 // of the MAC velocity into the air that follows it (extrapolateMacVelocity, band 3 cells). MgpcgSolver::setup()
 // for a new Fluid/Air pattern (what a liquid pays every substep) as a ratio to one solve, and the coarsest
-// level's factorization by CHOLMOD against a dense Cholesky.
+// level's factorization by CHOLMOD against a dense Cholesky. The variable-density MGPCG of solid-fluid coupling
+// (face weights, a solid sphere of density 1 or 917 in water) at 64^3 and 128^3.
 #include "bench/triad.h"
 #include "engine/fluid/projection.h"
 #include "engine/levelset/extrapolate.h"
@@ -259,6 +260,64 @@ void BM_ExtrapolateMacVelocity(benchmark::State& state) {
 }
 BENCHMARK(BM_ExtrapolateMacVelocity)
     ->Args({64, 1})->Args({64, 2})->Args({128, 1})->Args({128, 2})
+    ->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(1.0);
+
+/// The variable-density Poisson solve of two-way solid-fluid coupling (the paper's section VIII): a box of
+/// water (density 1000; Walls, Open top), every cell an unknown, a solid sphere of radius 0.2 L at the centre
+/// of density 1 (range(1) = 0: a 1:1000 jump) or 917 (range(1) = 1: ice); face weights rho_water / rho_f.
+/// A random right-hand side (work at every scale), MGPCG to 1e-6. Reports the iterations and the time of one
+/// solve (the setup, once per weight pattern, as a counter).
+void BM_VariableDensityMgpcg(benchmark::State& state) {
+  const int n = int(state.range(0)), threads = int(state.range(2));
+  const double rhoSolid = state.range(1) == 0 ? 1.0 : 917.0, rhoFluid = 1000.0;
+  tbb::global_control gc(tbb::global_control::max_allowed_parallelism, std::size_t(threads));
+  Array3u8 kind;
+  kind.resize(n, n, n, std::uint8_t(CellKind::Fluid));
+  DomainBoundary bc;
+  bc.fill(BoundaryKind::Wall);
+  bc[int(Side::YMax)] = BoundaryKind::Open;
+  FaceWeights w;
+  w.x.resize(n + 1, n, n, 1.0f);
+  w.y.resize(n, n + 1, n, 1.0f);
+  w.z.resize(n, n, n + 1, 1.0f);
+  const double r = 0.2 * n;
+  const float inside = float(rhoFluid / rhoSolid);
+  auto mark = [&](Array3f& a, double ox, double oy, double oz) {
+    for (int k = 0; k < a.nz; ++k)
+      for (int j = 0; j < a.ny; ++j)
+        for (int i = 0; i < a.nx; ++i) {
+          const double x = i + ox - n / 2.0, y = j + oy - n / 2.0, z = k + oz - n / 2.0;
+          if (x * x + y * y + z * z < r * r) a(i, j, k) = inside;
+        }
+  };
+  mark(w.x, 0.0, 0.5, 0.5);
+  mark(w.y, 0.5, 0.0, 0.5);
+  mark(w.z, 0.5, 0.5, 0.0);
+  MgpcgSolver mg;
+  mg.setup(kind, bc, {}, nullptr, kGhostFluidThetaMin, &w);  // cold: allocates
+  const auto s0 = std::chrono::steady_clock::now();
+  mg.setup(kind, bc, {}, nullptr, kGhostFluidThetaMin, &w);  // warm: what a new weight pattern costs
+  const double setupS = std::chrono::duration<double>(std::chrono::steady_clock::now() - s0).count();
+  Array3d b, x;
+  b.resize(n, n, n, 0.0);
+  std::mt19937 gen(5);
+  std::uniform_real_distribution<double> d(-1.0, 1.0);
+  for (double& v : b.data) v = d(gen);
+  MgpcgStats st = mg.solve(b, x);  // warm
+  for (auto _ : state) {
+    st = mg.solve(b, x);
+    benchmark::DoNotOptimize(x.ptr());
+  }
+  state.counters["iterations"] = st.iterations;
+  state.counters["rel_residual"] = st.relativeResidual;
+  state.counters["setup_ms"] = setupS * 1e3;
+  state.counters["ns_per_cell_iter"] = benchmark::Counter(double(kind.size()) * st.iterations * 1e-9,
+                                                         benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
+  state.counters["threads"] = threads;
+}
+BENCHMARK(BM_VariableDensityMgpcg)
+    ->Args({64, 0, 1})->Args({64, 0, 2})->Args({64, 1, 1})->Args({64, 1, 2})
+    ->Args({128, 0, 1})->Args({128, 0, 2})->Args({128, 1, 1})->Args({128, 1, 2})
     ->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(1.0);
 
 /// One Poisson matvec y = A x in double (the CG matvec): bytes = 8 (x) + 4 (diag) + 8 (y) per cell.
