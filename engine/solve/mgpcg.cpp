@@ -152,11 +152,15 @@ void residualRowWeighted(int nx, const float* __restrict d, const float* __restr
   cell(nx - 1, x[nx - 2], 0.f);
 }
 
-/// Coarse face weights (the rediscretization of a variable-coefficient operator, McAdams, Sifakis, Teran
-/// 2010): a coarse face covers 2 x 2 fine faces of the same axis, and its weight is their mean, fine faces
-/// beyond the fine grid (odd sizes) counting 0. On the coarse face's own axis it sits on fine face 2I (the
-/// fine domain side for the last face of an odd size). Unit fine weights give unit coarse weights exactly.
-/// Parallel over coarse rows.
+/// Coarse face weights, the rediscretization of the variable-coefficient operator (McAdams, Sifakis, Teran
+/// 2010 rediscretize each level; the weights are averaged here). Coarse face I of an axis sits on fine face
+/// p = 2I of that axis (the fine domain side for the last face of an odd size) and covers 2 x 2 fine faces
+/// across it; its weight is the mean of those 4 (fine faces beyond the grid, odd sizes, count 0), each taken
+/// as the full weighting 1/4 w_{p-1} + 1/2 w_p + 1/4 w_{p+1} along the axis (renormalised at the sides), or
+/// 0 if w_p = 0 (a closed face on a coarse face stays closed). Full weighting rather than w_p alone: a
+/// density jump then moves smoothly between levels instead of snapping to the even faces; measured with a
+/// 1:1000 sphere (tests/solve/mgpcg_test.cpp) 11-19 MGPCG iterations instead of 24-37. Unit fine weights
+/// give unit coarse weights exactly. Parallel over coarse rows.
 void coarsenFaceWeights(const FaceWeights& f, int fnx, int fny, int fnz, int cnx, int cny, int cnz, FaceWeights& c) {
   auto ensure = [](Array3f& a, int x, int y, int z) {
     if (!(a.nx == x && a.ny == y && a.nz == z && a.size() == std::size_t(x) * y * z)) a.resize(x, y, z, 0.0f);
@@ -164,18 +168,18 @@ void coarsenFaceWeights(const FaceWeights& f, int fnx, int fny, int fnz, int cnx
   ensure(c.x, cnx + 1, cny, cnz);
   ensure(c.y, cnx, cny + 1, cnz);
   ensure(c.z, cnx, cny, cnz + 1);
-  // One axis: coarse face (I,J,K) of dims (cx,cy,cz) from fine faces of dims (fx,fy,fz); `normal` is the
-  // axis the faces are normal to; the two others take fine indices 2I, 2I+1 (0 beyond the fine grid).
+  // One axis (`normal`, with fnNormal fine cells along it): fine faces fa -> coarse faces ca.
   auto one = [](const Array3f& fa, Array3f& ca, int normal, int fnNormal) {
-    const int cx = ca.nx, cy = ca.ny, cz = ca.nz, fx = fa.nx, fy = fa.ny, fz = fa.nz;
-    parallelBlocks(std::size_t(cy) * cz, poissonRowGrain(fx), [&](std::size_t r0, std::size_t r1) {
+    const int cx = ca.nx, cy = ca.ny, cz = ca.nz;
+    const int fdim[3] = {fa.nx, fa.ny, fa.nz};
+    const std::size_t step = normal == 0 ? 1 : (normal == 1 ? std::size_t(fa.nx) : std::size_t(fa.nx) * fa.ny);
+    parallelBlocks(std::size_t(cy) * cz, poissonRowGrain(fa.nx), [&](std::size_t r0, std::size_t r1) {
       for (std::size_t r = r0; r < r1; ++r) {
         const int J = int(r % std::size_t(cy)), K = int(r / std::size_t(cy));
         float* out = ca.ptr() + r * std::size_t(cx);
         for (int I = 0; I < cx; ++I) {
           const int idx[3] = {I, J, K};
           int lo[3], n[3];
-          const int fdim[3] = {fx, fy, fz};
           for (int a = 0; a < 3; ++a) {
             if (a == normal) { lo[a] = std::min(2 * idx[a], fnNormal); n[a] = 1; }
             else { lo[a] = 2 * idx[a]; n[a] = std::min(2, fdim[a] - lo[a]); }
@@ -185,8 +189,15 @@ void coarsenFaceWeights(const FaceWeights& f, int fnx, int fny, int fnz, int cnx
           for (int ck = 0; ck < n[2]; ++ck)
             for (int cj = 0; cj < n[1]; ++cj)
               for (int ci = 0; ci < n[0]; ++ci) {
-                const int t = normal == 2 ? cj : ck;  // the outer transverse axis picks the partial sum
-                part[t] += fa(lo[0] + ci, lo[1] + cj, lo[2] + ck);
+                const float* w = &fa(lo[0] + ci, lo[1] + cj, lo[2] + ck);
+                float v = 0.0f;
+                if (w[0] > 0.0f) {
+                  float sum = 0.5f * w[0], len = 0.5f;
+                  if (lo[normal] > 0) { sum += 0.25f * *(w - step); len += 0.25f; }
+                  if (lo[normal] < fnNormal) { sum += 0.25f * *(w + step); len += 0.25f; }
+                  v = sum / len;
+                }
+                part[normal == 2 ? cj : ck] += v;  // the outer transverse axis picks the partial sum
               }
           out[I] = 0.25f * (part[0] + part[1]);
         }

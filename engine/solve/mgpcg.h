@@ -6,7 +6,8 @@
 ///  - levels coarsen by 2 per axis (ceil, so any size works); a coarse cell is Air (Dirichlet) if any child
 ///    is Air, else Fluid if any child is Fluid, else Solid (their section 3); domain sides keep their kind;
 ///    each level is rediscretized with the same 7-point operator (unit spacing); with per-face weights
-///    (variable density, closed shell faces) a coarse face's weight is the mean of the fine faces it covers;
+///    (variable density, closed shell faces) a coarse face's weight is the mean of the 2 x 2 fine faces it
+///    covers, each full-weighted with its two neighbours along the axis (mgpcg.cpp coarsenFaceWeights);
 ///  - smoothing: damped Jacobi, the same number of sweeps before and after the coarse correction, so the
 ///    V-cycle is a symmetric operator and CG stays valid;
 ///  - transfers: cell-centred trilinear prolongation P (weights 3/4, 1/4 per axis, clamped at the domain
@@ -67,8 +68,9 @@ class MgpcgSolver {
   /// diagonal of applyGhostFluid(); the cell kinds are still the caller's (see liquidCellKinds()).
   /// `weights` (poisson.h FaceWeights, optional): per-face coefficients of the finest operator, e.g. 1/rho
   /// of variable-density coupling or 0 on faces a thin shell closes. Coarse levels get coarsened weights
-  /// (a coarse face's weight is the mean of the 2 x 2 fine faces it covers) with the Jacobi diagonal and the
-  /// coarsest factorization following; transfers are unchanged, so the V-cycle stays symmetric.
+  /// (the mean of the 2 x 2 fine faces a coarse face covers, each full-weighted along its axis; a closed
+  /// fine face on a coarse face keeps it closed) with the Jacobi diagonal and the coarsest factorization
+  /// following; transfers are unchanged, so the V-cycle stays symmetric.
   void setup(const Array3u8& kind, const DomainBoundary& boundary, const MgpcgOptions& options = {},
              const Array3f* liquidPhi = nullptr, float thetaMin = kGhostFluidThetaMin,
              const FaceWeights* weights = nullptr);

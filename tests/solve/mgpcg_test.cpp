@@ -620,10 +620,12 @@ TEST(MgpcgWeighted, DensityRatiosConvergeInFewIterations) {
   // Variable-density Poisson of solid-fluid coupling: all cells carry unknowns, face weights rho_ref / rho_f.
   // A sphere (radius n/5) of density 1000 in air of density 1, and ice (917) in water (1000). Walls, Open top.
   struct Case { const char* name; double rhoIn, rhoOut; int n; int bound; };
-  const Case cases[] = {{"1000 in 1", 1000.0, 1.0, 32, 40},    {"1000 in 1", 1000.0, 1.0, 64, 40},
-                        {"1 in 1000", 1.0, 1000.0, 32, 40},    {"1 in 1000", 1.0, 1000.0, 64, 40},
-                        {"917 in 1000", 917.0, 1000.0, 32, 12}, {"917 in 1000", 917.0, 1000.0, 64, 12},
-                        {"1000 in 1", 1000.0, 1.0, 128, 40}};
+  // Measured: 11 / 12 / 15 (1000 in 1), 14 / 16 / 19 (1 in 1000), 7 / 7 (917 in 1000) at 32^3 / 64^3 /
+  // 128^3; with coarse weights from the even fine faces alone (no full weighting) 26 / 24 / 32 and 28 / 37.
+  const Case cases[] = {{"1000 in 1", 1000.0, 1.0, 32, 16},     {"1000 in 1", 1000.0, 1.0, 64, 16},
+                        {"1000 in 1", 1000.0, 1.0, 128, 20},    {"1 in 1000", 1.0, 1000.0, 32, 18},
+                        {"1 in 1000", 1.0, 1000.0, 64, 20},     {"1 in 1000", 1.0, 1000.0, 128, 22},
+                        {"917 in 1000", 917.0, 1000.0, 32, 10}, {"917 in 1000", 917.0, 1000.0, 64, 10}};
   for (const Case& c : cases) {
     Array3u8 kind;
     kind.resize(c.n, c.n, c.n, kF);
