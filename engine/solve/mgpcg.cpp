@@ -391,16 +391,23 @@ void MgpcgSolver::Impl::smooth(Level& L, int sweeps, bool fromZero) {
     const float* x = L.x.ptr();
     float* t = L.t.ptr();
     const float* d = s.diag.ptr();
-    parallelBlocks(rows, grain, [&](std::size_t r0, std::size_t r1) {
-      for (std::size_t r = r0; r < r1; ++r) {
-        const StencilRow<float> R = stencilRow(s, x, r);
-        const std::size_t o = R.base;
-        if (s.weighted)
+    // The branch stays outside the row loops: the unit loop is then the one it was before weights.
+    if (s.weighted)
+      parallelBlocks(rows, grain, [&](std::size_t r0, std::size_t r1) {
+        for (std::size_t r = r0; r < r1; ++r) {
+          const StencilRow<float> R = stencilRow(s, x, r);
+          const std::size_t o = R.base;
           jacobiRowWeighted(s.nx, w, d + o, id + o, b + o, faceRowWeights(s, r), R.c, R.ym, R.yp, R.zm, R.zp, t + o);
-        else
+        }
+      });
+    else
+      parallelBlocks(rows, grain, [&](std::size_t r0, std::size_t r1) {
+        for (std::size_t r = r0; r < r1; ++r) {
+          const StencilRow<float> R = stencilRow(s, x, r);
+          const std::size_t o = R.base;
           jacobiRow(s.nx, w, d + o, id + o, b + o, R.c, R.ym, R.yp, R.zm, R.zp, t + o);
-      }
-    });
+        }
+      });
     std::swap(L.x.data, L.t.data);
   }
 }
@@ -411,16 +418,23 @@ void MgpcgSolver::Impl::residual(Level& L) {
   const float* x = L.x.ptr();
   float* t = L.t.ptr();
   const float* d = s.diag.ptr();
-  parallelBlocks(std::size_t(s.ny) * s.nz, poissonRowGrain(s.nx), [&](std::size_t r0, std::size_t r1) {
-    for (std::size_t r = r0; r < r1; ++r) {
-      const StencilRow<float> R = stencilRow(s, x, r);
-      const std::size_t o = R.base;
-      if (s.weighted)
+  const std::size_t rows = std::size_t(s.ny) * s.nz, grain = poissonRowGrain(s.nx);
+  if (s.weighted)
+    parallelBlocks(rows, grain, [&](std::size_t r0, std::size_t r1) {
+      for (std::size_t r = r0; r < r1; ++r) {
+        const StencilRow<float> R = stencilRow(s, x, r);
+        const std::size_t o = R.base;
         residualRowWeighted(s.nx, d + o, b + o, faceRowWeights(s, r), R.c, R.ym, R.yp, R.zm, R.zp, t + o);
-      else
+      }
+    });
+  else
+    parallelBlocks(rows, grain, [&](std::size_t r0, std::size_t r1) {
+      for (std::size_t r = r0; r < r1; ++r) {
+        const StencilRow<float> R = stencilRow(s, x, r);
+        const std::size_t o = R.base;
         residualRow(s.nx, d + o, b + o, R.c, R.ym, R.yp, R.zm, R.zp, t + o);
-    }
-  });
+      }
+    });
 }
 
 void MgpcgSolver::Impl::restrictTo(Level& fine, Level& cl) {
