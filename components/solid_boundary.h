@@ -9,6 +9,7 @@
 
 #include "engine/core/fields.h"
 #include "engine/grid/array3.h"
+#include "engine/solve/poisson.h"
 
 namespace mb {
 
@@ -25,6 +26,10 @@ struct SolidBoundary {
   /// among `bodies` otherwise. Derived with cellKind.
   std::vector<std::uint16_t> owner;
   std::size_t solidCells = 0;  ///< cells covered by solids and kinematic objects (not static obstacles)
+  /// Thin shells fill no cell but close the faces their triangles cross (weight 0; their velocity in
+  /// u, v, w is the shell's there). Allocated (all 1 elsewhere) only when the scene has shells.
+  FaceWeights faces;
+  std::size_t closedFaces = 0;
   void visitFields(FieldVisitor& out) {
     out.grid("u", u, FieldRole::Transient);
     out.grid("v", v, FieldRole::Transient);

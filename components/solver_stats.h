@@ -9,6 +9,9 @@ struct SolverStats {
   double relativeResidual = 0;
   double maxDivergence = 0;   ///< 1/s, max over fluid cells of |div u - source| after projection
   double seconds = 0;
+  /// The two-way coupling solve of the substep (systems/coupling.cpp), -1 when the scene has none.
+  int couplingIterations = -1;
+  double couplingResidual = 0;
 };
 
 }  // namespace mb

@@ -6,14 +6,24 @@
 #include <cmath>
 #include <memory>
 
+#include "components/coupling_forces.h"
+#include "components/divergence_source.h"
 #include "components/fluid_domain.h"
+#include "components/liquid.h"
+#include "components/mac_velocity.h"
+#include "components/solver_stats.h"
+#include "engine/fluid/coupling.h"
+#include "components/material_level_set.h"
+#include "components/shell.h"
 #include "components/solid_boundary.h"
 #include "components/solid_mesh.h"
+#include "components/solid_motion.h"
 #include "engine/core/parallel.h"
 #include "engine/dynamics/kinematic.h"
 #include "engine/fluid/solid_raster.h"
 #include "engine/levelset/shape.h"
 #include "systems/fluid_systems.h"
+#include "systems/solid_systems.h"
 
 namespace mb {
 
@@ -23,6 +33,8 @@ constexpr std::uint8_t kSolidCell = std::uint8_t(CellKind::Solid);
 
 struct RasterBuffers {
   std::vector<LineCrossing> crossings;
+  std::vector<FaceHit> hits;
+  std::vector<Vec3f> shellVelocity;
   std::vector<std::uint32_t> cells;
   Array3f cellU, cellV, cellW;  ///< velocity of the covering solid at each covered cell centre
   std::vector<std::uint8_t> hasVelocity;
@@ -31,8 +43,8 @@ struct RasterBuffers {
 // Velocities at the covered cell centres of one solid: the nodal velocities interpolated in the element
 // (world positions) that contains the centre, the embedding the paper carries every point of a solid by.
 // A rigid solid's nodes carry v + omega x r, which the linear interpolation reproduces exactly.
-void solidCellVelocities(const GridShape& g, const SolidMesh& sm, std::uint16_t id, const std::vector<std::uint16_t>& owner,
-                         RasterBuffers& buf) {
+void solidCellVelocities(const GridShape& g, const SolidMesh& sm, const std::vector<Vec3d>& nodeVelocity, std::uint16_t id,
+                         const std::vector<std::uint16_t>& owner, RasterBuffers& buf) {
   const TetMesh& mesh = sm.mesh;
   const double inv = 1.0 / g.dx;
   for (std::size_t t = 0; t < mesh.tetCount(); ++t) {
@@ -62,7 +74,7 @@ void solidCellVelocities(const GridShape& g, const SolidMesh& sm, std::uint16_t 
           if (!tetBarycentric(x[0], x[1], x[2], x[3], g.cellCenter(i, j, k), w)) continue;
           if (*std::min_element(w.begin(), w.end()) < -1e-9) continue;
           Vec3d v = Vec3d::Zero();
-          for (int a = 0; a < 4; ++a) v += w[std::size_t(a)] * sm.velocity[std::size_t(tet[std::size_t(a)])].cast<double>();
+          for (int a = 0; a < 4; ++a) v += w[std::size_t(a)] * nodeVelocity[std::size_t(tet[std::size_t(a)])];
           buf.cellU.data[c] = float(v.x());
           buf.cellV.data[c] = float(v.y());
           buf.cellW.data[c] = float(v.z());
@@ -96,12 +108,7 @@ void faceVelocities(const GridShape& g, int axis, const std::vector<std::uint16_
   });
 }
 
-}  // namespace
-
-SystemDesc makeRasterizeSolidsSystem(const SceneDef& scene, Entity fluid) {
-  SystemDesc d;
-  d.name = "rasterize_solids";
-  d.access.read<FluidDomain>().read<SolidMesh>().write<SolidBoundary>();
+std::vector<KinematicObject> kinematicObjectsOf(const SceneDef& scene) {
   std::vector<KinematicObject> objects;
   for (const KinematicDef& k : scene.kinematics) {
     KinematicObject o;
@@ -110,90 +117,315 @@ SystemDesc makeRasterizeSolidsSystem(const SceneDef& scene, Entity fluid) {
     for (const auto& [t, off] : k.path) o.path.push_back({t, off});
     objects.push_back(std::move(o));
   }
-  auto buf = std::make_shared<RasterBuffers>();
+  return objects;
+}
+
+// The solids and kinematic objects on the grid: the solids where their meshes are now, the objects where
+// their paths put them at `shapeTime`, moving at their mean velocity over [t0, t1]. With `predict`, a
+// solid's nodal velocities v + (t1 - t0) a, a its last step's acceleration from all but the fluid
+// (CouplingForces::nodeAccel; gravity before a first step): the coupling solve's u_old. `density[id]` receives each owner's density when it is a moving body
+// (deformable or rigid), 0 for what does not move with the fluid's forces.
+struct VelocityPrediction {
+  bool enabled = false;
+  Vec3d gravity = Vec3d::Zero();
+};
+
+void rasterize(World& w, const FluidDomain& dom, const std::vector<KinematicObject>& objects, double shapeTime, double t0,
+               double t1, const VelocityPrediction& predict, RasterBuffers& b, SolidBoundary& sb,
+               std::vector<double>* density) {
+  const GridShape& g = dom.shape;
+  const std::size_t cells = g.cellCount();
+  sb.cellKind = dom.cellKind;
+  sb.owner.assign(cells, 0);
+  for (Array3f* a : {&b.cellU, &b.cellV, &b.cellW})
+    if (a->size() != cells) a->resize(g.nx, g.ny, g.nz);
+  b.hasVelocity.assign(cells, 0);
+  if (density) density->assign(1, 0.0);
+  std::uint16_t id = 0;
+  std::vector<Vec3d> nodeVelocity;
+  // Solids (deformable, rigid, or standing where their shape puts them), from the embedded surface.
+  const std::vector<Entity>& solids = w.owners<SolidMesh>();
+  for (const Entity e : solids) {
+    const SolidMesh& sm = w.require<SolidMesh>(e);
+    ++id;
+    if (density) {
+      const SolidDynamicsDef& d = w.require<MaterialLevelSet>(e).def.dynamics;
+      density->push_back(d.kind == SolidMotionKind::Kinematic ? 0.0 : d.density);
+    }
+    if (sm.surface.triangles.empty()) continue;
+    b.cells.clear();
+    insideCells(g, sm.surfaceWorld, sm.surface.triangles, b.cells, b.crossings);
+    for (const std::uint32_t c : b.cells) {
+      sb.cellKind.data[c] = kSolidCell;
+      sb.owner[c] = id;
+    }
+    Vec3d mean = Vec3d::Zero();
+    if (!sm.velocity.empty()) {
+      nodeVelocity.resize(sm.velocity.size());
+      const CouplingForces* cf = predict.enabled ? w.get<CouplingForces>(e) : nullptr;
+      const bool accel = cf && cf->nodeAccel.size() == 3 * nodeVelocity.size();
+      const double h = t1 - t0;
+      for (std::size_t i = 0; i < nodeVelocity.size(); ++i) {
+        nodeVelocity[i] = sm.velocity[i].cast<double>();
+        if (accel) nodeVelocity[i] += h * Vec3d(cf->nodeAccel[3 * i], cf->nodeAccel[3 * i + 1], cf->nodeAccel[3 * i + 2]);
+        else if (predict.enabled) nodeVelocity[i] += h * predict.gravity;
+        mean += nodeVelocity[i];
+      }
+      mean /= double(nodeVelocity.size());
+      solidCellVelocities(g, sm, nodeVelocity, id, sb.owner, b);
+    }
+    // A covered centre in no element (the surface within rounding of the mesh's own boundary) takes the
+    // mean nodal velocity.
+    for (const std::uint32_t c : b.cells)
+      if (!b.hasVelocity[c]) {
+        b.cellU.data[c] = float(mean.x());
+        b.cellV.data[c] = float(mean.y());
+        b.cellW.data[c] = float(mean.z());
+        b.hasVelocity[c] = 1;
+      }
+  }
+  // Kinematic objects, moving at the path's mean velocity over the substep (the effective velocity).
+  for (const KinematicObject& o : objects) {
+    ++id;
+    if (density) density->push_back(0.0);
+    const ShapeDef s = kinematicShapeAt(o, shapeTime);
+    const Vec3d vel = t1 > t0 ? Vec3d((kinematicOffset(o, t1) - kinematicOffset(o, t0)) / (t1 - t0)) : Vec3d::Zero();
+    Vec3d lo, hi;
+    shapeBounds(s, lo, hi);
+    int l[3], h[3];
+    const int n[3] = {g.nx, g.ny, g.nz};
+    for (int a = 0; a < 3; ++a) {
+      l[a] = std::isfinite(lo[a]) ? std::max(0, int(std::floor((lo[a] - g.origin[a]) / g.dx - 0.5))) : 0;
+      h[a] = std::isfinite(hi[a]) ? std::min(n[a] - 1, int(std::ceil((hi[a] - g.origin[a]) / g.dx - 0.5))) : n[a] - 1;
+    }
+    if (l[0] > h[0] || l[1] > h[1] || l[2] > h[2]) continue;
+    const int rows = (h[1] - l[1] + 1) * (h[2] - l[2] + 1);
+    parallelBlocks(std::size_t(rows), 16, [&](std::size_t r0, std::size_t r1) {
+      for (std::size_t r = r0; r < r1; ++r) {
+        const int j = l[1] + int(r % std::size_t(h[1] - l[1] + 1)), k = l[2] + int(r / std::size_t(h[1] - l[1] + 1));
+        for (int i = l[0]; i <= h[0]; ++i) {
+          if (signedDistance(s, g.cellCenter(i, j, k)) >= 0.0) continue;
+          const std::size_t c = std::size_t(i) + std::size_t(g.nx) * (std::size_t(j) + std::size_t(g.ny) * std::size_t(k));
+          if (sb.owner[c]) continue;  // a solid already covers it
+          sb.cellKind.data[c] = kSolidCell;
+          sb.owner[c] = id;
+          b.cellU.data[c] = float(vel.x());
+          b.cellV.data[c] = float(vel.y());
+          b.cellW.data[c] = float(vel.z());
+        }
+      }
+    });
+  }
+  std::size_t covered = 0;
+  for (std::size_t c = 0; c < cells; ++c) covered += sb.owner[c] != 0;
+  sb.solidCells = covered;
+  if (sb.u.size() != std::size_t(g.nx + 1) * g.ny * g.nz) {
+    sb.u.resize(g.nx + 1, g.ny, g.nz);
+    sb.v.resize(g.nx, g.ny + 1, g.nz);
+    sb.w.resize(g.nx, g.ny, g.nz + 1);
+  }
+  faceVelocities(g, 0, sb.owner, b.cellU, sb.u);
+  faceVelocities(g, 1, sb.owner, b.cellV, sb.v);
+  faceVelocities(g, 2, sb.owner, b.cellW, sb.w);
+  // Thin shells (paper section VIII: [4] couples cloth through the faces it crosses): the faces whose
+  // segment between two cell centres crosses a shell triangle are closed, moving at the shell's velocity
+  // at the crossing.
+  const std::vector<Entity>& shells = w.owners<SolidShell>();
+  sb.closedFaces = 0;
+  if (shells.empty()) return;
+  Array3f* weight[3] = {&sb.faces.x, &sb.faces.y, &sb.faces.z};
+  Array3f* vel[3] = {&sb.u, &sb.v, &sb.w};
+  for (int a = 0; a < 3; ++a) {
+    if (weight[a]->size() != vel[a]->size()) weight[a]->resize(vel[a]->nx, vel[a]->ny, vel[a]->nz);
+    std::fill(weight[a]->data.begin(), weight[a]->data.end(), 1.0f);
+  }
+  for (const Entity e : shells) {
+    const SolidShell& sh = w.require<SolidShell>(e);
+    if (sh.shell.triangles.empty() || sh.shellWorld.size() != sh.shell.vertices.size()) continue;
+    const bool moving = sh.velocity.size() == sh.mesh.nodeCount() && !sh.velocity.empty();
+    if (moving) b.shellVelocity = interpolateToShell(sh.shell, sh.velocity);
+    for (int a = 0; a < 3; ++a) {
+      crossedFaces(g, a, sh.shellWorld, sh.shell.triangles, b.hits, b.crossings);
+      for (const FaceHit& h : b.hits) {
+        weight[a]->data[h.face] = 0.0f;
+        float v = 0.0f;
+        if (moving) {
+          const auto& t = sh.shell.triangles[h.triangle];
+          for (int k = 0; k < 3; ++k) v += h.bary[std::size_t(k)] * b.shellVelocity[std::size_t(t[std::size_t(k)])][a];
+        }
+        vel[a]->data[h.face] = v;
+      }
+      sb.closedFaces += b.hits.size();
+    }
+  }
+}
+
+}  // namespace
+
+namespace {
+
+// Buffers of the coupling solve, allocated once and reused.
+struct CouplingBuffers {
+  RasterBuffers raster;
+  SolidBoundary solids;         // the solids at the start of the substep, with u_old in them
+  std::vector<double> density;  // per owner id; 0: not a moving body
+  Array3u8 kind;
+  FaceWeights weights;
+  Array3f u, v, w, phi, pressure;
+  CouplingWorkspace solve;
+  PressureSampler sampler;
+  std::vector<Vec3d> vertexForce;
+};
+
+// Faces of one axis: u_old (u* of the fluid, or the solid's where a side is covered or a static
+// boundary) and the weight rho_ref / rho_face (rho_solid where a side is a moving body).
+void couplingFaces(const GridShape& g, int axis, const Array3u8& kind, const std::vector<std::uint16_t>& owner,
+                   const std::vector<double>& density, double rhoRef, const Array3f& ustar, const Array3f& usolid,
+                   Array3f& uold, Array3f& weight) {
+  const int fx = ustar.nx, fy = ustar.ny, fz = ustar.nz;
+  if (uold.size() != ustar.size()) uold.resize(fx, fy, fz);
+  if (weight.size() != ustar.size()) weight.resize(fx, fy, fz);
+  const std::size_t stride = axis == 0 ? 1 : axis == 1 ? std::size_t(g.nx) : std::size_t(g.nx) * std::size_t(g.ny);
+  const int n[3] = {g.nx, g.ny, g.nz};
+  parallelBlocks(std::size_t(fy) * fz, 64, [&](std::size_t r0, std::size_t r1) {
+    for (std::size_t r = r0; r < r1; ++r) {
+      const int j = int(r % std::size_t(fy)), k = int(r / std::size_t(fy));
+      for (int i = 0; i < fx; ++i) {
+        const int idx[3] = {i, j, k};
+        const std::size_t f = std::size_t(i) + std::size_t(fx) * r;
+        const std::size_t hi = std::size_t(i) + std::size_t(g.nx) * (std::size_t(j) + std::size_t(g.ny) * std::size_t(k));
+        bool boundary = false;
+        double rho = 0.0;  // the heaviest moving body on either side
+        for (int side = 0; side < 2; ++side) {
+          const int ia = idx[axis] - side;
+          if (ia < 0 || ia >= n[axis]) continue;
+          const std::size_t c = side ? hi - stride : hi;
+          const std::uint16_t o = owner[c];
+          if (o && density[o] > 0) rho = std::max(rho, density[o]);
+          else if (kind.data[c] == std::uint8_t(CellKind::Solid)) boundary = true;
+        }
+        const bool solid = rho > 0 || boundary;
+        uold.data[f] = solid ? usolid.data[f] : ustar.data[f];
+        weight.data[f] = rho > 0 ? float(rhoRef / rho) : 1.0f;
+      }
+    }
+  });
+}
+
+}  // namespace
+
+SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
+  SystemDesc d;
+  d.name = "coupling_pressure";
+  d.access.read<FluidDomain>().read<MacVelocity>().read<SolidMotion>().read<MaterialLevelSet>().read<DivergenceSource>();
+  d.access.write<SolidMesh>().write<SolidShell>().read<ShellMotion>();
+  d.access.write<CouplingForces>().write<SolverStats>();
+  const bool liquid = scene.liquid.has_value();
+  if (liquid) d.access.read<LiquidLevelSet>();
+  const std::vector<KinematicObject> objects = kinematicObjectsOf(scene);
+  MgpcgOptions opt;
+  opt.tolerance = scene.fluid.pressureTolerance;
+  opt.maxIterations = scene.fluid.pressureMaxIterations;
+  auto buf = std::make_shared<CouplingBuffers>();
+  VelocityPrediction predict;
+  predict.enabled = scene.couplingPredictVelocity;
+  predict.gravity = scene.fluid.gravity;
   d.run = [=](World& w, const StepContext& ctx) {
+    CouplingBuffers& b = *buf;
     const FluidDomain& dom = w.require<FluidDomain>(fluid);
     const GridShape& g = dom.shape;
-    SolidBoundary& sb = w.require<SolidBoundary>(fluid);
     const std::size_t cells = g.cellCount();
-    sb.cellKind = dom.cellKind;
-    sb.owner.assign(cells, 0);
-    RasterBuffers& b = *buf;
-    for (Array3f* a : {&b.cellU, &b.cellV, &b.cellW})
-      if (a->size() != cells) a->resize(g.nx, g.ny, g.nz);
-    b.hasVelocity.assign(cells, 0);
-    std::uint16_t id = 0;
-    // Solids (deformable, rigid, or standing where their shape puts them), from the embedded surface
-    // where the dynamics left it: the end of this substep.
-    const std::vector<Entity>& solids = w.owners<SolidMesh>();
-    for (const Entity e : solids) {
-      const SolidMesh& sm = w.require<SolidMesh>(e);
-      ++id;
-      if (sm.surface.triangles.empty()) continue;
-      b.cells.clear();
-      insideCells(g, sm.surfaceWorld, sm.surface.triangles, b.cells, b.crossings);
-      for (const std::uint32_t c : b.cells) {
-        sb.cellKind.data[c] = kSolidCell;
-        sb.owner[c] = id;
+    // The solids where they are at the start of the substep (from their State: after a resume the meshes
+    // stand where they were built), moving at their velocity predicted over it without the fluid's
+    // pressure (u_old in the solid, paper section VIII).
+    for (const Entity e : w.owners<CouplingForces>()) placeSolidFromMotion(w, e);
+    for (const Entity e : w.owners<ShellMotion>()) placeShellFromMotion(w, e);
+    rasterize(w, dom, objects, ctx.time, ctx.time, ctx.time + ctx.dt, predict, b.raster, b.solids, &b.density);
+    const Array3f* phi = liquid ? &w.require<LiquidLevelSet>(fluid).phi : nullptr;
+    b.kind = b.solids.cellKind;
+    if (phi) b.phi = *phi;
+    for (std::size_t c = 0; c < cells; ++c) {
+      const std::uint16_t o = b.solids.owner[c];
+      if (o && b.density[o] > 0) {
+        b.kind.data[c] = std::uint8_t(CellKind::Fluid);  // a moving body's cells are unknowns
+        if (phi) b.phi.data[c] = 0.0f;                   // their faces to air are Dirichlet at the air centre
+      } else if (phi && b.kind.data[c] != std::uint8_t(CellKind::Solid)) {
+        b.kind.data[c] = std::uint8_t(phi->data[c] < 0 ? CellKind::Fluid : CellKind::Air);
       }
-      if (!sm.velocity.empty()) solidCellVelocities(g, sm, id, sb.owner, b);
-      // A covered centre in no element (the surface within rounding of the mesh's own boundary) takes the
-      // mean nodal velocity.
-      Vec3d mean = Vec3d::Zero();
-      for (const Vec3f& v : sm.velocity) mean += v.cast<double>();
-      if (!sm.velocity.empty()) mean /= double(sm.velocity.size());
-      for (const std::uint32_t c : b.cells)
-        if (!b.hasVelocity[c]) {
-          b.cellU.data[c] = float(mean.x());
-          b.cellV.data[c] = float(mean.y());
-          b.cellW.data[c] = float(mean.z());
-          b.hasVelocity[c] = 1;
-        }
     }
-    // Kinematic objects where their path puts them at the end of the substep, moving at the path's mean
-    // velocity over it (the effective velocity).
-    const double t1 = ctx.time + ctx.dt;
-    for (const KinematicObject& o : objects) {
-      ++id;
-      const ShapeDef s = kinematicShapeAt(o, t1);
-      const Vec3d vel = ctx.dt > 0 ? Vec3d((kinematicOffset(o, t1) - kinematicOffset(o, ctx.time)) / ctx.dt) : Vec3d::Zero();
-      Vec3d lo, hi;
-      shapeBounds(s, lo, hi);
-      int l[3], h[3];
-      const int n[3] = {g.nx, g.ny, g.nz};
-      for (int a = 0; a < 3; ++a) {
-        l[a] = std::isfinite(lo[a]) ? std::max(0, int(std::floor((lo[a] - g.origin[a]) / g.dx - 0.5))) : 0;
-        h[a] = std::isfinite(hi[a]) ? std::min(n[a] - 1, int(std::ceil((hi[a] - g.origin[a]) / g.dx - 0.5))) : n[a] - 1;
-      }
-      if (l[0] > h[0] || l[1] > h[1] || l[2] > h[2]) continue;
-      const int rows = (h[1] - l[1] + 1) * (h[2] - l[2] + 1);
-      parallelBlocks(std::size_t(rows), 16, [&](std::size_t r0, std::size_t r1) {
-        for (std::size_t r = r0; r < r1; ++r) {
-          const int j = l[1] + int(r % std::size_t(h[1] - l[1] + 1)), k = l[2] + int(r / std::size_t(h[1] - l[1] + 1));
-          for (int i = l[0]; i <= h[0]; ++i) {
-            if (signedDistance(s, g.cellCenter(i, j, k)) >= 0.0) continue;
-            const std::size_t c = std::size_t(i) + std::size_t(g.nx) * (std::size_t(j) + std::size_t(g.ny) * std::size_t(k));
-            if (sb.owner[c]) continue;  // a solid already covers it
-            sb.cellKind.data[c] = kSolidCell;
-            sb.owner[c] = id;
-            b.cellU.data[c] = float(vel.x());
-            b.cellV.data[c] = float(vel.y());
-            b.cellW.data[c] = float(vel.z());
+    const double rhoRef = dom.gasDensity;
+    const MacVelocity& vel = w.require<MacVelocity>(fluid);
+    couplingFaces(g, 0, b.kind, b.solids.owner, b.density, rhoRef, vel.u, b.solids.u, b.u, b.weights.x);
+    couplingFaces(g, 1, b.kind, b.solids.owner, b.density, rhoRef, vel.v, b.solids.v, b.v, b.weights.y);
+    couplingFaces(g, 2, b.kind, b.solids.owner, b.density, rhoRef, vel.w, b.solids.w, b.w, b.weights.z);
+    if (b.solids.closedFaces) {
+      // The shells' closed faces stay closed in the coupling solve, at the shell's velocity.
+      const Array3f* closed[3] = {&b.solids.faces.x, &b.solids.faces.y, &b.solids.faces.z};
+      Array3f* wts[3] = {&b.weights.x, &b.weights.y, &b.weights.z};
+      Array3f* uo[3] = {&b.u, &b.v, &b.w};
+      const Array3f* us[3] = {&b.solids.u, &b.solids.v, &b.solids.w};
+      for (int a = 0; a < 3; ++a)
+        for (std::size_t f = 0; f < closed[a]->size(); ++f)
+          if (closed[a]->data[f] == 0.0f) {
+            wts[a]->data[f] = 0.0f;
+            uo[a]->data[f] = us[a]->data[f];
           }
-        }
-      });
     }
-    std::size_t covered = 0;
-    for (std::size_t c = 0; c < cells; ++c) covered += sb.owner[c] != 0;
-    sb.solidCells = covered;
-    if (sb.u.size() != std::size_t(g.nx + 1) * g.ny * g.nz) {
-      sb.u.resize(g.nx + 1, g.ny, g.nz);
-      sb.v.resize(g.nx, g.ny + 1, g.nz);
-      sb.w.resize(g.nx, g.ny, g.nz + 1);
+    CouplingSolveInput in;
+    in.grid = &g;
+    in.kind = &b.kind;
+    in.boundary = dom.boundary;
+    in.weights = &b.weights;
+    in.u = &b.u;
+    in.v = &b.v;
+    in.w = &b.w;
+    in.liquidPhi = phi ? &b.phi : nullptr;
+    in.divergenceSource = &w.require<DivergenceSource>(fluid).value;
+    in.dt = ctx.dt;
+    in.density = rhoRef;
+    const MgpcgStats st = solveCouplingPressure(in, opt, b.solve, b.pressure);
+    SolverStats& ss = w.require<SolverStats>(fluid);
+    ss.couplingIterations = st.iterations;
+    ss.couplingResidual = st.relativeResidual;
+    b.sampler.build(in, b.pressure);
+    // Each moving body's surface forces, spread to its mesh nodes through the embedding weights.
+    for (const Entity e : w.owners<CouplingForces>()) {
+      const SolidMesh& sm = w.require<SolidMesh>(e);
+      CouplingForces& cf = w.require<CouplingForces>(e);
+      surfacePressureForces(b.sampler, sm.surfaceWorld, sm.surface.triangles, b.vertexForce);
+      cf.nodeForce.assign(3 * sm.mesh.nodeCount(), 0.0);
+      for (std::size_t s = 0; s < b.vertexForce.size(); ++s) {
+        const auto& t = sm.mesh.tets[std::size_t(sm.surface.vertexElement[s])];
+        const auto& bary = sm.surface.vertexBary[s];
+        for (int a = 0; a < 4; ++a)
+          for (int k = 0; k < 3; ++k)
+            cf.nodeForce[3 * std::size_t(t[std::size_t(a)]) + std::size_t(k)] += double(bary[std::size_t(a)]) * b.vertexForce[s][k];
+      }
     }
-    faceVelocities(g, 0, sb.owner, b.cellU, sb.u);
-    faceVelocities(g, 1, sb.owner, b.cellV, sb.v);
-    faceVelocities(g, 2, sb.owner, b.cellW, sb.w);
+  };
+  return d;
+}
+
+void createCouplingEntities(World& world, const SceneDef& scene) {
+  if (resolvedCoupling(scene) != CouplingKind::TwoWay || !solidsBoundFluid(scene)) return;
+  for (const Entity e : world.owners<SolidMotion>()) world.add(e, CouplingForces{});
+}
+
+void registerCouplingSystems(Schedule& schedule, const SceneDef& scene, Entity fluid) {
+  if (resolvedCoupling(scene) != CouplingKind::TwoWay || !solidsBoundFluid(scene)) return;
+  schedule.add(makeCouplingPressureSystem(scene, fluid));
+}
+
+SystemDesc makeRasterizeSolidsSystem(const SceneDef& scene, Entity fluid) {
+  SystemDesc d;
+  d.name = "rasterize_solids";
+  d.access.read<FluidDomain>().read<SolidMesh>().read<SolidShell>().write<SolidBoundary>();
+  const std::vector<KinematicObject> objects = kinematicObjectsOf(scene);
+  auto buf = std::make_shared<RasterBuffers>();
+  d.run = [=](World& w, const StepContext& ctx) {
+    // Where the dynamics left the solids: the end of this substep.
+    rasterize(w, w.require<FluidDomain>(fluid), objects, ctx.time + ctx.dt, ctx.time, ctx.time + ctx.dt, {}, *buf,
+              w.require<SolidBoundary>(fluid), nullptr);
   };
   return d;
 }

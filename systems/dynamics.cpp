@@ -10,6 +10,7 @@
 #include <numbers>
 #include <stdexcept>
 
+#include "components/coupling_forces.h"
 #include "components/material_level_set.h"
 #include "components/shell.h"
 #include "components/solid_mesh.h"
@@ -163,6 +164,16 @@ void stepDeformable(World& w, Entity e, FemCache& c, const std::vector<Kinematic
       extractRotation(Ds * b.DmInv[t], b.rotation[t], kColdRotationIterations);
     }
   }
+  // The fluid's coupling force (paper section VIII) as an impulse dt f / m on each node before the implicit
+  // step: backward Euler with the force in its right-hand side is the same step.
+  CouplingForces* cf = w.get<CouplingForces>(e);
+  std::vector<Vec3d> v0;
+  if (cf) {
+    v0 = b.v;
+    if (cf->nodeForce.size() == 3 * b.nodeCount())
+      for (std::size_t i = 0; i < b.nodeCount(); ++i)
+        for (int k = 0; k < 3; ++k) b.v[i][k] += ctx.dt * cf->nodeForce[3 * i + std::size_t(k)] / b.mass[i];
+  }
   FemParams p;
   p.gravity = gravity;
   p.newtonIterations = kFemNewtonIterations;
@@ -172,6 +183,15 @@ void stepDeformable(World& w, Entity e, FemCache& c, const std::vector<Kinematic
   const FemStepStats st = stepFem(b, p, objects, ctx.dt, c.ws);
   if (st.solverFailed)
     throw std::runtime_error("solid_dynamics: the implicit step of solid '" + w.name(e) + "' did not converge");
+  // What the step did besides the coupling force, for the next coupling solve's u_old.
+  if (cf) {
+    const bool forced = cf->nodeForce.size() == 3 * b.nodeCount();
+    cf->nodeAccel.resize(3 * b.nodeCount());
+    for (std::size_t i = 0; i < b.nodeCount(); ++i)
+      for (int k = 0; k < 3; ++k)
+        cf->nodeAccel[3 * i + std::size_t(k)] =
+            (b.v[i][k] - v0[i][k]) / ctx.dt - (forced ? cf->nodeForce[3 * i + std::size_t(k)] / b.mass[i] : 0.0);
+  }
   flatten(b.x, m.x);
   flatten(b.v, m.v);
   m.rotation.resize(4 * b.tetCount());
@@ -226,6 +246,27 @@ void stepRigid(World& w, const std::vector<Entity>& rigid, DynamicsBuffers& buf,
     B.omega[std::size_t(id)] = omega;
     B.v[std::size_t(id)] = Vec3d(m.rigid[7], m.rigid[8], m.rigid[9]) + omega.cross(B.x[std::size_t(id)] - x);
   }
+  // The fluid's coupling force and torque (paper section VIII: summed over the surface triangles; the
+  // nodal forces carry them exactly, the embedding weights reproducing every point) as an impulse before
+  // the step.
+  std::vector<Vec3d> dV(rigid.size(), Vec3d::Zero()), dW(rigid.size(), Vec3d::Zero());
+  std::vector<Vec3d> v0(B.v), w0(B.omega);
+  for (std::size_t r = 0; r < rigid.size(); ++r) {
+    const CouplingForces* cf = w.get<CouplingForces>(rigid[r]);
+    const SolidMesh& sm = w.require<SolidMesh>(rigid[r]);
+    if (!cf || cf->nodeForce.size() != 3 * sm.world.size()) continue;
+    Vec3d F = Vec3d::Zero(), T = Vec3d::Zero();
+    for (std::size_t i = 0; i < sm.world.size(); ++i) {
+      const Vec3d f(cf->nodeForce[3 * i], cf->nodeForce[3 * i + 1], cf->nodeForce[3 * i + 2]);
+      F += f;
+      T += (sm.world[i].cast<double>() - B.x[r]).cross(f);
+    }
+    const Eigen::Matrix3d R = B.q[r].normalized().toRotationMatrix();
+    dV[r] = ctx.dt * F / B.mass[r];
+    dW[r] = ctx.dt * (R * B.inertiaBody[r].inverse() * R.transpose() * T);
+    B.v[r] += dV[r];
+    B.omega[r] += dW[r];
+  }
   RigidParams p;
   p.gravity = gravity;
   p.time = ctx.time;
@@ -237,7 +278,17 @@ void stepRigid(World& w, const std::vector<Entity>& rigid, DynamicsBuffers& buf,
     const Vec3d& c = B.sdfOffset[r];
     m.rigid = {x.x(), x.y(), x.z(), q.w(), q.x(), q.y(), q.z(), B.v[r].x(), B.v[r].y(), B.v[r].z(),
                B.omega[r].x(), B.omega[r].y(), B.omega[r].z(), c.x(), c.y(), c.z()};
-    placeRigid(w.require<SolidMesh>(rigid[r]), m.rigid);
+    SolidMesh& sm = w.require<SolidMesh>(rigid[r]);
+    placeRigid(sm, m.rigid);
+    // The step's acceleration besides the coupling force, as a field at the nodes where they now are.
+    if (CouplingForces* cf = w.get<CouplingForces>(rigid[r])) {
+      const Vec3d a = (B.v[r] - v0[r] - dV[r]) / ctx.dt, alpha = (B.omega[r] - w0[r] - dW[r]) / ctx.dt;
+      cf->nodeAccel.resize(3 * sm.world.size());
+      for (std::size_t i = 0; i < sm.world.size(); ++i) {
+        const Vec3d ai = a + alpha.cross(sm.world[i].cast<double>() - x);
+        for (int k = 0; k < 3; ++k) cf->nodeAccel[3 * i + std::size_t(k)] = ai[k];
+      }
+    }
   }
 }
 
@@ -306,16 +357,32 @@ void stepShell(World& w, Entity e, ClothCache& c, const std::vector<KinematicObj
   flatten(b.v, m.v);
   if (c.ws.dv.size() == b.vertexCount()) flatten(c.ws.dv, m.dv);
   else m.dv.clear();
-  sh.nodeWorld.resize(b.vertexCount());
-  sh.velocity.resize(b.vertexCount());
-  for (std::size_t i = 0; i < b.vertexCount(); ++i) {
-    sh.nodeWorld[i] = b.x[i].cast<float>();
-    sh.velocity[i] = b.v[i].cast<float>();
-  }
-  sh.shellWorld = interpolateToShell(sh.shell, sh.nodeWorld);
+  placeShellFromMotion(w, e);
 }
 
 }  // namespace
+
+void placeSolidFromMotion(World& w, Entity e) {
+  const SolidMotion* m = w.get<SolidMotion>(e);
+  if (!m) return;
+  SolidMesh& sm = w.require<SolidMesh>(e);
+  if (!m->rigid.empty()) placeRigid(sm, m->rigid);
+  else if (m->x.size() == 3 * sm.mesh.nodeCount() && m->v.size() == m->x.size()) placeSolid(sm, unflatten(m->x), unflatten(m->v));
+}
+
+void placeShellFromMotion(World& w, Entity e) {
+  const ShellMotion* m = w.get<ShellMotion>(e);
+  if (!m) return;
+  SolidShell& sh = w.require<SolidShell>(e);
+  if (m->x.size() != 3 * sh.mesh.nodeCount() || m->v.size() != m->x.size()) return;
+  sh.nodeWorld.resize(sh.mesh.nodeCount());
+  sh.velocity.resize(sh.mesh.nodeCount());
+  for (std::size_t i = 0; i < sh.mesh.nodeCount(); ++i) {
+    sh.nodeWorld[i] = Vec3f(float(m->x[3 * i]), float(m->x[3 * i + 1]), float(m->x[3 * i + 2]));
+    sh.velocity[i] = Vec3f(float(m->v[3 * i]), float(m->v[3 * i + 1]), float(m->v[3 * i + 2]));
+  }
+  sh.shellWorld = interpolateToShell(sh.shell, sh.nodeWorld);
+}
 
 void transferMotion(const NodeTransfer& tr, const std::vector<Vec3d>& newMaterial, std::vector<double>& x,
                     std::vector<double>& v) {
@@ -403,6 +470,7 @@ void registerDynamicsSystems(Schedule& schedule, const SceneDef& scene) {
     SystemDesc d;
     d.name = "solid_dynamics";
     d.access.read<MaterialLevelSet>().write<SolidMotion>().write<SolidMesh>();
+    if (resolvedCoupling(scene) == CouplingKind::TwoWay) d.access.write<CouplingForces>();
     auto buf = std::make_shared<DynamicsBuffers>();
     d.run = [buf, objects, gravity](World& w, const StepContext& ctx) {
       const std::vector<Entity>& owners = w.owners<SolidMotion>();

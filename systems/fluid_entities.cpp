@@ -138,8 +138,8 @@ void registerFluidSystems(Schedule& s, const SceneDef& scene, Entity fluid) {
 }
 
 bool solidsBoundFluid(const SceneDef& scene) {
-  return scene.coupling != CouplingKind::None && !(scene.liquid && scene.liquid->velocity) &&
-         !(scene.solids.empty() && scene.kinematics.empty());
+  return resolvedCoupling(scene) != CouplingKind::None && !(scene.liquid && scene.liquid->velocity) &&
+         !(scene.solids.empty() && scene.kinematics.empty() && scene.shells.empty());
 }
 
 void registerProjectionSystems(Schedule& s, const SceneDef& scene, Entity fluid) {

@@ -18,9 +18,18 @@ Entity createFluidEntities(World& world, const SceneDef& scene);
 /// the intermediate velocity (advection and forces at the nodes; not in validation modes).
 void registerFluidSystems(Schedule& schedule, const SceneDef& scene, Entity fluid);
 
-/// True when the scene's solids and kinematic objects are boundaries of its fluid (scene.coupling is not
-/// None, the velocity is solved for, and there is a solid or a kinematic object).
+/// True when the scene's solids, shells and kinematic objects are boundaries of its fluid (the coupling is
+/// not None, the velocity is solved for, and there is a solid, a shell or a kinematic object).
 bool solidsBoundFluid(const SceneDef& scene);
+
+/// Two-way scenes (resolvedCoupling TwoWay, solidsBoundFluid): a CouplingForces on every solid that moves
+/// (deformable or rigid); call after createDynamicsEntities.
+void createCouplingEntities(World& world, const SceneDef& scene);
+/// Registers coupling_pressure (two-way scenes): after the intermediate velocity, before the dynamics.
+void registerCouplingSystems(Schedule& schedule, const SceneDef& scene, Entity fluid);
+/// coupling_pressure (systems/coupling.cpp): the variable-density coupling solve and the forces it puts
+/// on each moving solid's mesh nodes.
+SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid);
 
 /// Registers what ends the substep, after the solids' dynamics: rasterize_solids (where
 /// solidsBoundFluid) and projection (not in validation modes).

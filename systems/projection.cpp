@@ -57,6 +57,7 @@ SystemDesc makeProjectionSystem(const SceneDef& scene, Entity fluid) {
     const Array3f* su = sb ? &sb->u : nullptr;
     const Array3f* sv = sb ? &sb->v : nullptr;
     const Array3f* sw = sb ? &sb->w : nullptr;
+    const FaceWeights* closed = sb && sb->closedFaces ? &sb->faces : nullptr;  // faces thin shells cross
     if (control) {
       const GridShape& g = dom.shape;
       const double c = volumeControlDivergence(controlDef, g.dx * g.dx * g.dx, controlledLiquidVolume(w, fluid, liquidDef),
@@ -78,9 +79,10 @@ SystemDesc makeProjectionSystem(const SceneDef& scene, Entity fluid) {
     const ProjectionStats st =
         liquid ? projector->projectFreeSurface(dom.shape, w.require<LiquidLevelSet>(fluid).phi, kinds, dom.boundary,
                                                ctx.dt, dom.gasDensity, vel.u, vel.v, vel.w, w.require<Pressure>(fluid).value,
-                                               source, su, sv, sw)
+                                               source, su, sv, sw, closed)
                : projector->project(dom.shape, kinds, dom.boundary, ctx.dt, dom.gasDensity, vel.u, vel.v, vel.w,
-                                    w.require<Pressure>(fluid).value, &w.require<DivergenceSource>(fluid).value, su, sv, sw);
+                                    w.require<Pressure>(fluid).value, &w.require<DivergenceSource>(fluid).value, su, sv, sw,
+                                    closed);
     if (liquid) {
       const Array3f& phi = w.require<LiquidLevelSet>(fluid).phi;
       projector->extendLiquidVelocity(dom.shape, phi, kExtrapolationBand, vel.u, vel.v, vel.w, *extrapolation, su, sv, sw);

@@ -66,6 +66,14 @@ void transferNodalData(const Mesh& from, const Mesh& to, float initialTemperatur
 void transferMotion(const NodeTransfer& tr, const std::vector<Vec3d>& newMaterial, std::vector<double>& x,
                     std::vector<double>& v);
 
+/// Places a moving solid's SolidMesh (node world positions and velocities, embedded surface, volume) where
+/// its SolidMotion says: what the dynamics leave after a step, redone from the State alone (after a
+/// checkpoint load, or by a system that runs before the dynamics).
+void placeSolidFromMotion(World& world, Entity e);
+/// The same for a cloth shell's SolidShell (node world positions and velocities, the embedded sheet) from
+/// its ShellMotion.
+void placeShellFromMotion(World& world, Entity e);
+
 /// One entity per moving solid or shell gets its SolidMotion / ShellMotion (initial positions and
 /// velocities), from the definitions their level sets carry; call after createSolidEntities and
 /// createShellEntities.

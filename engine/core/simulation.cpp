@@ -128,6 +128,7 @@ struct ArchiveVisitor final : World::NamedVisitor, FieldVisitor {
 Simulation::Simulation(SceneDef scene, SimulationOptions options)
     : scene_(std::move(scene)), options_(options) {
   validate(scene_);
+  scene_.coupling = resolvedCoupling(scene_);
   if (!options_.arena && options_.threads > 0)
     ownArena_ = std::make_unique<tbb::task_arena>(options_.threads);
   build();
@@ -153,11 +154,13 @@ void Simulation::build() {
     createSolidEntities(world_, scene_);
     createShellEntities(world_, scene_);
     createDynamicsEntities(world_);
+    createCouplingEntities(world_, scene_);
     registerSolidSystems(schedule_, scene_);
     registerShellSystems(schedule_, scene_);
     // The solids move over the substep before the projection sees them (paper section VIII): the fluid's
     // velocity is made divergence free against their effective velocity.
     registerFluidSystems(schedule_, scene_, fluid_);
+    registerCouplingSystems(schedule_, scene_, fluid_);
     registerDynamicsSystems(schedule_, scene_);
     registerProjectionSystems(schedule_, scene_, fluid_);
   });
@@ -214,6 +217,7 @@ FrameReport Simulation::stepFrame() {
       ++substep;
       if (ss) {
         rep.pressureIterations = std::max(rep.pressureIterations, ss->iterations);
+        rep.couplingIterations = std::max(rep.couplingIterations, ss->couplingIterations);
         rep.maxDivergence = ss->maxDivergence;
       }
       if (onSubstep_) {

@@ -37,6 +37,7 @@ struct FrameReport {
   double maxVelocity = 0;             ///< m/s, largest face velocity component at the end of the frame
   double maxDivergence = 0;           ///< 1/s, after the last projection of the frame
   int pressureIterations = 0;         ///< largest count over the frame's substeps
+  int couplingIterations = -1;        ///< the two-way coupling solve's largest count; < 0 without one
   double fuelVolume = -1;             ///< m^3, inside the blue core; < 0 when the scene has no fire
   double liquidVolume = -1;           ///< m^3, inside the liquid's level set; < 0 when the scene has no liquid
   /// m^3 of liquid in the spray: removed particles times dx^3 / particles_per_cell (the share of a cell

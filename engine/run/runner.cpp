@@ -61,6 +61,7 @@ std::string statsLine(const SceneDef& scene, const FrameReport& r, int threads) 
   j["max_velocity"] = r.maxVelocity;
   j["max_divergence"] = r.maxDivergence;
   j["pressure_iterations"] = r.pressureIterations;
+  if (r.couplingIterations >= 0) j["coupling_iterations"] = r.couplingIterations;
   if (scene.fire) j["fuel_volume"] = r.fuelVolume;
   if (scene.liquid) {
     j["liquid_volume"] = r.liquidVolume;

@@ -102,6 +102,13 @@ void checkSolidName(const SceneDef& s, const std::string& name, const std::strin
 
 }  // namespace
 
+CouplingKind resolvedCoupling(const SceneDef& scene) {
+  if (scene.coupling != CouplingKind::Auto) return scene.coupling;
+  for (const SolidDef& d : scene.solids)
+    if (d.dynamics.kind != SolidMotionKind::Kinematic) return CouplingKind::TwoWay;
+  return CouplingKind::OneWay;
+}
+
 void validate(const SceneDef& s) {
   checkFileName(s.name, "/name");
   positive(s.fps, "/fps");

@@ -240,9 +240,11 @@ struct LiquidDef {
 
 /// How solids and fluids meet (paper section VIII). OneWay: every solid (deformable, rigid, shell,
 /// kinematic object) is a moving boundary of the fluid, which sees its embedded surface and its effective
-/// velocity; the fluid exerts no force on it. None: they pass through each other (the solids are still
-/// the solids' own collision objects).
-enum class CouplingKind { None, OneWay };
+/// velocity; the fluid exerts no force on it. TwoWay: also the fluid's coupling pressure (Guendelman et al.
+/// 2005) pushes the deformable and rigid solids. None: they pass through each other (the solids are
+/// still the solids' own collision objects). Auto (the default) resolves to TwoWay when a solid of the
+/// scene is deformable or rigid, else OneWay (resolvedCoupling(); the loader and Simulation resolve it).
+enum class CouplingKind { Auto, None, OneWay, TwoWay };
 
 struct OutputDef {
   bool vdb = true;
@@ -264,9 +266,16 @@ struct SceneDef {
   std::vector<ShellDef> shells;
   std::vector<KinematicDef> kinematics;  ///< collision objects of the moving solids and shells
   std::optional<LiquidDef> liquid;
-  CouplingKind coupling = CouplingKind::OneWay;
+  CouplingKind coupling = CouplingKind::Auto;
+  /// Two-way coupling's u_old in the solid: true, its velocity predicted over the substep from the last
+  /// step's acceleration without the fluid's force (the paper's improvement, components/coupling_forces.h);
+  /// false, its effective velocity alone (the method of Guendelman et al. 2005 that the paper improves).
+  bool couplingPredictVelocity = true;
   OutputDef output;
 };
+
+/// scene.coupling, with Auto resolved: TwoWay when a solid of the scene is deformable or rigid, else OneWay.
+CouplingKind resolvedCoupling(const SceneDef& scene);
 
 /// Throws SceneError naming the first bad field. Called by the loader and by Simulation's constructor.
 void validate(const SceneDef& scene);

@@ -413,8 +413,8 @@ SceneDef parseScene(const std::string& text) {
   r.integer("frames", s.frames);
   r.number("cfl", s.cfl);
   r.number("max_dt", s.maxDt);
-  r.choice("coupling", s.coupling, {{"none", CouplingKind::None}, {"one_way", CouplingKind::OneWay}});
   if (const json* f = r.find("fluid")) readFluid(*f, s.fluid);
+
   if (const json* f = r.find("fire")) { s.fire.emplace(); readFire(*f, *s.fire); }
   if (const json* l = r.find("liquid")) { s.liquid.emplace(); readLiquid(*l, *s.liquid); }
   if (const json* a = r.find("sources")) {
@@ -530,6 +530,16 @@ SceneDef parseScene(const std::string& text) {
       s.kinematics.push_back(std::move(k));
     }
   }
+  r.choice("coupling", s.coupling,
+           {{"none", CouplingKind::None}, {"one_way", CouplingKind::OneWay}, {"two_way", CouplingKind::TwoWay}});
+  s.coupling = resolvedCoupling(s);
+  {
+    std::string uold = s.couplingPredictVelocity ? "predicted" : "effective";
+    r.string("coupling_u_old", uold);
+    if (uold != "predicted" && uold != "effective")
+      throw SceneError("/coupling_u_old", "expected one of \"predicted\", \"effective\", got \"" + uold + "\"");
+    s.couplingPredictVelocity = uold == "predicted";
+  }
   if (const json* o = r.find("output")) {
     Reader ro(*o, "/output");
     ro.boolean("vdb", s.output.vdb);
@@ -563,7 +573,9 @@ std::string sceneToJson(const SceneDef& s) {
   j["frames"] = s.frames;
   j["cfl"] = s.cfl;
   j["max_dt"] = s.maxDt;
-  j["coupling"] = s.coupling == CouplingKind::None ? "none" : "one_way";
+  const CouplingKind ck = resolvedCoupling(s);
+  j["coupling"] = ck == CouplingKind::None ? "none" : ck == CouplingKind::OneWay ? "one_way" : "two_way";
+  j["coupling_u_old"] = s.couplingPredictVelocity ? "predicted" : "effective";
   const FluidDef& f = s.fluid;
   json fl;
   fl["origin"] = v(f.origin);

@@ -1,0 +1,178 @@
+#include "engine/fluid/coupling.h"
+
+#include <Eigen/Geometry>
+
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+#include <stdexcept>
+
+#include "engine/core/parallel.h"
+#include "engine/grid/interpolate.h"
+
+namespace mb {
+
+namespace {
+
+constexpr std::uint8_t kFluid = std::uint8_t(CellKind::Fluid);
+constexpr std::uint8_t kSolid = std::uint8_t(CellKind::Solid);
+constexpr std::uint8_t kAir = std::uint8_t(CellKind::Air);
+
+}  // namespace
+
+MgpcgStats solveCouplingPressure(const CouplingSolveInput& in, const MgpcgOptions& options, CouplingWorkspace& ws,
+                                 Array3f& pressure) {
+  const GridShape& g = *in.grid;
+  const Array3u8& kind = *in.kind;
+  const int nx = g.nx, ny = g.ny, nz = g.nz;
+  const Array3f &u = *in.u, &v = *in.v, &w = *in.w;
+  const DomainBoundary& bc = in.boundary;
+  if (ws.rhs.size() != g.cellCount()) ws.rhs.resize(nx, ny, nz);
+  const double scale = -in.density * g.dx / in.dt;
+  const Array3f* S = in.divergenceSource && in.divergenceSource->size() == g.cellCount() ? in.divergenceSource : nullptr;
+  // A wall face carries the wall's velocity (0), whatever the array holds there.
+  const bool wx0 = bc[int(Side::XMin)] == BoundaryKind::Wall, wx1 = bc[int(Side::XMax)] == BoundaryKind::Wall;
+  const bool wy0 = bc[int(Side::YMin)] == BoundaryKind::Wall, wy1 = bc[int(Side::YMax)] == BoundaryKind::Wall;
+  const bool wz0 = bc[int(Side::ZMin)] == BoundaryKind::Wall, wz1 = bc[int(Side::ZMax)] == BoundaryKind::Wall;
+  parallelBlocks(std::size_t(ny) * nz, poissonRowGrain(nx), [&](std::size_t r0, std::size_t r1) {
+    for (std::size_t r = r0; r < r1; ++r) {
+      const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
+      for (int i = 0; i < nx; ++i) {
+        const std::size_t c = std::size_t(i) + std::size_t(nx) * r;
+        if (kind.data[c] != kFluid) { ws.rhs.data[c] = 0.0; continue; }
+        const double ul = (i == 0 && wx0) ? 0.0 : u(i, j, k), uh = (i == nx - 1 && wx1) ? 0.0 : u(i + 1, j, k);
+        const double vl = (j == 0 && wy0) ? 0.0 : v(i, j, k), vh = (j == ny - 1 && wy1) ? 0.0 : v(i, j + 1, k);
+        const double wl = (k == 0 && wz0) ? 0.0 : w(i, j, k), wh = (k == nz - 1 && wz1) ? 0.0 : w(i, j, k + 1);
+        const double out = (uh - ul) + (vh - vl) + (wh - wl) - (S ? double(S->data[c]) * g.dx : 0.0);
+        ws.rhs.data[c] = scale * out;
+      }
+    }
+  });
+  ws.solver.setup(kind, bc, options, in.liquidPhi, kGhostFluidThetaMin, in.weights);
+  const MgpcgStats st = ws.solver.solve(ws.rhs, ws.x);
+  if (!st.finite) throw std::runtime_error("coupling pressure: the solve produced a non-finite residual");
+  if (pressure.size() != g.cellCount()) pressure.resize(nx, ny, nz);
+  parallelBlocks(g.cellCount(), std::size_t(1) << 15, [&](std::size_t b, std::size_t e) {
+    for (std::size_t c = b; c < e; ++c) pressure.data[c] = kind.data[c] == kFluid ? float(ws.x.data[c]) : 0.0f;
+  });
+  return st;
+}
+
+void PressureSampler::build(const CouplingSolveInput& in, const Array3f& pressure) {
+  g_ = *in.grid;
+  phi_ = in.liquidPhi;
+  const int nx = g_.nx, ny = g_.ny, nz = g_.nz;
+  px_ = nx + 2;
+  py_ = ny + 2;
+  pz_ = nz + 2;
+  p_.assign(std::size_t(px_) * py_ * pz_, 0.0);
+  const Array3u8& kind = *in.kind;
+  auto P = [&](int i, int j, int k) -> double& {
+    return p_[std::size_t(i + 1) + std::size_t(px_) * (std::size_t(j + 1) + std::size_t(py_) * std::size_t(k + 1))];
+  };
+  auto cell = [&](int i, int j, int k) { return std::size_t(i) + std::size_t(nx) * (std::size_t(j) + std::size_t(ny) * std::size_t(k)); };
+  for (int k = 0; k < nz; ++k)
+    for (int j = 0; j < ny; ++j)
+      for (int i = 0; i < nx; ++i)
+        if (kind.data[cell(i, j, k)] == kFluid) P(i, j, k) = pressure.data[cell(i, j, k)];
+  // Air next to the liquid: the ghost-fluid line through p = 0 at the sub-cell surface; Solid: the mean of
+  // the unknown neighbours (a zero normal derivative).
+  const int off[6][3] = {{-1, 0, 0}, {1, 0, 0}, {0, -1, 0}, {0, 1, 0}, {0, 0, -1}, {0, 0, 1}};
+  for (int k = 0; k < nz; ++k)
+    for (int j = 0; j < ny; ++j)
+      for (int i = 0; i < nx; ++i) {
+        const std::uint8_t kc = kind.data[cell(i, j, k)];
+        if (kc == kFluid) continue;
+        double sum = 0;
+        int count = 0;
+        for (const auto& o : off) {
+          const int a = i + o[0], b = j + o[1], c = k + o[2];
+          if (a < 0 || b < 0 || c < 0 || a >= nx || b >= ny || c >= nz) continue;
+          const std::size_t n = cell(a, b, c);
+          if (kind.data[n] != kFluid) continue;
+          if (kc == kAir && phi_) {
+            const double pl = (*phi_).data[n], pa = (*phi_).data[cell(i, j, k)];
+            if (!(pl < 0) || !(pa >= 0)) continue;
+            const double theta = std::clamp(pl / (pl - pa), double(kGhostFluidThetaMin), 1.0);
+            sum += pressure.data[n] * (theta - 1.0) / theta;
+          } else {
+            sum += pressure.data[n];
+          }
+          ++count;
+        }
+        if (kc == kSolid || kc == kAir) P(i, j, k) = count ? sum / count : 0.0;
+      }
+  // The ghost ring, one axis after the other so that edges and corners are filled too. A wall's ghost
+  // continues the cell inward by p_n = rho (u_old - 0) / dt, u_old at the first interior face.
+  const double rdt = in.density * g_.dx / in.dt;
+  const Array3f* vel[3] = {in.u, in.v, in.w};
+  const int n[3] = {nx, ny, nz};
+  for (int axis = 0; axis < 3; ++axis) {
+    // Transverse ranges: axes done before this one include their ghost layers.
+    int lo[3], hi[3];
+    for (int d = 0; d < 3; ++d) {
+      lo[d] = d < axis ? -1 : 0;
+      hi[d] = d < axis ? n[d] : n[d] - 1;
+    }
+    for (int side = 0; side < 2; ++side) {
+      const BoundaryKind bk = in.boundary[2 * axis + side];
+      lo[axis] = hi[axis] = side == 0 ? 0 : n[axis] - 1;
+      for (int k = lo[2]; k <= hi[2]; ++k)
+        for (int j = lo[1]; j <= hi[1]; ++j)
+          for (int i = lo[0]; i <= hi[0]; ++i) {
+            double ghost = 0.0;
+            if (bk == BoundaryKind::Wall) {
+              // The first interior face along the axis, its transverse indices clamped into the grid.
+              int f[3] = {std::clamp(i, 0, nx - 1), std::clamp(j, 0, ny - 1), std::clamp(k, 0, nz - 1)};
+              f[axis] = side == 0 ? std::min(1, n[axis]) : std::max(n[axis] - 1, 0);
+              const double uold = (*vel[axis])(f[0], f[1], f[2]);
+              const double pc = P(i, j, k);
+              ghost = side == 0 ? pc - rdt * uold : pc + rdt * uold;
+            }
+            int g[3] = {i, j, k};
+            g[axis] = side == 0 ? -1 : n[axis];
+            P(g[0], g[1], g[2]) = ghost;
+          }
+    }
+  }
+}
+
+double PressureSampler::sample(const Vec3d& x) const {
+  const Vec3d rel = x - g_.origin, size = g_.size();
+  if ((rel.array() < 0.0).any() || (rel.array() > size.array()).any()) return 0.0;
+  if (phi_ && sampleCells(g_, *phi_, x) >= 0.0f) return 0.0;
+  const Vec3d q = (x - g_.origin) / g_.dx - Vec3d::Constant(0.5);
+  const int n[3] = {g_.nx, g_.ny, g_.nz};
+  int i0[3];
+  double f[3];
+  for (int d = 0; d < 3; ++d) {
+    const double qd = std::clamp(q[d], -1.0, double(n[d]));
+    i0[d] = std::min(int(std::floor(qd)), n[d] - 1);
+    f[d] = qd - i0[d];
+  }
+  double s = 0;
+  for (int c = 0; c < 8; ++c) {
+    const int a = c & 1, b = (c >> 1) & 1, e = (c >> 2) & 1;
+    const double wgt = (a ? f[0] : 1 - f[0]) * (b ? f[1] : 1 - f[1]) * (e ? f[2] : 1 - f[2]);
+    s += wgt * at(i0[0] + a, i0[1] + b, i0[2] + e);
+  }
+  return s;
+}
+
+Vec3d surfacePressureForces(const PressureSampler& p, const std::vector<Vec3f>& vertices,
+                            const std::vector<std::array<int, 3>>& triangles, std::vector<Vec3d>& vertexForce) {
+  vertexForce.assign(vertices.size(), Vec3d::Zero());
+  Vec3d total = Vec3d::Zero();
+  for (const auto& t : triangles) {
+    const Vec3d a = vertices[std::size_t(t[0])].cast<double>(), b = vertices[std::size_t(t[1])].cast<double>(),
+                c = vertices[std::size_t(t[2])].cast<double>();
+    // (b - a) x (c - a) / 2 is the area times the outward normal.
+    const Vec3d an = 0.5 * (b - a).cross(c - a);
+    const Vec3d f = -p.sample((a + b + c) / 3.0) * an;
+    for (int k = 0; k < 3; ++k) vertexForce[std::size_t(t[std::size_t(k)])] += f / 3.0;
+    total += f;
+  }
+  return total;
+}
+
+}  // namespace mb

@@ -1,0 +1,86 @@
+#pragma once
+/// \file
+/// The fluid's force on the solids (paper section VIII, after Guendelman, Selle, Losasso, Fedkiw 2005):
+/// the coupling pressure of the variable-density Poisson equation
+///   div (grad p / rho) = div u_old / dt
+/// over the fluid and the moving solids' cells, each face's rho the fluid's or the solid's and u_old the
+/// fluid's intermediate velocity u* or, in the solid, its velocity less the last coupling impulse; then
+/// that pressure interpolated to each embedded surface triangle's barycentre, times its area and normal.
+///
+/// Discretely, with w_f = rho_ref / rho_f and unit spacing (engine/solve/poisson.h):
+///   sum_f w_f (p_c - p_n) = -(rho_ref dx / dt) (sum of u_old over c's faces, outward, - S_c dx)
+/// at every unknown cell c, S the divergence source (fire, fuel, volume control). p is in Pa.
+///
+/// Interpolation needs p beyond the unknowns (PressureSampler): on a wall the derivative
+/// p_n = rho (u_old - u_wall) / dt along the wall's normal (the paper's ghost cells, with u_old the first
+/// interior face's), so a body near a wall feels the same hydrostatic gradient as anywhere else; at an
+/// open side 0; in air next to a liquid the ghost-fluid extension p_air = p_l (theta - 1) / theta, so the
+/// pressure is linear down from the sub-cell surface, and 0 at any sampled point where the liquid's
+/// level set says air; in a static obstacle the mean of its unknown neighbours; in the moving bodies'
+/// cells the solve's own pressure (the paper's interpolation).
+#include <array>
+#include <vector>
+
+#include "engine/grid/array3.h"
+#include "engine/grid/grid.h"
+#include "engine/solve/mgpcg.h"
+#include "engine/solve/poisson.h"
+
+namespace mb {
+
+/// What the coupling solve reads. `kind`: Fluid for every unknown (fluid and moving-solid cells), Solid for
+/// static boundaries (obstacles, kinematic objects and solids that do not move), Air for a liquid's air.
+/// u, v, w: u_old on the MAC faces. `liquidPhi` (optional): the free surface's ghost-fluid weights (the
+/// caller gives moving-solid cells phi = 0, so a solid face to air is Dirichlet at the air cell's centre).
+struct CouplingSolveInput {
+  const GridShape* grid = nullptr;
+  const Array3u8* kind = nullptr;
+  DomainBoundary boundary{};
+  const FaceWeights* weights = nullptr;
+  const Array3f* u = nullptr;
+  const Array3f* v = nullptr;
+  const Array3f* w = nullptr;
+  const Array3f* liquidPhi = nullptr;
+  const Array3f* divergenceSource = nullptr;
+  double dt = 0.0;
+  double density = 1.0;  ///< rho_ref: the fluid's density (weights are rho_ref / rho_f)
+};
+
+/// Buffers of the coupling solve, reused across substeps.
+struct CouplingWorkspace {
+  MgpcgSolver solver;
+  Array3d rhs, x;
+};
+
+/// Solves for the coupling pressure (Pa, 0 off the unknowns) into `pressure`. The solver is set up anew
+/// every call (the solids move every substep). Throws std::runtime_error on a non-finite residual.
+MgpcgStats solveCouplingPressure(const CouplingSolveInput& in, const MgpcgOptions& options, CouplingWorkspace& ws,
+                                 Array3f& pressure);
+
+/// The coupling pressure extended by one ring of ghost cells and to the non-unknown cells (see the file
+/// comment), sampled trilinearly between cell centres.
+class PressureSampler {
+ public:
+  /// `pressure` from solveCouplingPressure with the same input.
+  void build(const CouplingSolveInput& in, const Array3f& pressure);
+  /// p at world point x (Pa); 0 where the liquid's level set (if any) is >= 0 at x, and outside the grid
+  /// (no fluid there pushes).
+  double sample(const Vec3d& x) const;
+
+ private:
+  GridShape g_;
+  int px_ = 0, py_ = 0, pz_ = 0;  // padded dims
+  std::vector<double> p_;         // (nx+2)(ny+2)(nz+2), cell (i,j,k) at (i+1, j+1, k+1)
+  const Array3f* phi_ = nullptr;
+  double at(int i, int j, int k) const {
+    return p_[std::size_t(i + 1) + std::size_t(px_) * (std::size_t(j + 1) + std::size_t(py_) * std::size_t(k + 1))];
+  }
+};
+
+/// Pressure forces on a closed surface (outward counter-clockwise triangles, world positions): each
+/// triangle's force -p(barycentre) area n, one third to each of its vertices, added to `vertexForce`
+/// (resized to the vertex count, zeroed first). Returns the total force.
+Vec3d surfacePressureForces(const PressureSampler& p, const std::vector<Vec3f>& vertices,
+                            const std::vector<std::array<int, 3>>& triangles, std::vector<Vec3d>& vertexForce);
+
+}  // namespace mb
