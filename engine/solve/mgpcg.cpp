@@ -102,41 +102,41 @@ void residualRow(int nx, const float* __restrict d, const float* __restrict b, c
   cell(nx - 1, x[nx - 2], 0.f);
 }
 
-/// The weighted neighbour sum of cell c of a row: sum over its faces of w_f x_n (W from faceRowWeights).
-inline float weightedNeighbours(const FaceRowWeights& W, int c, float left, float right, const float* ym,
-                                const float* yp, const float* zm, const float* zp) {
-  return (W.x[c] * left + W.x[c + 1] * right) + (W.ylo[c] * ym[c] + W.yhi[c] * yp[c]) +
-         (W.zlo[c] * zm[c] + W.zhi[c] * zp[c]);
-}
-
-/// jacobiRow with face weights (the same operations in the same order: with unit weights, bit-identical).
+/// jacobiRow with face weights W (faceRowWeights): the same operations in the same order, each neighbour
+/// times its face weight, so unit weights give the unit kernel's bits. The weight rows are restrict
+/// parameters (wx: nx+1 x-faces; wyl/wyh, wzl/wzh: the faces below/above in y and z).
 void jacobiRowWeighted(int nx, float w, const float* __restrict d, const float* __restrict id,
-                       const float* __restrict b, const FaceRowWeights& W, const float* __restrict x,
-                       const float* __restrict ym, const float* __restrict yp, const float* __restrict zm,
-                       const float* __restrict zp, float* __restrict t) {
+                       const float* __restrict b, const float* __restrict wx, const float* __restrict wyl,
+                       const float* __restrict wyh, const float* __restrict wzl, const float* __restrict wzh,
+                       const float* __restrict x, const float* __restrict ym, const float* __restrict yp,
+                       const float* __restrict zm, const float* __restrict zp, float* __restrict t) {
   auto cell = [&](int i, float left, float right) {
-    const float nb = weightedNeighbours(W, i, left, right, ym, yp, zm, zp);
+    const float nb = (wx[i] * left + wx[i + 1] * right) + (wyl[i] * ym[i] + wyh[i] * yp[i]) + (wzl[i] * zm[i] + wzh[i] * zp[i]);
     t[i] = x[i] + w * id[i] * (b[i] - d[i] * x[i] + nb);
   };
   if (nx == 1) { cell(0, 0.f, 0.f); return; }
   cell(0, 0.f, x[1]);
   int i = 1;
   for (; i + kRowChunk <= nx - 1; i += kRowChunk)
-    for (int l = 0; l < kRowChunk; ++l) {
+#pragma GCC ivdep
+    for (int l = 0; l < kRowChunk; ++l) {  // (without ivdep GCC 12 -O2 leaves this chunk scalar)
       const int c = i + l;
-      const float nb = weightedNeighbours(W, c, x[c - 1], x[c + 1], ym, yp, zm, zp);
+      const float nb = (wx[c] * x[c - 1] + wx[c + 1] * x[c + 1]) + (wyl[c] * ym[c] + wyh[c] * yp[c]) +
+                       (wzl[c] * zm[c] + wzh[c] * zp[c]);
       t[c] = x[c] + w * id[c] * (b[c] - d[c] * x[c] + nb);
     }
   for (; i < nx - 1; ++i) cell(i, x[i - 1], x[i + 1]);
   cell(nx - 1, x[nx - 2], 0.f);
 }
 
-/// residualRow with face weights.
-void residualRowWeighted(int nx, const float* __restrict d, const float* __restrict b, const FaceRowWeights& W,
-                         const float* __restrict x, const float* __restrict ym, const float* __restrict yp,
-                         const float* __restrict zm, const float* __restrict zp, float* __restrict t) {
+/// residualRow with face weights (as jacobiRowWeighted).
+void residualRowWeighted(int nx, const float* __restrict d, const float* __restrict b, const float* __restrict wx,
+                         const float* __restrict wyl, const float* __restrict wyh, const float* __restrict wzl,
+                         const float* __restrict wzh, const float* __restrict x, const float* __restrict ym,
+                         const float* __restrict yp, const float* __restrict zm, const float* __restrict zp,
+                         float* __restrict t) {
   auto cell = [&](int i, float left, float right) {
-    const float nb = weightedNeighbours(W, i, left, right, ym, yp, zm, zp);
+    const float nb = (wx[i] * left + wx[i + 1] * right) + (wyl[i] * ym[i] + wyh[i] * yp[i]) + (wzl[i] * zm[i] + wzh[i] * zp[i]);
     t[i] = b[i] - (d[i] > 0.f ? d[i] * x[i] - nb : 0.f);
   };
   if (nx == 1) { cell(0, 0.f, 0.f); return; }
@@ -145,7 +145,8 @@ void residualRowWeighted(int nx, const float* __restrict d, const float* __restr
   for (; i + kRowChunk <= nx - 1; i += kRowChunk)
     for (int l = 0; l < kRowChunk; ++l) {
       const int c = i + l;
-      const float nb = weightedNeighbours(W, c, x[c - 1], x[c + 1], ym, yp, zm, zp);
+      const float nb = (wx[c] * x[c - 1] + wx[c + 1] * x[c + 1]) + (wyl[c] * ym[c] + wyh[c] * yp[c]) +
+                       (wzl[c] * zm[c] + wzh[c] * zp[c]);
       t[c] = b[c] - (d[c] > 0.f ? d[c] * x[c] - nb : 0.f);
     }
   for (; i < nx - 1; ++i) cell(i, x[i - 1], x[i + 1]);
@@ -397,7 +398,9 @@ void MgpcgSolver::Impl::smooth(Level& L, int sweeps, bool fromZero) {
         for (std::size_t r = r0; r < r1; ++r) {
           const StencilRow<float> R = stencilRow(s, x, r);
           const std::size_t o = R.base;
-          jacobiRowWeighted(s.nx, w, d + o, id + o, b + o, faceRowWeights(s, r), R.c, R.ym, R.yp, R.zm, R.zp, t + o);
+          const FaceRowWeights W = faceRowWeights(s, r);
+          jacobiRowWeighted(s.nx, w, d + o, id + o, b + o, W.x, W.ylo, W.yhi, W.zlo, W.zhi, R.c, R.ym, R.yp, R.zm, R.zp,
+                            t + o);
         }
       });
     else
@@ -424,7 +427,8 @@ void MgpcgSolver::Impl::residual(Level& L) {
       for (std::size_t r = r0; r < r1; ++r) {
         const StencilRow<float> R = stencilRow(s, x, r);
         const std::size_t o = R.base;
-        residualRowWeighted(s.nx, d + o, b + o, faceRowWeights(s, r), R.c, R.ym, R.yp, R.zm, R.zp, t + o);
+        const FaceRowWeights W = faceRowWeights(s, r);
+        residualRowWeighted(s.nx, d + o, b + o, W.x, W.ylo, W.yhi, W.zlo, W.zhi, R.c, R.ym, R.yp, R.zm, R.zp, t + o);
       }
     });
   else
