@@ -1,4 +1,4 @@
-// Solid-fluid coupling (paper section VIII; systems/coupling.cpp): one substep of a 128^3 smoke domain with
+// Solid-fluid coupling (paper section VIII; systems/coupling.cpp): one substep of a 128^3 smoke jet with
 // the 20K-tetrahedron elastic torus, ten rigid ice cubes, or the draped cloth, with the coupling off, one
 // way (the solids as moving boundaries) and two way (plus the variable-density coupling solve and the
 // forces), at 1 and 2 threads. Reports the substep's wall time, the coupled systems' share, the coupling
@@ -17,7 +17,7 @@ mb::SceneDef load(const char* name) {
   return mb::loadScene(std::string(MELTBURN_SOURCE_DIR) + "/scenes/" + name + ".json");
 }
 
-// The scene's solids in a 1 m cube of n^3 cells of still air, one substep per frame (dt = 1/240 s).
+// The scene's solids in a 1 m cube of n^3 cells of air with a smoke jet, one substep per frame (dt = 1/240 s).
 mb::SceneDef coupledScene(int which, int n, mb::CouplingKind coupling) {
   mb::SceneDef s;
   if (which == 0) {
@@ -43,6 +43,16 @@ mb::SceneDef coupledScene(int which, int n, mb::CouplingKind coupling) {
   s.cfl = 100;
   s.output.vdb = false;
   s.coupling = coupling;
+  // A smoke jet rising through the solids, so that the uncoupled substep has a projection to do too.
+  mb::SourceDef jet;
+  jet.name = "jet";
+  jet.kind = mb::SourceKind::Smoke;
+  jet.shape.kind = mb::ShapeKind::Sphere;
+  jet.shape.center = mb::Vec3d(0.0, 0.08, 0.0);
+  jet.shape.radius = 0.06;
+  jet.velocity = mb::Vec3d(0, 1.0, 0);
+  jet.temperature = 500;
+  s.sources.push_back(jet);
   return s;
 }
 
@@ -60,15 +70,19 @@ void BM_CoupledSubstep(benchmark::State& state) {
   mb::SimulationOptions o;
   o.threads = int(state.range(3));
   mb::Simulation sim(coupledScene(which, n, coupling), o);
-  for (int i = 0; i < 2; ++i) sim.stepFrame();
-  double wall = 0, coupled = 0;
-  int frames = 0, iterations = 0;
+  for (int i = 0; i < 4; ++i) sim.stepFrame();  // the jet starts
+  double wall = 0, coupled = 0, projection = 0, dynamics = 0;
+  int frames = 0, iterations = 0, pressureIterations = 0;
   for (auto _ : state) {
     const mb::FrameReport r = sim.stepFrame();
     wall += r.wallSeconds;
-    for (const auto& [name, s] : r.systemSeconds)
+    for (const auto& [name, s] : r.systemSeconds) {
       if (name == "rasterize_solids" || name == "coupling_pressure") coupled += s;
+      else if (name == "projection") projection += s;
+      else if (name == "solid_dynamics" || name == "cloth_dynamics") dynamics += s;
+    }
     iterations = std::max(iterations, r.couplingIterations);
+    pressureIterations = std::max(pressureIterations, r.pressureIterations);
     ++frames;
   }
   const std::string key = std::to_string(which) + "/" + std::to_string(n) + "/" + std::to_string(o.threads);
@@ -77,6 +91,9 @@ void BM_CoupledSubstep(benchmark::State& state) {
   state.counters["substep_ms"] = 1e3 * perStep;
   state.counters["coupling_systems_ms"] = 1e3 * coupled / frames;
   state.counters["coupling_iterations"] = iterations;
+  state.counters["projection_ms"] = 1e3 * projection / frames;
+  state.counters["dynamics_ms"] = 1e3 * dynamics / frames;
+  state.counters["pressure_iterations"] = pressureIterations;
   if (auto it = uncoupled().find(key); it != uncoupled().end()) state.counters["vs_uncoupled"] = perStep / it->second;
   state.SetLabel(std::string(which == 0 ? "torus" : which == 1 ? "10 rigid cubes" : "cloth") + ", " +
                  kCouplingNames[int(coupling)]);
