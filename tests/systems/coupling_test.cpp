@@ -457,5 +457,49 @@ TEST(Coupling, ClosedSheetKeepsTheSmokeBelowIt) {
   EXPECT_GT(aboveNone, 0.5 * belowNone);
 }
 
+
+TEST(TwoWayCoupling, LightBallInASmokeJetAcceleratesAlongIt) {
+  // No gravity; a light rigid ball (density 5, air 1) over a source that sets the air in it moving up at
+  // 2 m/s: the jet's pressure pushes the ball up, the air around it not sideways.
+  SceneDef s;
+  s.name = "ball_in_jet";
+  s.fps = 24;
+  s.frames = 12;
+  s.fluid.size = Vec3d(1, 1, 1);
+  s.fluid.resolution = 24;
+  s.fluid.gravity = Vec3d::Zero();
+  s.fluid.vorticity = 0;
+  SourceDef jet;
+  jet.name = "jet";
+  jet.kind = SourceKind::Smoke;
+  jet.shape.kind = ShapeKind::Sphere;
+  jet.shape.center = Vec3d(0.5, 0.15, 0.5);
+  jet.shape.radius = 0.1;
+  jet.velocity = Vec3d(0, 2.0, 0);
+  s.sources.push_back(jet);
+  SolidDef sd;
+  sd.name = "ball";
+  sd.shape.kind = ShapeKind::Sphere;
+  sd.shape.center = Vec3d(0.5, 0.45, 0.5);
+  sd.shape.radius = 0.1;
+  sd.latticeSpacing = 0.05;
+  sd.refinementLevels = 1;
+  sd.dynamics.kind = SolidMotionKind::Rigid;
+  sd.dynamics.density = 5;
+  s.solids.push_back(sd);
+  Simulation sim(s);
+  while (sim.frame() < s.frames) sim.stepFrame();
+  const BodyState b = rigidState(sim, "ball");
+  std::printf("ball in a jet after 0.5 s: v = (%.3f, %.3f, %.3f) m/s, risen %.3f m\n", b.v.x(), b.v.y(), b.v.z(),
+              b.x.y() - 0.45);
+  EXPECT_GT(b.v.y(), 0.1);
+  EXPECT_LT(std::abs(b.v.x()) + std::abs(b.v.z()), 0.2 * b.v.y());
+  // Uncoupled (one way) it stays where it is.
+  s.coupling = CouplingKind::OneWay;
+  Simulation one(s);
+  while (one.frame() < s.frames) one.stepFrame();
+  EXPECT_EQ(rigidState(one, "ball").v.norm(), 0.0);
+}
+
 }  // namespace
 }  // namespace mb
