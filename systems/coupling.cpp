@@ -108,17 +108,6 @@ void faceVelocities(const GridShape& g, int axis, const std::vector<std::uint16_
   });
 }
 
-std::vector<KinematicObject> kinematicObjectsOf(const SceneDef& scene) {
-  std::vector<KinematicObject> objects;
-  for (const KinematicDef& k : scene.kinematics) {
-    KinematicObject o;
-    o.shape = k.shape;
-    o.friction = k.friction;
-    for (const auto& [t, off] : k.path) o.path.push_back({t, off});
-    objects.push_back(std::move(o));
-  }
-  return objects;
-}
 
 // The solids and kinematic objects on the grid: the solids where their meshes are now, the objects where
 // their paths put them at `shapeTime`, moving at their mean velocity over [t0, t1]. With `predict`, a
@@ -322,7 +311,7 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
   d.access.write<CouplingForces>().write<SolverStats>();
   const bool liquid = scene.liquid.has_value();
   if (liquid) d.access.read<LiquidLevelSet>();
-  const std::vector<KinematicObject> objects = kinematicObjectsOf(scene);
+  const std::vector<KinematicObject> objects = kinematicObjects(scene);
   MgpcgOptions opt;
   opt.tolerance = scene.fluid.pressureTolerance;
   opt.maxIterations = scene.fluid.pressureMaxIterations;
@@ -420,7 +409,7 @@ SystemDesc makeRasterizeSolidsSystem(const SceneDef& scene, Entity fluid) {
   SystemDesc d;
   d.name = "rasterize_solids";
   d.access.read<FluidDomain>().read<SolidMesh>().read<SolidShell>().write<SolidBoundary>();
-  const std::vector<KinematicObject> objects = kinematicObjectsOf(scene);
+  const std::vector<KinematicObject> objects = kinematicObjects(scene);
   auto buf = std::make_shared<RasterBuffers>();
   d.run = [=](World& w, const StepContext& ctx) {
     // Where the dynamics left the solids: the end of this substep.

@@ -35,17 +35,6 @@ constexpr double kFemContactPenalty = 1e2;
 // Sweeps of the polar decomposition for an element without a warm start (after a remesh).
 constexpr int kColdRotationIterations = 20;
 
-std::vector<KinematicObject> kinematicObjects(const SceneDef& scene) {
-  std::vector<KinematicObject> out;
-  for (const KinematicDef& k : scene.kinematics) {
-    KinematicObject o;
-    o.shape = k.shape;
-    o.friction = k.friction;
-    for (const auto& [t, off] : k.path) o.path.push_back({t, off});
-    out.push_back(std::move(o));
-  }
-  return out;
-}
 
 std::vector<Vec3d> unflatten(const std::vector<double>& a) {
   std::vector<Vec3d> out(a.size() / 3);
@@ -361,6 +350,18 @@ void stepShell(World& w, Entity e, ClothCache& c, const std::vector<KinematicObj
 }
 
 }  // namespace
+
+std::vector<KinematicObject> kinematicObjects(const SceneDef& scene) {
+  std::vector<KinematicObject> out;
+  for (const KinematicDef& k : scene.kinematics) {
+    KinematicObject o;
+    o.shape = k.shape;
+    o.friction = k.friction;
+    for (const auto& [t, off] : k.path) o.path.push_back({t, off});
+    out.push_back(std::move(o));
+  }
+  return out;
+}
 
 void placeSolidFromMotion(World& w, Entity e) {
   const SolidMotion* m = w.get<SolidMotion>(e);

@@ -7,6 +7,7 @@
 
 #include "engine/core/schedule.h"
 #include "engine/core/world.h"
+#include "engine/dynamics/kinematic.h"
 #include "engine/grid/grid.h"
 #include "engine/mesh/node_transfer.h"
 #include "engine/scene/scene_def.h"
@@ -65,6 +66,9 @@ void transferNodalData(const Mesh& from, const Mesh& to, float initialTemperatur
 /// nodes and the mean velocity (a remesh of a shrinking solid leaves none in practice).
 void transferMotion(const NodeTransfer& tr, const std::vector<Vec3d>& newMaterial, std::vector<double>& x,
                     std::vector<double>& v);
+
+/// The scene's kinematic objects as the dynamics and the fluid's boundary see them.
+std::vector<KinematicObject> kinematicObjects(const SceneDef& scene);
 
 /// Places a moving solid's SolidMesh (node world positions and velocities, embedded surface, volume) where
 /// its SolidMotion says: what the dynamics leave after a step, redone from the State alone (after a
