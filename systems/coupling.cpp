@@ -33,8 +33,6 @@ constexpr std::uint8_t kSolidCell = std::uint8_t(CellKind::Solid);
 
 struct RasterBuffers {
   std::vector<LineCrossing> crossings;
-  std::vector<FaceHit> hits;
-  std::vector<Vec3f> shellVelocity;
   std::vector<std::uint32_t> cells;
   Array3f cellU, cellV, cellW;  ///< velocity of the covering solid at each covered cell centre
   std::vector<std::uint8_t> hasVelocity;
@@ -114,6 +112,62 @@ void faceVelocities(const GridShape& g, int axis, const std::vector<std::uint16_
 // solid's nodal velocities v + (t1 - t0) a, a its last step's acceleration from all but the fluid
 // (CouplingForces::nodeAccel; gravity before a first step): the coupling solve's u_old. `density[id]` receives each owner's density when it is a moving body
 // (deformable or rigid), 0 for what does not move with the fluid's forces.
+}  // namespace
+
+std::size_t closeShellFaces(World& w, const GridShape& g, FaceWeights& faces, Array3f* u, Array3f* v, Array3f* wv) {
+  const std::vector<Entity>& shells = w.owners<SolidShell>();
+  if (shells.empty()) return 0;
+  const std::size_t dims[3][3] = {{std::size_t(g.nx) + 1, std::size_t(g.ny), std::size_t(g.nz)},
+                                  {std::size_t(g.nx), std::size_t(g.ny) + 1, std::size_t(g.nz)},
+                                  {std::size_t(g.nx), std::size_t(g.ny), std::size_t(g.nz) + 1}};
+  Array3f* weight[3] = {&faces.x, &faces.y, &faces.z};
+  Array3f* vel[3] = {u, v, wv};
+  for (int a = 0; a < 3; ++a) {
+    if (weight[a]->size() != dims[a][0] * dims[a][1] * dims[a][2])
+      weight[a]->resize(int(dims[a][0]), int(dims[a][1]), int(dims[a][2]));
+    std::fill(weight[a]->data.begin(), weight[a]->data.end(), 1.0f);
+  }
+  std::vector<LineCrossing> crossings;
+  std::vector<FaceHit> hits;
+  std::vector<Vec3f> nodes, positions, velocity;
+  std::size_t closed = 0;
+  for (const Entity e : shells) {
+    const SolidShell& sh = w.require<SolidShell>(e);
+    if (sh.shell.triangles.empty()) continue;
+    // Cloth: where its motion (State) puts it now, so the faces are the same after a resume; a sheet that
+    // does not move: its mapped mesh.
+    const ShellMotion* m = w.get<ShellMotion>(e);
+    const bool moving = m && m->x.size() == 3 * sh.mesh.nodeCount() && m->v.size() == m->x.size();
+    if (moving) {
+      nodes.resize(sh.mesh.nodeCount());
+      for (std::size_t i = 0; i < nodes.size(); ++i) nodes[i] = Vec3f(float(m->x[3 * i]), float(m->x[3 * i + 1]), float(m->x[3 * i + 2]));
+      positions = interpolateToShell(sh.shell, nodes);
+      for (std::size_t i = 0; i < nodes.size(); ++i) nodes[i] = Vec3f(float(m->v[3 * i]), float(m->v[3 * i + 1]), float(m->v[3 * i + 2]));
+      velocity = interpolateToShell(sh.shell, nodes);
+    } else {
+      if (sh.shellWorld.size() != sh.shell.vertices.size()) continue;
+      positions = sh.shellWorld;
+    }
+    for (int a = 0; a < 3; ++a) {
+      crossedFaces(g, a, positions, sh.shell.triangles, hits, crossings);
+      for (const FaceHit& h : hits) {
+        weight[a]->data[h.face] = 0.0f;
+        if (!vel[a]) continue;
+        float s = 0.0f;
+        if (moving) {
+          const auto& t = sh.shell.triangles[h.triangle];
+          for (int k = 0; k < 3; ++k) s += h.bary[std::size_t(k)] * velocity[std::size_t(t[std::size_t(k)])][a];
+        }
+        vel[a]->data[h.face] = s;
+      }
+      closed += hits.size();
+    }
+  }
+  return closed;
+}
+
+namespace {
+
 struct VelocityPrediction {
   bool enabled = false;
   Vec3d gravity = Vec3d::Zero();
@@ -216,37 +270,8 @@ void rasterize(World& w, const FluidDomain& dom, const std::vector<KinematicObje
   faceVelocities(g, 0, sb.owner, b.cellU, sb.u);
   faceVelocities(g, 1, sb.owner, b.cellV, sb.v);
   faceVelocities(g, 2, sb.owner, b.cellW, sb.w);
-  // Thin shells (paper section VIII: [4] couples cloth through the faces it crosses): the faces whose
-  // segment between two cell centres crosses a shell triangle are closed, moving at the shell's velocity
-  // at the crossing.
-  const std::vector<Entity>& shells = w.owners<SolidShell>();
-  sb.closedFaces = 0;
-  if (shells.empty()) return;
-  Array3f* weight[3] = {&sb.faces.x, &sb.faces.y, &sb.faces.z};
-  Array3f* vel[3] = {&sb.u, &sb.v, &sb.w};
-  for (int a = 0; a < 3; ++a) {
-    if (weight[a]->size() != vel[a]->size()) weight[a]->resize(vel[a]->nx, vel[a]->ny, vel[a]->nz);
-    std::fill(weight[a]->data.begin(), weight[a]->data.end(), 1.0f);
-  }
-  for (const Entity e : shells) {
-    const SolidShell& sh = w.require<SolidShell>(e);
-    if (sh.shell.triangles.empty() || sh.shellWorld.size() != sh.shell.vertices.size()) continue;
-    const bool moving = sh.velocity.size() == sh.mesh.nodeCount() && !sh.velocity.empty();
-    if (moving) b.shellVelocity = interpolateToShell(sh.shell, sh.velocity);
-    for (int a = 0; a < 3; ++a) {
-      crossedFaces(g, a, sh.shellWorld, sh.shell.triangles, b.hits, b.crossings);
-      for (const FaceHit& h : b.hits) {
-        weight[a]->data[h.face] = 0.0f;
-        float v = 0.0f;
-        if (moving) {
-          const auto& t = sh.shell.triangles[h.triangle];
-          for (int k = 0; k < 3; ++k) v += h.bary[std::size_t(k)] * b.shellVelocity[std::size_t(t[std::size_t(k)])][a];
-        }
-        vel[a]->data[h.face] = v;
-      }
-      sb.closedFaces += b.hits.size();
-    }
-  }
+  // Thin shells (paper section VIII: [4] couples cloth through the faces it crosses).
+  sb.closedFaces = closeShellFaces(w, g, sb.faces, &sb.u, &sb.v, &sb.w);
 }
 
 }  // namespace
@@ -307,7 +332,7 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
   SystemDesc d;
   d.name = "coupling_pressure";
   d.access.read<FluidDomain>().read<MacVelocity>().read<SolidMotion>().read<MaterialLevelSet>().read<DivergenceSource>();
-  d.access.write<SolidMesh>().write<SolidShell>().read<ShellMotion>();
+  d.access.write<SolidMesh>().read<SolidShell>().read<ShellMotion>();
   d.access.write<CouplingForces>().write<SolverStats>();
   const bool liquid = scene.liquid.has_value();
   if (liquid) d.access.read<LiquidLevelSet>();
@@ -328,7 +353,6 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
     // stand where they were built), moving at their velocity predicted over it without the fluid's
     // pressure (u_old in the solid, paper section VIII).
     for (const Entity e : w.owners<CouplingForces>()) placeSolidFromMotion(w, e);
-    for (const Entity e : w.owners<ShellMotion>()) placeShellFromMotion(w, e);
     rasterize(w, dom, objects, ctx.time, ctx.time, ctx.time + ctx.dt, predict, b.raster, b.solids, &b.density);
     const Array3f* phi = liquid ? &w.require<LiquidLevelSet>(fluid).phi : nullptr;
     b.kind = b.solids.cellKind;
@@ -408,7 +432,7 @@ void registerCouplingSystems(Schedule& schedule, const SceneDef& scene, Entity f
 SystemDesc makeRasterizeSolidsSystem(const SceneDef& scene, Entity fluid) {
   SystemDesc d;
   d.name = "rasterize_solids";
-  d.access.read<FluidDomain>().read<SolidMesh>().read<SolidShell>().write<SolidBoundary>();
+  d.access.read<FluidDomain>().read<SolidMesh>().read<SolidShell>().read<ShellMotion>().write<SolidBoundary>();
   const std::vector<KinematicObject> objects = kinematicObjects(scene);
   auto buf = std::make_shared<RasterBuffers>();
   d.run = [=](World& w, const StepContext& ctx) {

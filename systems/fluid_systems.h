@@ -5,6 +5,7 @@
 #include "engine/core/schedule.h"
 #include "engine/core/world.h"
 #include "engine/scene/scene_def.h"
+#include "engine/solve/poisson.h"
 
 namespace mb {
 
@@ -30,6 +31,13 @@ void registerCouplingSystems(Schedule& schedule, const SceneDef& scene, Entity f
 /// coupling_pressure (systems/coupling.cpp): the variable-density coupling solve and the forces it puts
 /// on each moving solid's mesh nodes.
 SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid);
+
+/// Closes (weight 0 in `faces`, resized to the MAC face layouts, 1 elsewhere) the faces the scene's shells
+/// cross where they are now: a cloth where its ShellMotion puts it, a sheet that does not move where its
+/// mesh maps it. With u, v, w, those faces also take the shell's velocity at the crossing. Returns how many
+/// faces it closed (0 without shells).
+std::size_t closeShellFaces(World& world, const GridShape& g, FaceWeights& faces, Array3f* u = nullptr,
+                            Array3f* v = nullptr, Array3f* w = nullptr);
 
 /// Registers what ends the substep, after the solids' dynamics: rasterize_solids (where
 /// solidsBoundFluid) and projection (not in validation modes).

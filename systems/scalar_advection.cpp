@@ -10,6 +10,8 @@
 #include "components/fluid_domain.h"
 #include "components/fuel.h"
 #include "components/mac_velocity.h"
+#include "components/shell.h"
+#include "components/solid_motion.h"
 #include "components/smoke_density.h"
 #include "components/temperature.h"
 #include "engine/core/parallel.h"
@@ -24,6 +26,8 @@ namespace {
 struct ScalarBuffers {
   std::array<Array3f, 3> out, scratch;
   DeparturePoints departure;
+  FaceWeights shellFaces;             // the faces the shells close now
+  std::vector<std::uint32_t> nearShells;
 };
 
 // q <- a + (q - a) * factor, the exact solution of a linear relaxation toward a over dt.
@@ -45,6 +49,11 @@ SystemDesc makeScalarAdvectionSystem(const SceneDef& scene, Entity fluid) {
   if (fire) d.access.write<Fuel>();
   const AdvectionScheme scheme = advectionScheme(scene.fluid);
   const double decay = scene.fluid.densityDecay;
+  // Shells that bound the fluid: nothing is interpolated across them (advectCellScalarsVisible).
+  const bool shells = !scene.shells.empty() && solidsBoundFluid(scene);
+  if (shells) d.access.read<SolidShell>().read<ShellMotion>();
+  // A backtrace moves at most cfl cells; its stencil one more.
+  const int reach = int(std::ceil(scene.cfl)) + 2;
   auto b = std::make_shared<ScalarBuffers>();
   d.run = [=](World& w, const StepContext& ctx) {
     const FluidDomain& dom = w.require<FluidDomain>(fluid);
@@ -58,8 +67,12 @@ SystemDesc makeScalarAdvectionSystem(const SceneDef& scene, Entity fluid) {
     int n = 0;
     for (int f = 0; f < 3; ++f)
       if (q[f]) fields[n++] = CellScalarField{q[f], &b->out[f], &b->scratch[f], outside[f]};
-    advectCellScalars(dom.shape, vel.u, vel.v, vel.w, ctx.dt, scheme, std::span(fields.data(), std::size_t(n)),
-                      b->departure);
+    const std::span<const CellScalarField> span(fields.data(), std::size_t(n));
+    advectCellScalars(dom.shape, vel.u, vel.v, vel.w, ctx.dt, scheme, span, b->departure);
+    if (shells && closeShellFaces(w, dom.shape, b->shellFaces) > 0) {
+      cellsNearClosedFaces(dom.shape, b->shellFaces, reach, b->nearShells);
+      advectCellScalarsVisible(dom.shape, vel.u, vel.v, vel.w, ctx.dt, b->shellFaces, b->nearShells, span);
+    }
     for (int f = 0; f < 3; ++f)
       if (q[f]) std::swap(q[f]->data, b->out[f].data);
     if (decay > 0 && smoke) relax(smoke->value, 0.0f, static_cast<float>(std::exp(-decay * ctx.dt)));

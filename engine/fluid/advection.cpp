@@ -1,6 +1,7 @@
 #include "engine/fluid/advection.h"
 
 #include <algorithm>
+#include <cmath>
 #include <limits>
 #include <stdexcept>
 
@@ -714,6 +715,123 @@ void advectNodeVectorField(const GridShape& g, double dt, AdvectionScheme scheme
   std::swap(ou, bu);
   std::swap(ov, bv);
   std::swap(ow, bw);
+}
+
+namespace {
+
+// Is the face between cell c and its neighbour c + e_axis closed? (both in the grid)
+inline bool closedBetween(const GridShape& g, const FaceWeights& f, int axis, int i, int j, int k) {
+  switch (axis) {
+    case 0: return f.x(i + 1, j, k) == 0.0f;
+    case 1: return f.y(i, j + 1, k) == 0.0f;
+    default: return f.z(i, j, k + 1) == 0.0f;
+  }
+  (void)g;
+}
+
+// Walks from cell a to cell b one axis after the other in `order`, one face at a time; false if a closed
+// face is in the way.
+bool reaches(const GridShape& g, const FaceWeights& f, const int a[3], const int b[3], const int order[3]) {
+  int c[3] = {a[0], a[1], a[2]};
+  for (int o = 0; o < 3; ++o) {
+    const int axis = order[o];
+    while (c[axis] != b[axis]) {
+      const int step = b[axis] > c[axis] ? 1 : -1;
+      int lo[3] = {c[0], c[1], c[2]};
+      if (step < 0) lo[axis] -= 1;
+      if (closedBetween(g, f, axis, lo[0], lo[1], lo[2])) return false;
+      c[axis] += step;
+    }
+  }
+  return true;
+}
+
+bool reachesAnyOrder(const GridShape& g, const FaceWeights& f, const int a[3], const int b[3]) {
+  static constexpr int orders[3][3] = {{0, 1, 2}, {1, 2, 0}, {2, 0, 1}};
+  for (const auto& o : orders)
+    if (reaches(g, f, a, b, o)) return true;
+  return false;
+}
+
+}  // namespace
+
+void cellsNearClosedFaces(const GridShape& g, const FaceWeights& closed, int reach, std::vector<std::uint32_t>& cells) {
+  std::vector<std::uint8_t> mark(g.cellCount(), 0);
+  const int n[3] = {g.nx, g.ny, g.nz};
+  const Array3f* fa[3] = {&closed.x, &closed.y, &closed.z};
+  for (int axis = 0; axis < 3; ++axis) {
+    const Array3f& f = *fa[axis];
+    for (int k = 0; k < f.nz; ++k)
+      for (int j = 0; j < f.ny; ++j)
+        for (int i = 0; i < f.nx; ++i) {
+          if (f(i, j, k) != 0.0f) continue;
+          int lo[3] = {i - reach, j - reach, k - reach}, hi[3] = {i + reach, j + reach, k + reach};
+          lo[axis] -= 1;  // the face sits between cells idx - 1 and idx
+          for (int d = 0; d < 3; ++d) {
+            lo[d] = std::max(lo[d], 0);
+            hi[d] = std::min(hi[d], n[d] - 1);
+          }
+          for (int c = lo[2]; c <= hi[2]; ++c)
+            for (int b = lo[1]; b <= hi[1]; ++b)
+              for (int a = lo[0]; a <= hi[0]; ++a) mark[std::size_t(a) + std::size_t(g.nx) * (std::size_t(b) + std::size_t(g.ny) * std::size_t(c))] = 1;
+        }
+  }
+  cells.clear();
+  for (std::size_t c = 0; c < mark.size(); ++c)
+    if (mark[c]) cells.push_back(std::uint32_t(c));
+}
+
+void advectCellScalarsVisible(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
+                              const FaceWeights& closed, const std::vector<std::uint32_t>& cells,
+                              std::span<const CellScalarField> fields) {
+  const float dtdx = float(dt / g.dx);
+  const int n[3] = {g.nx, g.ny, g.nz};
+  parallelBlocks(cells.size(), 1024, [&](std::size_t b0, std::size_t b1) {
+    for (std::size_t e = b0; e < b1; ++e) {
+      const std::size_t idx = cells[e];
+      const int d[3] = {int(idx % std::size_t(g.nx)), int((idx / std::size_t(g.nx)) % std::size_t(g.ny)),
+                        int(idx / (std::size_t(g.nx) * std::size_t(g.ny)))};
+      const Vec3f X = traceMac(u, v, w, -dtdx, Vec3f(d[0] + 0.5f, d[1] + 0.5f, d[2] + 0.5f));
+      bool outside = false;
+      int s[3];
+      for (int a = 0; a < 3; ++a) {
+        outside = outside || X[a] < 0.0f || X[a] > float(n[a]);
+        s[a] = std::clamp(int(std::floor(X[a])), 0, n[a] - 1);
+      }
+      if (outside) continue;  // inflow through an open side: the advection's value stands
+      if (!reachesAnyOrder(g, closed, d, s)) {
+        for (const CellScalarField& f : fields) f.out->data[idx] = f.q->data[idx];
+        continue;
+      }
+      // The trilinear stencil at X, cells reachable from s within the block.
+      int base[3];
+      float t[3];
+      for (int a = 0; a < 3; ++a) {
+        const float c = std::clamp(X[a] - 0.5f, 0.0f, float(n[a] - 1));
+        base[a] = std::min(int(std::floor(c)), std::max(n[a] - 2, 0));
+        t[a] = n[a] > 1 ? c - float(base[a]) : 0.0f;
+      }
+      float wsum = 0.0f;
+      float wc[8];
+      std::size_t ic[8];
+      for (int q = 0; q < 8; ++q) {
+        const int c[3] = {std::min(base[0] + (q & 1), n[0] - 1), std::min(base[1] + ((q >> 1) & 1), n[1] - 1),
+                          std::min(base[2] + ((q >> 2) & 1), n[2] - 1)};
+        float wq = ((q & 1) ? t[0] : 1.0f - t[0]) * (((q >> 1) & 1) ? t[1] : 1.0f - t[1]) * (((q >> 2) & 1) ? t[2] : 1.0f - t[2]);
+        if (!reachesAnyOrder(g, closed, s, c)) wq = 0.0f;
+        wc[q] = wq;
+        ic[q] = std::size_t(c[0]) + std::size_t(g.nx) * (std::size_t(c[1]) + std::size_t(g.ny) * std::size_t(c[2]));
+        wsum += wq;
+      }
+      const std::size_t sIdx = std::size_t(s[0]) + std::size_t(g.nx) * (std::size_t(s[1]) + std::size_t(g.ny) * std::size_t(s[2]));
+      for (const CellScalarField& f : fields) {
+        if (!(wsum > 0.0f)) { f.out->data[idx] = f.q->data[sIdx]; continue; }
+        float acc = 0.0f;
+        for (int q = 0; q < 8; ++q) acc += wc[q] * f.q->data[ic[q]];
+        f.out->data[idx] = acc / wsum;
+      }
+    }
+  });
 }
 
 }  // namespace mb

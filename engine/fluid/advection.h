@@ -6,8 +6,12 @@
 #include <cstdint>
 #include <span>
 
+#include <cstdint>
+#include <vector>
+
 #include "engine/grid/array3.h"
 #include "engine/grid/grid.h"
+#include "engine/solve/poisson.h"
 
 namespace mb {
 
@@ -72,6 +76,23 @@ struct DeparturePoints {
 /// buffers are sized; parallel over z-slabs; bit-identical at any thread count.
 void advectCellScalars(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
                        AdvectionScheme scheme, std::span<const CellScalarField> fields, DeparturePoints& departure);
+
+/// Thin shells in the advection (the visibility tests of Guendelman, Selle, Losasso, Fedkiw 2005): the
+/// projection closes the faces a shell crosses, but an interpolation stencil still reaches across it, and
+/// over many steps smoke leaks through an unbroken sheet (5% above a closed sheet in 2 s, measured). The
+/// cells within `reach` cells of a closed face (weight 0 in `closed`, the projection's FaceWeights layout)
+/// are collected here, in increasing order, so that advectCellScalarsVisible() can redo them.
+void cellsNearClosedFaces(const GridShape& g, const FaceWeights& closed, int reach, std::vector<std::uint32_t>& cells);
+
+/// Semi-Lagrangian advection with visibility at the given cells, over the already advected `out` of each
+/// field: the RK2 departure point X of each cell; when X lies in a cell that the cell cannot reach through
+/// open faces (by an axis-ordered walk), the cell keeps its value q (nothing crosses the shell); otherwise
+/// the trilinear stencil at X keeps only the stencil cells that X's cell reaches through open faces within
+/// the 2x2x2 block, with their weights renormalized. First order at those cells (MacCormack's correction is
+/// dropped there). Parallel over the cells, deterministic.
+void advectCellScalarsVisible(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
+                              const FaceWeights& closed, const std::vector<std::uint32_t>& cells,
+                              std::span<const CellScalarField> fields);
 
 /// Self-advection of a node-sampled vector field (the node velocity of the paper's section VIII):
 /// out(X) = n(X - dt n(X - dt/2 n(X))), an RK2 midpoint backtrace through the node field itself, one

@@ -278,5 +278,58 @@ TEST(Interpolate, MacVelocityIsTrilinearAndClamped) {
   EXPECT_NEAR(sampleMacVelocity(g, m.u, m.v, m.w, outside).x(), g.origin.x() + 4.0, 1e-5);
 }
 
+
+// A closed sheet of z-faces at k = 8 across a 16^3 grid, smoke below it, and a flow that runs along it
+// and into it (the sheet's own faces at rest, as the projection leaves them): the advection's stencil
+// reaches across the sheet, and only the visibility pass keeps the smoke below.
+TEST(Advection, NothingIsInterpolatedAcrossAClosedSheet) {
+  GridShape g;
+  g.nx = g.ny = g.nz = 16;
+  g.dx = 1.0 / 16;
+  Array3f u, v, w, q, out, scratch;
+  u.resize(17, 16, 16, 0.7f);
+  v.resize(16, 17, 16, 0.0f);
+  w.resize(16, 16, 17, 0.45f);
+  for (int j = 0; j < 16; ++j)
+    for (int i = 0; i < 16; ++i) w(i, j, 8) = 0.0f;
+  q.resize(16, 16, 16, 0.0f);
+  for (int k = 0; k < 8; ++k)
+    for (int j = 0; j < 16; ++j)
+      for (int i = 0; i < 16; ++i) q(i, j, k) = 1.0f;
+  FaceWeights closed;
+  closed.x.resize(17, 16, 16, 1.0f);
+  closed.y.resize(16, 17, 16, 1.0f);
+  closed.z.resize(16, 16, 17, 1.0f);
+  for (int j = 0; j < 16; ++j)
+    for (int i = 0; i < 16; ++i) closed.z(i, j, 8) = 0.0f;
+  DeparturePoints dep;
+  const double dt = 1.5 / 16;  // 0.45 m/s moves 0.675 cells across
+  for (const AdvectionScheme scheme : {AdvectionScheme::SemiLagrangian, AdvectionScheme::MacCormack}) {
+    const CellScalarField f{&q, &out, &scratch, 0.0f};
+    const std::span<const CellScalarField> fields(&f, 1);
+    advectCellScalars(g, u, v, w, dt, scheme, fields, dep);
+    float leakedBefore = 0;
+    for (int k = 8; k < 16; ++k)
+      for (int j = 0; j < 16; ++j)
+        for (int i = 0; i < 16; ++i) leakedBefore = std::max(leakedBefore, out(i, j, k));
+    std::vector<std::uint32_t> cells;
+    cellsNearClosedFaces(g, closed, 4, cells);
+    EXPECT_EQ(cells.size(), std::size_t(16 * 16 * 10));  // k = 3 .. 12: 4 cells each side of cells 7 and 8
+    advectCellScalarsVisible(g, u, v, w, dt, closed, cells, fields);
+    float leaked = 0, lowest = 1;
+    for (int k = 0; k < 16; ++k)
+      for (int j = 0; j < 16; ++j)
+        for (int i = 1; i < 16; ++i) {  // (x = 0 takes the inflow)
+          if (k >= 8) leaked = std::max(leaked, out(i, j, k));
+          else if (k >= 1) lowest = std::min(lowest, out(i, j, k));  // (z = 0 takes the inflow too)
+        }
+    std::printf("%s: smoke above the sheet after one step %.3g without visibility, %.3g with; lowest below %.3g\n",
+                scheme == AdvectionScheme::MacCormack ? "MacCormack" : "semi-Lagrangian", leakedBefore, leaked, lowest);
+    EXPECT_GT(leakedBefore, 0.1f);
+    EXPECT_EQ(leaked, 0.0f);
+    EXPECT_EQ(lowest, 1.0f);
+  }
+}
+
 }  // namespace
 }  // namespace mb

@@ -436,10 +436,9 @@ std::pair<double, double> smokeAboveAndBelow(Simulation& sim) {
   return {above, below};
 }
 
-// The sheet closes every face it crosses, so no velocity carries smoke through it; what still crosses is
-// the advection's interpolation, whose stencil reaches across the sheet: 5% of the smoke is above it after
-// 2 s (the target is 1e-3, which needs the visibility tests of Guendelman et al. 2005 in the
-// advection, not built yet), against 94% with the sheet passed through.
+// The sheet closes every face it crosses, so no velocity carries smoke through it, and the advection does
+// not interpolate across it (visibility, advectCellScalarsVisible): without that pass 5% of the smoke was
+// above it after 2 s; with the sheet passed through (coupling none), 94%.
 TEST(Coupling, ClosedSheetKeepsTheSmokeBelowIt) {
   Simulation sim(smokeUnderSheet(CouplingKind::OneWay));
   FrameReport rep;
@@ -453,7 +452,7 @@ TEST(Coupling, ClosedSheetKeepsTheSmokeBelowIt) {
               "%.3g); max div %.3g 1/s\n",
               sb.closedFaces, above / below, aboveNone / belowNone, rep.maxDivergence);
   EXPECT_EQ(sb.closedFaces, 24u * 24u);
-  EXPECT_LT(above, 0.07 * below);
+  EXPECT_LT(above, 1e-3 * below);
   EXPECT_GT(aboveNone, 0.5 * belowNone);
 }
 
