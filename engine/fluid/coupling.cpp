@@ -71,14 +71,18 @@ void PressureSampler::build(const CouplingSolveInput& in, const Array3f& pressur
     return p_[std::size_t(i + 1) + std::size_t(px_) * (std::size_t(j + 1) + std::size_t(py_) * std::size_t(k + 1))];
   };
   auto cell = [&](int i, int j, int k) { return std::size_t(i) + std::size_t(nx) * (std::size_t(j) + std::size_t(ny) * std::size_t(k)); };
-  for (int k = 0; k < nz; ++k)
-    for (int j = 0; j < ny; ++j)
-      for (int i = 0; i < nx; ++i)
-        if (kind.data[cell(i, j, k)] == kFluid) P(i, j, k) = pressure.data[cell(i, j, k)];
+  parallelBlocks(std::size_t(nz), 1, [&](std::size_t k0, std::size_t k1) {
+    for (int k = int(k0); k < int(k1); ++k)
+      for (int j = 0; j < ny; ++j)
+        for (int i = 0; i < nx; ++i)
+          if (kind.data[cell(i, j, k)] == kFluid) P(i, j, k) = pressure.data[cell(i, j, k)];
+  });
   // Air next to the liquid: the ghost-fluid line through p = 0 at the sub-cell surface; Solid: the mean of
   // the unknown neighbours (a zero normal derivative).
   const int off[6][3] = {{-1, 0, 0}, {1, 0, 0}, {0, -1, 0}, {0, 1, 0}, {0, 0, -1}, {0, 0, 1}};
-  for (int k = 0; k < nz; ++k)
+  // (reads the solve's pressure and the kinds only, writes each cell's own value: parallel over slabs)
+  parallelBlocks(std::size_t(nz), 1, [&](std::size_t k0, std::size_t k1) {
+  for (int k = int(k0); k < int(k1); ++k)
     for (int j = 0; j < ny; ++j)
       for (int i = 0; i < nx; ++i) {
         const std::uint8_t kc = kind.data[cell(i, j, k)];
@@ -102,6 +106,7 @@ void PressureSampler::build(const CouplingSolveInput& in, const Array3f& pressur
         }
         if (kc == kSolid || kc == kAir) P(i, j, k) = count ? sum / count : 0.0;
       }
+  });
   // The ghost ring, one axis after the other so that edges and corners are filled too. A wall's ghost
   // continues the cell inward by p_n = rho (u_old - 0) / dt, u_old at the first interior face.
   const double rdt = in.density * g_.dx / in.dt;
