@@ -3,7 +3,7 @@
 /// The solids as the fluid sees them this substep (paper section VIII): the fluid's cell kinds with every
 /// cell that a solid covers made Solid, and the solids' effective velocity on the MAC faces. Rebuilt every
 /// substep by the rasterize_solids system from each solid's embedded surface where the dynamics left it
-/// (so derived, not State); read by the projection (Neumann faces at the solid's velocity) and the liquid.
+/// (so derived, not State); read by the projection (Neumann faces at the solid's velocity).
 #include <cstdint>
 #include <vector>
 
@@ -22,8 +22,8 @@ struct SolidBoundary {
   /// cell, the mean of the covering solids' velocities at the adjacent covered cell centres (the
   /// solid's motion over the substep the dynamics just took: its effective velocity); 0 elsewhere.
   Array3f u, v, w;
-  /// Which solid covers each cell: 0 none (or a static obstacle), 1 + the index of the moving body
-  /// among `bodies` otherwise. Derived with cellKind.
+  /// Which solid covers each cell: 0 none (or a static obstacle); else 1 + the solid's index among the
+  /// World's SolidMesh owners, then 1 + that count + the kinematic object's index. Derived with cellKind.
   std::vector<std::uint16_t> owner;
   std::size_t solidCells = 0;  ///< cells covered by solids and kinematic objects (not static obstacles)
   /// Thin shells fill no cell but close the faces their triangles cross (weight 0; their velocity in

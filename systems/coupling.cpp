@@ -1,7 +1,9 @@
-// Solids as boundaries of the fluid (paper section VIII, after Guendelman, Selle, Losasso, Fedkiw 2005):
-// every substep, after the dynamics moved the solids over it, the cells inside each solid's embedded
-// surface and inside the kinematic objects become Solid for the projection, and the faces next to them
-// take the solid's effective velocity, its motion over that substep.
+// Solids and fluids together (paper section VIII, after Guendelman, Selle, Losasso, Fedkiw 2005).
+// rasterize_solids: every substep, after the dynamics moved the solids over it, the cells inside each
+// solid's embedded surface and inside the kinematic objects become Solid for the projection, the faces
+// next to them take the solid's effective velocity (its motion over that substep), and the faces a shell
+// crosses are closed. coupling_pressure (two-way): the variable-density coupling solve at the start of
+// the substep and the forces it puts on the moving solids, which the dynamics then apply.
 #include <algorithm>
 #include <cmath>
 #include <memory>
@@ -11,15 +13,15 @@
 #include "components/fluid_domain.h"
 #include "components/liquid.h"
 #include "components/mac_velocity.h"
-#include "components/solver_stats.h"
-#include "engine/fluid/coupling.h"
 #include "components/material_level_set.h"
 #include "components/shell.h"
 #include "components/solid_boundary.h"
 #include "components/solid_mesh.h"
 #include "components/solid_motion.h"
+#include "components/solver_stats.h"
 #include "engine/core/parallel.h"
 #include "engine/dynamics/kinematic.h"
+#include "engine/fluid/coupling.h"
 #include "engine/fluid/solid_raster.h"
 #include "engine/levelset/shape.h"
 #include "systems/fluid_systems.h"
