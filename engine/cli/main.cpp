@@ -27,7 +27,17 @@ int main(int argc, char** argv) {
   auto* runCmd = app.add_subcommand("run", "simulate a scene and write its frames, checkpoints and stats");
   runCmd->add_option("scene", scenePath, "scene file (JSON)")->required();
   runCmd->add_option("--out", run.outDir, "output directory")->capture_default_str();
-  runCmd->add_option("--frames", run.frames, "number of frames (overrides the scene)")->check(CLI::PositiveNumber);
+  // CLI11's PositiveNumber would answer "Value 0 not in range 0.000000 to 1.797...e308".
+  const CLI::Validator atLeastOne(
+      [](std::string& v) {
+        try {
+          return std::stoll(v) >= 1 ? std::string() : std::string("must be at least 1");
+        } catch (const std::exception&) {
+          return std::string("must be a whole number of frames, at least 1");
+        }
+      },
+      "N >= 1");
+  runCmd->add_option("--frames", run.frames, "number of frames (overrides the scene)")->check(atLeastOne);
   runCmd->add_option("--threads", run.threads, "worker threads (0 = all cores)")->check(CLI::NonNegativeNumber);
   runCmd->add_flag("--resume", run.resume, "continue from the last committed frame in --out");
   runCmd->add_flag("--quiet", run.quiet, "no progress on stderr");

@@ -18,7 +18,7 @@ namespace mb {
 /// A bad scene: `path` is the JSON pointer of the offending field (e.g. "/sources/0/shape/radius").
 struct SceneError : std::runtime_error {
   SceneError(std::string path, const std::string& what)
-      : std::runtime_error(path + ": " + what), path(std::move(path)) {}
+      : std::runtime_error(path.empty() ? what : path + ": " + what), path(std::move(path)) {}
   std::string path;
 };
 

@@ -405,6 +405,9 @@ SceneDef parseScene(const std::string& text) {
     j = json::parse(text);
   } catch (const json::parse_error& e) {
     throw SceneError("", std::string("malformed JSON: ") + e.what());
+  } catch (const json::out_of_range& e) {
+    // nlohmann reports a number beyond a double's range (1e999) this way, while parsing.
+    throw SceneError("", std::string("a number is too large for a double: ") + e.what());
   }
   SceneDef s;
   Reader r(j, "");
@@ -553,6 +556,8 @@ SceneDef parseScene(const std::string& text) {
 }
 
 SceneDef loadScene(const std::filesystem::path& file) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(file, ec)) throw SceneError("", file.string() + " is a directory, not a scene file");
   std::ifstream in(file, std::ios::binary);
   if (!in) throw SceneError("", "cannot read scene file " + file.string());
   std::stringstream ss;

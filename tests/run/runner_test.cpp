@@ -227,7 +227,15 @@ TEST(Runner, BadSceneExitsTwoNamesTheFieldAndWritesNothing) {
     EXPECT_NE(r.err.find(field), std::string::npos) << "message '" << r.err << "' lacks " << field;
     EXPECT_FALSE(fs::exists(out)) << text;
   }
-  EXPECT_EQ(cli("run " + scenePath("smoke_plume") + " --frames 0").code, 2);
+  const Result frames0 = cli("run " + scenePath("smoke_plume") + " --frames 0");
+  EXPECT_EQ(frames0.code, 2);
+  EXPECT_NE(frames0.err.find("--frames: must be at least 1"), std::string::npos) << frames0.err;
+  const Result huge = cli("run " + writeScene("huge", R"({"fps": 1e999})").string());
+  EXPECT_EQ(huge.code, 2);
+  EXPECT_NE(huge.err.find("too large for a double"), std::string::npos) << huge.err;
+  const Result dir = cli("run " + fs::temp_directory_path().string());
+  EXPECT_EQ(dir.code, 2);
+  EXPECT_NE(dir.err.find("is a directory"), std::string::npos) << dir.err;
   EXPECT_EQ(cli("run /no/such/scene.json").code, 2);
   EXPECT_EQ(cli("frobnicate").code, 2);
 }
