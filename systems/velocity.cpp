@@ -39,7 +39,9 @@ SystemDesc makeVelocitySystem(const SceneDef& scene, Entity fluid) {
     if (liquid) forces.buoyancyAlpha = forces.buoyancyBeta = 0;
     forces.vorticityEpsilon = liquid ? 0.0 : f.vorticity;  // confinement is the smoke's (FSJ 2001)
     ws->resize(dom.shape, scheme == AdvectionScheme::MacCormack, forces.vorticityEpsilon > 0);
-    intermediateVelocity(dom.shape, dom.boundary, ctx.dt, scheme, forces, vel.u, vel.v, vel.w, *ws);
+    // The static obstacles' faces belong to the projection, like the walls' (the moving solids' are
+    // rasterized after this system; their faces take the solid's velocity in the projection).
+    intermediateVelocity(dom.shape, dom.boundary, ctx.dt, scheme, forces, vel.u, vel.v, vel.w, *ws, &dom.cellKind);
   };
   return d;
 }

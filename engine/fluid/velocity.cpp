@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <tuple>
 #include <utility>
 
 #include "engine/core/parallel.h"
@@ -35,6 +36,12 @@ void NodeVelocityWorkspace::resize(const GridShape& g, bool macCormack, bool vor
   for (Array3f* a : {&nu, &nv, &nw, &au, &av, &aw}) ensure(*a, x, y, z);
   if (macCormack) for (Array3f* a : {&bu, &bv, &bw}) ensure(*a, x, y, z);
   if (vorticity) ensure(omega, x, y, z);
+  ensure(ru, g.nx + 1, g.ny, g.nz);
+  ensure(su, g.nx + 1, g.ny, g.nz);
+  ensure(rv, g.nx, g.ny + 1, g.nz);
+  ensure(sv, g.nx, g.ny + 1, g.nz);
+  ensure(rw, g.nx, g.ny, g.nz + 1);
+  ensure(sw, g.nx, g.ny, g.nz + 1);
 }
 
 void averageFacesToNodes(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w,
@@ -104,7 +111,7 @@ void averageFacesToNodes(const GridShape& g, const Array3f& u, const Array3f& v,
 }
 
 void addNodeDeltaToFaces(const GridShape& g, const DomainBoundary& bc, const Array3f& du, const Array3f& dv,
-                         const Array3f& dw, Array3f& u, Array3f& v, Array3f& w) {
+                         const Array3f& dw, Array3f& u, Array3f& v, Array3f& w, float scale) {
   const int nx = g.nx, ny = g.ny, nz = g.nz;
   const bool wallX0 = bc[int(Side::XMin)] == BoundaryKind::Wall, wallX1 = bc[int(Side::XMax)] == BoundaryKind::Wall;
   const bool wallY0 = bc[int(Side::YMin)] == BoundaryKind::Wall, wallY1 = bc[int(Side::YMax)] == BoundaryKind::Wall;
@@ -114,8 +121,9 @@ void addNodeDeltaToFaces(const GridShape& g, const DomainBoundary& bc, const Arr
   const float* pu = du.ptr();
   const float* pv = dv.ptr();
   const float* pw = dw.ptr();
-  auto quad = [](const float* p, std::size_t n0, std::size_t a, std::size_t b) {
-    return 0.25f * ((p[n0] + p[n0 + a]) + (p[n0 + b] + p[n0 + a + b]));
+  const float q4 = 0.25f * scale;
+  auto quad = [q4](const float* p, std::size_t n0, std::size_t a, std::size_t b) {
+    return q4 * ((p[n0] + p[n0 + a]) + (p[n0 + b] + p[n0 + a + b]));
   };
   parallelBlocks(std::size_t(nz + 1), kSlabGrain, [&](std::size_t k0, std::size_t k1) {
     for (int k = int(k0); k < int(k1); ++k)
@@ -139,6 +147,48 @@ void addNodeDeltaToFaces(const GridShape& g, const DomainBoundary& bc, const Arr
         }
       }
   });
+}
+
+void zeroOwnedFaces(const GridShape& g, const DomainBoundary& bc, const Array3u8* kind, const FaceWeights* closed,
+                    Array3f& fu, Array3f& fv, Array3f& fw) {
+  const std::uint8_t solid = std::uint8_t(CellKind::Solid);
+  const bool hasKind = kind && kind->size() == g.cellCount();
+  const bool hasClosed = closed && !closed->empty();
+  Array3f* faces[3] = {&fu, &fv, &fw};
+  const Array3f* weights[3] = {hasClosed ? &closed->x : nullptr, hasClosed ? &closed->y : nullptr,
+                               hasClosed ? &closed->z : nullptr};
+  const int n[3] = {g.nx, g.ny, g.nz};
+  for (int axis = 0; axis < 3; ++axis) {
+    Array3f& F = *faces[axis];
+    const Array3f* W = weights[axis];
+    const bool wall0 = bc[2 * axis] == BoundaryKind::Wall, wall1 = bc[2 * axis + 1] == BoundaryKind::Wall;
+    parallelBlocks(std::size_t(F.nz), kSlabGrain, [&](std::size_t k0, std::size_t k1) {
+      for (int k = int(k0); k < int(k1); ++k)
+        for (int j = 0; j < F.ny; ++j)
+          for (int i = 0; i < F.nx; ++i) {
+            const int f[3] = {i, j, k};
+            const int c = f[axis];  // face c lies between cells c - 1 and c along the axis
+            bool owned = (c == 0 && wall0) || (c == n[axis] && wall1);
+            if (!owned && W) owned = (*W)(i, j, k) == 0.f;
+            if (!owned && hasKind) {
+              int lo[3] = {i, j, k};
+              lo[axis] -= 1;
+              owned = (c > 0 && (*kind)(lo[0], lo[1], lo[2]) == solid) || (c < n[axis] && (*kind)(i, j, k) == solid);
+            }
+            if (owned) F(i, j, k) = 0.f;
+          }
+    });
+  }
+}
+
+void faceResidual(const GridShape& g, const DomainBoundary& bc, const Array3f& u, const Array3f& v,
+                  const Array3f& w, const Array3f& nu, const Array3f& nv, const Array3f& nw, Array3f& ru,
+                  Array3f& rv, Array3f& rw, const Array3u8* kind, const FaceWeights* closed) {
+  ru = u;  // reuses the allocation once sized
+  rv = v;
+  rw = w;
+  addNodeDeltaToFaces(g, bc, nu, nv, nw, ru, rv, rw, -1.f);
+  zeroOwnedFaces(g, bc, kind, closed, ru, rv, rw);
 }
 
 void advectNodeVelocity(const GridShape& g, double dt, AdvectionScheme scheme, const Array3f& nu,
@@ -313,11 +363,21 @@ void addVorticityConfinementAtNodes(const GridShape& g, double dt, double epsilo
 
 void intermediateVelocity(const GridShape& g, const DomainBoundary& bc, double dt, AdvectionScheme scheme,
                           const VelocityForces& forces, Array3f& u, Array3f& v, Array3f& w,
-                          NodeVelocityWorkspace& ws) {
+                          NodeVelocityWorkspace& ws, const Array3u8* solidCells, const FaceWeights* closedFaces) {
   const bool mc = scheme == AdvectionScheme::MacCormack;
   const bool conf = forces.vorticityEpsilon != 0;
   ws.resize(g, mc, conf);
   averageFacesToNodes(g, u, v, w, ws.nu, ws.nv, ws.nw);
+  // What the nodes cannot see moves with the flow on its own (see the header): r = u^n - A(N u^n),
+  // advected semi-Lagrangian through u^n. Semi-Lagrangian, not MacCormack, even for a MacCormack
+  // scene: these are grid-scale modes, and the interpolation's damping is what should act on them.
+  faceResidual(g, bc, u, v, w, ws.nu, ws.nv, ws.nw, ws.ru, ws.rv, ws.rw, solidCells, closedFaces);
+  advectField(g, u, v, w, dt, AdvectionScheme::SemiLagrangian, SampleOffset{0.f, 0.5f, 0.5f}, ws.ru, ws.su,
+              ws.bu, 0.f);
+  advectField(g, u, v, w, dt, AdvectionScheme::SemiLagrangian, SampleOffset{0.5f, 0.f, 0.5f}, ws.rv, ws.sv,
+              ws.bv, 0.f);
+  advectField(g, u, v, w, dt, AdvectionScheme::SemiLagrangian, SampleOffset{0.5f, 0.5f, 0.f}, ws.rw, ws.sw,
+              ws.bw, 0.f);
   // Eq. 1 at the nodes: u* = u^n advected by itself, plus dt times the forces.
   advectNodeVelocity(g, dt, scheme, ws.nu, ws.nv, ws.nw, ws.au, ws.av, ws.aw, ws.bu, ws.bv, ws.bw);
   if (conf) {
@@ -334,6 +394,17 @@ void intermediateVelocity(const GridShape& g, const DomainBoundary& bc, double d
     for (std::size_t q = b; q < e; ++q) { a[q] -= x[q]; bb[q] -= y[q]; c[q] -= z[q]; }
   });
   addNodeDeltaToFaces(g, bc, ws.au, ws.av, ws.aw, u, v, w);
+  // u* = u^n + A(du) + (SL(r) - r). The faces the boundary conditions own carry no residual and take
+  // none: there r = SL(r) = 0.
+  zeroOwnedFaces(g, bc, solidCells, closedFaces, ws.su, ws.sv, ws.sw);
+  for (auto [f, r, sl] : {std::tuple{&u, &ws.ru, &ws.su}, std::tuple{&v, &ws.rv, &ws.sv}, std::tuple{&w, &ws.rw, &ws.sw}}) {
+    float* pf = f->ptr();
+    const float* pr = r->ptr();
+    const float* ps = sl->ptr();
+    parallelBlocks(f->size(), std::size_t(1) << 16, [&](std::size_t b, std::size_t e) {
+      for (std::size_t q = b; q < e; ++q) pf[q] += ps[q] - pr[q];
+    });
+  }
 }
 
 }  // namespace mb

@@ -5,9 +5,19 @@
 /// the nodes (eq. 1), and only the change du = u* - u^n is averaged back and added to the faces. The
 /// permanent velocity never goes through a face -> node -> face round trip, which would smear it.
 /// Forces: buoyancy and vorticity confinement after Fedkiw, Stam, Jensen 2001 (eq. 8-11).
+///
+/// What the nodes cannot see: the faces hold r = u^n - A(N u^n) beyond the node field (N averages faces
+/// to nodes, A nodes back to faces), e.g. a tangential (-1)^j mode, which N averages to zero and which is
+/// divergence free, so the projection keeps it. Adding only A(du) leaves r frozen in place: never
+/// advected with the flow, never damped. At a free surface that frozen face-level noise made one-cell
+/// sheets outrun free fall and threw liquid into spray (dam breaks lost 6-17% of their volume over 2 s).
+/// So r is carried by the flow with a semi-Lagrangian step of its own: u* = A(u* at the nodes) + SL(r).
+/// Where the velocity is smooth r is O(dx^2) and this changes nothing; the hidden modes move with the
+/// fluid and take the interpolation's damping, as they would under direct face advection.
 #include "engine/fluid/advection.h"
 #include "engine/grid/array3.h"
 #include "engine/grid/grid.h"
+#include "engine/solve/poisson.h"
 
 namespace mb {
 
@@ -30,6 +40,8 @@ struct NodeVelocityWorkspace {
   Array3f au, av, aw;  ///< u* at the nodes, then du = u* - u^n
   Array3f bu, bv, bw;  ///< MacCormack's second stage (allocated only when MacCormack is used)
   Array3f omega;       ///< |curl u^n| at the nodes (only when vorticity confinement is on)
+  Array3f ru, rv, rw;  ///< face-shaped: r = u^n - A(N u^n), what the nodes cannot see
+  Array3f su, sv, sw;  ///< face-shaped: r advected semi-Lagrangian over the step
 
   /// Allocates the node arrays for g (no-op when already sized).
   void resize(const GridShape& g, bool macCormack, bool vorticity);
@@ -43,10 +55,21 @@ struct NodeVelocityWorkspace {
 void averageFacesToNodes(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w,
                          Array3f& nu, Array3f& nv, Array3f& nw);
 
-/// Node -> face: x-face (i,j,k) += mean of du at nodes (i, j..j+1, k..k+1), likewise for v and w. Faces on
-/// a Wall side keep their value (their normal velocity is the wall's; the projection owns them).
+/// Node -> face: x-face (i,j,k) += scale * mean of du at nodes (i, j..j+1, k..k+1), likewise for v and w.
+/// Faces on a Wall side keep their value (their normal velocity is the wall's; the projection owns them).
 void addNodeDeltaToFaces(const GridShape& g, const DomainBoundary& bc, const Array3f& du, const Array3f& dv,
-                         const Array3f& dw, Array3f& u, Array3f& v, Array3f& w);
+                         const Array3f& dw, Array3f& u, Array3f& v, Array3f& w, float scale = 1.f);
+
+/// Zeroes the faces the boundary conditions own: those on a Wall side, those next to a cell whose kind
+/// (optional, CellKind per cell) is Solid, and those closed by a shell (optional weights, 0 = closed).
+void zeroOwnedFaces(const GridShape& g, const DomainBoundary& bc, const Array3u8* kind, const FaceWeights* closed,
+                    Array3f& fu, Array3f& fv, Array3f& fw);
+
+/// The part of the face velocity the nodes cannot see: r = u - A(N u) with N u = (nu, nv, nw) from
+/// averageFacesToNodes, and r = 0 on the faces zeroOwnedFaces names. r is resized to the face shapes.
+void faceResidual(const GridShape& g, const DomainBoundary& bc, const Array3f& u, const Array3f& v,
+                  const Array3f& w, const Array3f& nu, const Array3f& nv, const Array3f& nw, Array3f& ru,
+                  Array3f& rv, Array3f& rw, const Array3u8* kind = nullptr, const FaceWeights* closed = nullptr);
 
 /// Semi-Lagrangian (or MacCormack) self-advection of the node velocity: out(X) = n(X - dt n(X - dt/2 n(X))).
 /// Traces through the node field itself (one trilinear stencil serves all three components). Departure
@@ -74,9 +97,14 @@ void addVorticityConfinementAtNodes(const GridShape& g, double dt, double epsilo
                                     Array3f& fv, Array3f& fw);
 
 /// The whole intermediate velocity (paper section VIII): faces -> nodes, advect + forces at the nodes,
-/// du back to the faces. u, v, w are updated in place from u^n to u*. No allocation after the first call.
+/// du back to the faces, and the faces' residual r advected semi-Lagrangian (see the file comment):
+/// u* = u^n + A(du) + SL(r) - r. u, v, w are updated in place from u^n to u*. Faces next to Solid cells of
+/// `solidCells` (the solids and obstacles the projection holds, optional) and faces `closedFaces` closes
+/// (shells, optional) carry no residual: like wall faces, their velocity is the boundary's. No
+/// allocation after the first call.
 void intermediateVelocity(const GridShape& g, const DomainBoundary& bc, double dt, AdvectionScheme scheme,
                           const VelocityForces& forces, Array3f& u, Array3f& v, Array3f& w,
-                          NodeVelocityWorkspace& ws);
+                          NodeVelocityWorkspace& ws, const Array3u8* solidCells = nullptr,
+                          const FaceWeights* closedFaces = nullptr);
 
 }  // namespace mb

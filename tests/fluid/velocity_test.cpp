@@ -49,6 +49,36 @@ TEST(Velocity, UniformStaysUniformExactly) {
   }
 }
 
+// A tangential (-1)^j mode of the x-velocity, u = U0 + a (-1)^j, riding on a uniform upward flow V0: the
+// node average cannot see it (N u = U0) and it is divergence free, so only the faces' own advection moves
+// it. The exact solution translates it with the flow: after one step of exactly one cell (V0 dt = dx) it
+// has flipped sign; at half a cell the semi-Lagrangian interpolation removes it entirely. Adding only
+// the node change to the faces left it frozen at +a (error 2a after the one-cell step).
+TEST(Velocity, FaceModesTheNodesCannotSeeMoveWithTheFlow) {
+  const GridShape g = box(16, 16, 4, 1.0 / 16);
+  const float U0 = 0.2f, a = 0.05f, V0 = 1.0f;
+  for (double cells : {1.0, 0.5}) {
+    Mac m(g);
+    for (int k = 0; k < g.nz; ++k)
+      for (int j = 0; j < g.ny; ++j)
+        for (int i = 0; i <= g.nx; ++i) m.u(i, j, k) = U0 + (j % 2 ? -a : a);
+    std::fill(m.v.data.begin(), m.v.data.end(), V0);
+    VelocityForces f;
+    NodeVelocityWorkspace ws;
+    intermediateVelocity(g, allOf(BoundaryKind::Open), cells * g.dx / V0, AdvectionScheme::SemiLagrangian, f, m.u,
+                         m.v, m.w, ws);
+    double err = 0;
+    for (int k = 0; k < g.nz; ++k)
+      for (int j = 3; j < g.ny - 3; ++j)  // away from the open sides, where nothing flows in with the mode
+        for (int i = 3; i <= g.nx - 3; ++i) {
+          const double exact = cells == 1.0 ? U0 - (j % 2 ? -a : a) : U0;
+          err = std::max(err, std::abs(m.u(i, j, k) - exact));
+        }
+    std::printf("(-1)^j mode after %.1f cell of flow: max error %.3g of amplitude %.3g\n", cells, err, double(a));
+    EXPECT_LT(err, 1e-4 * a);
+  }
+}
+
 TEST(Velocity, ZeroStaysZero) {
   const GridShape g = box(10, 12, 8, 0.1);
   Array3f T, rho;

@@ -135,7 +135,7 @@ TEST(Coupling, BodyLoweredIntoAPoolRaisesItsLevelByTheSubmergedVolume) {
   SceneDef s;
   s.name = "lowered_block";
   s.fps = 24;
-  s.frames = 60;
+  s.frames = 96;
   s.fluid.size = Vec3d(1, 1, 1);
   s.fluid.resolution = n;
   s.fluid.boundary.fill(BoundaryKind::Wall);
@@ -157,12 +157,14 @@ TEST(Coupling, BodyLoweredIntoAPoolRaisesItsLevelByTheSubmergedVolume) {
   FrameReport rep = sim.stepFrame();
   const double level0 = meanLevel(sim);
   const double v0 = rep.liquidVolume;
-  // The level is averaged over the last 1.25 s, about one period of the tank's first sloshing mode.
+  // The level is averaged over the last 2.5 s, after the block stops at 1.1 s: the corners slosh with a
+  // period of about 0.75 s and an amplitude of a sixth of the rise, so a window of 1.25 s (1.7 periods)
+  // biased the mean by up to 3% either way.
   double level = 0;
   int samples = 0;
   while (sim.frame() < s.frames) {
     rep = sim.stepFrame();
-    if (sim.frame() > s.frames - 30) { level += meanLevel(sim); ++samples; }
+    if (sim.frame() > s.frames - 60) { level += meanLevel(sim); ++samples; }
   }
   level /= samples;
   const double A = 1.0, Ab = side * side;
