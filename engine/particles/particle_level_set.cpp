@@ -331,9 +331,14 @@ std::size_t adjustParticleRadii(const GridShape& g, const Array3f& phi, const Pa
           const std::size_t q = (p - lo) % kBatch;
           if (q == 0) samplePhiBatch(s, &ps.x[p], &ps.y[p], &ps.z[p], int(std::min<std::size_t>(kBatch, hi - p)), phiP);
           if (ps.removed[p]) continue;
+          // Enright eq. 3.3: r = clamp(s phi, r_min, r_max), so a particle on the wrong side takes r_min and
+          // keeps correcting phi wherever it escaped by more than r_min. Removal then looks at that radius
+          // (PhysBAM's order: radii first, removal by radius_fraction * r): more than 1.5 r_min = 0.15 dx
+          // beyond the surface after both corrections, the particle is not one the level set can follow.
           const float d = ps.sign[p] * phiP[q];
-          if (d >= 0) ps.radius[p] = std::clamp(d, rMin, rMax);
-          else if (d < -kill * ps.radius[p]) { ps.removed[p] = 1; ++n; }
+          const float r = std::clamp(d, rMin, rMax);
+          ps.radius[p] = r;
+          if (d < -kill * r) { ps.removed[p] = 1; ++n; }
         }
         return n;
       },

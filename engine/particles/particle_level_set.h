@@ -45,7 +45,7 @@ struct ParticleLevelSetOptions {
   double maxRadiusCells = 0.5;    ///< r_max (cells)
   double removeFactor = 1.5;      ///< escaped by more than removeFactor * r after correction -> removed
   /// Removed particles make liquid where they are dense enough (Losasso et al. 2006, section VI): a cell
-  /// holding at least this fraction of particlesPerCell of them turns liquid. A negative particle stands
+  /// holding more than this fraction of particlesPerCell of them turns liquid (phi < 0). A negative particle stands
   /// for 1/particlesPerCell of a cell of liquid (that is the density they are seeded at), so the
   /// conversion creates about the volume the particles carry.
   double sprayConversionFraction = 0.5;
@@ -96,9 +96,9 @@ void advectParticles(const GridShape& g, const Array3f& u, const Array3f& v, con
 std::size_t correctLevelSet(const GridShape& g, const ParticleLevelSetOptions& opt, const ParticleSet& ps,
                             Array3f& phi, ParticleWorkspace& ws);
 
-/// Radius adjustment after correction (Enright eq. 3.3): particles on their own side take
-/// r = clamp(s phi(x_p), r_min, r_max); particles still escaped by more than removeFactor * r_p are
-/// marked removed; other escaped particles keep their radius. Returns how many were newly removed.
+/// Radius adjustment after correction (Enright eq. 3.3): every particle takes r = clamp(s phi(x_p), r_min,
+/// r_max), so one on the wrong side takes r_min; a particle then escaped by more than removeFactor * r
+/// (1.5 r_min = 0.15 dx with the defaults) is marked removed. Returns how many were newly removed.
 std::size_t adjustParticleRadii(const GridShape& g, const Array3f& phi, const ParticleLevelSetOptions& opt,
                                 ParticleSet& ps);
 

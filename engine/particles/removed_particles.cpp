@@ -195,7 +195,9 @@ ReincorporationStats reincorporateRemovedParticles(const GridShape& g, const Par
       const int j = std::clamp(int(std::floor((py - oy) * invDx)), 0, ny - 1);
       const int k = std::clamp(int(std::floor((pz - oz) * invDx)), 0, nz - 1);
       ws.cellOf[p] = std::uint32_t(i + std::size_t(nx) * (j + std::size_t(ny) * k));
-      if (sampleIndex(phi, lay, (px - ox) * invDx, (py - oy) * invDx, (pz - oz) * invDx) < -r) ws.action[p] = kReincorporate;
+      // Back in the liquid once its sphere touches it, phi < r (PhysBAM's reincorporation, radius_fraction
+      // 1): a droplet resting on the surface, or on a film thinner than its radius, is liquid again.
+      if (sampleIndex(phi, lay, (px - ox) * invDx, (py - oy) * invDx, (pz - oz) * invDx) < r) ws.action[p] = kReincorporate;
     }
   });
   // Spray per cell (serial: the spray is small beside the grid, and the counts are then order-free).
@@ -207,7 +209,11 @@ ReincorporationStats reincorporateRemovedParticles(const GridShape& g, const Par
     if (ws.count.data[ws.cellOf[p]]++ == 0) ws.counted.push_back(ws.cellOf[p]);
   }
   const double ppc = double(std::max(1, opt.particlesPerCell));
-  const std::int32_t dense = std::max<std::int32_t>(1, std::int32_t(std::ceil(opt.sprayConversionFraction * ppc)));
+  // More than sprayConversionFraction * ppc: the cell's new phi = (1/2 - f) dx must be < 0, or the
+  // projection counts the cell as air while its droplets have left the spray (at exactly one half the
+  // converted volume vanished).
+  const std::int32_t dense =
+      std::max<std::int32_t>(1, std::int32_t(std::floor(opt.sprayConversionFraction * ppc)) + 1);
   const float rMin = float(opt.minRadiusCells * g.dx), rMax = float(opt.maxRadiusCells * g.dx);
   for (std::size_t p = 0; p < n; ++p) {
     const std::uint8_t a0 = ws.action[p];

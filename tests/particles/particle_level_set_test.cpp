@@ -249,12 +249,52 @@ ZalesakResult runZalesak(bool particles, int particlesPerCell) {
   return res;
 }
 
+// Enright eq. 3.3 on a flat surface (phi exact, y - 1/2): every particle takes r = clamp(s phi, r_min,
+// r_max), so those on the wrong side take r_min and keep correcting the level set wherever they escaped by
+// more than it; removal then needs 1.5 r_min = 0.15 dx of penetration. Before, escaped particles kept
+// their radius (0.4 dx here): none of these three was removed (that needed 0.6 dx) and the two shallow
+// ones stopped correcting phi.
+TEST(ParticleCorrection, EscapedParticlesTakeTheMinimumRadiusAndLeaveBeyondOneAndAHalfOfIt) {
+  GridShape g;
+  g.nx = g.ny = g.nz = 16; g.dx = 1.0 / 16;
+  Array3f phi;
+  fill(g, phi, [](const Vec3d& p) { return p.y() - 0.5; });
+  const ParticleLevelSetOptions opt;  // r in [0.1, 0.5] dx, removal beyond 1.5 r
+  ParticleSet ps;
+  // Negative (liquid) particles: above the surface by 0.05, 0.12 and 0.2 dx (escaped), below it by 0.3
+  // and 0.8 dx (on their side).
+  const double heights[] = {0.05, 0.12, 0.2, -0.3, -0.8};
+  ps.resize(std::size(heights));
+  for (std::size_t q = 0; q < ps.size(); ++q) {
+    ps.x[q] = ps.z[q] = float(0.3 + 0.1 * q);
+    ps.y[q] = float(0.5 + heights[q] * g.dx);
+    ps.radius[q] = float(0.4 * g.dx);
+    ps.sign[q] = -1;
+  }
+  const std::size_t removed = adjustParticleRadii(g, phi, opt, ps);
+  const float expected[] = {0.1f, 0.1f, 0.1f, 0.3f, 0.5f};
+  for (std::size_t q = 0; q < ps.size(); ++q)
+    EXPECT_NEAR(ps.radius[q] / g.dx, expected[q], 1e-5) << "particle " << q;
+  EXPECT_EQ(removed, 1u);
+  EXPECT_EQ(ps.removed[0], 0);
+  EXPECT_EQ(ps.removed[1], 0);
+  EXPECT_EQ(ps.removed[2], 1);
+  EXPECT_EQ(ps.removed[3], 0);
+  // With r_min the particle 0.12 dx out is escaped (s phi < -r) and takes part in the next correction;
+  // with its old 0.4 dx it was not. The one 0.05 dx out lies within its radius: not escaped.
+  Array3f corrected = phi;
+  ParticleWorkspace ws;
+  EXPECT_EQ(correctLevelSet(g, opt, ps, corrected, ws), 1u);
+}
+
 // Air particles trapped in the liquid (two surfaces merged over them, as a breaking wave closes over the
-// film it runs onto) each carve a sub-cell bubble at every correction; Enright's radius adjustment never
-// flags them (after the correction they sit on their own side). markParticlesInLocalMaxima finds exactly
-// them at once (after PhysBAM's Delete_Particles_In_Local_Maximum_Phi_Cells), after which the grid
-// advection closes the bubbles; without it they linger until their radii shrink to r_min and they escape.
-TEST(ParticleCorrection, TrappedAirParticlesAreFoundAndStopCarvingTheLiquid) {
+// film it runs onto) carve a sub-cell bubble at the first correction. With Enright's radius rule (eq. 3.3)
+// they then take r_min, being on the wrong side of what the grid holds there, and are removed as escaped
+// within the next steps: the carving stops by itself. (When escaped particles kept their radius, each went on
+// carving a bubble of r_max at every correction until markParticlesInLocalMaxima, after PhysBAM's
+// Delete_Particles_In_Local_Maximum_Phi_Cells, found it.) The local-maximum deletion, run after the radii
+// as in PhysBAM, must not take any of the seeded particles, and adds nothing here.
+TEST(ParticleCorrection, TrappedAirParticlesShrinkLeaveAndStopCarvingTheLiquid) {
   GridShape g;
   g.nx = g.ny = g.nz = 24; g.dx = 1.0 / 24;
   auto pool = [&](const Vec3d& p) { return p.y() - 0.5; };
@@ -266,7 +306,7 @@ TEST(ParticleCorrection, TrappedAirParticlesAreFoundAndStopCarvingTheLiquid) {
   fillMac(g, u, v, w, [](const Vec3d&) { return Vec3d(0.3, 0, 0); });
   const double dt = 0.5 * g.dx / 0.3 / 2;  // a quarter cell per step
   double loss[2] = {0, 0}, final[2] = {0, 0};
-  std::size_t marked = 0, trapped = 0;
+  std::size_t marked = 0, trapped = 0, left[2] = {0, 0};
   for (int del = 0; del < 2; ++del) {
     Array3f phi;
     fill(g, phi, pool);
@@ -310,16 +350,23 @@ TEST(ParticleCorrection, TrappedAirParticlesAreFoundAndStopCarvingTheLiquid) {
           // Exactly the trapped ones (appended last), none of the seeded ones.
           for (std::size_t q = 0; q < n0; ++q) ASSERT_EQ(ps.removed[q], 0) << "seeded particle " << q;
         }
-        compactRemovedParticles(ps);
       }
+      if (step == 23)
+        for (std::size_t q = n0; q < ps.size(); ++q) left[del] += ps.sign[q] > 0 && ps.removed[q] == 0 && q >= n0;
+      if (del) compactRemovedParticles(ps);
     }
     final[del] = 1 - levelSetVolume(g, phi) / v0;
   }
-  std::printf("[trapped air] %zu particles, %zu found at once; pool volume deficit averaged over 24 steps %.3f%% "
-              "kept (Enright's removal alone retires them as their radii shrink), %.3f%% deleted; at the end "
-              "%.4f%% / %.4f%%\n", trapped, marked, 100 * loss[0], 100 * loss[1], 100 * final[0], 100 * final[1]);
-  EXPECT_EQ(marked, trapped);
-  EXPECT_LT(loss[1], 0.5 * loss[0]);
+  std::printf("[trapped air] %zu particles; still in the set after 24 steps %zu (radius rule alone) / %zu (with "
+              "the local-maximum deletion, %zu found at the first step); pool volume deficit averaged over 24 steps "
+              "%.3f%% / %.3f%%; at the end %.4f%% / %.4f%%\n", trapped, left[0], left[1], marked, 100 * loss[0],
+              100 * loss[1], 100 * final[0], 100 * final[1]);
+  EXPECT_EQ(left[0], 0u);
+  EXPECT_EQ(left[1], 0u);
+  // The carving stops: the first step's bubbles, closed again by the advection and reinitialization.
+  EXPECT_LT(loss[0], 2e-3);
+  EXPECT_LE(loss[1], loss[0] * (1 + 1e-6));
+  EXPECT_LT(std::abs(final[0]), 1e-4);
   EXPECT_LT(std::abs(final[1]), 1e-4);
 }
 
