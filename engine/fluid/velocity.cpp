@@ -152,33 +152,127 @@ void addNodeDeltaToFaces(const GridShape& g, const DomainBoundary& bc, const Arr
 void zeroOwnedFaces(const GridShape& g, const DomainBoundary& bc, const Array3u8* kind, const FaceWeights* closed,
                     Array3f& fu, Array3f& fv, Array3f& fw) {
   const std::uint8_t solid = std::uint8_t(CellKind::Solid);
-  const bool hasKind = kind && kind->size() == g.cellCount();
+  const bool hasKind = kind && kind->size() == g.cellCount() &&
+                       std::find(kind->data.begin(), kind->data.end(), solid) != kind->data.end();
   const bool hasClosed = closed && !closed->empty();
   Array3f* faces[3] = {&fu, &fv, &fw};
   const Array3f* weights[3] = {hasClosed ? &closed->x : nullptr, hasClosed ? &closed->y : nullptr,
                                hasClosed ? &closed->z : nullptr};
   const int n[3] = {g.nx, g.ny, g.nz};
+  const std::size_t cy = std::size_t(g.nx), cz = std::size_t(g.nx) * std::size_t(g.ny);
   for (int axis = 0; axis < 3; ++axis) {
     Array3f& F = *faces[axis];
     const Array3f* W = weights[axis];
     const bool wall0 = bc[2 * axis] == BoundaryKind::Wall, wall1 = bc[2 * axis + 1] == BoundaryKind::Wall;
     parallelBlocks(std::size_t(F.nz), kSlabGrain, [&](std::size_t k0, std::size_t k1) {
       for (int k = int(k0); k < int(k1); ++k)
-        for (int j = 0; j < F.ny; ++j)
-          for (int i = 0; i < F.nx; ++i) {
-            const int f[3] = {i, j, k};
-            const int c = f[axis];  // face c lies between cells c - 1 and c along the axis
-            bool owned = (c == 0 && wall0) || (c == n[axis] && wall1);
-            if (!owned && W) owned = (*W)(i, j, k) == 0.f;
-            if (!owned && hasKind) {
-              int lo[3] = {i, j, k};
-              lo[axis] -= 1;
-              owned = (c > 0 && (*kind)(lo[0], lo[1], lo[2]) == solid) || (c < n[axis] && (*kind)(i, j, k) == solid);
-            }
-            if (owned) F(i, j, k) = 0.f;
+        for (int j = 0; j < F.ny; ++j) {
+          float* row = &F(0, j, k);
+          const int c = axis == 1 ? j : k;  // the row's face index along y or z
+          if (axis != 0 && ((c == 0 && wall0) || (c == n[axis] && wall1))) {
+            std::fill(row, row + F.nx, 0.f);
+            continue;
           }
+          if (axis == 0) {
+            if (wall0) row[0] = 0.f;
+            if (wall1) row[g.nx] = 0.f;
+          }
+          if (W) {
+            const float* wr = &(*W)(0, j, k);
+            for (int i = 0; i < F.nx; ++i)
+              if (wr[i] == 0.f) row[i] = 0.f;
+          }
+          if (!hasKind) continue;
+          // Face (i, j, k) of this axis lies between cell (i, j, k) and the cell one step down the axis.
+          const std::uint8_t* kc = kind->ptr();
+          if (axis == 0) {
+            const std::uint8_t* kr = kc + cy * std::size_t(j) + cz * std::size_t(k);
+            for (int i = 0; i < F.nx; ++i)
+              if ((i > 0 && kr[i - 1] == solid) || (i < g.nx && kr[i] == solid)) row[i] = 0.f;
+          } else {
+            // The cells above (index c) and below (c - 1) along the axis, in the row's other indices.
+            const std::size_t here = cy * std::size_t(j) + cz * std::size_t(k), step = axis == 1 ? cy : cz;
+            const std::uint8_t* up = c < n[axis] ? kc + here : nullptr;
+            const std::uint8_t* dn = c > 0 ? kc + here - step : nullptr;
+            for (int i = 0; i < F.nx; ++i)
+              if ((up && up[i] == solid) || (dn && dn[i] == solid)) row[i] = 0.f;
+          }
+        }
     });
   }
+}
+
+/// One component's residual r advected semi-Lagrangian over dt: each face of axis A traces back along the
+/// MAC velocity at the face (its own component, the 4-face means of the other two) with one Euler step
+/// and samples r trilinearly there; a departure point outside the domain takes 0. One trace per face
+/// instead of advectField's RK2 midpoint (two full MAC samples): the residual is a grid-scale correction,
+/// and a uniform flow still carries it exactly. Rows of faces with their neighbours' rows as pointers.
+template <int A>
+void advectFaceComponent(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
+                         const Array3f& r, Array3f& out) {
+  if (!out.sameShape(r)) out.resize(r.nx, r.ny, r.nz);
+  if (r.nx < 2 || r.ny < 2 || r.nz < 2) {  // a grid one cell thick: nothing hides from the nodes there
+    out = r;
+    return;
+  }
+  const float c = float(dt / g.dx);
+  const float ox = A == 0 ? 0.f : 0.5f, oy = A == 1 ? 0.f : 0.5f, oz = A == 2 ? 0.f : 0.5f;
+  const float bx = float(g.nx), by = float(g.ny), bz = float(g.nz);
+  const float hx = float(r.nx - 1), hy = float(r.ny - 1), hz = float(r.nz - 1);
+  const std::size_t sy = std::size_t(r.nx), sz = std::size_t(r.nx) * std::size_t(r.ny);
+  const int nx = g.nx, ny = g.ny, nz = g.nz;
+  const float* pr = r.ptr();
+  float* po = out.ptr();
+  parallelBlocks(std::size_t(r.nz), kSlabGrain, [&](std::size_t k0, std::size_t k1) {
+    for (int k = int(k0); k < int(k1); ++k)
+      for (int j = 0; j < r.ny; ++j) {
+        float* orow = po + r.index(0, j, k);
+        const float y0 = float(j) + oy, z0 = float(k) + oz;
+        // trilinearAt's clamped stencil written out (every axis of r has 2 or more samples here).
+        auto sample = [&](int i, float a, float b, float d) {
+          const float x = float(i) + ox - c * a, y = y0 - c * b, z = z0 - c * d;
+          if (x < 0 || y < 0 || z < 0 || x > bx || y > by || z > bz) { orow[i] = 0.f; return; }
+          const float gx = std::clamp(x - ox, 0.f, hx), gy = std::clamp(y - oy, 0.f, hy), gz = std::clamp(z - oz, 0.f, hz);
+          const int i0 = std::min(int(gx), r.nx - 2), j0 = std::min(int(gy), r.ny - 2), k0 = std::min(int(gz), r.nz - 2);
+          const float fx = gx - float(i0), fy = gy - float(j0), fz = gz - float(k0);
+          const float* q = pr + std::size_t(i0) + sy * std::size_t(j0) + sz * std::size_t(k0);
+          const float c00 = q[0] + fx * (q[1] - q[0]);
+          const float c10 = q[sy] + fx * (q[sy + 1] - q[sy]);
+          const float c01 = q[sz] + fx * (q[sz + 1] - q[sz]);
+          const float c11 = q[sz + sy] + fx * (q[sz + sy + 1] - q[sz + sy]);
+          const float c0 = c00 + fy * (c10 - c00), c1 = c01 + fy * (c11 - c01);
+          orow[i] = c0 + fz * (c1 - c0);
+        };
+        if constexpr (A == 0) {
+          // x-face (i, j, k): v-faces (i-1..i, j..j+1, k), w-faces (i-1..i, j, k..k+1); i-1 and i clamped.
+          const float* own = &u(0, j, k);
+          const float *v0 = &v(0, j, k), *v1 = &v(0, j + 1, k), *w0 = &w(0, j, k), *w1 = &w(0, j, k + 1);
+          for (int i = 0; i <= nx; ++i) {
+            const int il = std::max(i - 1, 0), ih = std::min(i, nx - 1);
+            sample(i, own[i], 0.25f * ((v0[il] + v0[ih]) + (v1[il] + v1[ih])),
+                   0.25f * ((w0[il] + w0[ih]) + (w1[il] + w1[ih])));
+          }
+        } else if constexpr (A == 1) {
+          // y-face (i, j, k): u-faces (i..i+1, j-1..j, k), w-faces (i, j-1..j, k..k+1); j-1 and j clamped.
+          const int jl = std::max(j - 1, 0), jh = std::min(j, ny - 1);
+          const float* own = &v(0, j, k);
+          const float *ua = &u(0, jl, k), *ub = &u(0, jh, k);
+          const float *wa0 = &w(0, jl, k), *wb0 = &w(0, jh, k), *wa1 = &w(0, jl, k + 1), *wb1 = &w(0, jh, k + 1);
+          for (int i = 0; i < nx; ++i)
+            sample(i, 0.25f * ((ua[i] + ua[i + 1]) + (ub[i] + ub[i + 1])), own[i],
+                   0.25f * ((wa0[i] + wb0[i]) + (wa1[i] + wb1[i])));
+        } else {
+          // z-face (i, j, k): u-faces (i..i+1, j, k-1..k), v-faces (i, j..j+1, k-1..k); k-1 and k clamped.
+          const int kl = std::max(k - 1, 0), kh = std::min(k, nz - 1);
+          const float* own = &w(0, j, k);
+          const float *ua = &u(0, j, kl), *ub = &u(0, j, kh);
+          const float *va0 = &v(0, j, kl), *vb0 = &v(0, j, kh), *va1 = &v(0, j + 1, kl), *vb1 = &v(0, j + 1, kh);
+          for (int i = 0; i < nx; ++i)
+            sample(i, 0.25f * ((ua[i] + ua[i + 1]) + (ub[i] + ub[i + 1])),
+                   0.25f * ((va0[i] + vb0[i]) + (va1[i] + vb1[i])), own[i]);
+        }
+      }
+  });
 }
 
 void faceResidual(const GridShape& g, const DomainBoundary& bc, const Array3f& u, const Array3f& v,
@@ -372,12 +466,9 @@ void intermediateVelocity(const GridShape& g, const DomainBoundary& bc, double d
   // advected semi-Lagrangian through u^n. Semi-Lagrangian, not MacCormack, even for a MacCormack
   // scene: these are grid-scale modes, and the interpolation's damping is what should act on them.
   faceResidual(g, bc, u, v, w, ws.nu, ws.nv, ws.nw, ws.ru, ws.rv, ws.rw, solidCells, closedFaces);
-  advectField(g, u, v, w, dt, AdvectionScheme::SemiLagrangian, SampleOffset{0.f, 0.5f, 0.5f}, ws.ru, ws.su,
-              ws.bu, 0.f);
-  advectField(g, u, v, w, dt, AdvectionScheme::SemiLagrangian, SampleOffset{0.5f, 0.f, 0.5f}, ws.rv, ws.sv,
-              ws.bv, 0.f);
-  advectField(g, u, v, w, dt, AdvectionScheme::SemiLagrangian, SampleOffset{0.5f, 0.5f, 0.f}, ws.rw, ws.sw,
-              ws.bw, 0.f);
+  advectFaceComponent<0>(g, u, v, w, dt, ws.ru, ws.su);
+  advectFaceComponent<1>(g, u, v, w, dt, ws.rv, ws.sv);
+  advectFaceComponent<2>(g, u, v, w, dt, ws.rw, ws.sw);
   // Eq. 1 at the nodes: u* = u^n advected by itself, plus dt times the forces.
   advectNodeVelocity(g, dt, scheme, ws.nu, ws.nv, ws.nw, ws.au, ws.av, ws.aw, ws.bu, ws.bv, ws.bw);
   if (conf) {
