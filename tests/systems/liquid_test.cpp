@@ -6,6 +6,8 @@
 #include <cmath>
 #include <cstdio>
 #include <numbers>
+#include <vector>
+#include <algorithm>
 
 #include "components/liquid.h"
 #include "components/mac_velocity.h"
@@ -78,6 +80,9 @@ DamBreakVolumes runDamBreak(bool volumeControl, bool countSpray = true) {
   s.fluid.resolution = 32;  // 32 x 16 x 16; the shipped scene is 64 x 32 x 32
   s.liquid->volumeControl.enabled = volumeControl;
   s.liquid->volumeControl.countSpray = countSpray;
+  // The gains the dam break used to ship with (k_P dt about 1 at max_dt); the shipped scene has no control.
+  s.liquid->volumeControl.proportionalGain = 50;
+  s.liquid->volumeControl.integralGain = 625;
   const auto t0 = std::chrono::steady_clock::now();
   Simulation sim(s);
   const double v0 = liquidVolume(sim.world(), sim.fluid());
@@ -105,20 +110,20 @@ DamBreakVolumes runDamBreak(bool volumeControl, bool countSpray = true) {
   return r;
 }
 
-// The dam break over 2 s (the 1%), both ways. Without volume control the particle level set alone
-// keeps the collapse (first 0.5 s) within 1.2% and, since the air band is made divergence free, loses 6-8%
-// over 2 s at this resolution, most of it into the spray (liquid plus spray at worst -3%, -1.6% at the
-// end; before the divergence-free extension -16%, almost all of it lost outright); bounded here so it
-// cannot get worse than the 16-20% of before. With the shipped scene's volume control (Kim et al. 2007, a PI controller on
-// the liquid plus the spray) the liquid stays within 1% over the whole 2 s; the level set alone is then
-// short by what the spray carries, which is printed.
+// The dam break over 2 s, both ways. Without volume control (the shipped scene) the particle level set
+// alone keeps the collapse (first 0.5 s) within 0.9%; over 2 s the level set's worst is 1.8% and level
+// set plus spray 2.6% (a gain at the end: +1.5% in the level set, 1.1% in the spray). Variants of the
+// method that should be equivalent (an RK2 or an Euler trace for the face residual) move these single
+// runs of a splash by about a point, so the bound is 3%: the 1% is not met. With the node change
+// alone (no face residual, engine/fluid/velocity.h) the same run lost 6.3% (3.1% with the spray). With
+// volume control (Kim et al. 2007, a PI controller on the liquid plus the spray; available, off in the
+// shipped scenes) the liquid stays within 1%; the controller hides the method's own error, which is why
+// the uncontrolled run is bounded first.
 TEST(Liquid, DamBreakKeepsItsVolumeWithin1PercentOver2sWithVolumeControl) {
   const DamBreakVolumes off = runDamBreak(false);
-  // 0.73% before the air band was made divergence free, 1.15% with it (which in exchange keeps the 2 s
-  // loss of liquid plus spray at 3% instead of 16%).
-  EXPECT_LT(off.worstCollapse, 0.015);
-  EXPECT_LT(off.worstWithSpray, 0.20);
-  EXPECT_LT(off.worst, 0.20);
+  EXPECT_LT(off.worstCollapse, 0.012);
+  EXPECT_LT(off.worstWithSpray, 0.03);
+  EXPECT_LT(off.worst, 0.03);
   // The column collapsed: its front ran at about the free-fall speed of its height.
   EXPECT_GT(off.vmax, 0.5 * std::sqrt(2 * 9.81 * 0.6));
 
@@ -206,6 +211,69 @@ TEST(Liquid, VolumeControlFollowsASourceAndLeavesAStillPoolStill) {
   for (int f = 0; f < p.frames; ++f) vmax = std::max(vmax, pool.stepFrame().maxVelocity);
   std::printf("still pool with volume control: max |u| over 100 steps %.3g sqrt(g h)\n", vmax / std::sqrt(9.81 * h));
   EXPECT_LT(vmax, 1e-3 * std::sqrt(9.81 * h));
+}
+
+// The surge front of a collapsing column against Martin & Moyce 1952 (a column a wide and 2a high,
+// n^2 = 2, against the end wall of a dry tank): Z = x_front / a at T = t sqrt(2 g / a), the values of their
+// tables as reproduced in the particle-method literature (Koshizuka & Oka 1996 compare against the same
+// points); not re-read from the primary source. a = 8 cells; a slab 8 cells deep with walls on all sides
+// (the flow is two-dimensional). The front is where phi crosses zero along the floor's first row of
+// cells, the mean over the slab's depth. No volume control: the volume it keeps is printed.
+TEST(Liquid, DamBreakFrontFollowsMartinAndMoyceWithoutVolumeControl) {
+  static constexpr double kT[] = {0.41, 0.84, 1.19, 1.43, 1.63, 1.83, 1.98, 2.20, 2.32, 2.51, 2.65, 2.83, 2.98, 3.11, 3.33};
+  static constexpr double kZ[] = {1.11, 1.22, 1.44, 1.67, 1.89, 2.11, 2.33, 2.56, 2.78, 3.00, 3.22, 3.44, 3.67, 3.89, 4.11};
+  SceneDef s = scene("dam_break");
+  s.fluid.size = Vec3d(2.0, 1.0, 0.25);
+  s.fluid.resolution = 64;  // dx = 1/32
+  s.liquid->volumeControl.enabled = false;
+  const double a = 0.25, dx = 2.0 / 64;
+  ShapeDef column;
+  column.kind = ShapeKind::Box;
+  column.center = Vec3d(a / 2 - 0.5, a - 0.5, 0.125);  // x in [-0.5, a], y in [-0.5, 2a]: against x- and the floor
+  column.halfExtents = Vec3d(0.5 + a / 2, 0.5 + a, 0.5);
+  s.liquid->shape = column;
+  s.fps = 120;
+  const double tEnd = 3.4 / std::sqrt(2 * 9.81 / a);
+  s.frames = int(std::ceil(tEnd * s.fps));
+  Simulation sim(s);
+  const double v0 = liquidVolume(sim.world(), sim.fluid());
+  auto front = [&]() {
+    const Array3f& phi = sim.world().require<LiquidLevelSet>(sim.fluid()).phi;
+    double sum = 0;
+    for (int k = 0; k < phi.nz; ++k) {
+      int i = -1;
+      for (int c = 0; c < phi.nx; ++c)
+        if (phi(c, 0, k) < 0) i = c;
+      double x = 0;
+      if (i >= 0) {
+        x = (i + 0.5) * dx;
+        if (i + 1 < phi.nx) x += dx * phi(i, 0, k) / (phi(i, 0, k) - phi(i + 1, 0, k));
+      }
+      sum += x;
+    }
+    return sum / phi.nz / a;
+  };
+  std::vector<double> T{0.0}, Z{front()};
+  double worstVolume = 0;
+  while (sim.frame() < s.frames) {
+    const FrameReport r = sim.stepFrame();
+    T.push_back(r.time * std::sqrt(2 * 9.81 / a));
+    Z.push_back(front());
+    worstVolume = std::max(worstVolume, std::abs(r.liquidVolume / v0 - 1));
+  }
+  double worst = 0;
+  std::printf("dam break front (n^2 = 2, a = 8 cells), T: Z simulated / Martin & Moyce\n");
+  for (std::size_t n = 0; n < std::size(kT); ++n) {
+    std::size_t q = 1;
+    while (q + 1 < T.size() && T[q] < kT[n]) ++q;
+    const double f = std::clamp((kT[n] - T[q - 1]) / (T[q] - T[q - 1]), 0.0, 1.0);
+    const double z = Z[q - 1] + f * (Z[q] - Z[q - 1]);
+    worst = std::max(worst, std::abs(z / kZ[n] - 1));
+    std::printf("  %.2f: %.2f / %.2f (%+.1f%%)\n", kT[n], z, kZ[n], 100 * (z / kZ[n] - 1));
+  }
+  std::printf("front: worst deviation %.1f%%; level set volume within %.2f%% to T = 3.4\n", 100 * worst,
+              100 * worstVolume);
+  EXPECT_LT(worst, 0.10);
 }
 
 // The film the dam break leaves on the floor, at rest: two cells thick or less, through the whole engine
