@@ -127,17 +127,28 @@ double sagAtRest(double spacing, double* corner, double* speed) {
 }
 
 // The sheet hanging from its four corners (the burning sheet of the paper's Fig. 12 hangs so): the
-// corners stay put, the sheet sags, comes to rest, and the sag converges as the lattice is refined.
+// corners stay put, the sheet sags, comes to rest, and the sag converges as the lattice is refined: on
+// three lattices the change from one to the next shrinks (as the cloth test of tests/dynamics does).
+// Measured: 6.32 / 6.79 / 7.10 cm, changes 0.47 then 0.31 cm (ratio 0.65; from 0.2 m to 0.1 m the change
+// is only 0.17 cm, so the coarsest lattices are not yet in the asymptotic range). That is slower than the
+// cloth test (ratio under 0.6, last change 2% of the sag), which holds each corner over a fixed square:
+// the scene pins four single points, and a membrane held at points has no finite continuum sag (the
+// displacement near a point support grows like log(1 / h)). The bounds are therefore the measured figures
+// (0.7, 5%): they claim that the changes shrink on these lattices, not a rate.
 TEST(Dynamics, SheetPinnedAtItsCornersSagsToARestThatConvergesWithTheLattice) {
-  double corner[2], speed[2];
-  const double coarse = sagAtRest(0.1, &corner[0], &speed[0]);
-  const double fine = sagAtRest(0.05, &corner[1], &speed[1]);
-  std::printf("pinned sheet: sag %.4f m (lattice 0.1 m), %.4f m (0.05 m); corners moved %.1e m; largest speed at rest "
-              "%.2e m/s\n", coarse, fine, std::max(corner[0], corner[1]), std::max(speed[0], speed[1]));
-  EXPECT_GT(fine, 0.01);
-  EXPECT_LT(std::abs(fine - coarse), 0.1 * fine);
-  EXPECT_EQ(std::max(corner[0], corner[1]), 0.0);
-  EXPECT_LT(std::max(speed[0], speed[1]), 0.02);
+  const double spacing[3] = {0.1, 0.05, 0.025};
+  double sag[3], corner[3], speed[3];
+  for (int k = 0; k < 3; ++k) sag[k] = sagAtRest(spacing[k], &corner[k], &speed[k]);
+  const double d1 = std::abs(sag[1] - sag[0]), d2 = std::abs(sag[2] - sag[1]);
+  std::printf("pinned sheet: sag %.4f / %.4f / %.4f m (lattice %.2f / %.2f / %.2f m): changes %.4f then %.4f m (ratio "
+              "%.2f); corners moved %.1e m; largest speed at rest %.2e m/s\n", sag[0], sag[1], sag[2], spacing[0],
+              spacing[1], spacing[2], d1, d2, d2 / d1, std::max({corner[0], corner[1], corner[2]}),
+              std::max({speed[0], speed[1], speed[2]}));
+  EXPECT_GT(sag[2], 0.01);
+  EXPECT_LT(d2, 0.7 * d1);
+  EXPECT_LT(d2, 0.05 * sag[2]);
+  EXPECT_EQ(std::max({corner[0], corner[1], corner[2]}), 0.0);
+  EXPECT_LT(std::max({speed[0], speed[1], speed[2]}), 0.02);
 }
 
 // Cloth dropped over a ball drapes around it: no node inside the ball or below the ground, and no two
