@@ -4,7 +4,9 @@
 #include <gtest/gtest.h>
 #include <tbb/task_arena.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 
 #include "components/mac_velocity.h"
 #include "components/temperature.h"
@@ -21,27 +23,55 @@ SceneDef smallPlume(int resolution = 16) {
   return s;
 }
 
+double maxFaceSpeed(Simulation& sim) {
+  const MacVelocity& vel = sim.world().require<MacVelocity>(sim.fluid());
+  double m = 0;
+  for (const Array3f* a : {&vel.u, &vel.v, &vel.w})
+    for (float x : a->data) m = std::max(m, double(std::abs(x)));
+  return m;
+}
+
+// The stepper's CFL limit (dt <= cfl dx / max|u|, with max|u| taken at the start of the substep) must be
+// the bound that holds the step: max_dt is lifted to a whole frame, the vent blows at only 0.1 m/s and the
+// buoyancy is ten times the scene's, so the CFL number (0.25 here) and the speed of the plume's rising gas
+// alone limit the substeps. Every substep is checked against the speed the flow had when it began (the
+// speed after the previous substep).
 TEST(Stepper, SubstepsLandExactlyOnFrameBoundariesAndRespectCfl) {
   SceneDef s = smallPlume();
-  s.cfl = 0.5;
+  s.cfl = 0.25;
+  s.maxDt = 1.0 / s.fps;
+  s.sources.at(0).velocity = Vec3d(0, 0.1, 0);
+  s.fluid.buoyancyTemperature *= 10;
   Simulation sim(s);
   const double dx = s.fluid.shape().dx;
-  double last = 0;
+  double last = 0, startSpeed = maxFaceSpeed(sim), worst = 0, fastest = 0;
+  int substeps = 0, belowMaxDt = 0;
   sim.onSubstep([&](const SubstepInfo& info) {
     EXPECT_GT(info.dt, 0);
     EXPECT_LE(info.dt, s.maxDt * (1 + 1e-12));
     EXPECT_NEAR(info.time, last + info.dt, 1e-12);
+    // The Courant number of this substep with the flow's own speed (the vent's speed may bound it further).
+    const double courant = info.dt * startSpeed / dx;
+    EXPECT_LE(courant, s.cfl * (1 + 1e-9)) << "frame " << info.frame << " substep " << info.substep;
+    worst = std::max(worst, courant);
+    fastest = std::max(fastest, startSpeed);
+    belowMaxDt += info.dt < 0.99 * s.maxDt;
+    ++substeps;
     last = info.time;
+    startSpeed = maxFaceSpeed(sim);
     return true;
   });
-  for (int f = 1; f <= 6; ++f) {
+  const int frames = 12;
+  for (int f = 1; f <= frames; ++f) {
     const FrameReport r = sim.stepFrame();
     EXPECT_EQ(r.time, f / s.fps) << "frame " << f;  // exactly, not approximately
     EXPECT_GE(r.substeps, 1);
-    // The CFL bound holds with the speed at the start of each substep; the speed at the end of the
-    // frame may be a little larger, so allow a factor of two on the mean substep.
-    EXPECT_LE(r.maxVelocity * (1.0 / s.fps) / r.substeps, 2 * s.cfl * dx);
   }
+  std::printf("[stepper] %d substeps over %d frames (dx %.4f m), largest flow speed %.3f m/s, largest Courant number "
+              "%.3f (cfl %.2f)\n", substeps, frames, dx, fastest, worst, s.cfl);
+  // The limit binds: the steps are cut below max_dt, and the flow (not only the vent) runs near the bound.
+  EXPECT_GT(belowMaxDt, substeps / 2);
+  EXPECT_GT(worst, 0.9 * s.cfl);
 }
 
 TEST(Determinism, SameStateHashAtOneAndTwoThreads) {
@@ -64,11 +94,14 @@ TEST(Determinism, ResumedStateReachesTheSameHash) {
   Simulation a(s);
   a.stepFrame();
   const StateArchive mid = a.saveState();
+  const std::uint64_t midHash = a.stateHash();
   a.stepFrame();
   const std::uint64_t expected = a.stepFrame().stateHash;
   Simulation b(s);
+  EXPECT_NE(b.stateHash(), midHash);
   b.loadState(mid);
   EXPECT_EQ(b.frame(), 1);
+  EXPECT_EQ(b.stateHash(), midHash) << "right after the load";
   b.stepFrame();
   EXPECT_EQ(b.stepFrame().stateHash, expected);
 }
