@@ -103,8 +103,13 @@ TEST(Velocity, StratifiedTemperatureGivesHeightOnlyVerticalForce) {
     }
 }
 
-// Mean vertical velocity change over all v-faces for a temperature blob of amplitude dT.
-double meanVerticalForce(double dT, const Vec3d& gravity, double* meanOther) {
+// A temperature blob of amplitude dT in a closed box, one step of dt = 0.05 from rest. Returns the vertical
+// impulse per unit volume, sum of the vertical faces' velocity change over the cell count, and in
+// `expected` what FSJ 2001 eq. 8 gives for it: dt beta mean(T - T_amb) over the cells (the force's volume
+// integral over the box's volume; the blob is zero at the walls to 1e-5, and the cell -> node -> face
+// averaging moves the force around without changing its sum). `meanOther` is the same for the other
+// two directions, which must stay zero.
+double meanVerticalForce(double dT, const Vec3d& gravity, double* meanOther, double* expected = nullptr) {
   const GridShape g = box(16, 16, 16, 1.0 / 16);
   Array3f T;
   T.resize(g.nx, g.ny, g.nz);
@@ -119,25 +124,37 @@ double meanVerticalForce(double dT, const Vec3d& gravity, double* meanOther) {
   f.buoyancyBeta = 0.15;
   f.ambientTemperature = 300;
   f.gravity = gravity;
+  const double dt = 0.05;
   NodeVelocityWorkspace ws;
-  intermediateVelocity(g, allOf(BoundaryKind::Wall), 0.05, AdvectionScheme::SemiLagrangian, f, m.u, m.v, m.w, ws);
-  auto mean = [](const Array3f& a) {
+  intermediateVelocity(g, allOf(BoundaryKind::Wall), dt, AdvectionScheme::SemiLagrangian, f, m.u, m.v, m.w, ws);
+  const double cells = double(T.size());
+  auto perCell = [&](const Array3f& a) {
     double s = 0;
     for (float x : a.data) s += x;
-    return s / double(a.size());
+    return s / cells;
   };
+  if (expected) {
+    double s = 0;
+    for (float x : T.data) s += double(x) - 300.0;
+    *expected = dt * f.buoyancyBeta * s / cells;
+  }
   const bool zUp = gravity.z() != 0;
-  if (meanOther) *meanOther = std::abs(mean(m.u)) + std::abs(zUp ? mean(m.v) : mean(m.w));
-  return zUp ? mean(m.w) : mean(m.v);
+  if (meanOther) *meanOther = std::abs(perCell(m.u)) + std::abs(zUp ? perCell(m.v) : perCell(m.w));
+  return zUp ? perCell(m.w) : perCell(m.v);
 }
 
 TEST(Velocity, HotBlobRisesColdBlobSinks) {
-  double other = 0;
-  const double hot = meanVerticalForce(500, Vec3d(0, -9.81, 0), &other);
-  EXPECT_GT(hot, 1e-4);
+  double other = 0, expected = 0;
+  const double hot = meanVerticalForce(500, Vec3d(0, -9.81, 0), &other, &expected);
+  std::printf("[buoyancy] hot blob: impulse per volume %.6e m/s, dt beta mean(T - T_amb) %.6e (ratio %.6f)\n", hot,
+              expected, hot / expected);
+  EXPECT_GT(expected, 1e-4);
+  EXPECT_NEAR(hot / expected, 1.0, 0.01);
   EXPECT_LT(other, 1e-6 * hot);
-  const double cold = meanVerticalForce(-100, Vec3d(0, -9.81, 0), &other);
-  EXPECT_LT(cold, -1e-5);
+  const double cold = meanVerticalForce(-100, Vec3d(0, -9.81, 0), &other, &expected);
+  std::printf("[buoyancy] cold blob: %.6e m/s, expected %.6e (ratio %.6f)\n", cold, expected, cold / expected);
+  EXPECT_LT(expected, -1e-5);
+  EXPECT_NEAR(cold / expected, 1.0, 0.01);
   EXPECT_LT(other, -1e-6 * cold);
   // `up` follows gravity: with g along -z the blob accelerates along +z.
   const double hotZ = meanVerticalForce(500, Vec3d(0, 0, -3.0), &other);
