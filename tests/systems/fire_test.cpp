@@ -5,9 +5,11 @@
 #include <cmath>
 #include <numbers>
 
+#include "components/divergence_source.h"
 #include "components/fuel.h"
 #include "components/mac_velocity.h"
 #include "engine/core/simulation.h"
+#include "engine/grid/interpolate.h"
 #include "systems/fluid_systems.h"
 
 namespace mb {
@@ -62,26 +64,60 @@ TEST(Fire, BlueCoreRecedesAtFlameSpeedInQuiescentGas) {
   }
 }
 
+// Mean radial velocity on a sphere of radius r about c: 200 directions of a Fibonacci sphere.
+double meanRadialVelocity(const GridShape& g, const MacVelocity& vel, const Vec3d& c, double r) {
+  const int n = 200;
+  double sum = 0;
+  for (int k = 0; k < n; ++k) {
+    const double z = 1 - (2 * k + 1.0) / n, rho = std::sqrt(1 - z * z);
+    const double ph = k * std::numbers::pi * (3 - std::sqrt(5.0));
+    const Vec3d dir(rho * std::cos(ph), rho * std::sin(ph), z);
+    sum += sampleMacVelocity(g, vel.u, vel.v, vel.w, c + r * dir).dot(dir);
+  }
+  return sum / n;
+}
+
 TEST(Fire, ExpansionPushesProductsOutwardAndFrontStillRecedesAtS) {
   const double r0 = 0.25;
   Simulation sim(quiescentFuelBall(r0, 5.0));
-  const double dx = sim.scene().fluid.shape().dx;
-  const double S = sim.scene().fire->flameSpeed;
+  const GridShape g = sim.scene().fluid.shape();
+  const double dx = g.dx;
+  const double S = sim.scene().fire->flameSpeed, ratio = sim.scene().fire->densityRatio;
   FrameReport rep;
   for (int f = 0; f < 3; ++f) rep = sim.stepFrame();
   const double r = radiusOf(rep.fuelVolume);
   // The fuel itself is still (the jump is on the products' side), so the front moves at S relative to
   // the ground; the smeared source lets some of the outflow reach into the fuel: allow 1.5 dx.
   EXPECT_NEAR(r, r0 - S * rep.time, 1.5 * dx);
-  // Products leave the front at about (ratio - 1) S = 2 m/s; the outflow decays as 1/r^2 away from it.
-  EXPECT_GT(rep.maxVelocity, 0.5 * (5.0 - 1.0) * S * 0.5);
-  EXPECT_LT(rep.maxVelocity, 2.0 * (5.0 - 1.0) * S);
-  // Radial outflow: at a point outside the ball on the +x axis, u > 0; on the -x axis, u < 0.
+  // Mass balance across the front (Nguyen, Fedkiw, Jensen 2002): the products leave it at (ratio - 1) S
+  // relative to the still fuel, and beyond the expansion source (a delta of half width 1.5 dx shifted into
+  // the products: 0 < phi < 3 dx) the outflow is a point source's, falling off as (r_f / r)^2.
+  // Measured: 0.853 and 0.854 of the prediction at r_f + 4 and 6 dx. The gap is the source's: its volume
+  // integral is 0.854 of (ratio - 1) S 4 pi r_f^2 (printed below), while the flux through each sphere
+  // matches that integral, so the projection is exact. Suspected cause (combust, engine/fluid/combustion.cpp):
+  // the area weight 1 - lap(phi) phi / 2 and the delta assume the fuel's phi is a distance outside the front,
+  // but the expansion flow leaves |grad phi| near 0.7 there (measured on the +x axis). Not fixed here.
   const MacVelocity& vel = sim.world().require<MacVelocity>(sim.fluid());
-  const int n = vel.v.nx, c = n / 2;
-  const int off = static_cast<int>((r0 + 0.1) / dx);
-  EXPECT_GT(vel.u(c + off, c, c), 0.05f);
-  EXPECT_LT(vel.u(c - off, c, c), -0.05f);
+  const Vec3d c(0.5, 0.5, 0.5);
+  // The source's own total, from the last substep: the volume rate the expansion adds.
+  const Array3f& div = sim.world().require<DivergenceSource>(sim.fluid()).value;
+  double total = 0;
+  for (float x : div.data) total += x;
+  total *= dx * dx * dx;
+  const double front = (ratio - 1) * S * 4 * std::numbers::pi * r * r;
+  std::printf("[fire] expansion source: %.4f m^3/s in all, (ratio - 1) S 4 pi r_f^2 = %.4f m^3/s (ratio %.3f)\n", total,
+              front, total / front);
+  for (double cells : {4.0, 6.0}) {
+    const double at = r + cells * dx;
+    const double measured = meanRadialVelocity(g, vel, c, at);
+    const double predicted = (ratio - 1) * S * (r / at) * (r / at);
+    const double flux = measured * 4 * std::numbers::pi * at * at;
+    std::printf("[fire] front radius %.4f m; at r_f + %.0f dx: radial velocity %.4f m/s, (ratio - 1) S (r_f / r)^2 = "
+                "%.4f m/s (ratio %.3f); flux %.4f m^3/s = %.4f of the source\n", r, cells, measured, predicted,
+                measured / predicted, flux, flux / total);
+    EXPECT_NEAR(measured / predicted, 1.0, 0.2) << "at r_f + " << cells << " dx";
+    EXPECT_NEAR(flux / total, 1.0, 0.02) << "at r_f + " << cells << " dx";
+  }
 }
 
 }  // namespace
