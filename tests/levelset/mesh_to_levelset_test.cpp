@@ -1,6 +1,7 @@
 // Checks of OBJ reading and mesh -> signed distance (engine/io/mesh_to_levelset.h; kept beside the other
 // level-set tests): a generated cube (quads, so the fan split is exercised) and a UV sphere get the right
-// signed distance within dx/2 in the band and the clamp beyond it; malformed files are refused.
+// signed distance in the band (the cube to 1e-4 dx, the sphere to 0.05 dx) and the clamp beyond it;
+// malformed files are refused.
 #include "engine/io/mesh_to_levelset.h"
 
 #include <gtest/gtest.h>
@@ -84,10 +85,12 @@ TEST(MeshToLevelSet, CubeObjHasTheBoxSignedDistance) {
           clampedOk += std::abs(std::abs(p) - band * g.dx) < 1e-6 && (p < 0) == (d < 0);
         }
       }
-  std::printf("[mesh to level set] cube: %d band cells, max |phi - d| %.4f dx; %d/%d far cells clamped\n", inBand,
+  std::printf("[mesh to level set] cube: %d band cells, max |phi - d| %.2e dx; %d/%d far cells clamped\n", inBand,
               worst / g.dx, clampedOk, clampedAll);
   EXPECT_GT(inBand, 1000);
-  EXPECT_LT(worst, 0.5 * g.dx);
+  // The box is exactly a triangle mesh, so the distance is exact up to float rounding (OpenVDB works in
+  // float index space): measured 4.4e-6 dx.
+  EXPECT_LT(worst, 1e-4 * g.dx);
   EXPECT_EQ(clampedOk, clampedAll);
 
   // The round trip through writeObj gives the same triangles.
@@ -134,9 +137,10 @@ TEST(MeshToLevelSet, UvSphereHasTheSphereSignedDistance) {
         const double d = (g.cellCenter(i, j, k) - c).norm() - R;
         if (std::abs(d) < 2 * g.dx) worst = std::max(worst, std::abs(phi(i, j, k) - d));
       }
-  // The polygon lies inside the sphere by at most R (1 - cos(pi / 48)) = 0.0006, a fortieth of a cell.
-  std::printf("[mesh to level set] sphere: max |phi - d| %.4f dx\n", worst / g.dx);
-  EXPECT_LT(worst, 0.5 * g.dx);
+  // The polygon lies inside the sphere by at most R (1 - cos(pi / 48)) = 0.0006, a fortieth of a cell:
+  // the distance to it differs from the sphere's by no more. Measured 0.021 dx.
+  std::printf("[mesh to level set] sphere: max |phi - d| %.2e dx\n", worst / g.dx);
+  EXPECT_LT(worst, 0.05 * g.dx);
 }
 
 TEST(MeshToLevelSet, MalformedObjIsRefusedWithTheLine) {
