@@ -379,8 +379,11 @@ TEST(ParticleLevelSet, BitIdenticalAtOneAndTwoThreads) {
   EXPECT_EQ(a.ps.removed, b.ps.removed);
 }
 
-// Reseeding keeps at most particlesPerCell non-removed particles per cell, deletes particles far from
-// the interface and keeps removed ones.
+// Reseeding (Enright et al. 2002 section 3.4) leaves exactly particlesPerCell non-removed particles in
+// every band cell of the new level set and at most that many anywhere else: it deletes particles far
+// from the interface and the surplus of an overfull cell, refills underfull band cells, and keeps
+// removed ones. Attraction is off so that every particle stays in the cell that drew it and the count
+// per cell is exact.
 TEST(ParticleReseeding, DeletesFarAndOverfullAndRefills) {
   GridShape g;
   g.nx = g.ny = g.nz = 20; g.dx = 0.05;
@@ -389,30 +392,77 @@ TEST(ParticleReseeding, DeletesFarAndOverfullAndRefills) {
   fill(g, phi, [&](const Vec3d& p) { return (p - c).norm() - 0.3; });
   ParticleLevelSetOptions opt;
   opt.particlesPerCell = 8;
+  opt.attractionIterations = 0;
   ParticleWorkspace ws;
   ParticleSet ps;
-  const std::size_t n0 = seedParticles(g, phi, opt, ps, ws);
+  seedParticles(g, phi, opt, ps, ws);
   // The sphere moves by 2 dx in x: particles on one side fall far outside the new band.
   Array3f moved;
   fill(g, moved, [&](const Vec3d& p) { return (p - c - Vec3d(2 * g.dx, 0, 0)).norm() - 0.3; });
   ps.removed[0] = 1;  // a removed particle survives reseeding
   const float x0 = ps.x[0];
+  // Make one band cell of the new level set overfull: 5 extra copies of a particle of cell (12, 10, 15),
+  // just inside the moved sphere's +z side (phi = -0.023 at its centre).
+  auto cellOf = [&](std::size_t p) {
+    const Vec3d X = toIndexSpace(g, Vec3d(ps.x[p], ps.y[p], ps.z[p]));
+    return Vec3i(int(std::floor(X.x())), int(std::floor(X.y())), int(std::floor(X.z())));
+  };
+  const Vec3i full(12, 10, 15);
+  ASSERT_LT(std::abs(moved(full.x(), full.y(), full.z())), float(3 * g.dx));
+  std::size_t src = ps.size();
+  for (std::size_t p = 1; p < ps.size(); ++p)
+    if (cellOf(p) == full) { src = p; break; }
+  ASSERT_LT(src, ps.size());
+  for (int k = 0; k < 5; ++k) {
+    const std::size_t q = ps.size();
+    ps.resize(q + 1);
+    ps.x[q] = ps.x[src]; ps.y[q] = ps.y[src]; ps.z[q] = ps.z[src];
+    ps.radius[q] = ps.radius[src]; ps.sign[q] = ps.sign[src]; ps.removed[q] = 0;
+  }
+  const std::size_t before = ps.size();
   const ReseedStats st = reseedParticles(g, moved, opt, 1, ps, ws);
-  std::printf("[reseed] %zu -> %zu particles (-%zu +%zu)\n", n0, ps.size(), st.deleted, st.added);
-  EXPECT_EQ(ps.size(), n0 - st.deleted + st.added);
-  EXPECT_GT(st.deleted, 0u);
+  std::printf("[reseed] %zu -> %zu particles (-%zu +%zu)\n", before, ps.size(), st.deleted, st.added);
+  EXPECT_EQ(ps.size(), before - st.deleted + st.added);
+  EXPECT_GT(st.deleted, 5u);
   EXPECT_GT(st.added, 0u);
   EXPECT_EQ(ps.removed[0], 1);
   EXPECT_EQ(ps.x[0], x0);
+  // The survivors come first (stable compaction), each within b_max + r_max = 3.5 dx of the interface on its
+  // side; the new ones follow. A new particle drawn in a band cell's corner may lie beyond 3.5 dx (the cell
+  // centre is within 3 dx, the corner up to 0.87 dx further): the next reseeding replaces it.
+  const std::size_t survivors = before - st.deleted;
+  std::size_t farNew = 0;
   Array3<int> count;
   count.resize(g.nx, g.ny, g.nz, 0);
   for (std::size_t p = 0; p < ps.size(); ++p) {
     if (ps.removed[p]) continue;
-    EXPECT_LE(ps.sign[p] * phiAt(g, moved, ps, p), float(3.5 * g.dx) * (1 + 1e-5f));
+    const Vec3i q = cellOf(p);
+    ++count(q.x(), q.y(), q.z());
+    const float d = ps.sign[p] * phiAt(g, moved, ps, p);
+    if (p < survivors)
+      EXPECT_LE(d, float(3.5 * g.dx) * (1 + 1e-5f));
+    else
+      farNew += d > float(3.5 * g.dx);
   }
-  // A second reseeding of a freshly reseeded set changes little (the particles fill the band already).
+  std::size_t bandCells = 0, wrong = 0;
+  for (std::size_t cidx = 0; cidx < moved.size(); ++cidx) {
+    const bool band = std::abs(moved.data[cidx]) < float(3 * g.dx);
+    bandCells += band;
+    const bool ok = band ? count.data[cidx] == opt.particlesPerCell : count.data[cidx] <= opt.particlesPerCell;
+    if (!ok && wrong++ < 5)
+      ADD_FAILURE() << "cell " << cidx << (band ? " (band)" : " (outside the band)") << " holds " << count.data[cidx]
+                    << " particles, expected " << (band ? "exactly " : "at most ") << opt.particlesPerCell;
+  }
+  std::printf("[reseed] %zu band cells, %zu with a wrong count; the overfull cell holds %d\n", bandCells, wrong,
+              count(full.x(), full.y(), full.z()));
+  EXPECT_EQ(wrong, 0u);
+  EXPECT_EQ(count(full.x(), full.y(), full.z()), opt.particlesPerCell);
+  // A second reseeding of the reseeded set only replaces the new particles that lie beyond 3.5 dx: every
+  // band cell is full, nothing else is far.
   const ReseedStats st2 = reseedParticles(g, moved, opt, 2, ps, ws);
-  EXPECT_LT(st2.added + st2.deleted, st.added + st.deleted);
+  std::printf("[reseed] again: -%zu +%zu (%zu new particles beyond 3.5 dx)\n", st2.deleted, st2.added, farNew);
+  EXPECT_EQ(st2.deleted, farNew);
+  EXPECT_EQ(st2.added, st2.deleted);
 }
 
 }  // namespace
