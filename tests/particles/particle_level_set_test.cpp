@@ -1,6 +1,6 @@
 // Checks of the particle level set (Enright, Fedkiw, Ferziger, Mitchell 2002): seeding fills each band
 // cell with the right count, each particle on its own side inside the band; Zalesak's slotted disk keeps
-// more of its area with particles than the plain WENO5 level set and loses under 1%; error correction
+// more of its area with particles than the plain WENO5 level set and loses under 0.3%; error correction
 // repairs a level set pulled off the particles; the batched advection equals the plain RK3 bit for bit;
 // every tool is bit-identical at 1 and 2 threads.
 #include "tests/support/grid_fill.h"
@@ -208,7 +208,7 @@ struct ZalesakResult {
   std::size_t particles = 0, escaped = 0, removed = 0;
 };
 
-ZalesakResult runZalesak(bool particles, int particlesPerCell) {
+ZalesakResult runZalesak(int particlesPerCell) {
   GridShape g;
   g.nx = g.ny = 100; g.nz = 3; g.dx = 1.0;
   Array3f phi, u, v, w;
@@ -226,12 +226,11 @@ ZalesakResult runZalesak(bool particles, int particlesPerCell) {
   PdeReinitOptions reinitOpt;
   reinitOpt.bandCells = 6;  // measured: band 5 gives -0.18%, 10 iterations of band 4 -0.62%
   ZalesakResult res;
-  if (particles) res.particles = seedParticles(g, phi, opt, ps, pws);
+  res.particles = seedParticles(g, phi, opt, ps, pws);
   const int frames = 50, particleSteps = 6;  // about one cell of motion per particle step
   const double dt = 628.0 / frames;
   for (int f = 0; f < frames; ++f) {
     advectLevelSet(g, u, v, w, dt, phi, ws, 0.5);
-    if (!particles) continue;
     for (int s = 0; s < particleSteps; ++s) advectParticles(g, u, v, w, dt / particleSteps, ps);
     // Enright section 3.3: correct, reinitialize, correct again, then adjust the radii. The PDE
     // reinitialization (Russo-Smereka sub-cell fix) is used: measured -0.08% area with it, -1.9% with the
@@ -323,16 +322,16 @@ TEST(ParticleCorrection, TrappedAirParticlesAreFoundAndStopCarvingTheLiquid) {
   EXPECT_LT(std::abs(final[1]), 1e-4);
 }
 
+// The plain level set on the same disk, grid and steps is LevelSetAdvection.ZalesakDiskAfterOneRevolution
+// (tests/levelset/evolve_test.cpp): measured -0.96% area, 34 cells flipped. It is not run again here; the
+// particles must keep the area within 0.3%, under a third of that loss.
 TEST(ParticleLevelSet, ZalesakDiskKeepsMoreAreaThanThePlainLevelSet) {
-  const ZalesakResult plain = runZalesak(false, 0);
-  const ZalesakResult pls = runZalesak(true, 64);
-  std::printf("[zalesak] plain: area change %+.3f%%, %d cells flipped\n", 100 * plain.areaChange, plain.flipped);
+  const ZalesakResult pls = runZalesak(64);
   std::printf("[zalesak] particles (%zu, 64 per band cell): area change %+.3f%%, %d cells flipped, %zu escapes "
-              "corrected, %zu removed\n", pls.particles, 100 * pls.areaChange, pls.flipped, pls.escaped, pls.removed);
-  EXPECT_LT(std::abs(pls.areaChange), std::abs(plain.areaChange));
-  EXPECT_LT(std::abs(pls.areaChange), 0.01);
-  // Measured: plain -0.96% and 34 cells flipped; particles -0.08% and 31 flipped. The flipped counts are
-  // too close to assert an order; printed only.
+              "corrected, %zu removed (plain level set: -0.96%%, 34 flipped)\n", pls.particles, 100 * pls.areaChange,
+              pls.flipped, pls.escaped, pls.removed);
+  EXPECT_LT(std::abs(pls.areaChange), 0.003);
+  EXPECT_GT(pls.escaped, 0u);  // the particles did correct the level set
 }
 
 // ---------------------------------------------------------------------------------------------------------
