@@ -10,6 +10,8 @@
 #include "components/liquid.h"
 #include "components/mac_velocity.h"
 #include "engine/core/simulation.h"
+#include "engine/levelset/geometry.h"
+#include "engine/levelset/shape.h"
 #include "engine/scene/scene_json.h"
 #include "tests/support/determinism.h"
 #include "systems/liquid_systems.h"
@@ -260,10 +262,35 @@ TEST(Liquid, ASourceFillsAtItsInflowRateAndASinkDrains) {
   sink.shape.radius = 0.25;
   d.sources.push_back(sink);
   Simulation drain(d);
+  // The first substep starts from rest, so nothing flows into the sink during it: what it removes is the
+  // liquid inside the sink's region, the half of the ball that lies in the tank (the pool covers it). On
+  // the grid that is the volume of max(phi, -d_sink) less the pool's, d_sink the ball's distance at the
+  // cell centres; the grid's figure and the half ball's differ by the smeared Heaviside's resolution of a
+  // ball 4 cells across.
+  const double v0 = liquidVolume(drain.world(), drain.fluid());
+  const GridShape g = d.fluid.shape();
+  Array3f carved = drain.world().require<LiquidLevelSet>(drain.fluid()).phi;
+  for (int k = 0; k < g.nz; ++k)
+    for (int j = 0; j < g.ny; ++j)
+      for (int i = 0; i < g.nx; ++i)
+        carved(i, j, k) = std::max(carved(i, j, k), float(-signedDistance(sink.shape, g.cellCenter(i, j, k))));
+  const double onGrid = v0 - levelSetVolume(g, carved);
+  double afterFirst = -1;
+  drain.onSubstep([&](const SubstepInfo& info) {
+    if (info.frame == 1 && info.substep == 1) afterFirst = liquidVolume(drain.world(), drain.fluid());
+    return true;
+  });
   const double a = drain.stepFrame().liquidVolume;
   double b = a;
   for (int f = 1; f < 24; ++f) b = drain.stepFrame().liquidVolume;
-  EXPECT_LT(b, a) << "the sink removes liquid";
+  const double region = 2.0 / 3.0 * std::numbers::pi * std::pow(sink.shape.radius, 3);
+  std::printf("sink: first substep removed %.5f m^3; the sink's region in the tank holds %.5f m^3 on the grid (ratio "
+              "%.4f), %.5f m^3 as a half ball (ratio %.4f); %.5f m^3 left after 0.5 s of %.5f\n", v0 - afterFirst,
+              onGrid, (v0 - afterFirst) / onGrid, region, (v0 - afterFirst) / region, b, v0);
+  ASSERT_GE(afterFirst, 0);
+  EXPECT_NEAR((v0 - afterFirst) / onGrid, 1.0, 0.01);
+  EXPECT_NEAR((v0 - afterFirst) / region, 1.0, 0.1);
+  EXPECT_LT(b, a) << "the sink keeps removing the liquid that flows into it";
 }
 
 // Zalesak's disk through the engine (the shipped validation scene, one full revolution): with particles
