@@ -15,6 +15,7 @@
 #include <cstdio>
 #include <numbers>
 #include <tuple>
+#include <vector>
 
 #include "engine/grid/interpolate.h"
 #include "tests/support/grid_fill.h"
@@ -298,9 +299,32 @@ TEST(RemovedParticles, NoParticleEndsInsideAWallOrAnObstacle) {
   }
   RemovedParticleOptions opt;
   const double dt = 1.0 / 200;
+  // Mechanical energy per unit mass, 1/2 |v|^2 - g . x (kinetic energy alone grows in free fall): free
+  // flight keeps it (exactly, up to float rounding), inelastic contacts and friction only take it away.
+  // The one gain allowed is the contact's projection, which lifts a particle that sank into a surface
+  // during the step back onto it (plus a hundredth of a cell off a solid): g (|v_n| dt + 0.01 dx) at
+  // most, less than the 1/2 v_n^2 the same contact removes except at the slowest impacts.
+  auto energy = [&](std::size_t p) {
+    const Vec3d x(rp.x[p], rp.y[p], rp.z[p]), v(rp.vx[p], rp.vy[p], rp.vz[p]);
+    return 0.5 * v.squaredNorm() - opt.gravity.dot(x);
+  };
+  auto kinetic = [&] {
+    double k = 0;
+    for (std::size_t p = 0; p < rp.size(); ++p) k += 0.5 * Vec3d(rp.vx[p], rp.vy[p], rp.vz[p]).squaredNorm();
+    return k;
+  };
+  const double kinetic0 = kinetic();
+  std::vector<double> e(rp.size());
+  for (std::size_t p = 0; p < rp.size(); ++p) e[p] = energy(p);
+  double total0 = 0;
+  for (double x : e) total0 += x;
+  double worstGain = 0, worstTotalGain = -1e9, totalPrev = total0;
+  const int steps = 400;
+  std::vector<double> kineticAt;
   double minSolid = 1e9, minExact = 1e9, minWall = 1e9;
-  for (int step = 0; step < 300; ++step) {
+  for (int step = 0; step < steps; ++step) {
     ASSERT_EQ(advanceRemovedParticles(g, opt, &solid, dt, rp), 0u);
+    double total = 0;
     for (std::size_t p = 0; p < rp.size(); ++p) {
       const Vec3d x(rp.x[p], rp.y[p], rp.z[p]);
       const double s = sampleCells(g, solid, x);
@@ -311,18 +335,43 @@ TEST(RemovedParticles, NoParticleEndsInsideAWallOrAnObstacle) {
         const double lo = x[a] - g.origin[a] - rp.radius[p], hi = g.origin[a] + g.dx * 24 - x[a] - rp.radius[p];
         minWall = std::min({minWall, lo, hi});
       }
+      const double ep = energy(p);
+      worstGain = std::max(worstGain, ep - e[p]);
+      e[p] = ep;
+      total += ep;
     }
+    worstTotalGain = std::max(worstTotalGain, total - totalPrev);
+    totalPrev = total;
+    if ((step + 1) % 100 == 0) kineticAt.push_back(kinetic());
   }
-  std::printf("[collision] after 300 steps: min solid phi %.2e dx (exact distance %.3f dx), min wall gap %.2e dx\n",
-              minSolid / g.dx, minExact / g.dx, minWall / g.dx);
+  std::printf("[collision] after %d steps: min solid phi %.2e dx (exact distance %.3f dx), min wall gap %.2e dx\n",
+              steps, minSolid / g.dx, minExact / g.dx, minWall / g.dx);
   EXPECT_GE(minWall, -1e-6);  // float rounding of origin + r
   // The trilinear solid distance is within a fraction of a cell of the exact one.
   EXPECT_GT(minExact, -0.1 * g.dx);
-  // Everything has come to rest on the floor or the ball (inelastic contacts, friction): no energy gain.
+  // Energy: no particle gains more than the projection's lift in a step, and the spray's total never grows.
+  // |v_n| <= 5.6 m/s: launched at up to 2 sqrt(3) m/s, falling at most 1 m.
+  const double lift = 9.81 * (5.6 * dt + 0.011 * g.dx);
+  std::size_t moving = 0;
   double maxSpeed = 0;
-  for (std::size_t p = 0; p < rp.size(); ++p) maxSpeed = std::max(maxSpeed, double(Vec3f(rp.vx[p], rp.vy[p], rp.vz[p]).norm()));
-  std::printf("[collision] max speed after 1.5 s: %.3f m/s\n", maxSpeed);
-  EXPECT_LT(maxSpeed, 4.0);
+  for (std::size_t p = 0; p < rp.size(); ++p) {
+    const double sp = Vec3d(rp.vx[p], rp.vy[p], rp.vz[p]).norm();
+    maxSpeed = std::max(maxSpeed, sp);
+    moving += sp > 0;
+  }
+  std::printf("[collision] energy per unit mass: worst gain of a particle in a step %.2e J/kg (bound %.2e), worst "
+              "step change of the total %+.3e of %.3e J/kg; kinetic energy %.3e at the start, then every 0.5 s:",
+              worstGain, lift, worstTotalGain, total0, kinetic0);
+  for (double k : kineticAt) std::printf(" %.3e", k);
+  std::printf("; after 2 s %zu of %zu particles still move, max speed %.2e m/s\n", moving, rp.size(), maxSpeed);
+  EXPECT_LT(worstGain, lift);
+  EXPECT_LE(worstTotalGain, 0.0);
+  // Everything comes to rest on the floor or the ball (inelastic contacts, friction): measured after 2 s,
+  // 5 of 3000 particles still move and 4e-5 of the kinetic energy is left. Those few crept off the ball:
+  // the contact's projection lifts a resting particle along the (trilinear) normal each step, which on a
+  // slope moves it downhill by 1/2 g dt^2 sin(theta) even where friction holds its velocity at zero.
+  EXPECT_LT(kineticAt.back(), 1e-4 * kinetic0);
+  EXPECT_LT(moving, rp.size() / 200);
 }
 
 // Coulomb friction on the floor: the normal velocity (g dt per step) is removed, the sliding speed
