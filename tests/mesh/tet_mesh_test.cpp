@@ -147,9 +147,41 @@ void expectConforming(const TetMesh& m) {
     EXPECT_LT(m.redFirstChild[r], 0);
     EXPECT_EQ(m.redLevel[r], m.tetLevel[e]);
   }
-  // Every node lies on the finest lattice and is a node of its own level's lattice.
-  for (std::size_t i = 0; i < m.nodeCount(); ++i)
-    ASSERT_LE(m.nodeLevel[i], m.lattice.maxDepth) << "node off the finest BCC lattice";
+  // Lattice parity per level. The level-l BCC lattice has cube edge s = 2^(maxDepth + 1 - l) units: its
+  // points are the cube corners (every coordinate = 0 mod s) and the cube centres (every coordinate =
+  // s/2 mod s). A node that appeared at level l is such a point and (l > 0) not one of level l - 1's.
+  // A red tetrahedron of level l joins two corners and two centres of that lattice (an edge of each
+  // cubic sublattice); a green one splits a red leaf at its edges' midpoints, level-(l + 1) points.
+  const int depth = m.lattice.maxDepth;
+  auto parity = [&](const Vec3i& x, int level) {  // 0: corner, 1: centre, -1: not a point of that lattice
+    const int sz = 1 << (depth + 1 - level), h = sz / 2;
+    auto mod = [&](int c) { return ((c % sz) + sz) % sz; };
+    if (mod(x.x()) == 0 && mod(x.y()) == 0 && mod(x.z()) == 0) return 0;
+    if (mod(x.x()) == h && mod(x.y()) == h && mod(x.z()) == h) return 1;
+    return -1;
+  };
+  for (std::size_t i = 0; i < m.nodeCount(); ++i) {
+    const int l = m.nodeLevel[i];
+    ASSERT_LE(l, depth);
+    ASSERT_GE(parity(m.nodeLattice[i], l), 0) << "node " << i << " of level " << l << " off its lattice";
+    if (l > 0) ASSERT_LT(parity(m.nodeLattice[i], l - 1), 0) << "node " << i << " already on level " << l - 1;
+  }
+  for (std::size_t e = 0; e < m.tetCount(); ++e) {
+    const int l = m.tetLevel[e];
+    const bool green = m.tetColor[e] == ElementColor::Green;
+    int corners = 0, centres = 0;
+    for (int k = 0; k < 4; ++k) {
+      const int n = m.tets[e][k];
+      ASSERT_LE(m.nodeLevel[n], l + (green ? 1 : 0)) << "element " << e << " of level " << l;
+      const int p = parity(m.nodeLattice[n], green ? l + 1 : l);
+      ASSERT_GE(p, 0) << "element " << e << " of level " << l << ": node off the lattice";
+      (p == 0 ? corners : centres)++;
+    }
+    if (!green) {
+      EXPECT_EQ(corners, 2) << "red element " << e << " of level " << l;
+      EXPECT_EQ(centres, 2) << "red element " << e << " of level " << l;
+    }
+  }
 }
 
 TEST(TetMesh, ConformingAfterGreenClosure) {
@@ -249,8 +281,10 @@ TEST(TetMesh, VolumeConvergesWithDepth) {
     err[d] = std::abs(enclosedVolume(s.vertices, s.triangles) - exact) / exact;
     std::printf("depth %d: %zu tets, volume error %.3e\n", d, m.tetCount(), err[d]);
   }
-  EXPECT_LT(err[1], 0.5 * err[0]);
-  EXPECT_LT(err[2], 0.5 * err[1]);
+  // Measured: ratios 0.249 and 0.249 (second order: 0.25); first order would give 0.5.
+  std::printf("error ratios %.3f, %.3f (second order: 0.25)\n", err[1] / err[0], err[2] / err[1]);
+  EXPECT_LT(err[1], 0.3 * err[0]);
+  EXPECT_LT(err[2], 0.3 * err[1]);
 }
 
 TEST(TetMesh, NodeTransferCopiesSurvivorsAndInterpolatesNewNodes) {
