@@ -222,8 +222,17 @@ Vec3d centreOfMass(const FemBody& b) {
   return c / m;
 }
 
+double kineticEnergy(const FemBody& b) {
+  double k = 0;
+  for (std::size_t i = 0; i < b.x.size(); ++i) k += 0.5 * b.mass[i] * b.v[i].squaredNorm();
+  return k;
+}
+
+// A flat elastic torus (tube radius 0.1 m) dropped from a centre height of 0.5 m bounces lower than it
+// fell and comes to rest lying on the ground: its kinetic energy is then a tiny fraction of the m g h it
+// gained in the fall, and its centre sits at the tube radius (less the sag under its own weight).
 TEST(FemContact, TorusBouncesLowerAndStaysAboveGround) {
-  const double h0 = 0.5;
+  const double h0 = 0.5, tube = 0.1;
   const TetMesh mesh = torusMesh(0.05, 0, Vec3d(0, h0, 0));
   FemMaterial mat;
   mat.youngsModulus = 2e5;
@@ -234,10 +243,21 @@ TEST(FemContact, TorusBouncesLowerAndStaysAboveGround) {
   FemParams p;
   p.newtonIterations = 2;
   const double y0 = centreOfMass(b).y();
+  // Contact is on the mesh's nodes, and the lattice's elements reach past the torus's surface (by up to a
+  // cube, 0.05 m, below it): at rest the centre lies between the tube radius and the depth of the lowest
+  // node below it at the start (the body settles on its overhanging elements).
+  double lowest0 = 1e9;
+  for (const auto& x : b.x) lowest0 = std::min(lowest0, x.y());
+  const double restHeight = y0 - lowest0;
+  double mass = 0;
+  for (double m : b.mass) mass += m;
+  const double fallEnergy = mass * 9.81 * (y0 - restHeight);
   double minY = 1e9, yAfterImpact = -1e9, vUp = 0;
   bool impacted = false;
   const double dt = 1.0 / 240;
-  for (int step = 0; step < 240; ++step) {
+  const int steps = 240;
+  double yAt09 = 0;
+  for (int step = 0; step < steps; ++step) {
     p.time = step * dt;
     const FemStepStats st = stepFem(b, p, ground, dt, ws);
     EXPECT_FALSE(st.solverFailed);
@@ -248,15 +268,23 @@ TEST(FemContact, TorusBouncesLowerAndStaysAboveGround) {
     for (std::size_t i = 0; i < b.x.size(); ++i) { vc += b.mass[i] * b.v[i]; m += b.mass[i]; }
     vc /= m;
     if (impacted) { vUp = std::max(vUp, vc.y()); yAfterImpact = std::max(yAfterImpact, centreOfMass(b).y()); }
+    if (step == 215) yAt09 = centreOfMass(b).y();
   }
-  std::printf("torus: %zu tets, COM y0 %.3f, highest after impact %.3f, max upward COM speed %.3f, min node y %.2e\n",
-              b.tetCount(), y0, yAfterImpact, vUp, minY);
+  const double ke = kineticEnergy(b), yRest = centreOfMass(b).y();
+  std::printf("torus: %zu tets, COM y0 %.3f, highest after impact %.3f, max upward COM speed %.3f, min node y %.2e; "
+              "after %.1f s: kinetic energy %.3e J = %.2e of m g h, COM y %.4f m (tube radius %.2f, lowest node %.4f m below "
+              "the centre at the start); moved %.1e m in the last 0.1 s\n", b.tetCount(), y0, yAfterImpact, vUp, minY,
+              steps * dt, ke, ke / fallEnergy, yRest, tube, restHeight, std::abs(yRest - yAt09));
   ASSERT_TRUE(impacted);
   EXPECT_GE(minY, -1e-9);           // contact projection keeps every node above the ground
   EXPECT_GT(vUp, 0.1);              // the elastic torus bounced (COM moving up at > 0.1 m/s)
   EXPECT_LT(yAfterImpact, y0 - 0.1);// but lower than it fell
-  // Came down to rest on its lower surface: COM near the tube radius above ground, no node below.
-  EXPECT_GT(centreOfMass(b).y(), 0.05);
+  // At rest lying on the ground (measured: 5.4e-7 of m g h left, centre at 0.1227 m, settling by 2e-4 m
+  // in the last 0.1 s).
+  EXPECT_LT(ke, 1e-5 * fallEnergy);
+  EXPECT_LT(std::abs(yRest - yAt09), 1e-3);
+  EXPECT_GT(yRest, tube);
+  EXPECT_LT(yRest, restHeight);
 }
 
 TEST(FemContact, StableAtLargeSteps) {
