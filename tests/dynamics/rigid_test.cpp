@@ -7,10 +7,12 @@
 #include <gtest/gtest.h>
 #include <tbb/global_control.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <map>
 #include <numbers>
+#include <vector>
 
 #include "engine/mesh/marching_tets.h"
 #include "engine/mesh/tet_mesh.h"
@@ -360,10 +362,28 @@ TEST(RigidMelt, SurfaceUpdateKeepsTheMotion) {
   for (auto& p : upper.v) p.y() += 0.05;
   const Vec3d worldOfNewCentre = rigidWorldPoint(B, 0, Vec3d(0, 0.05, 0));
   const Vec3d velocityThere = B.v[0] + B.omega[0].cross(worldOfNewCentre - B.x[0]);
+  const Vec3d omega0 = B.omega[0];
+  const Eigen::Quaterniond q0 = B.q[0];
+  // Every point of what is left keeps its place and its velocity: sample the remaining half's corners.
+  std::vector<Vec3d> where, moving;
+  for (const Vec3d& p : upper.v) {
+    where.push_back(rigidWorldPoint(B, 0, p));
+    moving.push_back(B.v[0] + B.omega[0].cross(where.back() - B.x[0]));
+  }
   updateRigidSurface(B, 0, upper.v, upper.t);
   EXPECT_NEAR(B.mass[0], 0.5 * m0, 1e-12 * m0);
   EXPECT_LT((B.x[0] - worldOfNewCentre).norm(), 1e-12);
   EXPECT_LT((B.v[0] - velocityThere).norm(), 1e-12);
+  // The spin is the material's, not the momentum's: omega and the orientation are unchanged (conserving
+  // the angular momentum with the smaller inertia would spin the remaining half up).
+  EXPECT_EQ(B.omega[0], omega0);
+  EXPECT_EQ(B.q[0].coeffs(), q0.coeffs());
+  double worst = 0;
+  for (std::size_t k = 0; k < upper.v.size(); ++k) {
+    const Vec3d x = rigidWorldPoint(B, 0, B.vertices[k]);
+    worst = std::max({worst, (x - where[k]).norm(), (B.v[0] + B.omega[0].cross(x - B.x[0]) - moving[k]).norm()});
+  }
+  EXPECT_LT(worst, 1e-12);
   // The body-space surface is re-centred and the SDF frame follows it: body-space vertex + sdfOffset is
   // the vertex's place in the frame the SDF was built in (here the old body space, centred on the box).
   for (std::size_t k = 0; k < upper.v.size(); ++k)
