@@ -4,9 +4,9 @@
 // change under 2% with particles at 100^3; the plain WENO5 level set, run beside it, loses far more.
 // Band-limited level set advection and narrow-band reinitialization keep the 3D grid affordable.
 //
-// Resolution and particle count: MELTBURN_ENRIGHT_COARSE_N (cells across),
-// MELTBURN_ENRIGHT_PPC (particles per band cell) and MELTBURN_ENRIGHT_REINIT (PDE reinitialization
-// iterations per step, default 8; 0 = reinitializePde's 33 for band 6) override the defaults.
+// The size is fixed (32^3, 16 particles per band cell, 8 PDE reinitialization iterations per step): the
+// bounds below are measured figures of exactly this case, and a test whose size the environment can
+// change no longer checks them.
 //
 // This file runs the 32^3 case of the numerics tools (particle removal off); the 100^3 target runs
 // through the engine with the shipped scene in tests/systems/liquid_test.cpp.
@@ -16,7 +16,6 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <cstdlib>
 #include <limits>
 #include <numbers>
 
@@ -27,11 +26,6 @@
 
 namespace mb {
 namespace {
-
-int envInt(const char* name, int fallback) {
-  const char* s = std::getenv(name);
-  return s && *s ? std::atoi(s) : fallback;
-}
 
 double liquidVolume(const GridShape& g, const Array3f& phi) {
   double s = 0;
@@ -61,7 +55,7 @@ EnrightResult runEnright(int n, bool particles, int ppc) {
   // A step moves the interface half a cell, so a few iterations per step keep it a distance near the
   // interface (measured at 32^3 in an earlier setup that removed particles: -78% with 8, -75% with the default 33,
   // at a quarter of the cost).
-  ro.iterations = envInt("MELTBURN_ENRIGHT_REINIT", 8);
+  ro.iterations = 8;
   ParticleLevelSetOptions opt;
   opt.particlesPerCell = ppc;
   // The validation mode keeps escaped particles: they stay (at r_min) and keep correcting the level set
@@ -120,13 +114,14 @@ void runAndPrint(int n, int ppc, EnrightResult& plain, EnrightResult& pls) {
 
 // The coarse run the suite can afford: at 32^3 the sheet is far below the grid (the plain level set
 // loses more than half the sphere); the particles must keep most of what the grid loses. Measured:
-// plain -55%, particles -14% (16 per band cell, 8 reinitialization iterations per step).
+// plain -55.25%, particles -14.41% (16 per band cell, 8 reinitialization iterations per step); the
+// bounds leave about a tenth of the figure.
 TEST(EnrightDeformation, ParticlesKeepMostOfWhatThePlainLevelSetLosesAt32) {
   EnrightResult plain, pls;
-  runAndPrint(envInt("MELTBURN_ENRIGHT_COARSE_N", 32), envInt("MELTBURN_ENRIGHT_PPC", 16), plain, pls);
-  EXPECT_LT(plain.volumeChange, -0.3);
-  EXPECT_LT(std::abs(pls.volumeChange), 0.25);
-  EXPECT_LT(std::abs(pls.volumeChange), 0.4 * std::abs(plain.volumeChange));
+  runAndPrint(32, 16, plain, pls);
+  EXPECT_LT(plain.volumeChange, -0.45);
+  EXPECT_LT(std::abs(pls.volumeChange), 0.16);
+  EXPECT_LT(std::abs(pls.volumeChange), 0.3 * std::abs(plain.volumeChange));
 }
 
 }  // namespace
