@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -49,6 +50,24 @@ fs::path writeScene(const std::string& name, const std::string& text) {
 }
 
 std::string scenePath(const char* name) { return std::string(MELTBURN_SOURCE_DIR) + "/scenes/" + name + ".json"; }
+
+// The stats file's lines as written (bytes, not parsed): a line carries the frame's wall time, so a frame that
+// was run again never reproduces its line.
+std::vector<std::string> statsLines(const fs::path& dir) {
+  std::vector<std::string> out;
+  std::istringstream in(slurp(dir / "stats.jsonl"));
+  for (std::string line; std::getline(in, line);) out.push_back(line);
+  return out;
+}
+
+// A resume continues the bake: the `kept` frames before its checkpoint are not run again, so their stats
+// lines stay byte for byte what the first run wrote. (A --resume that restarted from frame 0 would reach
+// the same hashes, being deterministic, and only this check tells it apart.)
+void expectLinesKept(const std::vector<std::string>& before, const std::vector<std::string>& after, int kept) {
+  ASSERT_GE(before.size(), std::size_t(kept));
+  ASSERT_GE(after.size(), std::size_t(kept));
+  for (int i = 0; i < kept; ++i) EXPECT_EQ(after[i], before[i]) << "stats line of frame " << i + 1 << " was rewritten";
+}
 
 std::vector<nlohmann::json> stats(const fs::path& dir) {
   std::vector<nlohmann::json> out;
@@ -119,8 +138,10 @@ TEST(Runner, LiquidRunWritesTheSurfaceTheSprayAndParticleCountsAndResumes) {
   EXPECT_GT(s[5]["particles"]["positive"].get<std::size_t>(), 0u);
 
   ASSERT_EQ(cli("run " + scene.string() + " --out " + parts.string() + " --frames 3 --quiet").code, 0);
+  const auto before = statsLines(parts);
   const Result r = cli("run " + scene.string() + " --out " + parts.string() + " --frames 6 --resume --quiet");
   ASSERT_EQ(r.code, 0) << r.err;
+  expectLinesKept(before, statsLines(parts), 3);
   const auto b = stats(parts);
   ASSERT_EQ(b.size(), 6u);
   for (int i = 0; i < 6; ++i) EXPECT_EQ(s[i]["state_hash"], b[i]["state_hash"]) << "frame " << i + 1;
@@ -151,8 +172,10 @@ TEST(Runner, MovingSolidWritesItsSurfaceWithVelocityAndResumes) {
   ASSERT_EQ(s.size(), 4u);
   EXPECT_GT(s[3]["solid_elements"]["torus"].get<int>(), 0);
   ASSERT_EQ(cli("run " + scene.string() + " --out " + parts.string() + " --frames 2 --quiet").code, 0);
+  const auto before = statsLines(parts);
   const Result r = cli("run " + scene.string() + " --out " + parts.string() + " --frames 4 --resume --quiet");
   ASSERT_EQ(r.code, 0) << r.err;
+  expectLinesKept(before, statsLines(parts), 2);
   const auto b = stats(parts);
   ASSERT_EQ(b.size(), 4u);
   for (int i = 0; i < 4; ++i) EXPECT_EQ(s[i]["state_hash"], b[i]["state_hash"]) << "frame " << i + 1;
@@ -163,8 +186,10 @@ TEST(Runner, ResumeReachesTheSameHashAsAnUninterruptedRun) {
   const fs::path whole = tempDir("whole"), parts = tempDir("parts");
   ASSERT_EQ(cli("run " + scene.string() + " --out " + whole.string() + " --frames 4 --quiet").code, 0);
   ASSERT_EQ(cli("run " + scene.string() + " --out " + parts.string() + " --frames 2 --quiet").code, 0);
+  const auto before = statsLines(parts);
   const Result r = cli("run " + scene.string() + " --out " + parts.string() + " --frames 4 --resume --quiet");
   ASSERT_EQ(r.code, 0) << r.err;
+  expectLinesKept(before, statsLines(parts), 2);
   const auto a = stats(whole), b = stats(parts);
   ASSERT_EQ(a.size(), 4u);
   ASSERT_EQ(b.size(), 4u);
@@ -189,6 +214,7 @@ TEST(Runner, KilledRunResumesToTheSameHashWithSparseCheckpoints) {
   const int last = std::stoi(slurp(killed / "last_frame"));
   ASSERT_GE(last, 4);
   ASSERT_LT(last, 400);
+  const auto before = statsLines(killed);
   const Result r = cli("run " + scene.string() + " --out " + killed.string() + " --frames 8 --resume --quiet");
   // Resuming a bake that went further than 8 frames with --frames 8 must still be consistent: it restarts
   // from the newest checkpoint at or before frame 8.
@@ -196,6 +222,9 @@ TEST(Runner, KilledRunResumesToTheSameHashWithSparseCheckpoints) {
   const auto a = stats(whole), b = stats(killed);
   ASSERT_EQ(b.size(), 8u);
   for (int i = 0; i < 8; ++i) EXPECT_EQ(a[i]["state_hash"], b[i]["state_hash"]) << "frame " << i + 1;
+  // The newest checkpoint at or before frame min(last, 8) is the resume point; the frames up to it are kept.
+  const int resumedFrom = 3 * (std::min(last, 8) / 3);
+  expectLinesKept(before, statsLines(killed), resumedFrom);
   for (const auto& entry : fs::recursive_directory_iterator(killed))
     EXPECT_EQ(entry.path().filename().string().find(".tmp."), std::string::npos) << entry.path();
 }
