@@ -181,21 +181,9 @@ TEST(Runner, MovingSolidWritesItsSurfaceWithVelocityAndResumes) {
   for (int i = 0; i < 4; ++i) EXPECT_EQ(s[i]["state_hash"], b[i]["state_hash"]) << "frame " << i + 1;
 }
 
-TEST(Runner, ResumeReachesTheSameHashAsAnUninterruptedRun) {
-  const fs::path scene = smallPlume();
-  const fs::path whole = tempDir("whole"), parts = tempDir("parts");
-  ASSERT_EQ(cli("run " + scene.string() + " --out " + whole.string() + " --frames 4 --quiet").code, 0);
-  ASSERT_EQ(cli("run " + scene.string() + " --out " + parts.string() + " --frames 2 --quiet").code, 0);
-  const auto before = statsLines(parts);
-  const Result r = cli("run " + scene.string() + " --out " + parts.string() + " --frames 4 --resume --quiet");
-  ASSERT_EQ(r.code, 0) << r.err;
-  expectLinesKept(before, statsLines(parts), 2);
-  const auto a = stats(whole), b = stats(parts);
-  ASSERT_EQ(a.size(), 4u);
-  ASSERT_EQ(b.size(), 4u);
-  for (int i = 0; i < 4; ++i) EXPECT_EQ(a[i]["state_hash"], b[i]["state_hash"]) << "frame " << i + 1;
-}
-
+// The command's resume and --threads on the small plume. (The engine's own checks of the same scene,
+// tests/core/simulation_test.cpp, cover an in-process resume and 1 vs 2 threads; this test runs the
+// bake at 1 thread and resumes it at 2, so the flag reaches the engine and the hashes still agree.)
 TEST(Runner, KilledRunResumesToTheSameHashWithSparseCheckpoints) {
   // Checkpoints every 3 frames: a kill after frame 4 resumes from frame 3 and recomputes frame 4.
   nlohmann::json j = nlohmann::json::parse(slurp(smallPlume()));
@@ -203,7 +191,7 @@ TEST(Runner, KilledRunResumesToTheSameHashWithSparseCheckpoints) {
   j["output"]["keep_checkpoints"] = 0;
   const fs::path scene = writeScene("sparse", j.dump());
   const fs::path whole = tempDir("sparse_whole"), killed = tempDir("sparse_killed");
-  ASSERT_EQ(cli("run " + scene.string() + " --out " + whole.string() + " --frames 8 --quiet").code, 0);
+  ASSERT_EQ(cli("run " + scene.string() + " --out " + whole.string() + " --frames 8 --threads 1 --quiet").code, 0);
   // Start a long bake in the background and kill -9 it once it has committed a few frames.
   const std::string cmd = std::string(MELTBURN_CLI) + " run " + scene.string() + " --out " + killed.string() +
                           " --frames 400 --quiet & pid=$!; for i in $(seq 1 600); do "
@@ -215,7 +203,8 @@ TEST(Runner, KilledRunResumesToTheSameHashWithSparseCheckpoints) {
   ASSERT_GE(last, 4);
   ASSERT_LT(last, 400);
   const auto before = statsLines(killed);
-  const Result r = cli("run " + scene.string() + " --out " + killed.string() + " --frames 8 --resume --quiet");
+  const Result r =
+      cli("run " + scene.string() + " --out " + killed.string() + " --frames 8 --threads 2 --resume --quiet");
   // Resuming a bake that went further than 8 frames with --frames 8 must still be consistent: it restarts
   // from the newest checkpoint at or before frame 8.
   ASSERT_EQ(r.code, 0) << r.err;
@@ -225,18 +214,10 @@ TEST(Runner, KilledRunResumesToTheSameHashWithSparseCheckpoints) {
   // The newest checkpoint at or before frame min(last, 8) is the resume point; the frames up to it are kept.
   const int resumedFrom = 3 * (std::min(last, 8) / 3);
   expectLinesKept(before, statsLines(killed), resumedFrom);
+  EXPECT_EQ(a[7]["threads"], 1);
+  EXPECT_EQ(b[7]["threads"], 2);
   for (const auto& entry : fs::recursive_directory_iterator(killed))
     EXPECT_EQ(entry.path().filename().string().find(".tmp."), std::string::npos) << entry.path();
-}
-
-TEST(Runner, SameHashAtOneAndTwoThreads) {
-  const fs::path scene = smallPlume();
-  const fs::path one = tempDir("t1"), two = tempDir("t2");
-  ASSERT_EQ(cli("run " + scene.string() + " --out " + one.string() + " --frames 2 --threads 1 --quiet").code, 0);
-  ASSERT_EQ(cli("run " + scene.string() + " --out " + two.string() + " --frames 2 --threads 2 --quiet").code, 0);
-  EXPECT_EQ(stats(one)[1]["state_hash"], stats(two)[1]["state_hash"]);
-  EXPECT_EQ(stats(one)[1]["threads"], 1);
-  EXPECT_EQ(stats(two)[1]["threads"], 2);
 }
 
 TEST(Runner, BadSceneExitsTwoNamesTheFieldAndWritesNothing) {
