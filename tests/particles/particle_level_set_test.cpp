@@ -1,6 +1,6 @@
 // Checks of the particle level set (Enright, Fedkiw, Ferziger, Mitchell 2002): seeding fills each band
 // cell with the right count, each particle on its own side inside the band; Zalesak's slotted disk keeps
-// more of its area with particles than the plain WENO5 level set and loses under 1%; error correction
+// more of its area with particles than the plain WENO5 level set and loses under 0.3%; error correction
 // repairs a level set pulled off the particles; the batched advection equals the plain RK3 bit for bit;
 // every tool is bit-identical at 1 and 2 threads.
 #include "tests/support/grid_fill.h"
@@ -208,7 +208,7 @@ struct ZalesakResult {
   std::size_t particles = 0, escaped = 0, removed = 0;
 };
 
-ZalesakResult runZalesak(bool particles, int particlesPerCell) {
+ZalesakResult runZalesak(int particlesPerCell) {
   GridShape g;
   g.nx = g.ny = 100; g.nz = 3; g.dx = 1.0;
   Array3f phi, u, v, w;
@@ -226,12 +226,11 @@ ZalesakResult runZalesak(bool particles, int particlesPerCell) {
   PdeReinitOptions reinitOpt;
   reinitOpt.bandCells = 6;  // measured: band 5 gives -0.18%, 10 iterations of band 4 -0.62%
   ZalesakResult res;
-  if (particles) res.particles = seedParticles(g, phi, opt, ps, pws);
+  res.particles = seedParticles(g, phi, opt, ps, pws);
   const int frames = 50, particleSteps = 6;  // about one cell of motion per particle step
   const double dt = 628.0 / frames;
   for (int f = 0; f < frames; ++f) {
     advectLevelSet(g, u, v, w, dt, phi, ws, 0.5);
-    if (!particles) continue;
     for (int s = 0; s < particleSteps; ++s) advectParticles(g, u, v, w, dt / particleSteps, ps);
     // Enright section 3.3: correct, reinitialize, correct again, then adjust the radii. The PDE
     // reinitialization (Russo-Smereka sub-cell fix) is used: measured -0.08% area with it, -1.9% with the
@@ -370,16 +369,16 @@ TEST(ParticleCorrection, TrappedAirParticlesShrinkLeaveAndStopCarvingTheLiquid) 
   EXPECT_LT(std::abs(final[1]), 1e-4);
 }
 
+// The plain level set on the same disk, grid and steps is LevelSetAdvection.ZalesakDiskAfterOneRevolution
+// (tests/levelset/evolve_test.cpp): measured -0.96% area, 34 cells flipped. It is not run again here; the
+// particles must keep the area within 0.3%, under a third of that loss.
 TEST(ParticleLevelSet, ZalesakDiskKeepsMoreAreaThanThePlainLevelSet) {
-  const ZalesakResult plain = runZalesak(false, 0);
-  const ZalesakResult pls = runZalesak(true, 64);
-  std::printf("[zalesak] plain: area change %+.3f%%, %d cells flipped\n", 100 * plain.areaChange, plain.flipped);
+  const ZalesakResult pls = runZalesak(64);
   std::printf("[zalesak] particles (%zu, 64 per band cell): area change %+.3f%%, %d cells flipped, %zu escapes "
-              "corrected, %zu removed\n", pls.particles, 100 * pls.areaChange, pls.flipped, pls.escaped, pls.removed);
-  EXPECT_LT(std::abs(pls.areaChange), std::abs(plain.areaChange));
-  EXPECT_LT(std::abs(pls.areaChange), 0.01);
-  // Measured: plain -0.96% and 34 cells flipped; particles -0.08% and 31 flipped. The flipped counts are
-  // too close to assert an order; printed only.
+              "corrected, %zu removed (plain level set: -0.96%%, 34 flipped)\n", pls.particles, 100 * pls.areaChange,
+              pls.flipped, pls.escaped, pls.removed);
+  EXPECT_LT(std::abs(pls.areaChange), 0.003);
+  EXPECT_GT(pls.escaped, 0u);  // the particles did correct the level set
 }
 
 // ---------------------------------------------------------------------------------------------------------
@@ -426,8 +425,11 @@ TEST(ParticleLevelSet, BitIdenticalAtOneAndTwoThreads) {
   EXPECT_EQ(a.ps.removed, b.ps.removed);
 }
 
-// Reseeding keeps at most particlesPerCell non-removed particles per cell, deletes particles far from
-// the interface and keeps removed ones.
+// Reseeding (Enright et al. 2002 section 3.4) leaves exactly particlesPerCell non-removed particles in
+// every band cell of the new level set and at most that many anywhere else: it deletes particles far
+// from the interface and the surplus of an overfull cell, refills underfull band cells, and keeps
+// removed ones. Attraction is off so that every particle stays in the cell that drew it and the count
+// per cell is exact.
 TEST(ParticleReseeding, DeletesFarAndOverfullAndRefills) {
   GridShape g;
   g.nx = g.ny = g.nz = 20; g.dx = 0.05;
@@ -436,30 +438,77 @@ TEST(ParticleReseeding, DeletesFarAndOverfullAndRefills) {
   fill(g, phi, [&](const Vec3d& p) { return (p - c).norm() - 0.3; });
   ParticleLevelSetOptions opt;
   opt.particlesPerCell = 8;
+  opt.attractionIterations = 0;
   ParticleWorkspace ws;
   ParticleSet ps;
-  const std::size_t n0 = seedParticles(g, phi, opt, ps, ws);
+  seedParticles(g, phi, opt, ps, ws);
   // The sphere moves by 2 dx in x: particles on one side fall far outside the new band.
   Array3f moved;
   fill(g, moved, [&](const Vec3d& p) { return (p - c - Vec3d(2 * g.dx, 0, 0)).norm() - 0.3; });
   ps.removed[0] = 1;  // a removed particle survives reseeding
   const float x0 = ps.x[0];
+  // Make one band cell of the new level set overfull: 5 extra copies of a particle of cell (12, 10, 15),
+  // just inside the moved sphere's +z side (phi = -0.023 at its centre).
+  auto cellOf = [&](std::size_t p) {
+    const Vec3d X = toIndexSpace(g, Vec3d(ps.x[p], ps.y[p], ps.z[p]));
+    return Vec3i(int(std::floor(X.x())), int(std::floor(X.y())), int(std::floor(X.z())));
+  };
+  const Vec3i full(12, 10, 15);
+  ASSERT_LT(std::abs(moved(full.x(), full.y(), full.z())), float(3 * g.dx));
+  std::size_t src = ps.size();
+  for (std::size_t p = 1; p < ps.size(); ++p)
+    if (cellOf(p) == full) { src = p; break; }
+  ASSERT_LT(src, ps.size());
+  for (int k = 0; k < 5; ++k) {
+    const std::size_t q = ps.size();
+    ps.resize(q + 1);
+    ps.x[q] = ps.x[src]; ps.y[q] = ps.y[src]; ps.z[q] = ps.z[src];
+    ps.radius[q] = ps.radius[src]; ps.sign[q] = ps.sign[src]; ps.removed[q] = 0;
+  }
+  const std::size_t before = ps.size();
   const ReseedStats st = reseedParticles(g, moved, opt, 1, ps, ws);
-  std::printf("[reseed] %zu -> %zu particles (-%zu +%zu)\n", n0, ps.size(), st.deleted, st.added);
-  EXPECT_EQ(ps.size(), n0 - st.deleted + st.added);
-  EXPECT_GT(st.deleted, 0u);
+  std::printf("[reseed] %zu -> %zu particles (-%zu +%zu)\n", before, ps.size(), st.deleted, st.added);
+  EXPECT_EQ(ps.size(), before - st.deleted + st.added);
+  EXPECT_GT(st.deleted, 5u);
   EXPECT_GT(st.added, 0u);
   EXPECT_EQ(ps.removed[0], 1);
   EXPECT_EQ(ps.x[0], x0);
+  // The survivors come first (stable compaction), each within b_max + r_max = 3.5 dx of the interface on its
+  // side; the new ones follow. A new particle drawn in a band cell's corner may lie beyond 3.5 dx (the cell
+  // centre is within 3 dx, the corner up to 0.87 dx further): the next reseeding replaces it.
+  const std::size_t survivors = before - st.deleted;
+  std::size_t farNew = 0;
   Array3<int> count;
   count.resize(g.nx, g.ny, g.nz, 0);
   for (std::size_t p = 0; p < ps.size(); ++p) {
     if (ps.removed[p]) continue;
-    EXPECT_LE(ps.sign[p] * phiAt(g, moved, ps, p), float(3.5 * g.dx) * (1 + 1e-5f));
+    const Vec3i q = cellOf(p);
+    ++count(q.x(), q.y(), q.z());
+    const float d = ps.sign[p] * phiAt(g, moved, ps, p);
+    if (p < survivors)
+      EXPECT_LE(d, float(3.5 * g.dx) * (1 + 1e-5f));
+    else
+      farNew += d > float(3.5 * g.dx);
   }
-  // A second reseeding of a freshly reseeded set changes little (the particles fill the band already).
+  std::size_t bandCells = 0, wrong = 0;
+  for (std::size_t cidx = 0; cidx < moved.size(); ++cidx) {
+    const bool band = std::abs(moved.data[cidx]) < float(3 * g.dx);
+    bandCells += band;
+    const bool ok = band ? count.data[cidx] == opt.particlesPerCell : count.data[cidx] <= opt.particlesPerCell;
+    if (!ok && wrong++ < 5)
+      ADD_FAILURE() << "cell " << cidx << (band ? " (band)" : " (outside the band)") << " holds " << count.data[cidx]
+                    << " particles, expected " << (band ? "exactly " : "at most ") << opt.particlesPerCell;
+  }
+  std::printf("[reseed] %zu band cells, %zu with a wrong count; the overfull cell holds %d\n", bandCells, wrong,
+              count(full.x(), full.y(), full.z()));
+  EXPECT_EQ(wrong, 0u);
+  EXPECT_EQ(count(full.x(), full.y(), full.z()), opt.particlesPerCell);
+  // A second reseeding of the reseeded set only replaces the new particles that lie beyond 3.5 dx: every
+  // band cell is full, nothing else is far.
   const ReseedStats st2 = reseedParticles(g, moved, opt, 2, ps, ws);
-  EXPECT_LT(st2.added + st2.deleted, st.added + st.deleted);
+  std::printf("[reseed] again: -%zu +%zu (%zu new particles beyond 3.5 dx)\n", st2.deleted, st2.added, farNew);
+  EXPECT_EQ(st2.deleted, farNew);
+  EXPECT_EQ(st2.added, st2.deleted);
 }
 
 }  // namespace
