@@ -362,7 +362,8 @@ TEST(Liquid, ASourceFillsAtItsInflowRateAndASinkDrains) {
 }
 
 // Zalesak's disk through the engine (the shipped validation scene, one full revolution): with particles
-// the area changes by under 1%; the plain level set's change is printed beside it.
+// the area changes by under 0.3% (measured -0.00%); the plain level set's (+0.96%) is printed beside it.
+// The old bound, 1%, let a particle correction that did nothing pass.
 TEST(Liquid, ZalesakSceneWithParticlesKeepsItsArea) {
   double change[2] = {0, 0};
   for (int particles = 0; particles < 2; ++particles) {
@@ -376,8 +377,8 @@ TEST(Liquid, ZalesakSceneWithParticlesKeepsItsArea) {
   }
   std::printf("Zalesak slab, 100 cells across, one revolution: area change plain level set %+.2f%%, particle level "
               "set %+.2f%%\n", 100 * change[0], 100 * change[1]);
-  EXPECT_LT(std::abs(change[1]), 0.01);
-  EXPECT_LT(std::abs(change[1]), std::abs(change[0]));
+  EXPECT_LT(std::abs(change[1]), 0.003);
+  EXPECT_LT(std::abs(change[1]), 0.3 * std::abs(change[0]));
 }
 
 // Enright's deformation (Enright et al. 2002 section 5.4) at 100^3 through the engine: the shipped scene,
