@@ -195,9 +195,11 @@ ReincorporationStats reincorporateRemovedParticles(const GridShape& g, const Par
       const int j = std::clamp(int(std::floor((py - oy) * invDx)), 0, ny - 1);
       const int k = std::clamp(int(std::floor((pz - oz) * invDx)), 0, nz - 1);
       ws.cellOf[p] = std::uint32_t(i + std::size_t(nx) * (j + std::size_t(ny) * k));
-      // Back in the liquid once its sphere touches it, phi < r (PhysBAM's reincorporation, radius_fraction
-      // 1): a droplet resting on the surface, or on a film thinner than its radius, is liquid again.
-      if (sampleIndex(phi, lay, (px - ox) * invDx, (py - oy) * invDx, (pz - oz) * invDx) < r) ws.action[p] = kReincorporate;
+      // Back in the liquid once its sphere is inside it, phi < -r. PhysBAM rejoins at phi < r (a sphere
+      // touching the liquid); measured here, that made the single vortex lose 1.65% of its area instead
+      // of gaining 0.15% (a touching droplet rejoins as a negative particle outside the liquid, is
+      // removed again, and never gathers into the cells it would convert), so the rule stays.
+      if (sampleIndex(phi, lay, (px - ox) * invDx, (py - oy) * invDx, (pz - oz) * invDx) < -r) ws.action[p] = kReincorporate;
     }
   });
   // Spray per cell (serial: the spray is small beside the grid, and the counts are then order-free).

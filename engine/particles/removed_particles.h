@@ -3,8 +3,8 @@
 /// Removed particles of the particle level set (Losasso, Irving, Guendelman, Fedkiw 2006, section VI;
 /// Foster & Fedkiw 2001; Enright, Marschner, Fedkiw 2002): negative particles that escaped the liquid too
 /// far to be corrected, and the particles a melting solid sheds, fly ballistically as droplets, collide
-/// with the walls and obstacles, and either fall back into the liquid (phi(x) < r, their sphere touches it:
-/// they become negative particle level set particles again) or, where they gather densely enough, turn cells into liquid and
+/// with the walls and obstacles, and either fall back into the liquid (phi(x) < -r: they become negative
+/// particle level set particles again) or, where they gather densely enough, turn cells into liquid and
 /// are then reincorporated. The new liquid carries the droplets' momentum through
 /// writeConvertedFaceVelocities.
 ///
@@ -89,14 +89,14 @@ struct RemovedWorkspace {
 
 /// What reincorporateRemovedParticles did.
 struct ReincorporationStats {
-  std::size_t reincorporated = 0;  ///< back in the liquid (phi(x) < r: the sphere touches it)
+  std::size_t reincorporated = 0;  ///< back inside the liquid (phi(x) < -r)
   std::size_t converting = 0;      ///< particles whose sphere reached a cell centre (then reincorporated)
   std::size_t cellsConverted = 0;  ///< cells that were air (phi >= 0) and are now liquid
 };
 
 /// Reincorporation (Losasso et al. 2006 section VI, Fig. 11: removed particles "move ballistically ...
 /// until they occur in high enough density to convert grid nodes into fluid"). Each removed particle with
-/// phi(x) < r touches the liquid and rejoins it. The others are counted per cell: a cell holding c >
+/// phi(x) < -r is back inside the liquid. The others are counted per cell: a cell holding c >
 /// sprayConversionFraction * particlesPerCell of them is a liquid fraction f = min(1, c / particlesPerCell)
 /// of a cell (one negative particle stands for 1/particlesPerCell of a cell of liquid), and takes
 /// phi(x_c) = min(phi(x_c), (1/2 - f) dx), the value of a plane cutting that fraction off the cell; its

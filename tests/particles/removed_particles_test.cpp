@@ -42,7 +42,7 @@ double liquidVolume(const GridShape& g, const Array3f& phi) {
 
 // A ball of droplets thrown up over a pool at y = 0.25. The droplets sit on the node columns (x, z at
 // cell corners), 0.71 dx from every column of cell centres, so their spheres (r = 0.3 dx) reach no cell
-// centre in flight: they fly until their spheres touch the liquid, where phi < r reincorporates them.
+// centre in flight: they fly until they fall back into the liquid, where phi < -r reincorporates them.
 TEST(RemovedParticles, DropletThrownUpFallsBallisticallyAndRejoinsThePool) {
   const GridShape g = unitCube(32);
   Array3f phi;
@@ -96,9 +96,9 @@ TEST(RemovedParticles, DropletThrownUpFallsBallisticallyAndRejoinsThePool) {
               n, firstContact + 1, (firstContact + 1) * dt, steps, maxDev, maxDev / g.dx, apex,
               double(*std::max_element(start.y.begin(), start.y.end())) + 1.5 * 1.5 / (2 * 9.81));
   ASSERT_GE(firstContact, 0);
-  // Ballistic: the time to fall from y0 with v0 to y = 0.25 + r is sqrt-exact; the first contact must
-  // come at the step the lowest droplet crosses phi = r (within one step).
-  const double yLow = centre.y() - R, drop = yLow - (0.25 + r);
+  // Ballistic: the time to fall from y0 with v0 to y = 0.25 - r is sqrt-exact; the first contact must
+  // come at the step the lowest droplet crosses phi = -r (within one step).
+  const double yLow = centre.y() - R, drop = yLow - (0.25 - r);
   const double tHit = (1.5 + std::sqrt(1.5 * 1.5 + 2 * 9.81 * drop)) / 9.81;
   EXPECT_NEAR((firstContact + 1) * dt, tHit, 2 * dt);
   // Float rounding of ~100 steps of positions near 0.5 m: well below a thousandth of a cell.
@@ -106,7 +106,7 @@ TEST(RemovedParticles, DropletThrownUpFallsBallisticallyAndRejoinsThePool) {
   // The top of the flight, sampled once per step: within g dt^2 / 2 of y0 + v0^2 / (2 g).
   const double yTop = double(*std::max_element(start.y.begin(), start.y.end())) + 1.5 * 1.5 / (2 * 9.81);
   EXPECT_NEAR(apex, yTop, 0.5 * 9.81 * dt * dt + 1e-5);
-  // Rejoined: every droplet is a negative particle level set particle touching the pool again.
+  // Rejoined: every droplet is a negative particle level set particle inside the pool again.
   EXPECT_EQ(rp.size(), 0u);
   EXPECT_EQ(reincorporated + converting, n);
   EXPECT_EQ(converting, 0u);
@@ -114,7 +114,7 @@ TEST(RemovedParticles, DropletThrownUpFallsBallisticallyAndRejoinsThePool) {
   for (std::size_t p = 0; p < n; ++p) {
     EXPECT_EQ(ps.sign[p], -1);
     EXPECT_EQ(ps.removed[p], 0);
-    EXPECT_LT(sampleCells(g, phi, Vec3d(ps.x[p], ps.y[p], ps.z[p])), ps.radius[p]);
+    EXPECT_LT(sampleCells(g, phi, Vec3d(ps.x[p], ps.y[p], ps.z[p])), -ps.radius[p]);
   }
   // Liquid volume: droplets that fall back in make no new liquid and take none away.
   EXPECT_EQ(phi.data, phi0.data);
@@ -245,27 +245,25 @@ TEST(RemovedParticles, SparseSprayMakesNoLiquid) {
   EXPECT_EQ(phi.data, phi0.data);
 }
 
-// A droplet resting on the pool's surface, its centre 0.6 r above it, is liquid again (phi < r: its sphere
-// touches the liquid, PhysBAM's rule); one 1.4 r above stays spray. With the old rule (phi < -r) the one
-// resting on the surface stayed spray until it sank a radius into the liquid, and a droplet lying on a
-// film thinner than its radius never rejoined.
-TEST(RemovedParticles, ADropletTouchingTheLiquidRejoinsIt) {
+// A droplet rejoins the liquid once its sphere is inside it (phi < -r): one 1.4 r below the surface does,
+// one 0.6 r above it stays spray (PhysBAM would take that one too: see reincorporateRemovedParticles).
+TEST(RemovedParticles, ADropletInsideTheLiquidRejoinsItAndOneAboveStaysSpray) {
   const GridShape g = unitCube(16);
   Array3f phi;
   fill(g, phi, [](const Vec3d& p) { return p.y() - 0.25; });
   const float r = float(0.3 * g.dx);
   RemovedParticles rp;
-  rp.push(Vec3f(0.5f, float(0.25 + 0.6 * r), 0.5f), Vec3f::Zero(), r);
-  rp.push(Vec3f(0.3f, float(0.25 + 1.4 * r), 0.3f), Vec3f::Zero(), r);
+  rp.push(Vec3f(0.5f, float(0.25 - 1.4 * r), 0.5f), Vec3f::Zero(), r);
+  rp.push(Vec3f(0.3f, float(0.25 + 0.6 * r), 0.3f), Vec3f::Zero(), r);
   ParticleLevelSetOptions plsOpt;
   ParticleSet ps;
   RemovedWorkspace ws;
   const ReincorporationStats st = reincorporateRemovedParticles(g, plsOpt, phi, rp, ps, ws);
   EXPECT_EQ(st.reincorporated, 1u);
   ASSERT_EQ(ps.size(), 1u);
-  EXPECT_FLOAT_EQ(ps.y[0], float(0.25 + 0.6 * r));
+  EXPECT_FLOAT_EQ(ps.y[0], float(0.25 - 1.4 * r));
   ASSERT_EQ(rp.size(), 1u);
-  EXPECT_FLOAT_EQ(rp.y[0], float(0.25 + 1.4 * r));
+  EXPECT_FLOAT_EQ(rp.y[0], float(0.25 + 0.6 * r));
 }
 
 // The conversion rule's edge: a cell holding exactly half of particles_per_cell droplets would take phi =
@@ -317,7 +315,7 @@ TEST(RemovedParticles, ConvertedCellKeepsThePoolsVelocityOnTheSharedFace) {
   const Vec3d corner = g.cellCenter(7, 4, 7) - Vec3d::Constant(0.5 * g.dx);
   for (int c = 0; c < 64; ++c)
     rp.push((corner + 0.25 * g.dx * Vec3d(c % 4 + 0.5, (c / 4) % 4 + 0.5, c / 16 + 0.5)).cast<float>(),
-            Vec3f(1, -2, 3), float(0.1 * g.dx));  // r_min: the lowest layer (0.125 dx up) does not touch the pool
+            Vec3f(1, -2, 3), float(0.4 * g.dx));
   ParticleLevelSetOptions plsOpt;
   ParticleSet ps;
   RemovedWorkspace ws;

@@ -113,8 +113,8 @@ DamBreakVolumes runDamBreak(bool volumeControl, bool countSpray = true) {
 }
 
 // The dam break over 2 s, both ways. Without volume control (the shipped scene) the particle level set
-// alone keeps the collapse (first 0.5 s) within 0.9%; over 2 s the level set's worst is 1.8% and level
-// set plus spray 2.6% (a gain at the end: +1.5% in the level set, 1.1% in the spray). Variants of the
+// alone keeps the collapse (first 0.5 s) within 0.9%; over 2 s the level set's worst is 1.9% and level
+// set plus spray 2.2% (a gain at the end: +1.0% in the level set, 1.1% in the spray). Variants of the
 // method that should be equivalent (an RK2 or an Euler trace for the face residual) move these single
 // runs of a splash by about a point, so the bound is 3%: the 1% is not met. With the node change
 // alone (no face residual, engine/fluid/velocity.h) the same run lost 6.3% (3.1% with the spray). With
