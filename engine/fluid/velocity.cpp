@@ -211,7 +211,7 @@ template <int A>
 void advectFaceComponent(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
                          const Array3f& r, Array3f& out) {
   if (!out.sameShape(r)) out.resize(r.nx, r.ny, r.nz);
-  if (r.nx < 2 || r.ny < 2 || r.nz < 2) {  // a grid one cell thick: nothing hides from the nodes there
+  if (r.nx < 2 || r.ny < 2 || r.nz < 2) {  // a grid one cell thick: the residual stays in place, as before
     out = r;
     return;
   }
