@@ -203,8 +203,11 @@ RunResult runBake(const SceneDef& sceneIn, const RunOptions& opt, std::ostream& 
   fs::path checkpoint;
   std::vector<std::string> stats;
   if (opt.resume) {
-    if (!fs::exists(marker)) throw SceneError("--resume", "nothing to resume: " + marker.string() + " does not exist");
-    const int last = readLastFrame(marker);
+    // A bake killed before it committed its first frame has nothing to continue: it starts from the
+    // beginning (said on the stream even with --quiet: the user asked for something else).
+    const int last = fs::exists(marker) ? readLastFrame(marker) : 0;
+    if (last == 0)
+      progress << "meltburn: --resume: no committed frame in " << dir.string() << "; starting from the beginning\n";
     if (fs::exists(dir / "scene.json") && sceneIdentity(readFile(dir / "scene.json")) != sceneIdentity(sceneJson))
       throw SceneError("--resume", "the scene differs from the one in " + (dir / "scene.json").string());
     for (int f = std::min(last, scene.frames); f >= 1 && checkpoint.empty(); --f) {

@@ -17,7 +17,7 @@ struct RunOptions {
   std::filesystem::path outDir = "out";
   int frames = -1;            ///< overrides the scene's frame count when > 0
   int threads = 0;            ///< 0 = all cores
-  bool resume = false;        ///< continue from DIR/last_frame
+  bool resume = false;        ///< continue from DIR/last_frame (from the beginning when no frame is committed)
   bool quiet = false;         ///< no progress on the stream
 };
 

@@ -220,6 +220,30 @@ TEST(Runner, KilledRunResumesToTheSameHashWithSparseCheckpoints) {
     EXPECT_EQ(entry.path().filename().string().find(".tmp."), std::string::npos) << entry.path();
 }
 
+// A bake killed before its first frame was committed: --resume starts it from the beginning, says so on
+// stderr (even with --quiet), and reaches the uninterrupted bake's hash. It used to refuse with exit 2
+// ("nothing to resume"). A different scene in the folder is still refused.
+TEST(Runner, ResumeBeforeTheFirstCommittedFrameStartsFromTheBeginning) {
+  const fs::path whole = tempDir("fresh_whole"), killed = tempDir("fresh_killed");
+  ASSERT_EQ(cli("run " + smallPlume().string() + " --out " + whole.string() + " --frames 2 --quiet").code, 0);
+  fs::create_directories(killed);  // what a kill during frame 1 leaves: the folder, no marker
+  const Result r = cli("run " + smallPlume().string() + " --out " + killed.string() + " --frames 2 --resume --quiet");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("no committed frame"), std::string::npos) << r.err;
+  EXPECT_EQ(slurp(killed / "last_frame"), "2\n");
+  const auto a = stats(whole), b = stats(killed);
+  ASSERT_EQ(b.size(), 2u);
+  EXPECT_EQ(a[1]["state_hash"], b[1]["state_hash"]);
+  // The folder now holds this scene: another one is refused, with nothing written.
+  nlohmann::json j = nlohmann::json::parse(slurp(smallPlume()));
+  j["fps"] = 30;
+  const fs::path other = writeScene("other_plume", j.dump());
+  fs::remove(killed / "last_frame");
+  const Result refused = cli("run " + other.string() + " --out " + killed.string() + " --frames 2 --resume --quiet");
+  EXPECT_EQ(refused.code, 2) << refused.err;
+  EXPECT_NE(refused.err.find("scene differs"), std::string::npos) << refused.err;
+}
+
 TEST(Runner, BadSceneExitsTwoNamesTheFieldAndWritesNothing) {
   const std::pair<std::string, std::string> cases[] = {
       {"{\"fps\": 24,", "malformed JSON"},
