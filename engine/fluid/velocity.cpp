@@ -152,8 +152,7 @@ void addNodeDeltaToFaces(const GridShape& g, const DomainBoundary& bc, const Arr
 void zeroOwnedFaces(const GridShape& g, const DomainBoundary& bc, const Array3u8* kind, const FaceWeights* closed,
                     Array3f& fu, Array3f& fv, Array3f& fw) {
   const std::uint8_t solid = std::uint8_t(CellKind::Solid);
-  const bool hasKind = kind && kind->size() == g.cellCount() &&
-                       std::find(kind->data.begin(), kind->data.end(), solid) != kind->data.end();
+  const bool hasKind = kind && kind->size() == g.cellCount();
   const bool hasClosed = closed && !closed->empty();
   Array3f* faces[3] = {&fu, &fv, &fw};
   const Array3f* weights[3] = {hasClosed ? &closed->x : nullptr, hasClosed ? &closed->y : nullptr,
@@ -465,6 +464,10 @@ void intermediateVelocity(const GridShape& g, const DomainBoundary& bc, double d
   // What the nodes cannot see moves with the flow on its own (see the header): r = u^n - A(N u^n),
   // advected semi-Lagrangian through u^n. Semi-Lagrangian, not MacCormack, even for a MacCormack
   // scene: these are grid-scale modes, and the interpolation's damping is what should act on them.
+  // One scan for Solid cells per step (both zeroOwnedFaces passes below skip the kind test without any).
+  const std::uint8_t solid = std::uint8_t(CellKind::Solid);
+  if (solidCells && std::find(solidCells->data.begin(), solidCells->data.end(), solid) == solidCells->data.end())
+    solidCells = nullptr;
   faceResidual(g, bc, u, v, w, ws.nu, ws.nv, ws.nw, ws.ru, ws.rv, ws.rw, solidCells, closedFaces);
   advectFaceComponent<0>(g, u, v, w, dt, ws.ru, ws.su);
   advectFaceComponent<1>(g, u, v, w, dt, ws.rv, ws.sv);
