@@ -217,6 +217,7 @@ ReincorporationStats reincorporateRemovedParticles(const GridShape& g, const Par
   const std::int32_t dense =
       std::max<std::int32_t>(1, std::int32_t(std::floor(opt.sprayConversionFraction * ppc)) + 1);
   const float rMin = float(opt.minRadiusCells * g.dx), rMax = float(opt.maxRadiusCells * g.dx);
+  const std::size_t firstNew = ps.size();
   for (std::size_t p = 0; p < n; ++p) {
     const std::uint8_t a0 = ws.action[p];
     if (a0 == kStay && ws.count.data[ws.cellOf[p]] >= dense) ws.action[p] = kConvert;
@@ -250,6 +251,21 @@ ReincorporationStats reincorporateRemovedParticles(const GridShape& g, const Par
     ps.removed[q] = 0;
   }
   st.cellsConverted = ws.convertedCells.size();
+  // Air markers in a cell the droplets just made liquid would carve it out again at the next correction
+  // (a melting solid's interior is air to the level set, and reseeding fills it with positive particles
+  // before its melt arrives): the droplets say the cell is liquid now, so those markers leave (the next
+  // transferRemovedParticles deletes them).
+  if (!ws.convertedCells.empty()) {
+    parallelBlocks(firstNew, kGrain, [&](std::size_t b, std::size_t e) {
+      for (std::size_t q = b; q < e; ++q) {
+        if (ps.sign[q] < 0 || ps.removed[q]) continue;
+        const int i = std::clamp(int(std::floor((ps.x[q] - ox) * invDx)), 0, nx - 1);
+        const int j = std::clamp(int(std::floor((ps.y[q] - oy) * invDx)), 0, ny - 1);
+        const int k = std::clamp(int(std::floor((ps.z[q] - oz) * invDx)), 0, nz - 1);
+        if (ws.converted(i, j, k)) ps.removed[q] = 1;
+      }
+    });
+  }
   compactStaying(rp, ws.action);
   return st;
 }

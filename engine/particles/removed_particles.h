@@ -104,7 +104,9 @@ struct ReincorporationStats {
 /// far more liquid than the droplets carry. Both kinds are appended to `ps` as negative particles (radius
 /// clamped to [r_min, r_max] of `opt`), in removed-particle order, and leave `rp` (stable compaction).
 /// Cells that were air and are now liquid, and the converting particles, are kept in `ws` for
-/// writeConvertedFaceVelocities.
+/// writeConvertedFaceVelocities. Positive particles of `ps` in those cells are marked removed (the next
+/// transferRemovedParticles deletes them): the cell is liquid now, and an air marker left in it would
+/// carve it out again.
 ReincorporationStats reincorporateRemovedParticles(const GridShape& g, const ParticleLevelSetOptions& opt,
                                                    Array3f& phi, RemovedParticles& rp, ParticleSet& ps,
                                                    RemovedWorkspace& ws);

@@ -302,6 +302,40 @@ TEST(RemovedParticles, HalfACellOfDropletsStaysSprayAndOneMoreConvertsToLiquid) 
   }
 }
 
+// Air markers in a cell that droplets turn into liquid leave with the conversion (a melting solid's
+// interior is air to the level set and reseeding fills it with positive particles before its melt
+// arrives; left there, they would carve the new liquid out again at the next correction). Markers in
+// cells that stay air keep their place.
+TEST(RemovedParticles, CellsTheDropletsMakeLiquidLoseTheirAirMarkers) {
+  const GridShape g = unitCube(16);
+  Array3f phi;
+  fill(g, phi, [](const Vec3d& p) { return p.y() - 0.25; });
+  ParticleLevelSetOptions plsOpt;
+  RemovedParticles rp;
+  for (int q = 0; q < 40; ++q) {  // 40 of 64: cell (8, 12, 8) converts
+    const Vec3d p = g.dx * (Vec3d(8, 12, 8) + (Vec3d(q % 4, (q / 4) % 4, q / 16) + Vec3d(0.5, 0.5, 0.5)) / 4);
+    rp.push(p.cast<float>(), Vec3f::Zero(), float(0.1 * g.dx));
+  }
+  ParticleSet ps;
+  auto addAir = [&](const Vec3d& p) {
+    const std::size_t q = ps.size();
+    ps.resize(q + 1);
+    ps.x[q] = float(p.x()); ps.y[q] = float(p.y()); ps.z[q] = float(p.z());
+    ps.radius[q] = float(0.3 * g.dx);
+    ps.sign[q] = 1;
+    ps.removed[q] = 0;
+  };
+  addAir(g.dx * Vec3d(8.3, 12.7, 8.6));  // in the converting cell
+  addAir(g.dx * Vec3d(9.3, 12.7, 8.6));  // in its neighbour, which stays air
+  RemovedWorkspace ws;
+  const ReincorporationStats st = reincorporateRemovedParticles(g, plsOpt, phi, rp, ps, ws);
+  ASSERT_EQ(st.cellsConverted, 1u);
+  ASSERT_EQ(ps.size(), 42u);
+  EXPECT_EQ(ps.removed[0], 1) << "the marker in the new liquid";
+  EXPECT_EQ(ps.removed[1], 0) << "the marker next to it";
+  for (std::size_t q = 2; q < ps.size(); ++q) EXPECT_EQ(ps.sign[q], -1);
+}
+
 // A single cell converted next to the pool keeps the pool's face velocity on the shared face.
 TEST(RemovedParticles, ConvertedCellKeepsThePoolsVelocityOnTheSharedFace) {
   const GridShape g = unitCube(16);
