@@ -16,6 +16,7 @@
 #include "engine/core/parallel.h"
 #include "engine/fluid/combustion.h"
 #include "engine/levelset/geometry.h"
+#include "engine/levelset/shape.h"
 #include "systems/fluid_systems.h"
 #include "systems/liquid_systems.h"
 
@@ -83,8 +84,20 @@ Entity createFluidEntities(World& world, const SceneDef& scene) {
     world.add(fluid, std::move(smoke));
   }
   Temperature temp;
-  temp.value.resize(g.nx, g.ny, g.nz,
-                    static_cast<float>(scene.liquid ? scene.liquid->temperature : f.ambientTemperature));
+  temp.value.resize(g.nx, g.ny, g.nz, static_cast<float>(f.ambientTemperature));
+  // The liquid starts at its temperature and the air around it at ambient: a solid half in hot water
+  // warms on the wet side only.
+  if (scene.liquid && scene.liquid->shape) {
+    const ShapeDef& shape = *scene.liquid->shape;
+    const float tl = static_cast<float>(scene.liquid->temperature);
+    parallelBlocks(std::size_t(g.ny) * g.nz, 1, [&](std::size_t lo, std::size_t hi) {
+      for (std::size_t r = lo; r < hi; ++r) {
+        const int j = int(r % g.ny), k = int(r / g.ny);
+        for (int i = 0; i < g.nx; ++i)
+          if (signedDistance(shape, g.cellCenter(i, j, k)) < 0) temp.value(i, j, k) = tl;
+      }
+    });
+  }
   world.add(fluid, std::move(temp));
   Pressure p;
   p.value.resize(g.nx, g.ny, g.nz);

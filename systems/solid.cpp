@@ -151,12 +151,15 @@ void createSolidEntities(World& world, const SceneDef& scene) {
   }
 }
 
-void registerSolidSystems(Schedule& schedule, const SceneDef& scene) {
+void registerSolidSystems(Schedule& schedule, const SceneDef& scene, Entity fluid) {
   if (scene.solids.empty()) return;
   // One mesher per solid, shared by both systems (which the schedule orders, never run at once), and
   // whether the level set changed this substep: a solid that does not melt keeps its mesh.
   auto meshers = std::make_shared<std::vector<TetMesher>>(scene.solids.size());
   auto dirty = std::make_shared<std::vector<std::uint8_t>>(scene.solids.size(), 0);
+  bool heat = false;
+  for (const SolidDef& s : scene.solids) heat = heat || s.exchangesHeat();
+  if (heat) schedule.add(makeSolidHeatSystem(scene, fluid));
   {
     SystemDesc d;
     d.name = "solid_level_set";
@@ -212,6 +215,9 @@ void registerSolidSystems(Schedule& schedule, const SceneDef& scene) {
     };
     schedule.add(std::move(d));
   }
+  bool melt = false;
+  for (const SolidDef& s : scene.solids) melt = melt || s.makesLiquid();
+  if (melt && scene.liquid && scene.liquid->particles) schedule.add(makeMeltReleaseSystem(scene, fluid));
   {
     SystemDesc d;
     d.name = "remesh";

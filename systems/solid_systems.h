@@ -16,8 +16,28 @@ namespace mb {
 
 /// One entity per solid, named after it, with MaterialLevelSet and SolidMesh (meshed once here).
 void createSolidEntities(World& world, const SceneDef& scene);
-/// Registers solid_level_set (evolution of phi in material space) then remesh.
-void registerSolidSystems(Schedule& schedule, const SceneDef& scene);
+/// Registers solid_level_set (evolution of phi in material space), melt_release (when a solid melts into
+/// the liquid, whose spray lives on `fluid`), then remesh.
+void registerSolidSystems(Schedule& schedule, const SceneDef& scene, Entity fluid);
+
+/// Adds MeltParticles, seeded inside the solid (paper section VI), to every solid that melts into liquid
+/// when the scene's liquid has particles. Call after createSolidEntities.
+void createMeltEntities(World& world, const SceneDef& scene);
+/// melt_release: the melt particles the material level set has passed leave their solid and join the
+/// liquid's spray (SprayParticles on `fluid`) at the world position and velocity of their embedded point.
+SystemDesc makeMeltReleaseSystem(const SceneDef& scene, Entity fluid);
+/// solid_heat: every solid with heat_transfer_rate or thermal_diffusivity > 0 warms from the fluid's
+/// Temperature around it and by conduction through its mesh (engine/mesh/tet_heat.h).
+SystemDesc makeSolidHeatSystem(const SceneDef& scene, Entity fluid);
+
+struct SolidMesh;
+struct SolidMotion;
+class TetLocator;
+/// World position x and velocity v of material point X of a solid, as an embedded point of its mesh:
+/// a rigid body's map; a deformable solid's element (located by `locator`, built on sm.mesh) and its
+/// nodes' motion; a kinematic solid's identity, at rest.
+void embeddedPointInWorld(const SolidMesh& sm, const SolidMotion* motion, const TetLocator& locator,
+                          const BccLattice& lattice, const Vec3d& X, Vec3d& x, Vec3d& v);
 
 /// One entity per shell, named after it, with ShellLevelSet and SolidShell (meshed once here).
 void createShellEntities(World& world, const SceneDef& scene);

@@ -9,6 +9,7 @@
 
 #include "components/fluid_domain.h"
 #include "components/mac_velocity.h"
+#include "components/melt_particles.h"
 #include "components/solver_stats.h"
 #include "systems/liquid_systems.h"
 #include "engine/core/parallel.h"
@@ -129,6 +130,7 @@ Simulation::Simulation(SceneDef scene, SimulationOptions options)
     : scene_(std::move(scene)), options_(options) {
   validate(scene_);
   scene_.coupling = resolvedCoupling(scene_);
+  scene_.liquid = resolvedLiquid(scene_);
   if (!options_.arena && options_.threads > 0)
     ownArena_ = std::make_unique<tbb::task_arena>(options_.threads);
   build();
@@ -152,10 +154,11 @@ void Simulation::build() {
   execute([&] {
     fluid_ = createFluidEntities(world_, scene_);
     createSolidEntities(world_, scene_);
+    createMeltEntities(world_, scene_);
     createShellEntities(world_, scene_);
     createDynamicsEntities(world_);
     createCouplingEntities(world_, scene_);
-    registerSolidSystems(schedule_, scene_);
+    registerSolidSystems(schedule_, scene_, fluid_);
     registerShellSystems(schedule_, scene_);
     // The solids move over the substep before the projection sees them (paper section VIII): the fluid's
     // velocity is made divergence free against their effective velocity.
@@ -235,8 +238,11 @@ FrameReport Simulation::stepFrame() {
     rep.removedParticles = pc.removed;
     const auto& owners = world_.owners<SolidMesh>();
     const auto& meshes = world_.all<SolidMesh>();
-    for (std::size_t i = 0; i < meshes.size(); ++i)
-      rep.solids.push_back({world_.name(owners[i]), meshes[i].volume, meshes[i].mesh.nodeCount(), meshes[i].mesh.tetCount()});
+    for (std::size_t i = 0; i < meshes.size(); ++i) {
+      const MeltParticles* mp = world_.get<MeltParticles>(owners[i]);
+      rep.solids.push_back({world_.name(owners[i]), meshes[i].volume, meshes[i].mesh.nodeCount(), meshes[i].mesh.tetCount(),
+                            mp ? mp->meltedVolume() : -1.0});
+    }
     const auto& shellOwners = world_.owners<SolidShell>();
     const auto& shells = world_.all<SolidShell>();
     for (std::size_t i = 0; i < shells.size(); ++i)

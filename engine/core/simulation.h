@@ -50,6 +50,9 @@ struct FrameReport {
     std::string name;
     double volume;                    ///< m^3 inside the embedded surface (shells: m^2 of sheet left)
     std::size_t nodes, elements;      ///< of the simulation mesh
+    /// m^3 of liquid its melt has released so far (particles that left it times the share of a cell each
+    /// stands for); < 0 for a solid that does not melt into liquid.
+    double meltedVolume = -1;
   };
   std::vector<Solid> solids;
   std::uint64_t stateHash = 0;

@@ -74,12 +74,14 @@ std::string statsLine(const SceneDef& scene, const FrameReport& r, int threads) 
     j["particles"] = p;
   }
   if (!r.solids.empty()) {
-    json vol = json::object(), nodes = json::object(), elems = json::object();
+    json vol = json::object(), nodes = json::object(), elems = json::object(), melted = json::object();
     for (const auto& s : r.solids) {
       vol[s.name] = s.volume;
       nodes[s.name] = s.nodes;
       elems[s.name] = s.elements;
+      if (s.meltedVolume >= 0) melted[s.name] = s.meltedVolume;
     }
+    if (!melted.empty()) j["melted_volume"] = melted;
     j["solid_volume"] = vol;
     j["solid_nodes"] = nodes;
     j["solid_elements"] = elems;

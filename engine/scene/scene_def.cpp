@@ -109,6 +109,18 @@ CouplingKind resolvedCoupling(const SceneDef& scene) {
   return CouplingKind::OneWay;
 }
 
+std::optional<LiquidDef> resolvedLiquid(const SceneDef& scene) {
+  if (scene.liquid) return scene.liquid;
+  for (const SolidDef& d : scene.solids) {
+    if (!d.makesLiquid()) continue;
+    LiquidDef l;
+    if (d.dynamics.kind != SolidMotionKind::Kinematic) l.density = d.dynamics.density;
+    l.temperature = d.meltTemperature;
+    return l;
+  }
+  return std::nullopt;
+}
+
 void validate(const SceneDef& s) {
   checkFileName(s.name, "/name");
   positive(s.fps, "/fps");
@@ -180,7 +192,10 @@ void validate(const SceneDef& s) {
       positive(v.period, "/liquid/velocity/period");
       if (!std::isfinite(v.angularVelocity)) throw SceneError("/liquid/velocity/angular_velocity", "must be finite");
     }
-    if (!l.shape && s.sources.empty()) throw SceneError("/liquid/shape", "is required when no source adds liquid");
+    bool melt = false;
+    for (const SolidDef& so : s.solids) melt = melt || so.makesLiquid();
+    if (!l.shape && s.sources.empty() && !melt)
+      throw SceneError("/liquid/shape", "is required when no source or melting solid adds liquid");
   }
   for (std::size_t i = 0; i < s.obstacles.size(); ++i) {
     const std::string p = "/obstacles/" + std::to_string(i);
@@ -202,7 +217,13 @@ void validate(const SceneDef& s) {
     if (cubes > 4e6) throw SceneError(p + "/lattice_spacing", "too fine for the solid's size (over 4e6 coarse cubes)");
     nonNegative(so.meltRate, p + "/melt_rate");
     nonNegative(so.meltCoefficient, p + "/melt_coefficient");
+    nonNegative(so.heatTransferRate, p + "/heat_transfer_rate");
+    nonNegative(so.thermalDiffusivity, p + "/thermal_diffusivity");
     if (so.keep) validateShape(*so.keep, p + "/keep");
+    if (so.makesLiquid() && s.liquid && (!s.liquid->particles || s.liquid->velocity))
+      throw SceneError(p + "/melt_into_liquid",
+                       "needs a liquid with particles and the pressure solve (/liquid/particles true, no /liquid/velocity); "
+                       "set it false for a solid that only erodes");
     positive(so.meltTemperature, p + "/melt_temperature");
     positive(so.hotBandTemperature, p + "/hot_band/temperature");
     positive(so.temperature, p + "/temperature");

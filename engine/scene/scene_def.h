@@ -141,6 +141,20 @@ struct SolidDef {
   /// A fixed region that does not melt (CSG union with the evolving level set, paper section IX).
   std::optional<ShapeDef> keep;
   SolidDynamicsDef dynamics;           ///< kind Kinematic: the solid does not move
+  /// Heat from the fluid around the solid: the nodes within one fluid cell of its surface relax toward the
+  /// fluid's temperature one cell outside the surface at this rate (1/s; 0: none), dT/dt = k (T_f - T).
+  double heatTransferRate = 0.0;
+  /// Conduction through the mesh, dT/dt = alpha lap T (m^2/s; 0: none; ice 1.2e-6, wax 1e-7): nodes far
+  /// from the fluid follow their neighbours, so a large block warms from the outside in.
+  double thermalDiffusivity = 0.0;
+  bool exchangesHeat() const { return heatTransferRate > 0 || thermalDiffusivity > 0; }
+  /// What melts becomes liquid (paper section VI): the solid holds liquid particles that leave it as the
+  /// front passes them. false: what melts vanishes (a solid that only erodes).
+  bool meltIntoLiquid = true;
+  /// The front can move (a melt rate or a temperature-driven speed).
+  bool melts() const { return meltRate > 0 || meltCoefficient > 0; }
+  /// It melts and its melt becomes liquid.
+  bool makesLiquid() const { return meltIntoLiquid && melts(); }
 };
 
 /// A shell that moves as cloth or paper (paper section III and Figs. 1, 12, 14): corotated membrane,
@@ -276,6 +290,11 @@ struct SceneDef {
 
 /// scene.coupling, with Auto resolved: TwoWay when a solid of the scene is deformable or rigid, else OneWay.
 CouplingKind resolvedCoupling(const SceneDef& scene);
+
+/// scene.liquid, or, when the scene has none and a solid melts into liquid, the liquid its melt becomes
+/// (paper section VI): the defaults, at the first such solid's density (when it moves; else water's) and
+/// melting temperature, starting dry.
+std::optional<LiquidDef> resolvedLiquid(const SceneDef& scene);
 
 /// Throws SceneError naming the first bad field. Called by the loader and by Simulation's constructor.
 void validate(const SceneDef& scene);

@@ -454,6 +454,9 @@ SceneDef parseScene(const std::string& text) {
       rs.number("temperature", so.temperature);
       rs.number("melt_coefficient", so.meltCoefficient);
       rs.number("melt_temperature", so.meltTemperature);
+      rs.boolean("melt_into_liquid", so.meltIntoLiquid);
+      rs.number("heat_transfer_rate", so.heatTransferRate);
+      rs.number("thermal_diffusivity", so.thermalDiffusivity);
       if (const json* k = rs.find("keep")) so.keep = readShape(*k, p + "/keep");
       if (const json* d = rs.find("dynamics")) readSolidDynamics(*d, p + "/dynamics", so.dynamics);
       if (const json* hb = rs.find("hot_band")) {
@@ -536,6 +539,7 @@ SceneDef parseScene(const std::string& text) {
   r.choice("coupling", s.coupling,
            {{"none", CouplingKind::None}, {"one_way", CouplingKind::OneWay}, {"two_way", CouplingKind::TwoWay}});
   s.coupling = resolvedCoupling(s);
+  s.liquid = resolvedLiquid(s);
   {
     std::string uold = s.couplingPredictVelocity ? "predicted" : "effective";
     r.string("coupling_u_old", uold);
@@ -643,7 +647,8 @@ std::string sceneToJson(const SceneDef& s) {
     j["solids"].push_back({{"name", so.name}, {"shape", shapeToJson(so.shape)}, {"lattice_spacing", so.latticeSpacing},
                            {"refinement_levels", so.refinementLevels}, {"melt_rate", so.meltRate},
                            {"temperature", so.temperature}, {"melt_coefficient", so.meltCoefficient},
-                           {"melt_temperature", so.meltTemperature}});
+                           {"melt_temperature", so.meltTemperature}, {"melt_into_liquid", so.meltIntoLiquid},
+                           {"heat_transfer_rate", so.heatTransferRate}, {"thermal_diffusivity", so.thermalDiffusivity}});
   for (std::size_t i = 0; i < s.solids.size(); ++i)
     if (s.solids[i].keep) j["solids"][i]["keep"] = shapeToJson(*s.solids[i].keep);
   for (std::size_t i = 0; i < s.solids.size(); ++i) {

@@ -1,0 +1,138 @@
+// Solids warmed by the liquid around them (issue 12; paper section IX, the melting speed linear in the
+// temperature): the nodes near the surface take the fluid's temperature one cell out, and the front
+// moves at melt_coefficient (T - T_melt).
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+
+#include "components/solid_mesh.h"
+#include "engine/core/simulation.h"
+
+namespace mb {
+namespace {
+
+// A kinematic block of ice in a still pool (no gravity, so the liquid stays put) at `water` K, under air
+// at `air` K, its nodes exchanging heat quickly with the fluid around them.
+SceneDef iceInWater(double water, double air, double blockCentreY, double waterLevel) {
+  SceneDef s;
+  s.name = "ice_in_water";
+  s.fps = 24;
+  s.fluid.size = Vec3d(0.4, 0.4, 0.4);
+  s.fluid.resolution = 20;
+  s.fluid.gravity = Vec3d::Zero();
+  s.fluid.ambientTemperature = air;
+  LiquidDef l;
+  l.temperature = water;
+  ShapeDef pool;
+  pool.kind = ShapeKind::Box;
+  pool.center = Vec3d(0.2, 0.5 * waterLevel, 0.2);
+  pool.halfExtents = Vec3d(0.3, 0.5 * waterLevel, 0.3);
+  l.shape = pool;
+  s.liquid = l;
+  SolidDef ice;
+  ice.name = "ice";
+  ice.shape.kind = ShapeKind::Box;
+  ice.shape.center = Vec3d(0.2, blockCentreY, 0.2);
+  ice.shape.halfExtents = Vec3d::Constant(0.06);
+  ice.latticeSpacing = 0.04;
+  ice.refinementLevels = 2;
+  ice.temperature = 263.15;
+  ice.meltTemperature = 273.15;
+  ice.meltCoefficient = 2e-4;  // m/(s K): 4 mm/s at 20 K above melting
+  ice.heatTransferRate = 40;   // 1/s: the surface nodes follow the water within a few substeps
+  s.solids.push_back(ice);
+  return s;
+}
+
+// How far the faces of the block have receded after `frames` frames (mean over the three axes, from the
+// embedded surface's extent), and the substep length the run used.
+double recession(const SceneDef& s, int frames, double& dt) {
+  Simulation sim(s);
+  auto width = [&](int axis) {
+    const SolidMesh& sm = sim.world().all<SolidMesh>().at(0);
+    float lo = 1e9f, hi = -1e9f;
+    for (const Vec3f& p : sm.surfaceWorld) {
+      lo = std::min(lo, p[axis]);
+      hi = std::max(hi, p[axis]);
+    }
+    return double(hi - lo);
+  };
+  double w0[3];
+  for (int a = 0; a < 3; ++a) w0[a] = width(a);
+  int substeps = 0;
+  for (int f = 0; f < frames; ++f) substeps += sim.stepFrame().substeps;
+  dt = frames / s.fps / substeps;
+  double r = 0;
+  for (int a = 0; a < 3; ++a) r += (w0[a] - width(a)) / 2 / 3;
+  return r;
+}
+
+// The front the paper's model gives for this block: each substep the surface nodes relax toward the water
+// by backward Euler, T' = (T + k dt T_w) / (1 + k dt), then the front moves c max(0, T' - T_melt) dt.
+double expectedRecession(const SolidDef& ice, double water, double dt, int substeps) {
+  double T = ice.temperature, r = 0;
+  for (int n = 0; n < substeps; ++n) {
+    T = (T + ice.heatTransferRate * dt * water) / (1 + ice.heatTransferRate * dt);
+    r += ice.meltCoefficient * std::max(0.0, T - ice.meltTemperature) * dt;
+  }
+  return r;
+}
+
+// In water at 60 C a block melts three times as fast as at 20 C: the front's speed is linear in
+// T - T_melt (60 / 20) once the surface has taken the water's temperature. Each front follows the model
+// (the nodes' warming and the linear speed) within 10%, and their ratio within 5%.
+TEST(SolidHeat, ABlockInWaterAt60CMeltsThreeTimesAsFastAsAt20C) {
+  const int frames = 6;  // 0.25 s
+  double r[2], e[2];
+  const double water[2] = {333.15, 293.15};
+  for (int c = 0; c < 2; ++c) {
+    SceneDef s = iceInWater(water[c], water[c], 0.2, 0.4);
+    double dt = 0;
+    r[c] = recession(s, frames, dt);
+    e[c] = expectedRecession(s.solids[0], water[c], dt, int(std::lround(frames / s.fps / dt)));
+    std::printf("[heat] water at %.0f C: faces receded %.4f m in 0.25 s, the model %.4f m\n", water[c] - 273.15, r[c], e[c]);
+    EXPECT_NEAR(r[c] / e[c], 1.0, 0.1);
+  }
+  std::printf("[heat] ratio %.3f, the model's %.3f (linear speed alone: 3)\n", r[0] / r[1], e[0] / e[1]);
+  EXPECT_NEAR((r[0] / r[1]) / (e[0] / e[1]), 1.0, 0.05);
+}
+
+// Half in 40 C water under -10 C air: the wet half melts, the dry half stays.
+TEST(SolidHeat, ABlockHalfInHotWaterMeltsOnTheWetSideOnly) {
+  SceneDef s = iceInWater(313.15, 263.15, 0.2, 0.2);  // water up to y = 0.2, the block's middle
+  Simulation sim(s);
+  auto extent = [&](float& lo, float& hi) {
+    const SolidMesh& sm = sim.world().all<SolidMesh>().at(0);
+    lo = 1e9f;
+    hi = -1e9f;
+    for (const Vec3f& p : sm.surfaceWorld) {
+      lo = std::min(lo, p.y());
+      hi = std::max(hi, p.y());
+    }
+  };
+  float lo0, hi0;
+  extent(lo0, hi0);
+  int substeps = 0;
+  for (int f = 0; f < 6; ++f) substeps += sim.stepFrame().substeps;
+  const double model = expectedRecession(s.solids[0], 313.15, 6 / s.fps / substeps, substeps);
+  float lo, hi;
+  extent(lo, hi);
+  const SolidMesh& sm = sim.world().all<SolidMesh>().at(0);
+  double wetT = 0, dryT = 0;
+  int wet = 0, dry = 0;
+  for (std::size_t i = 0; i < sm.mesh.nodeCount(); ++i) {
+    if (sm.mesh.nodePhi[i] < -0.02) continue;  // surface nodes
+    if (sm.mesh.nodeMaterial[i].y() < 0.17f) { wetT += sm.temperature[i]; ++wet; }
+    if (sm.mesh.nodeMaterial[i].y() > 0.23f) { dryT += sm.temperature[i]; ++dry; }
+  }
+  std::printf("[heat] bottom face %.4f -> %.4f m (the model: %.4f m up), top face %.4f -> %.4f m; surface nodes: "
+              "wet %.1f K, dry %.1f K\n", lo0, lo, model, hi0, hi, wetT / wet, dryT / dry);
+  EXPECT_NEAR((lo - lo0) / model, 1.0, 0.15) << "the wet bottom melted as the model says";
+  EXPECT_NEAR(hi, hi0, 1e-5f) << "the dry top stayed";
+  EXPECT_GT(wetT / wet, 300.0);
+  EXPECT_LT(dryT / dry, 273.15);
+}
+
+}  // namespace
+}  // namespace mb
