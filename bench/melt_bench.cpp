@@ -1,5 +1,5 @@
 // Melting into liquid (paper section VI): the cost of finding the particles a melting solid releases in
-// one step, for spheres of radius 0.1 m and 0.2 m at the same fluid dx (1/128 m, 64 particles per cell)
+// one step, for spheres of radius 0.2 m and 0.4 m at the same fluid dx (1/64 m, 64 particles per cell)
 // and lattice. The larger sphere has 4x the surface and 8x the volume; the per-step cost should follow
 // the surface (args: radius in cm, threads). Counters: particles held, escaped per step, ns per particle
 // held and per m^2 of surface.
@@ -32,8 +32,8 @@ struct MeltSetup {
     const float band = float(lattice.h0 + 4 * lattice.unit());
     buildMaterialGrid(pts, lattice.unit(), band, [&](const Vec3i& l) { return signedDistance(s, lattice.position(l)); }, phi);
     GridShape g;
-    g.nx = g.ny = g.nz = 128;
-    g.dx = 1.0 / 128;
+    g.nx = g.ny = g.nz = 64;
+    g.dx = 1.0 / 64;
     seedMeltParticles(phi, lattice, g, ParticleLevelSetOptions{}, 0, particles);
     indexMeltParticles(phi, lattice, particles, index);
     shiftBand(phi, float(0.2 * g.dx));  // one substep of melting: 0.2 dx of the front
@@ -59,7 +59,7 @@ void BM_FindEscapedMeltParticles(benchmark::State& state) {
       benchmark::Counter(double(setup->particles.size()) * 1e-9, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
   state.counters["ns_per_m2"] = benchmark::Counter(area * 1e-9, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
 }
-BENCHMARK(BM_FindEscapedMeltParticles)->Args({10, 1})->Args({20, 1})->Args({10, 2})->Args({20, 2})->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_FindEscapedMeltParticles)->Args({20, 1})->Args({40, 1})->Args({20, 2})->Args({40, 2})->Unit(benchmark::kMillisecond);
 
 }  // namespace
 }  // namespace mb

@@ -138,13 +138,44 @@ void findEscapedMeltParticles(const MaterialGrid& g, const BccLattice& lat, cons
   const std::size_t nt = index.occupied.size();
   std::vector<std::vector<std::uint32_t>> found(nt);
   const float clampLevel = g.background * (1.0f - 1e-6f);
+  const float halfDiagonal = float(0.8661 * lat.unit());
+  // The largest phi of each band tile: a particle's trilinear corners lie in its tile or the next one
+  // along each axis, so where those eight tiles hold no phi > 0 no particle can have left. This keeps the
+  // per-particle work to the tiles the front crosses, not the whole band (which is h0 + 4 units thick).
+  std::vector<float> tileMax(g.tileCount());
+  parallelBlocks(g.tileCount(), 16, [&](std::size_t a, std::size_t b) {
+    for (std::size_t s = a; s < b; ++s) {
+      const float* v = g.values.data() + s * MaterialGrid::kTilePoints;
+      tileMax[s] = *std::max_element(v, v + MaterialGrid::kTilePoints);
+    }
+  });
+  auto maxOf = [&](int tx, int ty, int tz) {
+    if (tx >= g.tiles.x() || ty >= g.tiles.y() || tz >= g.tiles.z()) return -g.background;
+    const std::size_t t = std::size_t(g.tileIndex(tx, ty, tz));
+    const int sl = g.slot[t];
+    return sl >= 0 ? tileMax[std::size_t(sl)] : (g.tileSign[t] < 0 ? -g.background : g.background);
+  };
   parallelBlocks(nt, 16, [&](std::size_t a, std::size_t b) {
     for (std::size_t s = a; s < b; ++s) {
       const std::uint32_t t = index.occupied[s];
       const bool hasValues = g.slot[t] >= 0;
       if (!hasValues && g.tileSign[t] < 0) continue;  // deep inside: every particle stays
+      if (hasValues) {
+        const int tx = int(t % std::uint32_t(g.tiles.x())), ty = int((t / std::uint32_t(g.tiles.x())) % std::uint32_t(g.tiles.y())),
+                  tz = int(t / (std::uint32_t(g.tiles.x()) * std::uint32_t(g.tiles.y())));
+        float m = -g.background;
+        for (int c = 0; c < 8; ++c) m = std::max(m, maxOf(tx + (c & 1), ty + ((c >> 1) & 1), tz + (c >> 2)));
+        if (m <= 0) continue;  // the front has not reached these tiles
+      }
       for (std::uint32_t i = index.begin[t]; i < index.begin[t + 1]; ++i) {
         if (p.radius[i] < 0) continue;
+        if (hasValues) {
+          // phi is a distance (1-Lipschitz): the trilinear value is at most the nearest lattice point's plus
+          // half a unit diagonal, so one lookup rules out most particles of a front tile.
+          const Vec3d q = (Vec3d(p.x[i], p.y[i], p.z[i]) - lat.origin) / lat.unit();
+          const Vec3i l(int(std::lround(q.x())), int(std::lround(q.y())), int(std::lround(q.z())));
+          if (g.atClamped(l) + halfDiagonal < p.radius[i] && g.atClamped(l) < clampLevel - halfDiagonal) continue;
+        }
         const double v = hasValues ? sampleMaterialPhi(g, lat, Vec3d(p.x[i], p.y[i], p.z[i])) : double(g.background);
         if (v > p.radius[i] || v >= clampLevel) found[s].push_back(i);
       }

@@ -57,7 +57,8 @@ void indexMeltParticles(const MaterialGrid& g, const BccLattice& lattice, const 
 
 /// Appends to `out` (ascending) every particle still in the solid whose sphere is now outside it:
 /// phi(X_p) > r_p, or phi at the clamp (+background: the band has moved past it). Tiles wholly inside
-/// (no values, negative sign) are skipped without reading their particles.
+/// (no values, negative sign), and band tiles whose neighbourhood holds no phi > 0 (the front has not
+/// reached them), are skipped without reading their particles.
 void findEscapedMeltParticles(const MaterialGrid& g, const BccLattice& lattice, const MeltParticleArrays& p,
                               const MeltParticleIndex& index, std::vector<std::uint32_t>& out);
 
