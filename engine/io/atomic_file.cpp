@@ -25,7 +25,8 @@ void fsyncPath(const fs::path& p, int flags) {
     ::close(fd);
     throw IoError(p, msg);
   }
-  ::close(fd);
+  // NFS and some FUSE file systems report deferred write errors at close, even after fsync.
+  if (::close(fd) != 0) throw IoError(p, errnoText("close after fsync"));
 }
 
 }  // namespace

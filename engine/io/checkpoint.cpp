@@ -24,6 +24,12 @@ constexpr const char* kLengthAttr = "length";
 /// The Debian HDF5 build is not thread-safe; every call into the library holds this.
 std::mutex& h5Mutex() {
   static std::mutex m;
+  // HDF5 closes whatever is still open at exit. A file whose H5Fclose failed (its last flush hit a full
+  // disk or the file-size limit) stays registered half torn down, and that exit-time close crashed the
+  // command with SIGSEGV (H5F__close_cb, HDF5 1.10.8) after it had reported the error. Nothing of ours is
+  // open at exit, so the handler is turned off; it has to be before the library's first call.
+  static const bool noExitHandler = (H5dont_atexit(), true);
+  (void)noExitHandler;
   return m;
 }
 
@@ -62,6 +68,9 @@ std::string h5Cause() {
       },
       &msgs);
   H5Eclear2(H5E_DEFAULT);
+  // The driver's messages carry ctime()'s newline ("time = Fri Dec 18 13:51:53 2026\n, filename = ..."):
+  // the CLI prints one line per error.
+  for (std::string& m : msgs) std::replace(m.begin(), m.end(), '\n', ' ');
   if (msgs.empty()) return "HDF5 error";
   if (msgs.size() == 1) return msgs.front();
   return msgs.front() + " (" + msgs.back() + ")";

@@ -7,9 +7,16 @@
 #include <openvdb/tools/SignedFloodFill.h>
 #include <tbb/parallel_for.h>
 
+#include <fcntl.h>
+#include <unistd.h>
+
 #include <algorithm>
+#include <cerrno>
 #include <cmath>
+#include <cstring>
 #include <mutex>
+#include <ostream>
+#include <streambuf>
 
 #include "engine/io/atomic_file.h"
 
@@ -141,6 +148,112 @@ openvdb::Vec3SGrid::Ptr makeVectorGrid(const fs::path& path, const GridShape& s,
   return grid;
 }
 
+/// An output buffer over a file descriptor that remembers the first failed system call. OpenVDB's
+/// File::write streams into a std::ofstream and never looks at it afterwards, so a full disk or a file-size
+/// limit (ENOSPC, EFBIG) left a truncated .vdb that was then renamed into place as a finished frame; an
+/// ofstream would only set badbit, and errno may no longer be the write's by the time anyone asks.
+/// Seeking flushes and moves the descriptor: the seekable archive goes back to patch grid offsets.
+class FdOutBuf final : public std::streambuf {
+ public:
+  explicit FdOutBuf(int fd) : fd_(fd), buf_(std::size_t(1) << 16) { resetPut(); }
+  int error() const { return error_; }   ///< errno of the first failed call, 0 when all succeeded
+  bool flushAll() { return flushBuffer(); }
+
+ protected:
+  int_type overflow(int_type c) override {
+    if (!flushBuffer()) return traits_type::eof();
+    if (!traits_type::eq_int_type(c, traits_type::eof())) {
+      *pptr() = traits_type::to_char_type(c);
+      pbump(1);
+    }
+    return traits_type::not_eof(c);
+  }
+  std::streamsize xsputn(const char* s, std::streamsize n) override {
+    // Large blocks (compressed leaf buffers) go straight to the descriptor instead of through the buffer.
+    if (n < std::streamsize(buf_.size()) / 2) return std::streambuf::xsputn(s, n);
+    if (!flushBuffer() || !writeAll(s, std::size_t(n))) return 0;
+    return n;
+  }
+  int sync() override { return flushBuffer() ? 0 : -1; }
+  pos_type seekoff(off_type off, std::ios_base::seekdir dir, std::ios_base::openmode) override {
+    if (!flushBuffer()) return pos_type(off_type(-1));
+    const int whence = dir == std::ios_base::beg ? SEEK_SET : dir == std::ios_base::cur ? SEEK_CUR : SEEK_END;
+    const off_t at = ::lseek(fd_, off_t(off), whence);
+    if (at < 0) {
+      record(errno);
+      return pos_type(off_type(-1));
+    }
+    return pos_type(off_type(at));
+  }
+  pos_type seekpos(pos_type pos, std::ios_base::openmode which) override {
+    return seekoff(off_type(pos), std::ios_base::beg, which);
+  }
+
+ private:
+  void resetPut() { setp(buf_.data(), buf_.data() + buf_.size()); }
+  void record(int e) { if (error_ == 0) error_ = e != 0 ? e : EIO; }
+  bool writeAll(const char* p, std::size_t n) {
+    while (n > 0) {
+      const ssize_t k = ::write(fd_, p, n);
+      if (k < 0) {
+        if (errno == EINTR) continue;
+        record(errno);
+        return false;
+      }
+      p += k;
+      n -= std::size_t(k);
+    }
+    return true;
+  }
+  bool flushBuffer() {
+    if (error_ != 0) return false;  // once a write failed, the file is short: write nothing more
+    const std::size_t n = std::size_t(pptr() - pbase());
+    const bool ok = writeAll(pbase(), n);
+    resetPut();
+    return ok;
+  }
+
+  int fd_;
+  std::vector<char> buf_;
+  int error_ = 0;
+};
+
+/// File::write's archive, onto a stream of ours (Archive::write with seekable = true is what File::write
+/// calls on its own ofstream, so the bytes are the same).
+class StreamArchive final : public openvdb::io::Archive {
+ public:
+  void writeTo(std::ostream& os, const openvdb::GridPtrVec& grids, const openvdb::MetaMap& meta) const {
+    Archive::write(os, grids, /*seekable=*/true, meta);
+  }
+};
+
+/// Writes `grids` to the new file `tmp`, checking every write, the flush and the close: a failure throws
+/// IoError naming `path` (the frame's final name, the one the user knows) and the system's cause.
+void writeGridsChecked(const fs::path& path, const fs::path& tmp, const openvdb::GridPtrVec& grids,
+                       const openvdb::MetaMap& meta, std::uint32_t compression) {
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) throw IoError(path, "create " + tmp.string() + " failed: " + std::strerror(errno));
+  FdOutBuf buf(fd);
+  std::ostream os(&buf);
+  StreamArchive archive;
+  archive.setCompression(compression);
+  const auto writeFailed = [&] {
+    return IoError(path, "write " + tmp.string() + " failed: " + std::strerror(buf.error() != 0 ? buf.error() : EIO));
+  };
+  try {
+    archive.writeTo(os, grids, meta);
+  } catch (...) {
+    ::close(fd);
+    if (buf.error() != 0) throw writeFailed();  // the stream failed first; OpenVDB's complaint is a symptom
+    throw;
+  }
+  if (!buf.flushAll() || buf.error() != 0 || !os) {
+    ::close(fd);
+    throw writeFailed();
+  }
+  if (::close(fd) != 0) throw IoError(path, "close " + tmp.string() + " failed: " + std::strerror(errno));
+}
+
 /// Opens a VDB file for reading; the caller catches openvdb exceptions.
 openvdb::GridPtrVecPtr readAllGrids(const fs::path& path, openvdb::MetaMap::Ptr* meta = nullptr) {
   std::error_code ec;
@@ -177,14 +290,11 @@ void writeVdbFrame(const fs::path& path, const GridShape& shape, const std::vect
     openvdb::MetaMap fileMeta;
     for (const auto& [key, value] : meta) fileMeta.insertMeta(key, openvdb::DoubleMetadata(value));
     commitAtomic(path, [&](const fs::path& tmp) {
-      openvdb::io::File file(tmp.string());
       // Blosc (lz4) is fast enough not to dominate a frame; the active-mask flag stores only active
       // values plus the inactive ones that differ from the background.
       std::uint32_t comp = openvdb::io::COMPRESS_ACTIVE_MASK;
       comp |= openvdb::io::Archive::hasBloscCompression() ? openvdb::io::COMPRESS_BLOSC : openvdb::io::COMPRESS_ZIP;
-      file.setCompression(comp);
-      file.write(grids, fileMeta);
-      file.close();
+      writeGridsChecked(path, tmp, grids, fileMeta, comp);
     });
     return 0;
   });

@@ -8,6 +8,8 @@
 #include <fstream>
 #include <thread>
 
+#include "tests/support/file_size_limit.h"
+
 namespace fs = std::filesystem;
 
 namespace {
@@ -121,5 +123,30 @@ TEST(AtomicFile, OverwriteIsAtomicForConcurrentReaders) {
   EXPECT_GT(reads.load(), 0);
   EXPECT_EQ(mb::readFile(f), a);
   EXPECT_EQ(listDir(d), std::vector<std::string>{"state.txt"});
+  fs::remove_all(d);
+}
+
+// A write past the file-size limit (EFBIG, as a full disk's ENOSPC): IoError naming the path and the
+// cause, the old file as it was, no temporary left. stats.jsonl, last_frame, scene.json and the PLY
+// frames are all written through writeFileAtomic.
+TEST(AtomicFile, AWritePastTheFileSizeLimitFailsNamingThePathAndKeepsTheOldFile) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  const fs::path d = freshDir("efbig");
+  mb::writeFileAtomic(d / "stats.jsonl", "old\n");
+  EXPECT_EXIT(
+      {
+        mb::test::limitFileSize(4096);
+        std::string message = "no IoError";
+        bool kept = false;
+        try {
+          mb::writeFileAtomic(d / "stats.jsonl", std::string(100'000, 'x'));
+        } catch (const mb::IoError& e) {
+          message = e.what();
+          kept = mb::readFile(d / "stats.jsonl") == "old\n" && listDir(d) == std::vector<std::string>{"stats.jsonl"};
+        }
+        fs::remove_all(d);
+        mb::test::finishChild(kept, message + (kept ? " [old file kept, no temporary]" : " [old file or temporary wrong]"));
+      },
+      ::testing::ExitedWithCode(0), "stats\\.jsonl: write failed: File too large \\[old file kept, no temporary\\]");
   fs::remove_all(d);
 }

@@ -10,6 +10,7 @@
 #include <random>
 
 #include "engine/io/atomic_file.h"
+#include "tests/support/file_size_limit.h"
 
 namespace fs = std::filesystem;
 
@@ -184,5 +185,33 @@ TEST(Checkpoint, ConflictingNamesAreRefusedBeforeWriting) {
   badPart.u8["a//b"] = {1};
   expectThrowsNaming([&] { mb::writeCheckpoint(d / "c.h5", badPart); }, d / "c.h5", "a//b");
   EXPECT_TRUE(fs::is_empty(d));
+  fs::remove_all(d);
+}
+
+// A checkpoint that does not fit under the file-size limit (EFBIG, as a full disk): IoError naming the
+// checkpoint and the system's cause, the previous checkpoint of that name intact, no temporary left.
+TEST(Checkpoint, AWritePastTheFileSizeLimitFailsNamingTheFileAndKeepsTheOldOne) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  const fs::path d = freshDir("efbig");
+  mb::StateArchive small;
+  small.f32["x"] = {1, 2, 3};
+  mb::writeCheckpoint(d / "state.0003.h5", small);
+  EXPECT_EXIT(
+      {
+        mb::test::limitFileSize(16384);  // bigSample() is about 330 KB
+        std::string message = "no IoError";
+        bool kept = false;
+        try {
+          mb::writeCheckpoint(d / "state.0003.h5", bigSample());
+        } catch (const mb::IoError& e) {
+          message = e.what();
+          std::size_t entries = 0;
+          for (const auto& entry : fs::directory_iterator(d)) entries += entry.path().filename() == "state.0003.h5" ? 1 : 100;
+          kept = entries == 1 && mb::describeDifference(mb::readCheckpoint(d / "state.0003.h5"), small).empty();
+        }
+        fs::remove_all(d);
+        mb::test::finishChild(kept, message + (kept ? " [old checkpoint kept, no temporary]" : " [old checkpoint or temporary wrong]"));
+      },
+      ::testing::ExitedWithCode(0), "state\\.0003\\.h5: .*File too large.*\\[old checkpoint kept, no temporary\\]");
   fs::remove_all(d);
 }

@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include "engine/io/atomic_file.h"
+#include "tests/support/file_size_limit.h"
 
 namespace fs = std::filesystem;
 
@@ -78,5 +79,34 @@ TEST(PlyIo, BadInputThrowsAndTruncationIsDetected) {
   mb::writeFileAtomic(d / "cut.ply", bytes.substr(0, bytes.size() - 5));
   EXPECT_THROW(mb::readPly(d / "cut.ply"), mb::IoError);
   EXPECT_THROW(mb::readPly(d / "missing.ply"), mb::IoError);
+  fs::remove_all(d);
+}
+
+// A surface that does not fit under the file-size limit (EFBIG, as a full disk): IoError naming the file,
+// nothing left behind in the folder.
+TEST(PlyIo, AWritePastTheFileSizeLimitFailsNamingTheFile) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  const fs::path d = freshDir("efbig");
+  std::vector<mb::Vec3f> points(20'000);
+  std::vector<float> t(points.size());
+  for (std::size_t i = 0; i < points.size(); ++i) {
+    points[i] = mb::Vec3f(float(i), 0.5f * float(i), 0.25f);
+    t[i] = float(i);
+  }
+  EXPECT_EXIT(
+      {
+        mb::test::limitFileSize(8192);
+        std::string message = "no IoError";
+        bool clean = false;
+        try {
+          mb::writePly(d / "torus.0007.ply", points, {}, {{"temperature", &t}});
+        } catch (const mb::IoError& e) {
+          message = e.what();
+          clean = fs::is_empty(d);
+        }
+        fs::remove_all(d);
+        mb::test::finishChild(clean, message + (clean ? " [nothing left]" : " [files left behind]"));
+      },
+      ::testing::ExitedWithCode(0), "torus\\.0007\\.ply: write failed: File too large \\[nothing left\\]");
   fs::remove_all(d);
 }

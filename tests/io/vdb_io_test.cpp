@@ -6,6 +6,7 @@
 #include <cmath>
 
 #include "engine/io/atomic_file.h"
+#include "tests/support/file_size_limit.h"
 
 namespace fs = std::filesystem;
 
@@ -187,5 +188,43 @@ TEST(VdbIo, BadViewsThrowAndLeaveNoFile) {
   } catch (const mb::IoError& e) {
     EXPECT_NE(std::string(e.what()).find("garbage.vdb"), std::string::npos) << e.what();
   }
+  fs::remove_all(d);
+}
+
+// A frame that does not fit under the file-size limit (EFBIG, as a full disk): IoError naming the frame
+// and the cause, the frame written before under that name intact, no temporary left. OpenVDB's own
+// File::write ignores its stream's state, so this used to rename a truncated file into place.
+TEST(VdbIo, AWritePastTheFileSizeLimitFailsNamingTheFileAndKeepsTheOldFrame) {
+  GTEST_FLAG_SET(death_test_style, "threadsafe");
+  const fs::path d = freshDir("efbig");
+  const mb::GridShape s = testShape();
+  const Fields f = makeFields(s);
+  const fs::path p = d / "fluid.0004.vdb";
+  mb::writeVdbFrame(p, s, {{"density", &f.density, false, 0.0f, kTol}}, {});
+  const std::string old = mb::readFile(p);
+  const std::vector<mb::VdbScalarView> scalars = {{"density", &f.density, false, 0.0f, kTol},
+                                                  {"surface", &f.surface, true, 0.15f, 0.0f}};
+  const std::vector<mb::VdbVectorView> vectors = {{"vel", &f.u, &f.v, &f.w, 0.0f}};
+  mb::writeVdbFrame(d / "full.vdb", s, scalars, vectors);
+  const std::uintmax_t full = fs::file_size(d / "full.vdb");
+  fs::remove(d / "full.vdb");
+  ASSERT_GT(full, old.size() + 2048);
+  EXPECT_EXIT(
+      {
+        mb::test::limitFileSize(rlim_t(old.size() + 1024));  // the old frame would fit, the new one does not
+        std::string message = "no IoError";
+        bool kept = false;
+        try {
+          mb::writeVdbFrame(p, s, scalars, vectors);
+        } catch (const mb::IoError& e) {
+          message = e.what();
+          std::size_t entries = 0;
+          for (const auto& entry : fs::directory_iterator(d)) entries += entry.path() == p ? 1 : 100;
+          kept = entries == 1 && mb::readFile(p) == old;
+        }
+        fs::remove_all(d);
+        mb::test::finishChild(kept, message + (kept ? " [old frame kept, no temporary]" : " [old frame or temporary wrong]"));
+      },
+      ::testing::ExitedWithCode(0), "fluid\\.0004\\.vdb: write .* failed: File too large \\[old frame kept, no temporary\\]");
   fs::remove_all(d);
 }
