@@ -48,6 +48,14 @@ std::string sceneIdentity(const std::string& sceneJson) {
   return j.dump();
 }
 
+// The path of an IoError and its cause without the path in front.
+std::string causeOf(const IoError& e) {
+  std::string cause = e.what();
+  const std::string prefix = e.path.string() + ": ";
+  if (cause.compare(0, prefix.size(), prefix) == 0) cause.erase(0, prefix.size());
+  return cause;
+}
+
 std::string statsLine(const SceneDef& scene, const FrameReport& r, int threads) {
   json j;
   j["frame"] = r.frame;
@@ -197,10 +205,11 @@ RunResult runBake(const SceneDef& sceneIn, const RunOptions& opt, std::ostream& 
   const fs::path marker = dir / "last_frame";
   const fs::path statsPath = dir / "stats.jsonl";
   const fs::path ckDir = dir / "checkpoints";
+  const auto checkpointPath = [&](int f) { return ckDir / frameFileName("state", f, "h5"); };
 
   // Decide everything that can be refused before the first byte is written.
   int startFrame = 0;
-  fs::path checkpoint;
+  std::vector<int> candidates;  // checkpoints to resume from, newest first
   std::vector<std::string> stats;
   if (opt.resume) {
     // A bake killed before it committed its first frame has nothing to continue: it starts from the
@@ -210,11 +219,41 @@ RunResult runBake(const SceneDef& sceneIn, const RunOptions& opt, std::ostream& 
       progress << "meltburn: --resume: no committed frame in " << dir.string() << "; starting from the beginning\n";
     if (fs::exists(dir / "scene.json") && sceneIdentity(readFile(dir / "scene.json")) != sceneIdentity(sceneJson))
       throw SceneError("--resume", "the scene differs from the one in " + (dir / "scene.json").string());
-    for (int f = std::min(last, scene.frames); f >= 1 && checkpoint.empty(); --f) {
-      const fs::path p = ckDir / frameFileName("state", f, "h5");
-      if (fs::exists(p)) { checkpoint = p; startFrame = f; }
+    for (int f = std::min(last, scene.frames); f >= 1; --f)
+      if (fs::exists(checkpointPath(f))) candidates.push_back(f);
+    if (last > 0 && candidates.empty()) throw SceneError("--resume", "no checkpoint at or before frame " + std::to_string(last));
+  }
+
+  SimulationOptions so;
+  so.threads = opt.threads;
+  Simulation sim(scene, so);
+  if (!candidates.empty()) {
+    // The newest checkpoint that reads back (readCheckpoint checks the stored state hash) and loads; a
+    // corrupt or truncated newer one is passed over, said on the stream even with --quiet (the frames
+    // after the one used are run again), and only when none is good does the resume stop.
+    std::string rejected;
+    for (const int f : candidates) {
+      const fs::path p = checkpointPath(f);
+      try {
+        StateArchive state = readCheckpoint(p);
+        state.text.clear();
+        sim.loadState(state);
+        if (sim.frame() != f) throw IoError(p, "holds frame " + std::to_string(sim.frame()) + ", not " + std::to_string(f));
+        startFrame = f;
+        break;
+      } catch (const std::runtime_error& e) {  // IoError, or loadState's entry that does not fit
+        progress << "meltburn: --resume: skipping " << e.what() << "\n";
+        rejected += (rejected.empty() ? "" : "; ") + std::string(e.what());
+      }
     }
-    if (last > 0 && checkpoint.empty()) throw SceneError("--resume", "no checkpoint at or before frame " + std::to_string(last));
+    if (startFrame == 0)
+      throw IoError(ckDir, "no checkpoint at or before frame " + std::to_string(candidates.front()) +
+                               " reads back, cannot resume (" + rejected + ")");
+    if (startFrame != candidates.front())
+      progress << "meltburn: --resume: resuming from " << checkpointPath(startFrame).string() << " (frame "
+               << startFrame << ") instead of frame " << candidates.front() << "\n";
+  }
+  if (opt.resume) {
     if (fs::exists(statsPath)) {
       std::istringstream in(readFile(statsPath));
       for (std::string line; std::getline(in, line);) {
@@ -225,14 +264,6 @@ RunResult runBake(const SceneDef& sceneIn, const RunOptions& opt, std::ostream& 
     }
   }
 
-  SimulationOptions so;
-  so.threads = opt.threads;
-  Simulation sim(scene, so);
-  if (!checkpoint.empty()) {
-    StateArchive state = readCheckpoint(checkpoint);
-    state.text.clear();
-    sim.loadState(state);
-  }
 
   fs::create_directories(dir / "frames");
   fs::create_directories(ckDir);
@@ -246,28 +277,42 @@ RunResult runBake(const SceneDef& sceneIn, const RunOptions& opt, std::ostream& 
   double wallTotal = 0;
   for (int frame = startFrame + 1; frame <= scene.frames; ++frame) {
     const FrameReport rep = sim.stepFrame();
-    if (scene.output.vdb) writeFrame(sim, dir / "frames", frame);
-    writeSolids(sim, dir / "frames", frame);
-    writeSpray(sim, dir / "frames", frame);
-    stats.push_back(statsLine(scene, rep, sim.threads()));
-    std::string all;
-    for (const auto& l : stats) all += l + "\n";
-    writeFileAtomic(statsPath, all);
-    if (frame % scene.output.checkpointEvery == 0 || frame == scene.frames) {
-      StateArchive& state = sim.snapshot();
-      state.text["scene"] = sceneJson;
-      writeCheckpoint(ckDir / frameFileName("state", frame, "h5"), state);
-      if (scene.output.keepCheckpoints > 0) {
-        // Keep the newest `keepCheckpoints` checkpoints.
-        int kept = 0;
-        for (int f = frame; f >= 1; --f) {
-          const fs::path p = ckDir / frameFileName("state", f, "h5");
-          if (!fs::exists(p)) continue;
-          if (++kept > scene.output.keepCheckpoints) fs::remove(p);
+    // The frame's files, then its checkpoint, then stats.jsonl, then the marker: a failure anywhere
+    // leaves the last committed frame as it was (stats.jsonl included), and the error names the file.
+    const bool checkpointNow = frame % scene.output.checkpointEvery == 0 || frame == scene.frames;
+    try {
+      if (scene.output.vdb) writeFrame(sim, dir / "frames", frame);
+      writeSolids(sim, dir / "frames", frame);
+      writeSpray(sim, dir / "frames", frame);
+      if (checkpointNow) {
+        StateArchive& state = sim.snapshot();
+        state.text["scene"] = sceneJson;
+        writeCheckpoint(checkpointPath(frame), state);
+      }
+      stats.push_back(statsLine(scene, rep, sim.threads()));
+      std::string all;
+      for (const auto& l : stats) all += l + "\n";
+      writeFileAtomic(statsPath, all);
+      writeFileAtomic(marker, std::to_string(frame) + "\n");
+    } catch (const IoError& e) {
+      throw IoError(e.path, causeOf(e) + " (writing frame " + std::to_string(frame) + "; " +
+                                (frame - 1 > 0 ? "frame " + std::to_string(frame - 1) + " is the last committed"
+                                               : "no frame committed yet") + ")");
+    }
+    if (checkpointNow && scene.output.keepCheckpoints > 0) {
+      // Keep the newest `keepCheckpoints` checkpoints. Only after the marker: pruning before it, a kill in
+      // between left fewer checkpoints at or before the committed frame than promised (none with 1).
+      int kept = 0;
+      for (int f = frame; f >= 1; --f) {
+        const fs::path p = checkpointPath(f);
+        if (!fs::exists(p)) continue;
+        if (++kept > scene.output.keepCheckpoints) {
+          std::error_code ec;
+          if (!fs::remove(p, ec) && ec)
+            throw IoError(p, "remove an old checkpoint failed: " + ec.message());
         }
       }
     }
-    writeFileAtomic(marker, std::to_string(frame) + "\n");
     result.lastFrame = frame;
     result.lastHash = rep.stateHash;
     wallTotal += rep.wallSeconds;

@@ -28,8 +28,13 @@ struct RunResult {
 };
 
 /// Runs the bake. Throws SceneError for a bad scene or a resume that does not fit the directory (nothing
-/// is written then), SystemError when a system fails while running (the last committed frame stays
-/// intact), IoError when a file cannot be written. Progress goes to `progress` unless quiet.
+/// is written then), SystemError when a system fails while running
+/// (the last committed frame stays intact), IoError when a file cannot be written (naming it; the last
+/// committed frame stays intact) or when no checkpoint to resume from reads back. Progress goes to
+/// `progress` unless quiet; notes about what a resume does go there even when quiet.
+///
+/// Resume: from the newest checkpoint at or before DIR/last_frame that reads back (readCheckpoint checks
+/// its state hash); a corrupt or truncated newer one is skipped, with a note, and its frames run again.
 RunResult runBake(const SceneDef& scene, const RunOptions& options, std::ostream& progress);
 
 /// The file name of frame `frame` of `stem` with extension `ext`: "fluid.0007.vdb".

@@ -2,6 +2,11 @@
 // codes and messages for bad input (nothing written) and for failures while running.
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
@@ -10,8 +15,12 @@
 #include <fstream>
 #include <sstream>
 
+#include "engine/io/atomic_file.h"
+#include "engine/io/checkpoint.h"
 #include "engine/io/ply_io.h"
 #include "engine/io/vdb_io.h"
+#include "engine/run/runner.h"
+#include "engine/scene/scene_json.h"
 
 namespace fs = std::filesystem;
 
@@ -302,6 +311,185 @@ TEST(Runner, CheckAndGraphCommands) {
   EXPECT_NE(text.find("digraph step"), std::string::npos);
   EXPECT_NE(text.find("combustion"), std::string::npos);
   EXPECT_NE(text.find("->"), std::string::npos);
+}
+
+std::size_t countOf(const std::string& text, const std::string& what) {
+  std::size_t n = 0;
+  for (std::size_t at = text.find(what); at != std::string::npos; at = text.find(what, at + what.size())) ++n;
+  return n;
+}
+
+void expectNoTemporaries(const fs::path& dir) {
+  for (const auto& entry : fs::recursive_directory_iterator(dir))
+    EXPECT_EQ(entry.path().filename().string().find(".tmp."), std::string::npos) << entry.path();
+}
+
+std::size_t checkpointCount(const fs::path& dir) {
+  std::size_t n = 0;
+  for (const auto& entry : fs::directory_iterator(dir / "checkpoints"))
+    if (entry.path().extension() == ".h5") ++n;
+  return n;
+}
+
+// Corrupt checkpoints (issue 17): a truncated newest checkpoint and a bit-rotten one before it are passed
+// over with a note on stderr (even with --quiet); the resume starts from the newest good one, runs the
+// frames after it again and reaches the uninterrupted bake's hashes. It used to stop with exit 1.
+TEST(Runner, ResumeFallsBackPastCorruptCheckpointsToTheNewestGoodOne) {
+  nlohmann::json j = nlohmann::json::parse(slurp(smallPlume()));
+  j["output"]["keep_checkpoints"] = 3;
+  const fs::path scene = writeScene("fallback", j.dump());
+  const fs::path whole = tempDir("fallback_whole"), parts = tempDir("fallback_parts");
+  ASSERT_EQ(cli("run " + scene.string() + " --out " + whole.string() + " --frames 6 --quiet").code, 0);
+  ASSERT_EQ(cli("run " + scene.string() + " --out " + parts.string() + " --frames 4 --quiet").code, 0);
+  const fs::path ck = parts / "checkpoints";
+  ASSERT_TRUE(fs::exists(ck / "state.0002.h5"));
+  ASSERT_FALSE(fs::exists(ck / "state.0001.h5"));
+  const std::string newest = mb::readFile(ck / "state.0004.h5");
+  mb::writeFileAtomic(ck / "state.0004.h5", newest.substr(0, newest.size() / 2));
+  // 16 bytes flipped in the middle of the file, where the velocity arrays' raw data lies: not an HDF5
+  // format error, the stored state hash catches it.
+  std::string older = mb::readFile(ck / "state.0003.h5");
+  for (std::size_t i = older.size() / 2; i < older.size() / 2 + 16; ++i) older[i] = char(older[i] ^ 0x5a);
+  mb::writeFileAtomic(ck / "state.0003.h5", older);
+  const auto before = statsLines(parts);
+  const Result r = cli("run " + scene.string() + " --out " + parts.string() + " --frames 6 --resume --quiet");
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_NE(r.err.find("skipping " + (ck / "state.0004.h5").string()), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("skipping " + (ck / "state.0003.h5").string()), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("hash mismatch"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("resuming from " + (ck / "state.0002.h5").string() + " (frame 2) instead of frame 4"),
+            std::string::npos)
+      << r.err;
+  expectLinesKept(before, statsLines(parts), 2);
+  const auto a = stats(whole), b = stats(parts);
+  ASSERT_EQ(b.size(), 6u);
+  for (int i = 0; i < 6; ++i) EXPECT_EQ(a[i]["state_hash"], b[i]["state_hash"]) << "frame " << i + 1;
+  // The frames run again replaced the corrupt checkpoints, and keep_checkpoints still holds.
+  EXPECT_NO_THROW(mb::readCheckpoint(ck / "state.0004.h5"));
+  EXPECT_EQ(checkpointCount(parts), 3u);
+}
+
+// When no checkpoint at or before the committed frame reads back, the resume stops with exit 1 naming
+// them, and leaves the folder as it was.
+TEST(Runner, ResumeWithNoGoodCheckpointExitsOneAndChangesNothing) {
+  const fs::path out = tempDir("no_good");
+  ASSERT_EQ(cli("run " + smallPlume().string() + " --out " + out.string() + " --frames 3 --quiet").code, 0);
+  const fs::path ck = out / "checkpoints";
+  for (const char* name : {"state.0002.h5", "state.0003.h5"}) {
+    ASSERT_TRUE(fs::exists(ck / name));
+    mb::writeFileAtomic(ck / name, mb::readFile(ck / name).substr(0, 100));
+  }
+  const auto before = statsLines(out);
+  const Result r = cli("run " + smallPlume().string() + " --out " + out.string() + " --frames 5 --resume --quiet");
+  EXPECT_EQ(r.code, 1) << r.err;
+  EXPECT_NE(r.err.find("cannot resume"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find((ck / "state.0003.h5").string()), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find((ck / "state.0002.h5").string()), std::string::npos) << r.err;
+  EXPECT_EQ(slurp(out / "last_frame"), "3\n");
+  EXPECT_EQ(statsLines(out), before);
+  EXPECT_FALSE(fs::exists(out / "frames" / "fluid.0004.vdb"));
+  EXPECT_EQ(fs::file_size(ck / "state.0003.h5"), 100u);
+}
+
+// What a full disk does to a bake, without a special mount: the command runs in a child whose files may
+// not grow past `limit` bytes (RLIMIT_FSIZE), with SIGXFSZ ignored so that the first write past the limit
+// fails with EFBIG ("File too large") instead of killing the process. Both are inherited through exec.
+Result cliWithFileSizeLimit(const std::string& args, rlim_t limit) {
+  const fs::path errFile = fs::temp_directory_path() / ("meltburn_cli_" + std::to_string(::getpid()) + ".limited.err");
+  const std::string cmd = std::string(MELTBURN_CLI) + " " + args + " 2> " + errFile.string() + " > /dev/null";
+  const pid_t pid = ::fork();
+  if (pid == 0) {  // only async-signal-safe calls between fork and exec
+    ::signal(SIGXFSZ, SIG_IGN);
+    rlimit rl{};
+    ::getrlimit(RLIMIT_FSIZE, &rl);
+    rl.rlim_cur = limit;
+    ::setrlimit(RLIMIT_FSIZE, &rl);
+    ::execl("/bin/sh", "sh", "-c", cmd.c_str(), static_cast<char*>(nullptr));
+    ::_exit(127);
+  }
+  int status = 0;
+  ::waitpid(pid, &status, 0);
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status), slurp(errFile)};
+}
+
+// A frame's VDB hits the file-size limit: exit 1 naming the file, the last committed frame intact (its
+// files, stats.jsonl, the marker), no temporary left; with the limit lifted, --resume reaches the
+// uninterrupted bake's hashes. Before the fix the VDB writer did not see the failed write at all.
+TEST(Runner, FileSizeLimitWhileWritingAFrameExitsOneNamingTheFileAndResumes) {
+  // Checkpoints only where a run ends (checkpoint_every beyond the bake): the frames after the first run's
+  // checkpoint write VDBs only, which grow with the plume, so the limit can fall between two of them.
+  nlohmann::json j = nlohmann::json::parse(slurp(smallPlume()));
+  j["output"]["checkpoint_every"] = 100;
+  j["output"]["keep_checkpoints"] = 0;
+  const fs::path scene = writeScene("efbig_vdb", j.dump());
+  const fs::path whole = tempDir("efbig_vdb_whole"), parts = tempDir("efbig_vdb_parts");
+  ASSERT_EQ(cli("run " + scene.string() + " --out " + whole.string() + " --frames 8 --quiet").code, 0);
+  std::vector<std::uintmax_t> vdb(9, 0);
+  for (int f = 1; f <= 8; ++f) vdb[f] = fs::file_size(whole / "frames" / mb::frameFileName("fluid", f, "vdb"));
+  int k = 0;
+  rlim_t limit = 0;
+  for (int f = 4; f <= 8 && k == 0; ++f) {
+    const std::uintmax_t largest = *std::max_element(vdb.begin() + 3, vdb.begin() + f);
+    if (vdb[f] > largest + 512) {
+      k = f;
+      limit = rlim_t((largest + vdb[f]) / 2);
+    }
+  }
+  ASSERT_GT(k, 0) << "the plume's VDBs did not grow";
+  ASSERT_LT(fs::file_size(whole / "stats.jsonl"), limit);
+  ASSERT_LT(fs::file_size(whole / "scene.json"), limit);
+
+  ASSERT_EQ(cli("run " + scene.string() + " --out " + parts.string() + " --frames 2 --quiet").code, 0);
+  const Result r = cliWithFileSizeLimit("run " + scene.string() + " --out " + parts.string() + " --frames 8 --resume --quiet", limit);
+  EXPECT_EQ(r.code, 1) << r.err;
+  const fs::path failed = parts / "frames" / mb::frameFileName("fluid", k, "vdb");
+  EXPECT_NE(r.err.find(failed.string() + ": write"), std::string::npos) << "limit " << limit << ": " << r.err;
+  EXPECT_NE(r.err.find("File too large"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("writing frame " + std::to_string(k)), std::string::npos) << r.err;
+  EXPECT_EQ(slurp(parts / "last_frame"), std::to_string(k - 1) + "\n");
+  EXPECT_FALSE(fs::exists(failed));
+  EXPECT_EQ(statsLines(parts).size(), std::size_t(k - 1));
+  const fs::path committed = parts / "frames" / mb::frameFileName("fluid", k - 1, "vdb");
+  EXPECT_EQ(fs::file_size(committed), vdb[std::size_t(k - 1)]);
+  EXPECT_NO_THROW(mb::readVdbInfo(committed));
+  expectNoTemporaries(parts);
+
+  const Result resumed = cli("run " + scene.string() + " --out " + parts.string() + " --frames 8 --resume --quiet");
+  ASSERT_EQ(resumed.code, 0) << resumed.err;
+  const auto a = stats(whole), b = stats(parts);
+  ASSERT_EQ(b.size(), 8u);
+  for (int i = 0; i < 8; ++i) EXPECT_EQ(a[i]["state_hash"], b[i]["state_hash"]) << "frame " << i + 1;
+}
+
+// The same for the HDF5 checkpoint: the limit lies between every other file of the bake and the
+// checkpoint, so frame 3's checkpoint fails; frame 2 stays the last committed one.
+TEST(Runner, FileSizeLimitWhileWritingACheckpointExitsOneNamingItAndResumes) {
+  const fs::path scene = smallPlume();
+  const fs::path whole = tempDir("efbig_h5_whole"), parts = tempDir("efbig_h5_parts");
+  ASSERT_EQ(cli("run " + scene.string() + " --out " + whole.string() + " --frames 4 --quiet").code, 0);
+  const std::uintmax_t checkpoint = fs::file_size(whole / "checkpoints" / "state.0004.h5");
+  std::uintmax_t others = std::max(fs::file_size(whole / "stats.jsonl"), fs::file_size(whole / "scene.json"));
+  for (int f = 1; f <= 4; ++f) others = std::max(others, fs::file_size(whole / "frames" / mb::frameFileName("fluid", f, "vdb")));
+  ASSERT_LT(others + 1024, checkpoint) << "the checkpoint is expected to be the largest file";
+  const rlim_t limit = rlim_t((others + checkpoint) / 2);
+
+  ASSERT_EQ(cli("run " + scene.string() + " --out " + parts.string() + " --frames 2 --quiet").code, 0);
+  const Result r = cliWithFileSizeLimit("run " + scene.string() + " --out " + parts.string() + " --frames 4 --resume --quiet", limit);
+  EXPECT_EQ(r.code, 1) << r.err;
+  const fs::path failed = parts / "checkpoints" / "state.0003.h5";
+  EXPECT_NE(r.err.find(failed.string() + ": "), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("File too large"), std::string::npos) << r.err;
+  EXPECT_EQ(slurp(parts / "last_frame"), "2\n");
+  EXPECT_FALSE(fs::exists(failed));
+  EXPECT_EQ(statsLines(parts).size(), 2u);
+  EXPECT_NO_THROW(mb::readCheckpoint(parts / "checkpoints" / "state.0002.h5"));
+  expectNoTemporaries(parts);
+
+  const Result resumed = cli("run " + scene.string() + " --out " + parts.string() + " --frames 4 --resume --quiet");
+  ASSERT_EQ(resumed.code, 0) << resumed.err;
+  const auto a = stats(whole), b = stats(parts);
+  ASSERT_EQ(b.size(), 4u);
+  for (int i = 0; i < 4; ++i) EXPECT_EQ(a[i]["state_hash"], b[i]["state_hash"]) << "frame " << i + 1;
 }
 
 }  // namespace
