@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <memory>
+#include <stdexcept>
 
 #include "components/coupling_forces.h"
 #include "components/divergence_source.h"
@@ -342,6 +343,7 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
   MgpcgOptions opt;
   opt.tolerance = scene.fluid.pressureTolerance;
   opt.maxIterations = scene.fluid.pressureMaxIterations;
+  const bool failUnconverged = scene.fluid.pressureUnconverged == UnconvergedPolicy::Error;
   auto buf = std::make_shared<CouplingBuffers>();
   VelocityPrediction predict;
   predict.enabled = scene.couplingPredictVelocity;
@@ -402,6 +404,13 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
     SolverStats& ss = w.require<SolverStats>(fluid);
     ss.couplingIterations = st.iterations;
     ss.couplingResidual = st.relativeResidual;
+    // The coupling solve has the projection's iteration limit and tolerance (fluid.pressure), and the
+    // same policy when it runs out of iterations: counted for stats.jsonl, or the bake stops.
+    const bool unconverged = st.finite && pressureSolveUnconverged(st.converged, st.relativeResidual, opt.tolerance);
+    if (unconverged && failUnconverged)
+      throw std::runtime_error(unconvergedMessage("the coupling pressure solve", st.iterations, st.relativeResidual, opt.tolerance));
+    ss.couplingUnconverged = unconverged ? 1 : 0;
+    ss.couplingUnconvergedResidual = unconverged ? st.relativeResidual : 0.0;
     b.sampler.build(in, b.pressure);
     // Each moving body's surface forces, spread to its mesh nodes through the embedding weights.
     for (const Entity e : w.owners<CouplingForces>()) {

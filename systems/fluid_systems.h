@@ -2,6 +2,8 @@
 /// \file
 /// The fluid's entities and systems. The order of registration is the order of the paper's step
 /// (DESIGN.md part 2); the Schedule turns data conflicts into the graph's edges.
+#include <string>
+
 #include "engine/core/schedule.h"
 #include "engine/core/world.h"
 #include "engine/scene/scene_def.h"
@@ -54,6 +56,13 @@ SystemDesc makeProjectionSystem(const SceneDef& scene, Entity fluid);
 /// rasterize_solids (systems/coupling.cpp): SolidBoundary from the solids' embedded surfaces and the
 /// kinematic objects at the end of the substep.
 SystemDesc makeRasterizeSolidsSystem(const SceneDef& scene, Entity fluid);
+
+/// Whether a pressure solve (projection, air band, coupling) failed: it stopped at max_iterations with its
+/// true relative residual still above `tolerance` (systems/projection.cpp).
+bool pressureSolveUnconverged(bool converged, double relativeResidual, double tolerance);
+/// The cause a system throws with when fluid.pressure.unconverged is "error": which solve, its iteration
+/// count and its residual against the tolerance (the Schedule adds the system and the frame).
+std::string unconvergedMessage(const char* solve, int iterations, double residual, double tolerance);
 
 /// Fuel volume inside the blue core (m^3), for stats; < 0 when the world has no fuel.
 double fuelVolume(World& world, Entity fluid);

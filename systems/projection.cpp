@@ -1,6 +1,9 @@
 // Pressure projection (paper eq. 2-3): makes the intermediate face velocity divergence free, or equal
 // to the divergence sources of fire and fuel injection, with walls, open sides and static obstacles.
+#include <cstdio>
 #include <memory>
+#include <stdexcept>
+#include <string>
 
 #include "components/divergence_source.h"
 #include "components/fluid_domain.h"
@@ -21,6 +24,21 @@ namespace mb {
 // reach about 3 cells past the surface in a CFL-1 step; the velocity advection's trace a few more.
 constexpr int kExtrapolationBand = 5;
 
+bool pressureSolveUnconverged(bool converged, double relativeResidual, double tolerance) {
+  // MGPCG's `converged` is false also when it stops early because p vanished in the A-norm with the
+  // residual already tiny; only a true residual still above the tolerance is a solve that failed.
+  return !converged && relativeResidual > tolerance;
+}
+
+std::string unconvergedMessage(const char* solve, int iterations, double residual, double tolerance) {
+  char buf[256];
+  std::snprintf(buf, sizeof buf,
+                "%s stopped at max_iterations %d with relative residual %.3g above the tolerance %.3g "
+                "(fluid.pressure.unconverged is \"error\")",
+                solve, iterations, residual, tolerance);
+  return buf;
+}
+
 SystemDesc makeProjectionSystem(const SceneDef& scene, Entity fluid) {
   SystemDesc d;
   d.name = "projection";
@@ -30,6 +48,7 @@ SystemDesc makeProjectionSystem(const SceneDef& scene, Entity fluid) {
                                                                    : ProjectionOptions::Method::Cholmod;
   opt.tolerance = scene.fluid.pressureTolerance;
   opt.maxIterations = scene.fluid.pressureMaxIterations;
+  const bool failUnconverged = scene.fluid.pressureUnconverged == UnconvergedPolicy::Error;
   // Moving solids and kinematic objects (systems/coupling.cpp): their cells are Solid, their faces move.
   const bool bound = solidsBoundFluid(scene);
   if (bound) d.access.read<SolidBoundary>();
@@ -83,6 +102,16 @@ SystemDesc makeProjectionSystem(const SceneDef& scene, Entity fluid) {
                : projector->project(dom.shape, kinds, dom.boundary, ctx.dt, dom.gasDensity, vel.u, vel.v, vel.w,
                                     w.require<Pressure>(fluid).value, &w.require<DivergenceSource>(fluid).value, su, sv, sw,
                                     closed);
+    // A solve that stopped at max_iterations leaves divergence behind; it is counted for stats.jsonl
+    // and a warning, or stops the bake when the scene says so (before the velocity is extended from it).
+    int unconverged = 0;
+    double worst = 0;
+    if (pressureSolveUnconverged(st.converged, st.relativeResidual, opt.tolerance)) {
+      if (failUnconverged)
+        throw std::runtime_error(unconvergedMessage("the pressure solve", st.iterations, st.relativeResidual, opt.tolerance));
+      unconverged = 1;
+      worst = st.relativeResidual;
+    }
     if (liquid) {
       const Array3f& phi = w.require<LiquidLevelSet>(fluid).phi;
       projector->extendLiquidVelocity(dom.shape, phi, kExtrapolationBand, vel.u, vel.v, vel.w, *extrapolation, su, sv, sw);
@@ -90,10 +119,18 @@ SystemDesc makeProjectionSystem(const SceneDef& scene, Entity fluid) {
       // its advection (engine/fluid/projection.h; the 32 x 16 x 16 dam break's liquid plus spray: -16% over
       // 2 s without this, -2% with it): one more solve over the band makes it divergence free, holding the
       // liquid's and the walls' faces.
-      makeAirBandDivergenceFree(dom.shape, phi, kinds, dom.boundary, kExtrapolationBand, opt, vel.u, vel.v,
-                                vel.w, *airBand);
+      const ProjectionStats band = makeAirBandDivergenceFree(dom.shape, phi, kinds, dom.boundary, kExtrapolationBand,
+                                                             opt, vel.u, vel.v, vel.w, *airBand);
+      if (pressureSolveUnconverged(band.converged, band.relativeResidual, opt.tolerance)) {
+        if (failUnconverged)
+          throw std::runtime_error(unconvergedMessage("the air band's solve", band.iterations, band.relativeResidual, opt.tolerance));
+        ++unconverged;
+        worst = std::max(worst, band.relativeResidual);
+      }
     }
     SolverStats& ss = w.require<SolverStats>(fluid);
+    ss.unconverged = unconverged;
+    ss.unconvergedResidual = worst;
     ss.iterations = st.iterations;
     ss.relativeResidual = st.relativeResidual;
     ss.maxDivergence = st.maxDivergence;

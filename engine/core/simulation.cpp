@@ -123,6 +123,16 @@ struct ArchiveVisitor final : World::NamedVisitor, FieldVisitor {
   std::vector<std::uint8_t> scratch;
 };
 
+// Adds a substep's unconverged pressure solves of one system to the frame's count and keeps the worst.
+void countUnconverged(FrameReport& rep, int solves, double residual, const char* system) {
+  if (solves <= 0) return;
+  rep.pressureUnconverged += solves;
+  if (rep.worstUnconvergedSystem.empty() || residual > rep.worstUnconvergedResidual) {
+    rep.worstUnconvergedSystem = system;
+    rep.worstUnconvergedResidual = residual;
+  }
+}
+
 }  // namespace
 
 Simulation::Simulation(SceneDef scene, SimulationOptions options)
@@ -219,6 +229,8 @@ FrameReport Simulation::stepFrame() {
         rep.pressureIterations = std::max(rep.pressureIterations, ss->iterations);
         rep.couplingIterations = std::max(rep.couplingIterations, ss->couplingIterations);
         rep.maxDivergence = ss->maxDivergence;
+        countUnconverged(rep, ss->unconverged, ss->unconvergedResidual, "projection");
+        countUnconverged(rep, ss->couplingUnconverged, ss->couplingUnconvergedResidual, "coupling_pressure");
       }
       if (onSubstep_) {
         SubstepInfo info{frame, substep, dt, time_, (time_ - frameStart) / (frameEnd - frameStart)};

@@ -53,6 +53,12 @@ struct FrameReport {
   };
   std::vector<Solid> solids;
   std::uint64_t stateHash = 0;
+  /// Pressure solves of the frame (the projection's, a liquid's air band's, the two-way coupling's) that
+  /// stopped at max_iterations above their tolerance, and the worst of them: its system and its relative
+  /// residual (with fluid.pressure.unconverged = "error" the first one stops the frame instead).
+  int pressureUnconverged = 0;
+  std::string worstUnconvergedSystem;
+  double worstUnconvergedResidual = 0;
 };
 
 struct SubstepInfo {

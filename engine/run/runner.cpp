@@ -41,10 +41,14 @@ std::string hex(std::uint64_t h) {
   return buf;
 }
 
-// The resolved scene without its frame count: a bake may be extended with --frames on resume.
+// The resolved scene without its frame count: a bake may be extended with --frames on resume. The
+// policy for unconverged pressure solves changes what is reported, not the state, so it may change too
+// (and bakes begun before the key existed still resume).
 std::string sceneIdentity(const std::string& sceneJson) {
   json j = json::parse(sceneJson);
   j.erase("frames");
+  if (j.contains("fluid") && j["fluid"].contains("pressure") && j["fluid"]["pressure"].is_object())
+    j["fluid"]["pressure"].erase("unconverged");
   return j.dump();
 }
 
@@ -69,6 +73,7 @@ std::string statsLine(const SceneDef& scene, const FrameReport& r, int threads) 
   j["max_velocity"] = r.maxVelocity;
   j["max_divergence"] = r.maxDivergence;
   j["pressure_iterations"] = r.pressureIterations;
+  j["pressure_unconverged"] = r.pressureUnconverged;
   if (r.couplingIterations >= 0) j["coupling_iterations"] = r.couplingIterations;
   if (scene.fire) j["fuel_volume"] = r.fuelVolume;
   if (scene.liquid) {
@@ -277,6 +282,15 @@ RunResult runBake(const SceneDef& sceneIn, const RunOptions& opt, std::ostream& 
   double wallTotal = 0;
   for (int frame = startFrame + 1; frame <= scene.frames; ++frame) {
     const FrameReport rep = sim.stepFrame();
+    if (rep.pressureUnconverged > 0) {
+      // Once per frame, even with --quiet: the frame's velocity is not divergence free to the tolerance.
+      char residual[32];
+      std::snprintf(residual, sizeof residual, "%.3g", rep.worstUnconvergedResidual);
+      progress << "meltburn: warning: frame " << frame << ": " << rep.pressureUnconverged
+               << " pressure solve(s) stopped at max_iterations " << scene.fluid.pressureMaxIterations
+               << " above the tolerance " << scene.fluid.pressureTolerance << " (worst: system '"
+               << rep.worstUnconvergedSystem << "', relative residual " << residual << ")\n";
+    }
     // The frame's files, then its checkpoint, then stats.jsonl, then the marker: a failure anywhere
     // leaves the last committed frame as it was (stats.jsonl included), and the error names the file.
     const bool checkpointNow = frame % scene.output.checkpointEvery == 0 || frame == scene.frames;

@@ -31,7 +31,8 @@ struct RunResult {
 /// is written then), SystemError when a system fails while running
 /// (the last committed frame stays intact), IoError when a file cannot be written (naming it; the last
 /// committed frame stays intact) or when no checkpoint to resume from reads back. Progress goes to
-/// `progress` unless quiet; notes about what a resume does go there even when quiet.
+/// `progress` unless quiet; notes about what a resume does and warnings (unconverged pressure solves, once
+/// per frame) go there even when quiet.
 ///
 /// Resume: from the newest checkpoint at or before DIR/last_frame that reads back (readCheckpoint checks
 /// its state hash); a corrupt or truncated newer one is skipped, with a note, and its frames run again.

@@ -24,6 +24,9 @@ struct SceneError : std::runtime_error {
 
 enum class AdvectionKind { SemiLagrangian, MacCormack };
 enum class PressureMethod { MGPCG, Cholmod };
+/// What a pressure solve that stops at max_iterations above its tolerance does: Warn counts it in
+/// stats.jsonl (pressure_unconverged) and warns on stderr once per frame; Error stops the bake.
+enum class UnconvergedPolicy { Warn, Error };
 
 /// The Eulerian fluid domain: a uniform MAC grid.
 struct FluidDef {
@@ -45,6 +48,7 @@ struct FluidDef {
   PressureMethod pressureMethod = PressureMethod::MGPCG;
   double pressureTolerance = 1e-6;      ///< relative residual of the pressure solve
   int pressureMaxIterations = 100;
+  UnconvergedPolicy pressureUnconverged = UnconvergedPolicy::Warn;  ///< fluid.pressure.unconverged
 
   GridShape shape() const;              ///< the grid this definition resolves to
 };

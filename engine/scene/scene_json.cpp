@@ -249,6 +249,7 @@ void readFluid(const json& j, FluidDef& f) {
     rp.choice("method", f.pressureMethod, {{"mgpcg", PressureMethod::MGPCG}, {"cholmod", PressureMethod::Cholmod}});
     rp.number("tolerance", f.pressureTolerance);
     rp.integer("max_iterations", f.pressureMaxIterations);
+    rp.choice("unconverged", f.pressureUnconverged, {{"warn", UnconvergedPolicy::Warn}, {"error", UnconvergedPolicy::Error}});
     rp.finish();
   }
   r.finish();
@@ -600,7 +601,8 @@ std::string sceneToJson(const SceneDef& s) {
   fl["advection"] = f.advection == AdvectionKind::MacCormack ? "maccormack" : "semi_lagrangian";
   fl["pressure"] = {{"method", f.pressureMethod == PressureMethod::MGPCG ? "mgpcg" : "cholmod"},
                     {"tolerance", f.pressureTolerance},
-                    {"max_iterations", f.pressureMaxIterations}};
+                    {"max_iterations", f.pressureMaxIterations},
+                    {"unconverged", f.pressureUnconverged == UnconvergedPolicy::Error ? "error" : "warn"}};
   j["fluid"] = fl;
   if (s.fire) {
     const FireDef& fi = *s.fire;

@@ -492,4 +492,40 @@ TEST(Runner, FileSizeLimitWhileWritingACheckpointExitsOneNamingItAndResumes) {
   for (int i = 0; i < 4; ++i) EXPECT_EQ(a[i]["state_hash"], b[i]["state_hash"]) << "frame " << i + 1;
 }
 
+// A projection that stops at max_iterations is counted per frame in stats.jsonl and warned about once per
+// frame on stderr, also with --quiet (it says the frame's velocity is not divergence free to the
+// tolerance); with "unconverged": "error" the bake stops with exit 1 naming the system, frame and residual.
+TEST(Runner, UnconvergedPressureSolvesAreCountedWarnedOncePerFrameOrStopTheBake) {
+  nlohmann::json j = nlohmann::json::parse(slurp(smallPlume()));
+  j["fluid"]["pressure"] = {{"max_iterations", 1}};
+  const fs::path out = tempDir("unconverged");
+  const Result r = cli("run " + writeScene("unconverged", j.dump()).string() + " --out " + out.string() + " --frames 3 --quiet");
+  ASSERT_EQ(r.code, 0) << r.err;
+  const auto s = stats(out);
+  ASSERT_EQ(s.size(), 3u);
+  for (int f = 0; f < 3; ++f) {
+    EXPECT_GE(s[f]["pressure_unconverged"].get<int>(), 1) << "frame " << f + 1;
+    EXPECT_LE(s[f]["pressure_unconverged"].get<int>(), s[f]["substeps"].get<int>()) << "frame " << f + 1;
+    EXPECT_EQ(countOf(r.err, "warning: frame " + std::to_string(f + 1) + ":"), 1u) << r.err;
+  }
+  EXPECT_EQ(countOf(r.err, "warning:"), 3u) << r.err;
+  EXPECT_NE(r.err.find("system 'projection'"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("max_iterations 1"), std::string::npos) << r.err;
+
+  // The shipped settings converge: zero, and nothing on stderr.
+  const fs::path fine = tempDir("converged");
+  const Result ok = cli("run " + smallPlume().string() + " --out " + fine.string() + " --frames 2 --quiet");
+  ASSERT_EQ(ok.code, 0) << ok.err;
+  EXPECT_TRUE(ok.err.empty()) << ok.err;
+  for (const auto& line : stats(fine)) EXPECT_EQ(line["pressure_unconverged"], 0);
+
+  j["fluid"]["pressure"]["unconverged"] = "error";
+  const fs::path stop = tempDir("unconverged_error");
+  const Result e = cli("run " + writeScene("unconverged_error", j.dump()).string() + " --out " + stop.string() + " --frames 3 --quiet");
+  EXPECT_EQ(e.code, 1) << e.err;
+  EXPECT_NE(e.err.find("system 'projection', frame 1"), std::string::npos) << e.err;
+  EXPECT_NE(e.err.find("relative residual"), std::string::npos) << e.err;
+  EXPECT_FALSE(fs::exists(stop / "last_frame"));
+}
+
 }  // namespace

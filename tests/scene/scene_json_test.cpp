@@ -90,6 +90,20 @@ TEST(SceneJson, LiquidVolumeControl) {
               "/liquid/volume_control/enabled");
 }
 
+// fluid.pressure.unconverged (issue 17): "warn" by default, written into the resolved scene, "error"
+// read back; anything else is refused naming the field.
+TEST(SceneJson, PressureUnconvergedPolicy) {
+  const SceneDef s = parseScene(kMinimal);
+  EXPECT_EQ(s.fluid.pressureUnconverged, UnconvergedPolicy::Warn);
+  EXPECT_NE(sceneToJson(s).find("\"unconverged\": \"warn\""), std::string::npos) << sceneToJson(s);
+  const SceneDef e = parseScene(R"({"fluid": {"pressure": {"max_iterations": 5, "unconverged": "error"}}})");
+  EXPECT_EQ(e.fluid.pressureUnconverged, UnconvergedPolicy::Error);
+  EXPECT_EQ(e.fluid.pressureMaxIterations, 5);
+  EXPECT_EQ(parseScene(sceneToJson(e)).fluid.pressureUnconverged, UnconvergedPolicy::Error);
+  expectError(R"({"fluid": {"pressure": {"unconverged": "ignore"}}})", "/fluid/pressure/unconverged");
+  expectError(R"({"fluid": {"pressure": {"unconverged": true}}})", "/fluid/pressure/unconverged");
+}
+
 TEST(SceneJson, BadInputNamesTheField) {
   expectError("{\"name\": \"t\", ", "");                                         // malformed
   expectError(R"({"fps": 24, "fsp": 1})", "/fsp");                               // unknown key

@@ -502,5 +502,46 @@ TEST(TwoWayCoupling, LightBallInASmokeJetAcceleratesAlongIt) {
   EXPECT_EQ(rigidState(one, "ball").v.norm(), 0.0);
 }
 
+// The two-way coupling solve runs with fluid.pressure's iteration limit and tolerance, and is reported as
+// the projection is when it stops at the limit (issue 17): counted in the frame, or an error naming
+// coupling_pressure (it runs before the projection in the substep).
+TEST(TwoWayCoupling, CouplingSolveStoppedAtMaxIterationsIsCountedOrStopsTheFrame) {
+  SceneDef s;
+  s.name = "falling_sphere";
+  s.fps = 24;
+  s.frames = 1;
+  s.fluid.size = Vec3d(1, 2, 1);
+  s.fluid.resolution = 16;
+  s.fluid.vorticity = 0;
+  s.fluid.pressureMaxIterations = 1;
+  SolidDef sd;
+  sd.name = "ball";
+  sd.shape.kind = ShapeKind::Sphere;
+  sd.shape.center = Vec3d(0.5, 1.5, 0.5);
+  sd.shape.radius = 0.15;
+  sd.latticeSpacing = 0.1;
+  sd.refinementLevels = 1;
+  sd.dynamics.kind = SolidMotionKind::Rigid;
+  s.solids.push_back(sd);
+  ASSERT_EQ(resolvedCoupling(s), CouplingKind::TwoWay);
+  {
+    Simulation sim(s);
+    const FrameReport rep = sim.stepFrame();
+    // The coupling solve's and the projection's, both stopped after one iteration in each substep.
+    EXPECT_GT(rep.pressureUnconverged, rep.substeps);
+    EXPECT_LE(rep.pressureUnconverged, 2 * rep.substeps);
+  }
+  s.fluid.pressureUnconverged = UnconvergedPolicy::Error;
+  Simulation sim(s);
+  try {
+    sim.stepFrame();
+    ADD_FAILURE() << "no SystemError";
+  } catch (const SystemError& e) {
+    EXPECT_EQ(e.system, "coupling_pressure") << e.what();
+    EXPECT_EQ(e.frame, 1);
+    EXPECT_NE(std::string(e.what()).find("the coupling pressure solve stopped at max_iterations 1"), std::string::npos) << e.what();
+  }
+}
+
 }  // namespace
 }  // namespace mb
