@@ -6,6 +6,7 @@
 
 #include "engine/core/simulation.h"
 #include "engine/io/io_error.h"
+#include "engine/run/machine_memory.h"
 #include "engine/run/runner.h"
 #include "engine/scene/scene_json.h"
 
@@ -41,6 +42,7 @@ int main(int argc, char** argv) {
   runCmd->add_option("--threads", run.threads, "worker threads (0 = all cores)")->check(CLI::NonNegativeNumber);
   runCmd->add_flag("--resume", run.resume, "continue from the last committed frame in --out");
   runCmd->add_flag("--quiet", run.quiet, "no progress on stderr");
+  runCmd->add_flag("--force", run.force, "run even if the estimated peak memory exceeds the machine's");
 
   auto* checkCmd = app.add_subcommand("check", "validate a scene, print it resolved and estimate its memory");
   checkCmd->add_option("scene", scenePath, "scene file (JSON)")->required();
@@ -60,7 +62,10 @@ int main(int argc, char** argv) {
       const mb::GridShape g = scene.fluid.shape();
       std::cout << mb::sceneToJson(scene);
       std::cerr << "grid " << g.nx << " x " << g.ny << " x " << g.nz << " cells (dx " << g.dx << " m), "
-                << "estimated peak memory " << mb::estimateMemory(scene) / (1024.0 * 1024.0) << " MiB\n";
+                << "estimated peak memory " << mb::estimateMemory(scene) / (1024.0 * 1024.0) << " MiB";
+      const mb::MachineMemory have = mb::machineMemory();
+      if (have.bytes > 0) std::cerr << " (this machine: " << have.bytes / (1024.0 * 1024.0) << " MiB, " << have.source << ")";
+      std::cerr << "\n";
       return 0;
     }
     if (graphCmd->parsed()) {

@@ -20,6 +20,7 @@
 #include "engine/io/atomic_file.h"
 #include "engine/io/checkpoint.h"
 #include "engine/io/vdb_io.h"
+#include "engine/run/machine_memory.h"
 #include "engine/scene/scene_json.h"
 
 namespace mb {
@@ -50,6 +51,26 @@ std::string sceneIdentity(const std::string& sceneJson) {
   if (j.contains("fluid") && j["fluid"].contains("pressure") && j["fluid"]["pressure"].is_object())
     j["fluid"]["pressure"].erase("unconverged");
   return j.dump();
+}
+
+std::string mib(std::size_t bytes) {
+  std::ostringstream os;
+  os << std::fixed << std::setprecision(bytes >= (std::size_t(10) << 30) ? 0 : 1) << double(bytes) / 1048576.0 << " MiB";
+  return os.str();
+}
+
+// A scene whose estimated peak does not fit is refused before anything is allocated or written: an
+// unattended bake killed by the OOM killer hours in costs more than a refusal at once.
+void checkMemory(const SceneDef& scene, const RunOptions& opt) {
+  if (opt.force) return;
+  const MachineMemory have = opt.memoryLimit > 0 ? MachineMemory{opt.memoryLimit, "the memory limit given"} : machineMemory();
+  if (have.bytes == 0) return;  // nothing to compare with: do not refuse on a guess
+  const std::size_t need = estimateMemory(scene);
+  if (need <= have.bytes) return;
+  const GridShape g = scene.fluid.shape();
+  throw SceneError("", "estimated peak memory " + mib(need) + " (grid " + std::to_string(g.nx) + " x " +
+                           std::to_string(g.ny) + " x " + std::to_string(g.nz) + ") exceeds the machine's " +
+                           mib(have.bytes) + " (" + have.source + "); lower /fluid/resolution, or pass --force to run anyway");
 }
 
 // The path of an IoError and its cause without the path in front.
@@ -213,6 +234,7 @@ RunResult runBake(const SceneDef& sceneIn, const RunOptions& opt, std::ostream& 
   const auto checkpointPath = [&](int f) { return ckDir / frameFileName("state", f, "h5"); };
 
   // Decide everything that can be refused before the first byte is written.
+  checkMemory(scene, opt);
   int startFrame = 0;
   std::vector<int> candidates;  // checkpoints to resume from, newest first
   std::vector<std::string> stats;

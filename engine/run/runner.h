@@ -19,6 +19,10 @@ struct RunOptions {
   int threads = 0;            ///< 0 = all cores
   bool resume = false;        ///< continue from DIR/last_frame (from the beginning when no frame is committed)
   bool quiet = false;         ///< no progress on the stream
+  /// Run even when the scene's estimated peak memory (estimateMemory) exceeds what the machine can give
+  /// (machineMemory, engine/run/machine_memory.h); without it such a scene is refused before it starts.
+  bool force = false;
+  std::size_t memoryLimit = 0;  ///< bytes the bake may use; 0 = machineMemory()
 };
 
 struct RunResult {
@@ -27,8 +31,8 @@ struct RunResult {
   std::uint64_t lastHash = 0;
 };
 
-/// Runs the bake. Throws SceneError for a bad scene or a resume that does not fit the directory (nothing
-/// is written then), SystemError when a system fails while running
+/// Runs the bake. Throws SceneError for a bad scene, a resume that does not fit the directory or a scene
+/// that does not fit in memory (nothing is written then), SystemError when a system fails while running
 /// (the last committed frame stays intact), IoError when a file cannot be written (naming it; the last
 /// committed frame stays intact) or when no checkpoint to resume from reads back. Progress goes to
 /// `progress` unless quiet; notes about what a resume does and warnings (unconverged pressure solves, once

@@ -528,4 +528,41 @@ TEST(Runner, UnconvergedPressureSolvesAreCountedWarnedOncePerFrameOrStopTheBake)
   EXPECT_FALSE(fs::exists(stop / "last_frame"));
 }
 
+// A scene whose estimated peak memory exceeds what the machine can give is refused before anything is
+// written, with both figures (exit 2), unless forced.
+TEST(Runner, SceneLargerThanTheMachinesMemoryIsRefusedUnlessForced) {
+  // 640 x 1280 x 640 cells (under the validator's cap of 1.2e9): about 100 GiB, beyond this machine.
+  nlohmann::json j = nlohmann::json::parse(slurp(smallPlume()));
+  j["fluid"]["resolution"] = 640;
+  const fs::path out = tempDir("huge_out");
+  const Result r = cli("run " + writeScene("huge_scene", j.dump()).string() + " --out " + out.string() + " --quiet");
+  EXPECT_EQ(r.code, 2) << r.err;
+  EXPECT_NE(r.err.find("estimated peak memory"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("exceeds the machine's"), std::string::npos) << r.err;
+  EXPECT_EQ(countOf(r.err, " MiB"), 2u) << r.err;
+  EXPECT_NE(r.err.find("--force"), std::string::npos) << r.err;
+  EXPECT_FALSE(fs::exists(out));
+
+  // The same check against a limit the host gives, in process: refused with both figures, then forced.
+  mb::SceneDef small = mb::loadScene(smallPlume());
+  small.frames = 1;
+  mb::RunOptions o;
+  o.outDir = tempDir("limit_out");
+  o.quiet = true;
+  o.memoryLimit = std::size_t(1) << 20;
+  std::ostringstream progress;
+  try {
+    mb::runBake(small, o, progress);
+    ADD_FAILURE() << "a 1 MiB limit did not refuse the scene";
+  } catch (const mb::SceneError& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("exceeds the machine's 1.0 MiB (the memory limit given)"), std::string::npos) << what;
+  }
+  EXPECT_FALSE(fs::exists(o.outDir));
+  o.force = true;
+  EXPECT_EQ(mb::runBake(small, o, progress).lastFrame, 1);
+  const Result forced = cli("run " + smallPlume().string() + " --out " + tempDir("forced").string() + " --frames 1 --force --quiet");
+  EXPECT_EQ(forced.code, 0) << forced.err;
+}
+
 }  // namespace
