@@ -9,6 +9,7 @@
 #include <Eigen/SVD>
 
 #include "engine/core/parallel.h"
+#include "engine/mesh/marching_tets.h"
 
 namespace mb {
 
@@ -251,7 +252,7 @@ bool solveCholmod(const FemBody& b, FemWorkspace& ws, std::vector<Vec3d>& x, con
 }  // namespace
 
 FemBody makeFemBody(const std::vector<Vec3d>& rest, const std::vector<std::array<int, 4>>& tets,
-                    const FemMaterial& m) {
+                    const FemMaterial& m, const std::vector<double>* massVolume) {
   FemBody b;
   b.restX = rest;
   b.x = rest;
@@ -283,7 +284,8 @@ FemBody makeFemBody(const std::vector<Vec3d>& rest, const std::vector<std::array
     // dF = sum_a dx_a b_a^T with b_a the rows of Dm^-1 for a = 1..3 and b_0 = -(b_1 + b_2 + b_3).
     for (int a = 0; a < 3; ++a) b.restGradient[t].col(a + 1) = b.DmInv[t].row(a).transpose();
     b.restGradient[t].col(0) = -(b.restGradient[t].col(1) + b.restGradient[t].col(2) + b.restGradient[t].col(3));
-    for (int a = 0; a < 4; ++a) mass[std::size_t(tets[t][a])] += 0.25 * m.density * b.restVolume[t];
+    const double mv = massVolume ? (*massVolume)[t] : b.restVolume[t];
+    for (int a = 0; a < 4; ++a) mass[std::size_t(tets[t][a])] += 0.25 * m.density * mv;
   }
   double mean = 0.0;
   for (double v : mass) mean += v;
@@ -301,7 +303,18 @@ FemBody makeFemBody(const std::vector<Vec3d>& rest, const std::vector<std::array
 FemBody makeFemBody(const TetMesh& mesh, const FemMaterial& m) {
   std::vector<Vec3d> rest(mesh.nodeMaterial.size());
   for (std::size_t i = 0; i < rest.size(); ++i) rest[i] = mesh.nodeMaterial[i].cast<double>();
-  return makeFemBody(rest, mesh.tets, m);
+  if (!m.embeddedMass || mesh.nodePhi.size() != rest.size()) return makeFemBody(rest, mesh.tets, m);
+  std::vector<double> inside(mesh.tetCount());
+  for (std::size_t t = 0; t < inside.size(); ++t) {
+    std::array<Vec3d, 4> x;
+    std::array<double, 4> phi;
+    for (int a = 0; a < 4; ++a) {
+      x[a] = rest[std::size_t(mesh.tets[t][a])];
+      phi[a] = mesh.nodePhi[std::size_t(mesh.tets[t][a])];
+    }
+    inside[t] = tetInsideVolume(x, phi);
+  }
+  return makeFemBody(rest, mesh.tets, m, &inside);
 }
 
 double computeElasticForces(FemBody& b, std::vector<Vec3d>& force, FemWorkspace& ws, int rotationIterations,

@@ -52,6 +52,11 @@ struct FemMaterial {
   /// Lumped masses are kept above this fraction of the mean nodal mass, so a node whose elements all
   /// but vanish (melting) keeps a finite mass and the masses change smoothly with the mesh.
   double massFloorFraction = 0.05;
+  /// From a TetMesh: each element's mass is density times its embedded volume (where the nodal phi < 0),
+  /// not its whole volume, so a body weighs what its surface encloses and the masses follow a melting
+  /// surface smoothly, an element reaching zero before the remesh drops it (the paper's future work:
+  /// "adjusting the masses of boundary points as smoothly as possible while clamping them away from zero").
+  bool embeddedMass = true;
 };
 
 /// Lame parameters from Young's modulus and Poisson's ratio.
@@ -99,9 +104,11 @@ struct FemBody {
 
 /// Builds a body at rest (x = rest, v = 0). Throws std::invalid_argument for a degenerate or
 /// negatively oriented rest element or an out-of-range index.
+/// `massVolume`, when given, holds each element's volume for its mass (default: its rest volume).
 FemBody makeFemBody(const std::vector<Vec3d>& rest, const std::vector<std::array<int, 4>>& tets,
-                    const FemMaterial& material);
-/// The same from a red-green mesh (nodeMaterial, tets); the body starts at its material position.
+                    const FemMaterial& material, const std::vector<double>* massVolume = nullptr);
+/// The same from a red-green mesh (nodeMaterial, tets); the body starts at its material position. With
+/// material.embeddedMass the masses come from the embedded volume (nodePhi < 0) of each element.
 FemBody makeFemBody(const TetMesh& mesh, const FemMaterial& material);
 
 enum class FemLinearSolver { ConjugateGradient, Cholmod };

@@ -88,4 +88,26 @@ double enclosedVolume(const std::vector<Vec3f>& vertices, const std::vector<std:
   });
 }
 
+namespace {
+double tetVolume(const Vec3d& a, const Vec3d& b, const Vec3d& c, const Vec3d& d) {
+  return std::abs((b - a).dot((c - a).cross(d - a))) / 6.0;
+}
+}  // namespace
+
+double tetInsideVolume(const std::array<Vec3d, 4>& x, const std::array<double, 4>& phi) {
+  int in[4], out[4], ni = 0, no = 0;
+  for (int a = 0; a < 4; ++a) (phi[a] < 0 ? in[ni++] : out[no++]) = a;
+  const double whole = tetVolume(x[0], x[1], x[2], x[3]);
+  if (ni == 0) return 0.0;
+  if (no == 0) return whole;
+  // The zero crossing on edge a-b (phi[a] and phi[b] of opposite signs).
+  auto cut = [&](int a, int b) { return x[a] + (phi[a] / (phi[a] - phi[b])) * (x[b] - x[a]); };
+  if (ni == 1) return tetVolume(x[in[0]], cut(in[0], out[0]), cut(in[0], out[1]), cut(in[0], out[2]));
+  if (ni == 3) return whole - tetVolume(x[out[0]], cut(out[0], in[0]), cut(out[0], in[1]), cut(out[0], in[2]));
+  // Two inside (a, b), two outside (c, d): the prism a, P_ac, P_ad | b, P_bc, P_bd.
+  const int a = in[0], b = in[1], c = out[0], d = out[1];
+  const Vec3d ac = cut(a, c), ad = cut(a, d), bc = cut(b, c), bd = cut(b, d);
+  return tetVolume(x[a], ac, ad, x[b]) + tetVolume(ac, ad, x[b], bd) + tetVolume(ac, x[b], bc, bd);
+}
+
 }  // namespace mb

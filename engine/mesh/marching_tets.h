@@ -41,6 +41,11 @@ std::vector<T> interpolateToSurface(const EmbeddedSurface& s, const std::vector<
   return out;
 }
 
+/// Volume of the part of a tetrahedron where the linear interpolant of the nodal phi is negative (the
+/// embedded material of an element): 0 or the whole volume when phi has one sign, else the corner tet
+/// (one node on the other side) or the prism between the two pairs, split into three tets.
+double tetInsideVolume(const std::array<Vec3d, 4>& x, const std::array<double, 4>& phi);
+
 /// Volume enclosed by a closed, outward-oriented triangle surface (divergence theorem), in double.
 double enclosedVolume(const std::vector<Vec3f>& vertices, const std::vector<std::array<int, 3>>& triangles);
 

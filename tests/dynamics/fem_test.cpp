@@ -12,6 +12,7 @@
 #include <cstdio>
 
 #include "engine/levelset/shape.h"
+#include "engine/mesh/marching_tets.h"
 #include "engine/mesh/tet_mesh.h"
 
 namespace mb {
@@ -377,6 +378,33 @@ TEST(FemDeterminism, SameResultAtOneAndTwoThreads) {
     ASSERT_EQ(a.x[i], c.x[i]);
     ASSERT_EQ(a.v[i], c.v[i]);
   }
+}
+
+// A body weighs what its embedded surface encloses (FemMaterial::embeddedMass): the elements the surface
+// crosses count their inside part only, so the total mass is density times the embedded volume (the mesh's
+// own volume is larger), and a node whose elements are all but outside keeps only the floor.
+TEST(FemMass, MassesFollowTheEmbeddedVolume) {
+  ShapeDef s;
+  s.kind = ShapeKind::Sphere;
+  s.center = Vec3d::Constant(0.5);
+  s.radius = 0.2;
+  const BccLattice lat = bccLatticeAround(Vec3d::Constant(0.3), Vec3d::Constant(0.7), 0.05, 2);
+  const TetMesh mesh = buildTetMesh(lat, [&](const Vec3d& p) { return signedDistance(s, p); });
+  FemMaterial m;
+  m.density = 900;
+  m.massFloorFraction = 0;  // the sum is then exact
+  const FemBody embedded = makeFemBody(mesh, m);
+  m.embeddedMass = false;
+  const FemBody whole = makeFemBody(mesh, m);
+  double me = 0, mw = 0;
+  for (double x : embedded.mass) me += x;
+  for (double x : whole.mass) mw += x;
+  const EmbeddedSurface surf = marchingTetrahedra(mesh, mesh.nodePhi);
+  const double enclosed = enclosedVolume(surf.vertices, surf.triangles);
+  std::printf("[mass] embedded %.4f kg, density x enclosed volume %.4f kg, whole elements %.4f kg\n", me,
+              900 * enclosed, mw);
+  EXPECT_NEAR(me / (900 * enclosed), 1.0, 1e-6);
+  EXPECT_GT(mw, 1.05 * me);
 }
 
 }  // namespace

@@ -4,6 +4,8 @@
 #include "engine/mesh/tet_mesh.h"
 
 #include <gtest/gtest.h>
+
+#include <algorithm>
 #include <tbb/global_control.h>
 
 #include <cmath>
@@ -328,6 +330,41 @@ TEST(TetMesh, SameMeshAtOneAndTwoThreads) {
   EXPECT_EQ(m1.tets, m2.tets);
   EXPECT_EQ(m1.nodeLattice, m2.nodeLattice);
   EXPECT_EQ(m1.nodePhi, m2.nodePhi);
+}
+
+// The embedded volume of an element, against the reference tet's analytic values: {x < s} (three nodes
+// inside) is 1/6 - (1 - s)^3 / 6, {x + y < s} (two inside) is s^2/2 - s^3/3, {x > 1 - s} (one inside)
+// is s^3 / 6; and inside plus outside is the whole, in every node order.
+TEST(TetInsideVolume, MatchesTheReferenceTetsAnalyticVolumes) {
+  const std::array<Vec3d, 4> x = {Vec3d(0, 0, 0), Vec3d(1, 0, 0), Vec3d(0, 1, 0), Vec3d(0, 0, 1)};
+  for (double s : {0.1, 0.37, 0.5, 0.9}) {
+    auto phiOf = [&](auto f) {
+      std::array<double, 4> p;
+      for (int a = 0; a < 4; ++a) p[a] = f(x[a]);
+      return p;
+    };
+    const auto three = phiOf([&](const Vec3d& q) { return q.x() - s; });
+    const auto two = phiOf([&](const Vec3d& q) { return q.x() + q.y() - s; });
+    const auto one = phiOf([&](const Vec3d& q) { return (1 - s) - q.x(); });
+    EXPECT_NEAR(tetInsideVolume(x, three), 1.0 / 6 - std::pow(1 - s, 3) / 6, 1e-14) << s;
+    EXPECT_NEAR(tetInsideVolume(x, two), s * s / 2 - s * s * s / 3, 1e-14) << s;
+    EXPECT_NEAR(tetInsideVolume(x, one), s * s * s / 6, 1e-14) << s;
+    // Node order and complement.
+    for (const auto& phi : {three, two, one}) {
+      std::array<int, 4> perm = {0, 1, 2, 3};
+      do {
+        std::array<Vec3d, 4> xp;
+        std::array<double, 4> pp, np;
+        for (int a = 0; a < 4; ++a) {
+          xp[a] = x[perm[a]];
+          pp[a] = phi[perm[a]];
+          np[a] = -phi[perm[a]];
+        }
+        EXPECT_NEAR(tetInsideVolume(xp, pp), tetInsideVolume(x, phi), 1e-14);
+        EXPECT_NEAR(tetInsideVolume(xp, pp) + tetInsideVolume(xp, np), 1.0 / 6, 1e-14);
+      } while (std::next_permutation(perm.begin(), perm.end()));
+    }
+  }
 }
 
 }  // namespace
