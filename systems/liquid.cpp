@@ -20,13 +20,6 @@ namespace mb {
 
 namespace {
 
-// Enright et al. 2002 section 3: particles in a band of 3 cells each side, radii in [0.1, 0.5] dx.
-ParticleLevelSetOptions particleOptions(const LiquidDef& l) {
-  ParticleLevelSetOptions o;
-  o.particlesPerCell = l.particlesPerCell;
-  return o;
-}
-
 // The liquid's level set is kept in a narrow band of this many cells each side (advection and
 // reinitialization work there only; beyond it phi is +-band): the particles live within 3 cells and
 // WENO5 reads 3 more.
@@ -53,6 +46,13 @@ PdeReinitOptions reinitOptions() {
 }
 
 }  // namespace
+
+// Enright et al. 2002 section 3: particles in a band of 3 cells each side, radii in [0.1, 0.5] dx.
+ParticleLevelSetOptions liquidParticleOptions(const LiquidDef& l) {
+  ParticleLevelSetOptions o;
+  o.particlesPerCell = l.particlesPerCell;
+  return o;
+}
 
 // advect_liquid and particle_level_set both write the liquid's level set, so they never run at the same
 // time and share one set of grid-sized buffers.
@@ -85,7 +85,7 @@ void createLiquidEntities(World& world, const SceneDef& scene, Entity fluid) {
   if (l.particles) {
     LiquidParticles lp;
     ParticleWorkspace ws;
-    seedParticles(g, ls.phi, particleOptions(l), lp.set, ws);
+    seedParticles(g, ls.phi, liquidParticleOptions(l), lp.set, ws);
     world.add(fluid, std::move(lp));
     world.add(fluid, SprayParticles{});
   }
@@ -155,7 +155,7 @@ SystemDesc makeParticleLevelSetSystem(const SceneDef& scene, Entity fluid, std::
   const LiquidDef l = *scene.liquid;
   d.access.read<FluidDomain>().write<LiquidLevelSet>();
   if (l.particles) d.access.write<LiquidParticles>().write<SprayParticles>().write<MacVelocity>();
-  const ParticleLevelSetOptions opt = particleOptions(l);
+  const ParticleLevelSetOptions opt = liquidParticleOptions(l);
   RemovedParticleOptions sprayOpt;
   sprayOpt.gravity = scene.fluid.gravity;
   sprayOpt.boundary = scene.fluid.boundary;

@@ -16,6 +16,10 @@ namespace mb {
 /// on, LiquidParticles seeded in its band, to the fluid entity. No-op without a /liquid section.
 void createLiquidEntities(World& world, const SceneDef& scene, Entity fluid);
 
+/// The particle level set's options for this liquid (its particles per cell; Enright's band and radii).
+/// A melting solid seeds its particles with the same (paper section VI).
+ParticleLevelSetOptions liquidParticleOptions(const LiquidDef& liquid);
+
 /// The liquid systems' shared grid-sized buffers.
 struct LiquidBuffers;
 std::shared_ptr<LiquidBuffers> makeLiquidBuffers();

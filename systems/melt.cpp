@@ -11,18 +11,12 @@
 #include "components/solid_mesh.h"
 #include "components/solid_motion.h"
 #include "engine/mesh/tet_locator.h"
+#include "systems/liquid_systems.h"
 #include "systems/solid_systems.h"
 
 namespace mb {
 
 namespace {
-
-// The particle level set's own options (systems/liquid.cpp uses the same): density and radii.
-ParticleLevelSetOptions meltParticleOptions(const LiquidDef& l) {
-  ParticleLevelSetOptions o;
-  o.particlesPerCell = l.particlesPerCell;
-  return o;
-}
 
 // Compact once this many slots are holes and they are a quarter of the arrays: each compaction moves
 // the live particles once, after at least a quarter of them have left, so its cost per particle that
@@ -71,7 +65,7 @@ void embeddedPointInWorld(const SolidMesh& sm, const SolidMotion* m, const TetLo
 
 void createMeltEntities(World& world, const SceneDef& scene) {
   if (!scene.liquid || !scene.liquid->particles) return;
-  const ParticleLevelSetOptions opt = meltParticleOptions(*scene.liquid);
+  const ParticleLevelSetOptions opt = liquidParticleOptions(*scene.liquid);
   const GridShape g = scene.fluid.shape();
   const auto& owners = world.owners<MaterialLevelSet>();
   for (std::size_t s = 0; s < owners.size(); ++s) {
