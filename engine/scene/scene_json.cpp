@@ -402,13 +402,48 @@ const char* motionKindName(SolidMotionKind k) {
 
 SceneDef parseScene(const std::string& text) {
   json j;
+  // Where the parser is, as a JSON pointer, so an error it raises mid-value can name the field: one frame
+  // per open object (its current key) or array (the index of the element being read).
+  struct Frame {
+    bool array = false;
+    std::size_t index = 0;
+    std::string key;
+  };
+  std::vector<Frame> at;
+  auto pointer = [&] {
+    std::string out;
+    for (const Frame& f : at) {
+      if (!f.array && f.key.empty()) break;  // between two members of this object
+      out += "/" + (f.array ? std::to_string(f.index) : f.key);
+    }
+    return out;
+  };
+  auto elementDone = [&] {
+    if (at.empty()) return;
+    if (at.back().array) ++at.back().index;
+    else at.back().key.clear();
+  };
+  const json::parser_callback_t track = [&](int, json::parse_event_t event, json& parsed) {
+    switch (event) {
+      case json::parse_event_t::object_start: at.push_back(Frame{}); break;
+      case json::parse_event_t::array_start: at.push_back(Frame{true, 0, {}}); break;
+      case json::parse_event_t::key: at.back().key = parsed.get<std::string>(); break;
+      case json::parse_event_t::object_end:
+      case json::parse_event_t::array_end:
+        at.pop_back();
+        elementDone();
+        break;
+      case json::parse_event_t::value: elementDone(); break;
+    }
+    return true;
+  };
   try {
-    j = json::parse(text);
+    j = json::parse(text, track);
   } catch (const json::parse_error& e) {
-    throw SceneError("", std::string("malformed JSON: ") + e.what());
+    throw SceneError(pointer(), std::string("malformed JSON: ") + e.what());
   } catch (const json::out_of_range& e) {
     // nlohmann reports a number beyond a double's range (1e999) this way, while parsing.
-    throw SceneError("", std::string("a number is too large for a double: ") + e.what());
+    throw SceneError(pointer(), std::string("a number is too large for a double: ") + e.what());
   }
   SceneDef s;
   Reader r(j, "");

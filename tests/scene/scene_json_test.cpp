@@ -104,6 +104,16 @@ TEST(SceneJson, PressureUnconvergedPolicy) {
   expectError(R"({"fluid": {"pressure": {"unconverged": true}}})", "/fluid/pressure/unconverged");
 }
 
+// A number beyond a double's range is bad input like any other: the parser's error names where it was
+// (issue 15; nlohmann raises it mid-parse, so a parser callback keeps the JSON pointer).
+TEST(SceneJson, ANumberTooLargeForADoubleNamesItsPath) {
+  expectError(R"({"fps": 1e999})", "/fps");
+  expectError(R"({"fluid": {"size": [1, 1e999, 1]}})", "/fluid/size/1");
+  expectError(R"({"solids": [{"name": "a"}, {"name": "b", "shape": {"type": "sphere", "radius": -1e999}}]})",
+              "/solids/1/shape/radius");
+  expectError(R"({"fluid": {"size": [1, 2, }})", "/fluid/size/2");  // malformed mid-array
+}
+
 TEST(SceneJson, BadInputNamesTheField) {
   expectError("{\"name\": \"t\", ", "");                                         // malformed
   expectError(R"({"fps": 24, "fsp": 1})", "/fsp");                               // unknown key
