@@ -9,6 +9,8 @@
 #include "components/fluid_domain.h"
 #include "components/liquid.h"
 #include "components/mac_velocity.h"
+#include "components/material_level_set.h"
+#include "components/solid_motion.h"
 #include "engine/core/parallel.h"
 #include "engine/fluid/prescribed_velocity.h"
 #include "engine/levelset/evolve.h"
@@ -160,6 +162,8 @@ SystemDesc makeParticleLevelSetSystem(const SceneDef& scene, Entity fluid, std::
   sprayOpt.gravity = scene.fluid.gravity;
   sprayOpt.boundary = scene.fluid.boundary;
   const std::vector<ObstacleDef> obstacles = scene.obstacles;
+  const bool solidContact = l.particles && !scene.solids.empty() && scene.coupling != CouplingKind::None;
+  if (solidContact) d.access.read<MaterialLevelSet>().read<SolidMotion>();
   d.run = [=](World& w, const StepContext& ctx) {
     const FluidDomain& dom = w.require<FluidDomain>(fluid);
     const GridShape& g = dom.shape;
@@ -198,6 +202,27 @@ SystemDesc makeParticleLevelSetSystem(const SceneDef& scene, Entity fluid, std::
       });
     }
     advanceRemovedParticles(g, sprayOpt, obstacles.empty() ? nullptr : &b->obstaclePhi, ctx.dt, spray);
+    // The spray lands on the rigid and kinematic solids instead of passing through them (a deformable
+    // solid has no inverse map from the world to its material yet, so its spray still passes).
+    if (solidContact) {
+      const auto& sets = w.all<MaterialLevelSet>();
+      const auto& owners = w.owners<MaterialLevelSet>();
+      for (std::size_t s = 0; s < sets.size(); ++s) {
+        const SolidMotion* m = w.get<SolidMotion>(owners[s]);
+        SolidPlacement pl;
+        if (m && !m->rigid.empty()) {
+          const auto& r = m->rigid;
+          pl.x = Vec3d(r[0], r[1], r[2]);
+          pl.q = Eigen::Quaterniond(r[3], r[4], r[5], r[6]);
+          pl.v = Vec3d(r[7], r[8], r[9]);
+          pl.omega = Vec3d(r[10], r[11], r[12]);
+          pl.c = Vec3d(r[13], r[14], r[15]);
+        } else if (m && !m->x.empty()) {
+          continue;
+        }
+        collideRemovedParticlesWithSolid(sets[s].phi, sets[s].lattice, pl, sprayOpt.friction, spray);
+      }
+    }
     reincorporateRemovedParticles(g, opt, phi, spray, ps, b->removed);
     writeConvertedFaceVelocities(g, phi, b->removed, vel.u, vel.v, vel.w);
     // Section 3.4: reseed at the first substep of every reseed_every-th frame, keyed by the step so the

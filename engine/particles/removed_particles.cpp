@@ -1,11 +1,13 @@
 // Removed particles: ballistic droplets, collisions, reincorporation (see removed_particles.h).
 #include "engine/particles/removed_particles.h"
 
+
 #include <algorithm>
 #include <cmath>
 #include <tuple>
 
 #include "engine/core/parallel.h"
+#include "engine/particles/melt_particles.h"
 #include "engine/grid/interpolate.h"
 
 namespace mb {
@@ -335,6 +337,51 @@ std::size_t writeConvertedFaceVelocities(const GridShape& g, const Array3f& phi,
       ++written;
     }
   return written;
+}
+
+std::size_t collideRemovedParticlesWithSolid(const MaterialGrid& phi, const BccLattice& lat,
+                                             const SolidPlacement& pl, double friction, RemovedParticles& rp) {
+  const std::size_t n = rp.size();
+  if (n == 0) return 0;
+  const Eigen::Matrix3d R = pl.q.toRotationMatrix();
+  const Vec3d lo = lat.origin, hi = lat.origin + lat.h0 * lat.cells.cast<double>();
+  const double h = lat.unit();
+  std::vector<std::uint8_t> hit(n, 0);
+  parallelBlocks(n, kGrain, [&](std::size_t b, std::size_t e) {
+    for (std::size_t p = b; p < e; ++p) {
+      const Vec3d x(rp.x[p], rp.y[p], rp.z[p]);
+      const Vec3d X = R.transpose() * (x - pl.x) + pl.c;
+      if ((X.array() <= lo.array()).any() || (X.array() >= hi.array()).any()) continue;
+      const double d = sampleMaterialPhi(phi, lat, X);
+      if (!(d < 0)) continue;
+      Vec3d nm;
+      for (int a = 0; a < 3; ++a) {
+        Vec3d e1 = X, e0 = X;
+        e1[a] += h;
+        e0[a] -= h;
+        nm[a] = sampleMaterialPhi(phi, lat, e1) - sampleMaterialPhi(phi, lat, e0);
+      }
+      if (!(nm.norm() > 0)) continue;
+      nm.normalize();
+      const Vec3d Xs = X - d * nm;  // on the surface (phi is a distance)
+      const Vec3d arm = R * (Xs - pl.c);
+      const Vec3d xs = pl.x + arm, vs = pl.v + pl.omega.cross(arm), nw = R * nm;
+      Vec3d rel = Vec3d(rp.vx[p], rp.vy[p], rp.vz[p]) - vs;
+      const double vn = rel.dot(nw);
+      if (vn < 0) {
+        const Vec3d t = rel - vn * nw;
+        const double tl = t.norm();
+        rel = (tl > 0 ? std::max(0.0, 1.0 - friction * (-vn) / tl) : 0.0) * t;
+      }
+      const Vec3d v = vs + rel;
+      rp.x[p] = float(xs.x()); rp.y[p] = float(xs.y()); rp.z[p] = float(xs.z());
+      rp.vx[p] = float(v.x()); rp.vy[p] = float(v.y()); rp.vz[p] = float(v.z());
+      hit[p] = 1;
+    }
+  });
+  std::size_t c = 0;
+  for (std::uint8_t v : hit) c += v;
+  return c;
 }
 
 }  // namespace mb

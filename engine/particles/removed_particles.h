@@ -15,8 +15,12 @@
 #include <cstdint>
 #include <vector>
 
+#include <Eigen/Geometry>
+
 #include "engine/grid/array3.h"
 #include "engine/grid/grid.h"
+#include "engine/mesh/material_grid.h"
+#include "engine/mesh/tet_mesh.h"
 #include "engine/particles/particle_level_set.h"
 
 namespace mb {
@@ -72,6 +76,22 @@ struct RemovedParticleOptions {
 /// (stable compaction). Returns how many left the domain.
 std::size_t advanceRemovedParticles(const GridShape& g, const RemovedParticleOptions& opt, const Array3f* solidPhi,
                                     double dt, RemovedParticles& rp);
+
+/// Where a rigid or kinematic solid is: a material point X is at x + R(q) (X - c) and moves at
+/// v + omega x (R (X - c)). The identity (the defaults) is a kinematic solid, at rest where it was made.
+struct SolidPlacement {
+  Eigen::Quaterniond q = Eigen::Quaterniond::Identity();
+  Vec3d x = Vec3d::Zero(), c = Vec3d::Zero(), v = Vec3d::Zero(), omega = Vec3d::Zero();
+};
+
+/// Contact of the spray with a solid given by its material level set (phi < 0 inside, on `lattice`'s
+/// points) and its placement: a particle whose centre is inside the solid moves out to its surface along
+/// the level set's normal, and its velocity relative to the solid loses its part into the surface, the
+/// tangential part at most mu times that (as the obstacle contact of advanceRemovedParticles). Melt falling
+/// from a block's top lands on it instead of passing through. Parallel over particles. Returns how many
+/// were in contact.
+std::size_t collideRemovedParticlesWithSolid(const MaterialGrid& phi, const BccLattice& lattice,
+                                             const SolidPlacement& placement, double friction, RemovedParticles& rp);
 
 /// Buffers of the reincorporation, sized on first use and then reused; they also hold what the last
 /// reincorporateRemovedParticles converted, for writeConvertedFaceVelocities.

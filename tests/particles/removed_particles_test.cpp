@@ -18,6 +18,8 @@
 #include <vector>
 
 #include "engine/grid/interpolate.h"
+#include "engine/levelset/shape.h"
+#include "engine/mesh/material_grid.h"
 #include "tests/support/grid_fill.h"
 
 namespace mb {
@@ -586,6 +588,50 @@ TEST(RemovedParticles, BitIdenticalAtOneAndTwoThreads) {
   EXPECT_EQ(pa.x, pb.x);
   EXPECT_EQ(pa.y, pb.y);
   EXPECT_EQ(fa.data, fb.data);
+}
+
+// Spray meets a solid given by its material level set: dropped onto a block it comes to rest on the top
+// face; inside a moving rigid block (turned 90 degrees about z) it is put on the surface nearest to it
+// and leaves with the block's normal velocity, keeping its own tangential velocity.
+TEST(RemovedParticles, SprayLandsOnASolidAndMovesWithIt) {
+  ShapeDef box;
+  box.kind = ShapeKind::Box;
+  box.center = Vec3d(0.5, 0.3, 0.5);
+  box.halfExtents = Vec3d(0.1, 0.1, 0.1);
+  const BccLattice lat = bccLatticeAround(box.center - box.halfExtents, box.center + box.halfExtents, 0.04, 2);
+  MaterialGrid phi;
+  buildMaterialGrid(lat.cells * lat.unitsPerCell() + Vec3i::Ones(), lat.unit(), float(lat.h0 + 4 * lat.unit()),
+                    [&](const Vec3i& l) { return signedDistance(box, lat.position(l)); }, phi);
+  const GridShape g = unitCube(32);
+  RemovedParticleOptions opt;
+  RemovedParticles rp;
+  rp.push(Vec3f(0.52f, 0.6f, 0.47f), Vec3f::Zero(), float(0.2 * g.dx));
+  const double dt = 1.0 / 240;
+  for (int step = 0; step < 240; ++step) {
+    advanceRemovedParticles(g, opt, nullptr, dt, rp);
+    collideRemovedParticlesWithSolid(phi, lat, SolidPlacement{}, opt.friction, rp);
+  }
+  ASSERT_EQ(rp.size(), 1u);
+  std::printf("[solid contact] droplet at rest at y = %.5f (top face 0.4), speed %.2e m/s\n", rp.y[0],
+              std::hypot(rp.vx[0], rp.vy[0], rp.vz[0]));
+  // One step of gravity lands it a little inside before the contact puts it back on the face.
+  EXPECT_NEAR(rp.y[0], 0.4, 1e-3);
+  EXPECT_NEAR(rp.x[0], 0.52f, 1e-6);
+  EXPECT_LT(std::hypot(rp.vx[0], rp.vy[0], rp.vz[0]), 9.81 * dt + 1e-6);
+  // A rigid placement: the block's material centre c sits at x, turned 90 degrees about z, moving at v.
+  SolidPlacement pl;
+  pl.c = box.center;
+  pl.x = Vec3d(0.3, 0.6, 0.5);
+  pl.q = Eigen::Quaterniond(Eigen::AngleAxisd(0.5 * 3.14159265358979, Vec3d::UnitZ()));
+  pl.v = Vec3d(0, 2, 0);
+  RemovedParticles in;
+  // 0.02 m below the block's top face in the world (its material +x face after the turn).
+  in.push(Vec3f(0.3f, 0.68f, 0.5f), Vec3f(0.5f, -1.0f, 0.25f), float(0.2 * g.dx));
+  EXPECT_EQ(collideRemovedParticlesWithSolid(phi, lat, pl, 0.0, in), 1u);
+  EXPECT_NEAR(in.y[0], 0.7, 2e-3);
+  EXPECT_NEAR(in.vy[0], 2.0, 1e-5);   // the block's normal velocity
+  EXPECT_NEAR(in.vx[0], 0.5, 1e-5);   // tangential kept (no friction)
+  EXPECT_NEAR(in.vz[0], 0.25, 1e-5);
 }
 
 }  // namespace
