@@ -47,9 +47,10 @@ void BM_FindEscapedMeltParticles(benchmark::State& state) {
   auto& setup = cache[int(state.range(0))];
   if (!setup) setup = std::make_unique<MeltSetup>(radius);
   std::vector<std::uint32_t> out;
+  MeltScanWorkspace ws;
   for (auto _ : state) {
     out.clear();
-    findEscapedMeltParticles(setup->phi, setup->lattice, setup->particles, setup->index, out);
+    findEscapedMeltParticles(setup->phi, setup->lattice, setup->particles, setup->index, ws, out);
     benchmark::DoNotOptimize(out.data());
   }
   const double area = 4 * std::numbers::pi * radius * radius;

@@ -27,6 +27,7 @@ struct MeltBuffers {
   std::vector<TetLocator> locators;         // per solid, for the mesh of `version`
   std::vector<std::uint64_t> version;       // SolidMesh::version the locator was built for (+1; 0: none)
   std::vector<std::uint32_t> escaped;
+  MeltScanWorkspace scan;
 };
 
 }  // namespace
@@ -103,7 +104,7 @@ SystemDesc makeMeltReleaseSystem(const SceneDef&, Entity fluid) {
         for (float r : mp.set.radius) mp.holes += r < 0;
       }
       b->escaped.clear();
-      findEscapedMeltParticles(ls.phi, ls.lattice, mp.set, mp.index, b->escaped);
+      findEscapedMeltParticles(ls.phi, ls.lattice, mp.set, mp.index, b->scan, b->escaped);
       if (b->escaped.empty()) continue;
       const SolidMesh& sm = w.require<SolidMesh>(owners[s]);
       const SolidMotion* motion = w.get<SolidMotion>(owners[s]);

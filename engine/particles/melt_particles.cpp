@@ -134,15 +134,18 @@ void indexMeltParticles(const MaterialGrid& g, const BccLattice& lat, const Melt
 }
 
 void findEscapedMeltParticles(const MaterialGrid& g, const BccLattice& lat, const MeltParticleArrays& p,
-                              const MeltParticleIndex& index, std::vector<std::uint32_t>& out) {
+                              const MeltParticleIndex& index, MeltScanWorkspace& ws, std::vector<std::uint32_t>& out) {
   const std::size_t nt = index.occupied.size();
-  std::vector<std::vector<std::uint32_t>> found(nt);
+  std::vector<std::vector<std::uint32_t>>& found = ws.found;
+  found.resize(nt);
+  for (auto& f : found) f.clear();
   const float clampLevel = g.background * (1.0f - 1e-6f);
   const float halfDiagonal = float(0.8661 * lat.unit());
   // The largest phi of each band tile: a particle's trilinear corners lie in its tile or the next one
   // along each axis, so where those eight tiles hold no phi > 0 no particle can have left. This keeps the
   // per-particle work to the tiles the front crosses, not the whole band (which is h0 + 4 units thick).
-  std::vector<float> tileMax(g.tileCount());
+  std::vector<float>& tileMax = ws.tileMax;
+  tileMax.resize(g.tileCount());
   parallelBlocks(g.tileCount(), 16, [&](std::size_t a, std::size_t b) {
     for (std::size_t s = a; s < b; ++s) {
       const float* v = g.values.data() + s * MaterialGrid::kTilePoints;

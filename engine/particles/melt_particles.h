@@ -55,12 +55,18 @@ std::size_t seedMeltParticles(const MaterialGrid& phi, const BccLattice& lattice
 void indexMeltParticles(const MaterialGrid& g, const BccLattice& lattice, const MeltParticleArrays& p,
                         MeltParticleIndex& index);
 
+/// Buffers of findEscapedMeltParticles, sized on first use and reused.
+struct MeltScanWorkspace {
+  std::vector<float> tileMax;                     ///< per band tile: its largest phi
+  std::vector<std::vector<std::uint32_t>> found;  ///< per occupied tile: what left there
+};
+
 /// Appends to `out` (ascending) every particle still in the solid whose sphere is now outside it:
 /// phi(X_p) > r_p, or phi at the clamp (+background: the band has moved past it). Tiles wholly inside
 /// (no values, negative sign), and band tiles whose neighbourhood holds no phi > 0 (the front has not
 /// reached them), are skipped without reading their particles.
 void findEscapedMeltParticles(const MaterialGrid& g, const BccLattice& lattice, const MeltParticleArrays& p,
-                              const MeltParticleIndex& index, std::vector<std::uint32_t>& out);
+                              const MeltParticleIndex& index, MeltScanWorkspace& ws, std::vector<std::uint32_t>& out);
 
 /// Removes the particles with radius < 0 (stable) and rebuilds `index`. Returns how many were removed.
 std::size_t compactMeltParticles(const MaterialGrid& g, const BccLattice& lattice, MeltParticleArrays& p,

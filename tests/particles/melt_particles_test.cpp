@@ -65,10 +65,11 @@ TEST(MeltParticles, TheBandScanFindsExactlyTheParticlesTheFrontPassed) {
   seedMeltParticles(b.phi, b.lattice, b.fluid, opt, 1, p);
   MeltParticleIndex index;
   indexMeltParticles(b.phi, b.lattice, p, index);
+  MeltScanWorkspace ws;
   for (int round = 0; round < 3; ++round) {
     shiftBand(b.phi, float(0.3 * b.fluid.dx));
     std::vector<std::uint32_t> found, brute;
-    findEscapedMeltParticles(b.phi, b.lattice, p, index, found);
+    findEscapedMeltParticles(b.phi, b.lattice, p, index, ws, found);
     for (std::size_t i = 0; i < p.size(); ++i)
       if (p.radius[i] >= 0 && sampleMaterialPhi(b.phi, b.lattice, Vec3d(p.x[i], p.y[i], p.z[i])) > p.radius[i])
         brute.push_back(std::uint32_t(i));
