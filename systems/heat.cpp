@@ -7,8 +7,8 @@
 #include "components/material_level_set.h"
 #include "components/solid_mesh.h"
 #include "components/solid_motion.h"
-#include "components/temperature.h"
 #include "components/fluid_domain.h"
+#include "components/temperature.h"
 #include "engine/grid/interpolate.h"
 #include "engine/mesh/tet_heat.h"
 #include "engine/mesh/tet_locator.h"
@@ -40,7 +40,8 @@ Vec3d materialNormal(const MaterialGrid& g, const Vec3i& l) {
 
 }  // namespace
 
-SystemDesc makeSolidHeatSystem(const SceneDef& scene, Entity fluid) {
+SystemDesc makeSolidHeatSystem(const SceneDef& scene, Entity fluid,
+                               std::function<void(const MaterialLevelSet&, SolidMesh&, std::size_t)> meshAfterLoad) {
   SystemDesc d;
   d.name = "solid_heat";
   d.access.read<FluidDomain>().read<Temperature>().read<MaterialLevelSet>().read<SolidMotion>().write<SolidMesh>();
@@ -49,7 +50,7 @@ SystemDesc makeSolidHeatSystem(const SceneDef& scene, Entity fluid) {
   b->heat.resize(count);
   b->locator.resize(count);
   b->version.assign(count, 0);
-  d.run = [b, fluid](World& w, const StepContext& ctx) {
+  d.run = [b, fluid, meshAfterLoad](World& w, const StepContext& ctx) {
     const GridShape& g = w.require<FluidDomain>(fluid).shape;
     const Array3f& Tf = w.require<Temperature>(fluid).value;
     auto& sets = w.all<MaterialLevelSet>();
@@ -59,6 +60,7 @@ SystemDesc makeSolidHeatSystem(const SceneDef& scene, Entity fluid) {
       const SolidDef& def = ls.def;
       if (!def.exchangesHeat()) continue;
       SolidMesh& sm = w.require<SolidMesh>(owners[s]);
+      meshAfterLoad(ls, sm, s);
       if (sm.mesh.nodeCount() == 0 || sm.temperature.size() != sm.mesh.nodeCount()) continue;
       if (b->version[s] != sm.version + 1) {
         assembleTetHeat(sm.mesh, b->heat[s]);
@@ -73,7 +75,9 @@ SystemDesc makeSolidHeatSystem(const SceneDef& scene, Entity fluid) {
         // surface, along the level set's normal, where the cell is fluid and not the solid's own.
         const SolidMotion* motion = w.get<SolidMotion>(owners[s]);
         for (std::size_t i = 0; i < n; ++i) {
-          const double phi = sm.mesh.nodePhi[i];
+          // From the level set, not mesh.nodePhi: after a load the mesh is rebuilt only when its nodes
+          // changed, so its nodePhi can be the values it was built with, not the loaded ones.
+          const double phi = ls.phi.atClamped(sm.mesh.nodeLattice[i]);
           if (phi < -g.dx) continue;
           const Vec3d X = sm.mesh.nodeMaterial[i].cast<double>() +
                           materialNormal(ls.phi, sm.mesh.nodeLattice[i]) * (g.dx - phi);

@@ -112,6 +112,27 @@ void rebuildAfterLoad(const MaterialLevelSet& ls, TetMesher& mesher, SolidMesh& 
   extractSurface(sm);
 }
 
+// After a load the nodes may match the loaded level set while their phi does not (a mesh whose node set
+// did not change since it was built keeps the nodePhi it was built with): take phi from the level set and
+// extract the surface again. In a running simulation they always match here (the remesh used this phi).
+void refreshAfterLoad(const MaterialLevelSet& ls, TetMesher& mesher, SolidMesh& sm) {
+  if (sm.stale()) {
+    rebuildAfterLoad(ls, mesher, sm);
+    return;
+  }
+  bool changed = false;
+  for (std::size_t i = 0; i < sm.mesh.nodeCount(); ++i) {
+    const float v = ls.phi.atClamped(sm.mesh.nodeLattice[i]);
+    if (v != sm.mesh.nodePhi[i]) {
+      sm.mesh.nodePhi[i] = v;
+      changed = true;
+    }
+  }
+  if (!changed) return;
+  ++sm.version;
+  extractSurface(sm);
+}
+
 // Band half-width: the mesher compares |phi| with h0 (coarse culling) and h_l <= h0 (refinement), so
 // phi must be exact below h0; a few lattice units more keep the WENO5 stencils of the front (3 points)
 // and the constant-rate margin inside the exact region.
@@ -159,7 +180,10 @@ void registerSolidSystems(Schedule& schedule, const SceneDef& scene, Entity flui
   auto dirty = std::make_shared<std::vector<std::uint8_t>>(scene.solids.size(), 0);
   bool heat = false;
   for (const SolidDef& s : scene.solids) heat = heat || s.exchangesHeat();
-  if (heat) schedule.add(makeSolidHeatSystem(scene, fluid));
+  if (heat)
+    schedule.add(makeSolidHeatSystem(scene, fluid, [meshers](const MaterialLevelSet& ls, SolidMesh& sm, std::size_t s) {
+      refreshAfterLoad(ls, (*meshers)[s], sm);
+    }));
   {
     SystemDesc d;
     d.name = "solid_level_set";
@@ -179,7 +203,7 @@ void registerSolidSystems(Schedule& schedule, const SceneDef& scene, Entity flui
       for (std::size_t s = 0; s < sets.size(); ++s) {
         MaterialLevelSet& ls = sets[s];
         SolidMesh& sm = w.require<SolidMesh>(owners[s]);
-        if (sm.stale()) rebuildAfterLoad(ls, (*meshers)[s], sm);
+        refreshAfterLoad(ls, (*meshers)[s], sm);
         const SolidDef& def = ls.def;
         EvolveBuffers& b = (*buffers)[s];
         const double unit = ls.lattice.unit();

@@ -3,6 +3,7 @@
 /// Solids: entities built from the scene's solids (BCC lattice, material level set, mesh) and their
 /// systems, the material-space level-set evolution and the remesh (paper sections III-IV).
 #include <cstdint>
+#include <functional>
 #include <vector>
 
 #include "engine/core/schedule.h"
@@ -28,9 +29,13 @@ void createMeltEntities(World& world, const SceneDef& scene);
 SystemDesc makeMeltReleaseSystem(const SceneDef& scene, Entity fluid);
 /// solid_heat: every solid with heat_transfer_rate or thermal_diffusivity > 0 warms from the fluid's
 /// Temperature around it and by conduction through its mesh (engine/mesh/tet_heat.h).
-SystemDesc makeSolidHeatSystem(const SceneDef& scene, Entity fluid);
-
+/// `meshAfterLoad(ls, sm, s)` brings solid s's mesh up to its loaded level set (after a checkpoint load): the heat
+/// runs first in the substep, before solid_level_set would.
 struct SolidMesh;
+struct MaterialLevelSet;
+SystemDesc makeSolidHeatSystem(const SceneDef& scene, Entity fluid,
+                               std::function<void(const MaterialLevelSet&, SolidMesh&, std::size_t)> meshAfterLoad);
+
 struct SolidMotion;
 class TetLocator;
 /// World position x and velocity v of material point X of a solid, as an embedded point of its mesh:

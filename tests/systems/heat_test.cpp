@@ -8,6 +8,7 @@
 
 #include "components/solid_mesh.h"
 #include "engine/core/simulation.h"
+#include "tests/support/determinism.h"
 
 namespace mb {
 namespace {
@@ -132,6 +133,17 @@ TEST(SolidHeat, ABlockHalfInHotWaterMeltsOnTheWetSideOnly) {
   EXPECT_NEAR(hi, hi0, 1e-5f) << "the dry top stayed";
   EXPECT_GT(wetT / wet, 300.0);
   EXPECT_LT(dryT / dry, 273.15);
+}
+
+// Heat and melting resume: the same hash at 1 and 2 threads and after a resume mid-melt. The heat runs
+// first in a substep, before anything rebuilds the mesh from the loaded level set: it reads phi from the
+// level set (a mesh whose nodes did not change keeps the nodePhi it was built with) and rebuilds a mesh
+// whose nodes did.
+TEST(SolidHeat, AWarmedBlockIsDeterministicAndResumes) {
+  SceneDef s = iceInWater(333.15, 333.15, 0.2, 0.4);
+  s.fluid.resolution = 12;
+  s.frames = 4;
+  test::expectSameHashAtOneAndTwoThreadsAndAfterAResume(s, 2);
 }
 
 }  // namespace
