@@ -196,13 +196,12 @@ void stepDeformable(World& w, Entity e, FemCache& c, const std::vector<Kinematic
 
 // World positions and velocities of a rigid solid's nodes from its body state.
 void placeRigid(SolidMesh& sm, const std::vector<double>& r) {
-  const Vec3d x(r[0], r[1], r[2]), v(r[7], r[8], r[9]), omega(r[10], r[11], r[12]), c(r[13], r[14], r[15]);
-  const Eigen::Quaterniond q(r[3], r[4], r[5], r[6]);
+  const SolidPlacement p = rigidPlacement(r);
   std::vector<Vec3d> X(sm.mesh.nodeCount()), V(sm.mesh.nodeCount());
   for (std::size_t i = 0; i < X.size(); ++i) {
-    const Vec3d arm = q * (sm.mesh.nodeMaterial[i].cast<double>() - c);
-    X[i] = x + arm;
-    V[i] = v + omega.cross(arm);
+    const Vec3d arm = p.q * (sm.mesh.nodeMaterial[i].cast<double>() - p.c);
+    X[i] = p.x + arm;
+    V[i] = p.v + p.omega.cross(arm);
   }
   placeSolid(sm, X, V);
 }
@@ -361,6 +360,16 @@ std::vector<KinematicObject> kinematicObjects(const SceneDef& scene) {
     out.push_back(std::move(o));
   }
   return out;
+}
+
+SolidPlacement rigidPlacement(const std::vector<double>& r) {
+  SolidPlacement p;
+  p.x = Vec3d(r[0], r[1], r[2]);
+  p.q = Eigen::Quaterniond(r[3], r[4], r[5], r[6]);
+  p.v = Vec3d(r[7], r[8], r[9]);
+  p.omega = Vec3d(r[10], r[11], r[12]);
+  p.c = Vec3d(r[13], r[14], r[15]);
+  return p;
 }
 
 void placeSolidFromMotion(World& w, Entity e) {

@@ -4,10 +4,10 @@
 #include <cmath>
 #include <memory>
 
+#include "components/fluid_domain.h"
 #include "components/material_level_set.h"
 #include "components/solid_mesh.h"
 #include "components/solid_motion.h"
-#include "components/fluid_domain.h"
 #include "components/temperature.h"
 #include "engine/grid/interpolate.h"
 #include "engine/mesh/tet_heat.h"

@@ -17,6 +17,7 @@
 #include "engine/levelset/geometry.h"
 #include "engine/levelset/shape.h"
 #include "systems/liquid_systems.h"
+#include "systems/solid_systems.h"
 
 namespace mb {
 
@@ -209,17 +210,8 @@ SystemDesc makeParticleLevelSetSystem(const SceneDef& scene, Entity fluid, std::
       const auto& owners = w.owners<MaterialLevelSet>();
       for (std::size_t s = 0; s < sets.size(); ++s) {
         const SolidMotion* m = w.get<SolidMotion>(owners[s]);
-        SolidPlacement pl;
-        if (m && !m->rigid.empty()) {
-          const auto& r = m->rigid;
-          pl.x = Vec3d(r[0], r[1], r[2]);
-          pl.q = Eigen::Quaterniond(r[3], r[4], r[5], r[6]);
-          pl.v = Vec3d(r[7], r[8], r[9]);
-          pl.omega = Vec3d(r[10], r[11], r[12]);
-          pl.c = Vec3d(r[13], r[14], r[15]);
-        } else if (m && !m->x.empty()) {
-          continue;
-        }
+        if (m && m->rigid.empty() && !m->x.empty()) continue;  // deformable
+        const SolidPlacement pl = (m && !m->rigid.empty()) ? rigidPlacement(m->rigid) : SolidPlacement{};
         collideRemovedParticlesWithSolid(sets[s].phi, sets[s].lattice, pl, sprayOpt.friction, spray);
       }
     }

@@ -3,8 +3,6 @@
 // points of the solid they were.
 #include <memory>
 
-#include <Eigen/Geometry>
-
 #include "components/liquid.h"
 #include "components/material_level_set.h"
 #include "components/melt_particles.h"
@@ -34,14 +32,12 @@ struct MeltBuffers {
 
 // World position and velocity of material point X of a solid, as the embedded point of its mesh.
 void embeddedPointInWorld(const SolidMesh& sm, const SolidMotion* m, const TetLocator& loc, const BccLattice& lat,
-                   const Vec3d& X, Vec3d& x, Vec3d& v) {
+                          const Vec3d& X, Vec3d& x, Vec3d& v) {
   if (m && !m->rigid.empty()) {
-    const auto& r = m->rigid;
-    const Vec3d c(r[0], r[1], r[2]), vel(r[7], r[8], r[9]), omega(r[10], r[11], r[12]), cm(r[13], r[14], r[15]);
-    const Eigen::Quaterniond q(r[3], r[4], r[5], r[6]);
-    const Vec3d arm = q * (X - cm);
-    x = c + arm;
-    v = vel + omega.cross(arm);
+    const SolidPlacement p = rigidPlacement(m->rigid);
+    const Vec3d arm = p.q * (X - p.c);
+    x = p.x + arm;
+    v = p.v + p.omega.cross(arm);
     return;
   }
   if (!m || m->x.size() != 3 * sm.mesh.nodeCount() || m->v.size() != m->x.size()) {

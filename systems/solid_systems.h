@@ -11,6 +11,7 @@
 #include "engine/dynamics/kinematic.h"
 #include "engine/grid/grid.h"
 #include "engine/mesh/node_transfer.h"
+#include "engine/particles/removed_particles.h"
 #include "engine/scene/scene_def.h"
 
 namespace mb {
@@ -38,6 +39,8 @@ SystemDesc makeSolidHeatSystem(const SceneDef& scene, Entity fluid,
 
 struct SolidMotion;
 class TetLocator;
+/// A rigid solid's placement from SolidMotion::rigid (x, q, v, omega, c; see components/solid_motion.h).
+SolidPlacement rigidPlacement(const std::vector<double>& rigid);
 /// World position x and velocity v of material point X of a solid, as an embedded point of its mesh:
 /// a rigid body's map; a deformable solid's element (located by `locator`, built on sm.mesh) and its
 /// nodes' motion; a kinematic solid's identity, at rest.
