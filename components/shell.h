@@ -22,6 +22,27 @@ struct ShellLevelSet {
   void visitFields(FieldVisitor& out) { out.grid("phi", phi, FieldRole::State); }
 };
 
+/// A burning shell's reaction (paper section IX), on the same lattice points as ShellLevelSet::phi: the
+/// temperature and reaction coordinate Y of the sheet at each point, which give phi = Y - Ymax. Only
+/// shells with combustion have it.
+struct ShellBurning {
+  static constexpr const char* kName = "ShellBurning";
+  Array3f temperature;             ///< K, per lattice point
+  Array3f reaction;                ///< Y in [0, Ymax]; Y > 0: ignited
+  /// Over the run so far: m^2 of sheet consumed by the reaction (sum of area * dY / Ymax) and m^3 of
+  /// gaseous fuel sourced into the fluid.
+  std::vector<double> totals{0, 0};
+  std::vector<float> weight;       ///< derived: each point's area on the flammable sheet (0 off it)
+  double gasRate = 0;              ///< m^3/s of gas the last reaction step released (rebuilt every substep)
+  double consumedArea() const { return totals.size() == 2 ? totals[0] : 0; }
+  double fuelReleased() const { return totals.size() == 2 ? totals[1] : 0; }
+  void visitFields(FieldVisitor& out) {
+    out.grid("temperature", temperature, FieldRole::State);
+    out.grid("reaction", reaction, FieldRole::State);
+    out.values("totals", totals, FieldRole::State);
+  }
+};
+
 /// The shell's simulation mesh and embedded boundary, rebuilt from ShellLevelSet (derived state).
 struct SolidShell {
   static constexpr const char* kName = "SolidShell";

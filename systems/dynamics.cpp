@@ -288,18 +288,26 @@ struct ClothCache {
 
 Vec3d shellWorld(const ShellDef& d, const Vec2f& m) { return d.center + d.uAxis * double(m.x()) + d.vAxis * double(m.y()); }
 
-// Pins: the nodes within pinRadius of each pin's material point, or the nearest node to it.
+// Pins: the nodes within pinRadius of each pin's material point, or the nearest node to it, while the
+// sheet is there: a pin holds only if a node of the material (phi <= 0) lies within pinRadius, or two
+// finest lattice squares, of it. Once the material around a pin has burnt away it holds nothing and the
+// sheet falls from it (paper Fig. 1).
 void pinNodes(const ClothDef& c, const TriMesh& mesh, std::vector<std::uint8_t>& pinned) {
+  const double reach = std::max(c.pinRadius, 2.0 * mesh.lattice.cellSize(mesh.lattice.maxDepth));
   for (const Vec3d& pin : c.pins) {
     const Vec2d q(pin.x(), pin.y());
     std::size_t nearest = 0;
     double best = 1e300;
+    bool held = false;
     for (std::size_t i = 0; i < mesh.nodeCount(); ++i) {
       const double d = (mesh.nodeMaterial[i].cast<double>() - q).norm();
-      if (d <= c.pinRadius) pinned[i] = 1;
+      held = held || (mesh.nodePhi[i] <= 0 && d <= reach);
       if (d < best) { best = d; nearest = i; }
     }
-    if (mesh.nodeCount() > 0) pinned[nearest] = 1;
+    if (!held) continue;
+    for (std::size_t i = 0; i < mesh.nodeCount(); ++i)
+      if ((mesh.nodeMaterial[i].cast<double>() - q).norm() <= c.pinRadius) pinned[i] = 1;
+    pinned[nearest] = 1;
   }
 }
 

@@ -1,12 +1,17 @@
 // Fire after Nguyen, Fedkiw, Jensen 2002 (paper section VII): the blue core's level set moves with the
 // gas and burns into the fuel at the flame speed; the reaction turns fuel into hot products, with
 // temperature, soot and the expansion across the front as a divergence source.
+#include <cmath>
+#include <functional>
 #include <memory>
+#include <span>
 
 #include "components/divergence_source.h"
 #include "components/fluid_domain.h"
 #include "components/fuel.h"
 #include "components/mac_velocity.h"
+#include "components/shell.h"
+#include "components/solid_motion.h"
 #include "components/smoke_density.h"
 #include "components/temperature.h"
 #include "engine/levelset/reinit.h"
@@ -20,6 +25,8 @@ namespace {
 struct FuelBuffers {
   Array3f phiOut, scratch;
   ReinitWorkspace reinit;
+  FaceWeights shellFaces;  // the faces the shells close now
+  std::vector<std::uint32_t> nearShells;
 };
 
 // Reinitialising every few substeps keeps phi a distance function near the front (the normal speed
@@ -35,6 +42,10 @@ SystemDesc makeFuelAdvectionSystem(const SceneDef& scene, Entity fluid) {
   d.access.read<FluidDomain>().read<MacVelocity>().write<Fuel>();
   const AdvectionScheme scheme = advectionScheme(scene.fluid);
   const FireParams params = fireParams(scene);
+  // The blue core does not cross an unburnt sheet (the visibility of advect_scalars, for the fuel).
+  const bool shells = !scene.shells.empty() && solidsBoundFluid(scene);
+  if (shells) d.access.read<SolidShell>().read<ShellMotion>();
+  const int reach = int(std::ceil(scene.cfl)) + 2;
   auto b = std::make_shared<FuelBuffers>();
   d.run = [=](World& w, const StepContext& ctx) {
     const GridShape& g = w.require<FluidDomain>(fluid).shape;
@@ -44,7 +55,16 @@ SystemDesc makeFuelAdvectionSystem(const SceneDef& scene, Entity fluid) {
       b->phiOut.resize(g.nx, g.ny, g.nz);
       b->scratch.resize(g.nx, g.ny, g.nz);
     }
-    advectFuel(g, vel.u, vel.v, vel.w, ctx.dt, scheme, params, fuel.phi, b->phiOut, b->scratch);
+    std::function<void(const Array3f&, Array3f&)> visible;
+    if (shells && closeShellFaces(w, g, b->shellFaces) > 0) {
+      cellsNearClosedFaces(g, b->shellFaces, reach, b->nearShells);
+      visible = [&](const Array3f& phi, Array3f& advected) {
+        const CellScalarField f{&phi, &advected, nullptr, float(params.bandWidth * g.dx)};
+        advectCellScalarsVisible(g, vel.u, vel.v, vel.w, ctx.dt, b->shellFaces, b->nearShells,
+                                 std::span<const CellScalarField>(&f, 1));
+      };
+    }
+    advectFuel(g, vel.u, vel.v, vel.w, ctx.dt, scheme, params, fuel.phi, b->phiOut, b->scratch, visible);
     std::swap(fuel.phi.data, b->phiOut.data);
     if (ctx.step % kReinitEvery == kReinitEvery - 1) reinitialize(g, fuel.phi, kBandCells, b->reinit, 2);
     // The products' reaction coordinate Y is advected with the other cell scalars (advect_scalars, which

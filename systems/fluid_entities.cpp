@@ -135,6 +135,10 @@ void registerFluidSystems(Schedule& s, const SceneDef& scene, Entity fluid) {
   // Validation modes prescribe the velocity instead of solving for it.
   const bool prescribed = scene.liquid && scene.liquid->velocity;
   s.add(makeEmissionSystem(scene, fluid));
+  // Burning shells source their gas like the emitters (after the emission clears the divergence).
+  bool burns = false;
+  for (const ShellDef& d : scene.shells) burns = burns || bool(d.combustion);
+  if (burns && scene.fire) s.add(makeShellFuelSystem(scene, fluid));
   if (prescribed) s.add(makePrescribedVelocitySystem(scene, fluid));
   s.add(makeScalarAdvectionSystem(scene, fluid));
   if (scene.fluid.temperatureCooling > 0) s.add(makeCoolingSystem(scene, fluid));

@@ -47,6 +47,9 @@ void registerProjectionSystems(Schedule& schedule, const SceneDef& scene, Entity
 
 // One factory per system (systems/<name>.cpp), each declaring its reads and writes.
 SystemDesc makeEmissionSystem(const SceneDef& scene, Entity fluid);
+/// shell_fuel (paper section VII): the gas each burning shell released this substep (shell_burn) enters
+/// as a fuel band with a divergence source around the sheet's burning pieces (engine/fluid/burning.h).
+SystemDesc makeShellFuelSystem(const SceneDef& scene, Entity fluid);
 SystemDesc makeScalarAdvectionSystem(const SceneDef& scene, Entity fluid);
 SystemDesc makeCoolingSystem(const SceneDef& scene, Entity fluid);
 SystemDesc makeFuelAdvectionSystem(const SceneDef& scene, Entity fluid);

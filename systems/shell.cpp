@@ -4,10 +4,12 @@
 #include <cmath>
 #include <limits>
 #include <memory>
+#include <optional>
 #include <stdexcept>
 
 #include "components/shell.h"
 #include "components/solid_motion.h"
+#include "engine/fluid/burning.h"
 #include "engine/core/parallel.h"
 #include "systems/solid_systems.h"
 
@@ -15,30 +17,48 @@ namespace mb {
 
 namespace {
 
-// The sheet (a rectangle centred on the material origin) minus the burnt disc of radius
-// burnSpeed * (t - burnStart): phi = max(rectangle, radius - |x - burnPoint|).
-double shellPhi(const ShellDef& d, const Vec2d& x, double t) {
+// Unburnt sheet sits this many coarse squares inside its burning level set (below).
+constexpr double kBurnPhiScale = 1.5;
+
+// The sheet (a rectangle centred on the material origin) minus what has burnt, with the fixed region
+// that does not burn unioned back: phi = max(rectangle, min(burnt, keep)).
+// - A shell with combustion (paper section IX): burnt = phi = Y - Ymax at the point, as a length,
+//   (Y - Ymax) / Ymax * 1.5 h0. The zero set is Y = Ymax, where the reaction completes; unburnt sheet
+//   lies 1.5 coarse squares inside, so the red-green mesh refines toward the front as the reaction nears
+//   completion (the refinement band is h at each level). Inside `keep` the sheet does not burn, and its
+//   boundary there is keep's own distance, so the region keeps its area exactly (Fig. 12).
+// - Otherwise a procedural disc: burnt = radius - |x - burnPoint|, radius = burnSpeed * (t - burnStart).
+double shellPhi(const ShellDef& d, const Vec2d& x, double t, float reaction) {
   const Vec2d q = x.cwiseAbs() - Vec2d(0.5 * d.width, 0.5 * d.height);
   const double rect = q.cwiseMax(0.0).norm() + std::min(q.maxCoeff(), 0.0);
-  const double radius = d.burnSpeed * (t - d.burnStart);
-  double phi = radius <= 0 ? rect : std::max(rect, radius - (x - Vec2d(d.burnPoint.x(), d.burnPoint.y())).norm());
-  // The region that does not burn stays: CSG union with the fixed shape, inside the sheet.
-  if (d.keep) phi = std::min(phi, std::max(rect, signedDistance(*d.keep, Vec3d(x.x(), x.y(), 0))));
-  return phi;
+  const double keep = d.keep ? signedDistance(*d.keep, Vec3d(x.x(), x.y(), 0)) : std::numeric_limits<double>::infinity();
+  double burnt;
+  if (d.combustion) {
+    const double yMax = d.combustion->yMax;
+    burnt = keep < 0 ? std::numeric_limits<double>::infinity()
+                     : (double(reaction) - yMax) / yMax * kBurnPhiScale * d.latticeSpacing;
+  } else {
+    const double radius = d.burnSpeed * (t - d.burnStart);
+    burnt = radius <= 0 ? -std::numeric_limits<double>::infinity()
+                        : radius - (x - Vec2d(d.burnPoint.x(), d.burnPoint.y())).norm();
+  }
+  return std::max(rect, std::min(burnt, keep));
 }
 
 Vec3f toWorld(const ShellDef& d, const Vec2f& m) {
   return (d.center + d.uAxis * double(m.x()) + d.vAxis * double(m.y())).cast<float>();
 }
 
-void fillPhi(ShellLevelSet& ls, double t) {
+// `burning` (the reaction of a shell with combustion) or null.
+void fillPhi(ShellLevelSet& ls, double t, const ShellBurning* burning) {
   const int nx = ls.phi.nx, ny = ls.phi.ny;
   parallelBlocks(std::size_t(ny), 8, [&](std::size_t j0, std::size_t j1) {
     for (int j = int(j0); j < int(j1); ++j)
       for (int i = 0; i < nx; ++i) {
         float& p = ls.phi(i, j, 0);
+        const float Y = burning ? burning->reaction(i, j, 0) : 0.0f;
         // Only ever up: burnt material does not come back.
-        p = std::max(p, static_cast<float>(shellPhi(ls.def, ls.lattice.position(Vec2i(i, j)), t)));
+        p = std::max(p, static_cast<float>(shellPhi(ls.def, ls.lattice.position(Vec2i(i, j)), t, Y)));
       }
   });
 }
@@ -106,28 +126,68 @@ void createShellEntities(World& world, const SceneDef& scene) {
     const int n = ls.lattice.unitsPerCell();
     ls.phi.resize(ls.lattice.cells.x() * n + 1, ls.lattice.cells.y() * n + 1, 1,
                   -std::numeric_limits<float>::infinity());
-    fillPhi(ls, 0.0);
+    std::optional<ShellBurning> burning;
+    if (def.combustion) {
+      burning.emplace();
+      burning->temperature.resize(ls.phi.nx, ls.phi.ny, 1, static_cast<float>(def.temperature));
+      burning->reaction.resize(ls.phi.nx, ls.phi.ny, 1, 0.0f);
+      shellBurnWeights(ls, burning->weight);
+    }
+    fillPhi(ls, 0.0, burning ? &*burning : nullptr);
     SolidShell sh;
     remeshShell(ls, sh, nullptr);
+    if (burning) copyReactionToNodes(*burning, float(def.combustion->yMax), sh);
     const Entity e = world.create(def.name);
     world.add(e, std::move(ls));
     world.add(e, std::move(sh));
+    if (burning) world.add(e, std::move(*burning));
   }
 }
 
-void registerShellSystems(Schedule& schedule, const SceneDef& scene) {
+void shellBurnWeights(const ShellLevelSet& ls, std::vector<float>& weight) {
+  const Vec2d o = ls.lattice.origin;
+  latticeAreaWeights(ls.phi.nx, ls.phi.ny, ls.lattice.unit(), {o.x(), o.y()}, {0.5 * ls.def.width, 0.5 * ls.def.height},
+                     weight);
+  // The region made non-flammable by the CSG union with `keep` neither burns nor sources fuel.
+  if (!ls.def.keep) return;
+  for (int j = 0; j < ls.phi.ny; ++j)
+    for (int i = 0; i < ls.phi.nx; ++i) {
+      const Vec2d x = ls.lattice.position(Vec2i(i, j));
+      if (signedDistance(*ls.def.keep, Vec3d(x.x(), x.y(), 0)) < 0) weight[std::size_t(j) * ls.phi.nx + i] = 0.0f;
+    }
+}
+
+void copyReactionToNodes(const ShellBurning& b, float yMax, SolidShell& sh) {
+  const std::size_t n = sh.mesh.nodeCount();
+  sh.temperature.resize(n);
+  sh.reaction.resize(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    const Vec2i l = sh.mesh.nodeLattice[i];
+    sh.temperature[i] = b.temperature(l.x(), l.y(), 0);
+    sh.reaction[i] = std::min(b.reaction(l.x(), l.y(), 0), yMax);
+  }
+}
+
+void registerShellSystems(Schedule& schedule, const SceneDef& scene, Entity fluid) {
   if (scene.shells.empty()) return;
+  bool burns = false;
+  for (const ShellDef& d : scene.shells) burns = burns || bool(d.combustion);
+  if (burns) schedule.add(makeShellBurnSystem(scene, fluid));
   SystemDesc evolve;
   evolve.name = "shell_level_set";
   evolve.access.write<ShellLevelSet>();
-  // phi set procedurally (the burning case): evaluated at the end of the substep.
+  if (burns) evolve.access.read<ShellBurning>();
+  // phi from the reaction (section IX) or the procedural disc, evaluated at the end of the substep.
   evolve.run = [](World& w, const StepContext& ctx) {
-    for (ShellLevelSet& ls : w.all<ShellLevelSet>()) fillPhi(ls, ctx.time + ctx.dt);
+    auto& sets = w.all<ShellLevelSet>();
+    const auto& owners = w.owners<ShellLevelSet>();
+    for (std::size_t i = 0; i < sets.size(); ++i) fillPhi(sets[i], ctx.time + ctx.dt, w.get<ShellBurning>(owners[i]));
   };
   schedule.add(std::move(evolve));
   SystemDesc remesh;
   remesh.name = "shell_remesh";
   remesh.access.read<ShellLevelSet>().write<SolidShell>().write<ShellMotion>();
+  if (burns) remesh.access.read<ShellBurning>();
   // The mesh is a function of phi: it is rebuilt only when phi differs from the phi it was built from
   // (the sheet burnt further, or a checkpoint was loaded). A sheet that does not burn keeps its mesh.
   auto built = std::make_shared<std::vector<std::vector<float>>>(scene.shells.size());
@@ -136,9 +196,14 @@ void registerShellSystems(Schedule& schedule, const SceneDef& scene) {
     const auto& owners = w.owners<ShellLevelSet>();
     for (std::size_t i = 0; i < sets.size(); ++i) {
       std::vector<float>& from = (*built)[i];
-      if (from == sets[i].phi.data) continue;
-      remeshShell(sets[i], w.require<SolidShell>(owners[i]), w.get<ShellMotion>(owners[i]));
-      from = sets[i].phi.data;
+      SolidShell& sh = w.require<SolidShell>(owners[i]);
+      const ShellBurning* burning = w.get<ShellBurning>(owners[i]);
+      if (from != sets[i].phi.data) {
+        remeshShell(sets[i], sh, w.get<ShellMotion>(owners[i]));
+        from = sets[i].phi.data;
+      }
+      // The nodes are lattice points: their temperature and Y are copies (for the PLY and the fuel band).
+      if (burning) copyReactionToNodes(*burning, float(sets[i].def.combustion->yMax), sh);
     }
   };
   schedule.add(std::move(remesh));

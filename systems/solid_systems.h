@@ -49,8 +49,23 @@ void embeddedPointInWorld(const SolidMesh& sm, const SolidMotion* motion, const 
 
 /// One entity per shell, named after it, with ShellLevelSet and SolidShell (meshed once here).
 void createShellEntities(World& world, const SceneDef& scene);
-/// Registers shell_level_set then shell_remesh.
-void registerShellSystems(Schedule& schedule, const SceneDef& scene);
+/// Registers shell_burn (when a shell has combustion; it reads the air of `fluid`), shell_level_set,
+/// then shell_remesh.
+void registerShellSystems(Schedule& schedule, const SceneDef& scene, Entity fluid);
+
+struct ShellLevelSet;
+struct ShellBurning;
+struct SolidShell;
+/// Each lattice point's area on the flammable sheet: its dual cell's overlap with the rectangle, 0 inside
+/// the non-flammable `keep` region.
+void shellBurnWeights(const ShellLevelSet& ls, std::vector<float>& weight);
+/// Copies the lattice's temperature and Y (up to yMax, full combustion) to the mesh nodes (every node is
+/// a lattice point).
+void copyReactionToNodes(const ShellBurning& burning, float yMax, SolidShell& sh);
+/// shell_burn (paper section IX): each flammable lattice point's temperature relaxes toward the air on
+/// both sides of the sheet, ignites at the ignition temperature (or when a scene's `ignite` lights it),
+/// and advances Y; records the gas the reaction releases for shell_fuel.
+SystemDesc makeShellBurnSystem(const SceneDef& scene, Entity fluid);
 
 /// Carries a solid's nodal temperature and reaction coordinate from its old mesh to the new one after
 /// a remesh (survivors copy, new nodes interpolate along their parent edge); nodes with no source, or

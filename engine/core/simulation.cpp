@@ -141,6 +141,7 @@ Simulation::Simulation(SceneDef scene, SimulationOptions options)
   validate(scene_);
   scene_.coupling = resolvedCoupling(scene_);
   scene_.liquid = resolvedLiquid(scene_);
+  scene_.fire = resolvedFire(scene_);
   if (!options_.arena && options_.threads > 0)
     ownArena_ = std::make_unique<tbb::task_arena>(options_.threads);
   build();
@@ -169,7 +170,7 @@ void Simulation::build() {
     createDynamicsEntities(world_);
     createCouplingEntities(world_, scene_);
     registerSolidSystems(schedule_, scene_, fluid_);
-    registerShellSystems(schedule_, scene_);
+    registerShellSystems(schedule_, scene_, fluid_);
     // The solids move over the substep before the projection sees them (paper section VIII): the fluid's
     // velocity is made divergence free against their effective velocity.
     registerFluidSystems(schedule_, scene_, fluid_);
@@ -257,8 +258,11 @@ FrameReport Simulation::stepFrame() {
     }
     const auto& shellOwners = world_.owners<SolidShell>();
     const auto& shells = world_.all<SolidShell>();
-    for (std::size_t i = 0; i < shells.size(); ++i)
-      rep.solids.push_back({world_.name(shellOwners[i]), shells[i].area, shells[i].mesh.nodeCount(), shells[i].mesh.triCount()});
+    for (std::size_t i = 0; i < shells.size(); ++i) {
+      const ShellBurning* b = world_.get<ShellBurning>(shellOwners[i]);
+      rep.solids.push_back({world_.name(shellOwners[i]), shells[i].area, shells[i].mesh.nodeCount(), shells[i].mesh.triCount(),
+                            -1.0, b ? b->consumedArea() : -1.0, b ? b->fuelReleased() : -1.0});
+    }
     rep.stateHash = stateHash();
   });
   frame_ = frame;

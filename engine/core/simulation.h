@@ -53,6 +53,9 @@ struct FrameReport {
     /// m^3 of liquid its melt has released so far (particles that left it times the share of a cell each
     /// stands for); < 0 for a solid that does not melt into liquid.
     double meltedVolume = -1;
+    /// A burning shell (paper section IX): m^2 of sheet its reaction has consumed and m^3 of gaseous fuel
+    /// it has sourced so far; < 0 for anything else.
+    double burntArea = -1, fuelReleased = -1;
   };
   std::vector<Solid> solids;
   std::uint64_t stateHash = 0;

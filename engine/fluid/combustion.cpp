@@ -29,9 +29,11 @@ inline double minmod(double a, double b) {
 }  // namespace
 
 void advectFuel(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
-                AdvectionScheme scheme, const FireParams& p, const Array3f& phi, Array3f& phiOut, Array3f& scratch) {
+                AdvectionScheme scheme, const FireParams& p, const Array3f& phi, Array3f& phiOut, Array3f& scratch,
+                const std::function<void(const Array3f&, Array3f&)>& beforeBurning) {
   // Motion with the gas. Outside the domain there is no fuel: phi = +band.
   advectScalar(g, u, v, w, dt, scheme, phi, scratch, phiOut, float(p.bandWidth * g.dx));
+  if (beforeBurning) beforeBurning(phi, scratch);
   if (!phiOut.sameShape(phi)) phiOut.resize(phi.nx, phi.ny, phi.nz);
   // Normal burning: phi_t = S |grad phi|, Godunov upwind for phi_t + F |grad phi| = 0 with F = -S < 0:
   // |grad phi|^2 = sum over axes of min(D-, 0)^2 + max(D+, 0)^2 (Osher & Fedkiw 2003 eq. 6.4).

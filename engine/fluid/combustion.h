@@ -11,6 +11,8 @@
 /// where the front has just passed and measures the time since burning. Temperature follows Nguyen's
 /// curve of Y: in products with Y >= coolingStartY it rises linearly from T_ignition (Y = 1) to T_max
 /// (Y = coolingStartY); below that the gas cools radiatively, T_t = -c_T ((T - T_amb)/(T_max - T_amb))^4.
+#include <functional>
+
 #include "engine/fluid/advection.h"
 #include "engine/grid/array3.h"
 #include "engine/grid/grid.h"
@@ -36,9 +38,11 @@ struct FireParams {
 /// one-sided differences (Osher & Fedkiw 2003 eq. 6.3-6.4 and section 3.3; the front advances into phi < 0).
 /// In quiescent gas a fuel sphere keeps r(t) = r0 - S t to ~0.05 dx down to r ~ 2 dx. advectScalar's
 /// MacCormack scratch is phiOut itself before being overwritten. Needs dt S <= dx for the explicit
-/// normal-speed step. phi must not alias phiOut or scratch.
+/// normal-speed step. phi must not alias phiOut or scratch. `beforeBurning(phi, advected)`, when given,
+/// may correct the advected field before the front burns (the shells' visibility, systems/fire.cpp).
 void advectFuel(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
-                AdvectionScheme scheme, const FireParams& p, const Array3f& phi, Array3f& phiOut, Array3f& scratch);
+                AdvectionScheme scheme, const FireParams& p, const Array3f& phi, Array3f& phiOut, Array3f& scratch,
+                const std::function<void(const Array3f&, Array3f&)>& beforeBurning = {});
 
 /// One substep of the reaction (see the file comment for the rules), cell by cell:
 /// Y = 1 in fuel (phi <= 0); in products Y -= k dt (>= 0), soot += sootYield * (Y consumed),

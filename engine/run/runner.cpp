@@ -109,13 +109,18 @@ std::string statsLine(const SceneDef& scene, const FrameReport& r, int threads) 
   }
   if (!r.solids.empty()) {
     json vol = json::object(), nodes = json::object(), elems = json::object(), melted = json::object();
+    json burnt = json::object(), released = json::object();
     for (const auto& s : r.solids) {
       vol[s.name] = s.volume;
       nodes[s.name] = s.nodes;
       elems[s.name] = s.elements;
       if (s.meltedVolume >= 0) melted[s.name] = s.meltedVolume;
+      if (s.burntArea >= 0) burnt[s.name] = s.burntArea;
+      if (s.fuelReleased >= 0) released[s.name] = s.fuelReleased;
     }
     if (!melted.empty()) j["melted_volume"] = melted;
+    if (!burnt.empty()) j["burnt_area"] = burnt;
+    if (!released.empty()) j["fuel_released"] = released;
     j["solid_volume"] = vol;
     j["solid_nodes"] = nodes;
     j["solid_elements"] = elems;
@@ -193,8 +198,21 @@ void writeSolids(Simulation& sim, const fs::path& dir, int frame) {
     const std::vector<Vec3f> velocity = sh.velocity.empty() ? std::vector<Vec3f>(sh.shell.vertices.size(), Vec3f::Zero())
                                                             : interpolateToShell(sh.shell, sh.velocity);
     const VelocityColumns vel(velocity);
-    writePly(dir / frameFileName(w.name(shellOwners[i]), frame, "ply"), sh.shellWorld, sh.shell.triangles,
-             {{"temperature", &temperature}, {"reaction", &reaction}, {"vx", &vel.x}, {"vy", &vel.y}, {"vz", &vel.z}});
+    std::vector<PlyProperty> props = {{"temperature", &temperature}, {"reaction", &reaction},
+                                      {"vx", &vel.x}, {"vy", &vel.y}, {"vz", &vel.z}};
+    // A burning shell's vertices say whether they can burn (0 in its non-flammable region).
+    std::vector<float> burns;
+    if (const ShellBurning* b = w.get<ShellBurning>(shellOwners[i])) {
+      const ShellLevelSet& ls = w.require<ShellLevelSet>(shellOwners[i]);
+      burns.resize(sh.shell.vertices.size());
+      for (std::size_t v = 0; v < burns.size(); ++v) {
+        const Vec2d l = (sh.shell.vertices[v].cast<double>() - ls.lattice.origin) / ls.lattice.unit();
+        const int li = std::clamp(int(std::lround(l.x())), 0, ls.phi.nx - 1), lj = std::clamp(int(std::lround(l.y())), 0, ls.phi.ny - 1);
+        burns[v] = b->weight.empty() || b->weight[std::size_t(lj) * ls.phi.nx + li] > 0 ? 1.0f : 0.0f;
+      }
+      props.push_back({"burns", &burns});
+    }
+    writePly(dir / frameFileName(w.name(shellOwners[i]), frame, "ply"), sh.shellWorld, sh.shell.triangles, props);
   }
 }
 

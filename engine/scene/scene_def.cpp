@@ -121,6 +121,13 @@ std::optional<LiquidDef> resolvedLiquid(const SceneDef& scene) {
   return std::nullopt;
 }
 
+std::optional<FireDef> resolvedFire(const SceneDef& scene) {
+  if (scene.fire) return scene.fire;
+  for (const ShellDef& sh : scene.shells)
+    if (sh.combustion) return FireDef{};
+  return std::nullopt;
+}
+
 void validate(const SceneDef& s) {
   checkFileName(s.name, "/name");
   positive(s.fps, "/fps");
@@ -259,6 +266,24 @@ void validate(const SceneDef& s) {
     if (sh.keep) validateShape(*sh.keep, p + "/keep");
     nonNegative(sh.burnStart, p + "/burn/start");
     positive(sh.temperature, p + "/temperature");
+    if (sh.combustion) {
+      const ShellCombustionDef& c = *sh.combustion;
+      const std::string q = p + "/combustion";
+      nonNegative(c.heatTransferRate, q + "/heat_transfer_rate");
+      positive(c.ignitionTemperature, q + "/ignition_temperature");
+      positive(c.burnRate, q + "/burn_rate");
+      positive(c.yMax, q + "/y_max");
+      nonNegative(c.fuelYield, q + "/fuel_yield");
+      for (std::size_t k = 0; k < c.ignite.size(); ++k) {
+        const std::string r = q + "/ignite/" + std::to_string(k);
+        nonNegative(c.ignite[k].time, r + "/time");
+        nonNegative(c.ignite[k].radius, r + "/radius");
+        if (std::abs(c.ignite[k].point.x()) > 0.5 * sh.width + 1e-9 || std::abs(c.ignite[k].point.y()) > 0.5 * sh.height + 1e-9)
+          throw SceneError(r + "/point", "must lie on the sheet (|x| <= width / 2, |y| <= height / 2)");
+      }
+      if (sh.burnSpeed > 0)
+        throw SceneError(p + "/burn/speed", "a shell with combustion burns by its own fire: drop burn or combustion");
+    }
     if (sh.cloth) {
       const ClothDef& c = *sh.cloth;
       const std::string q = p + "/cloth";

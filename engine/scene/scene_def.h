@@ -179,10 +179,33 @@ struct ClothDef {
   double pinRadius = 0.0;               ///< m; 0: the nearest lattice node of each pin point
 };
 
+/// A shell that catches fire (paper section IX): each point of the sheet's material lattice carries a
+/// temperature that relaxes toward the air's on both sides of the sheet, ignites at the ignition
+/// temperature, and then advances its reaction coordinate Y at burnRate to yMax (full combustion); the
+/// sheet's level set is Y - Ymax, so it erodes once the reaction completes. While a point burns the fluid
+/// gets gaseous fuel around it (section VII: a fuel band of 2 cells on each side of the sheet and a
+/// divergence source in one of 2.5 cells), fuelYield m^3 of gas per m^2 of sheet over its whole reaction.
+/// The shell's `keep` region does not burn and sources no fuel (Fig. 12).
+struct ShellCombustionDef {
+  double heatTransferRate = 2.0;      ///< k, 1/s: dT/dt = k (T_air - T)
+  double ignitionTemperature = 506.0; ///< K (paper's autoignition point, 233 C)
+  double burnRate = 0.5;              ///< dY/dt once ignited, 1/s (full combustion after yMax / burnRate s)
+  double yMax = 1.0;                  ///< Y of full combustion
+  double fuelYield = 0.1;             ///< m^3 of gaseous fuel per m^2 of sheet burnt (the artist's scale)
+  /// A point lit at a time (a match): at `time` the lattice points within `radius` of material (x, y)
+  /// reach the ignition temperature.
+  struct Ignition {
+    Vec3d point = Vec3d::Zero();      ///< material (x, y) from the sheet's centre; z unused
+    double time = 0.0;                ///< s
+    double radius = 0.0;              ///< m; 0: the lattice point nearest to `point`
+  };
+  std::vector<Ignition> ignite;
+};
+
 /// A thin shell (paper section III): a rectangular sheet meshed in 2D material coordinates on a BCS
 /// lattice with red-green refinement, mapped onto a plane in the world (where it stays unless it is
-/// cloth); its boundary is set procedurally by a burnt-away region growing from a point (the solid only
-/// loses material).
+/// cloth); its boundary is set by its combustion (ShellCombustionDef), or procedurally by a burnt-away
+/// disc growing from a point (the solid only loses material).
 struct ShellDef {
   std::string name;
   double width = 1.0, height = 0.6;    ///< m, material extent along the sheet's u and v axes
@@ -201,6 +224,7 @@ struct ShellDef {
   /// the paper's Fig. 12 prescores part of a sheet this way (CSG union with a fixed shape).
   std::optional<ShapeDef> keep;
   std::optional<ClothDef> cloth;       ///< present: the sheet moves as cloth (engine/dynamics/cloth.h)
+  std::optional<ShellCombustionDef> combustion;  ///< present: the sheet catches fire and burns into gas
 };
 
 /// A velocity field prescribed instead of solved for: the validation cases by which level-set methods
@@ -299,6 +323,9 @@ CouplingKind resolvedCoupling(const SceneDef& scene);
 /// (paper section VI): the defaults, at the first such solid's density (when it moves; else water's) and
 /// melting temperature, starting dry.
 std::optional<LiquidDef> resolvedLiquid(const SceneDef& scene);
+
+/// scene.fire, or, when the scene has none and a shell can burn, the defaults (its gas must burn).
+std::optional<FireDef> resolvedFire(const SceneDef& scene);
 
 /// Throws SceneError naming the first bad field. Called by the loader and by Simulation's constructor.
 void validate(const SceneDef& scene);

@@ -390,6 +390,35 @@ void readCloth(const json& j, const std::string& path, ClothDef& c) {
   r.finish();
 }
 
+// A shell's fire (paper section IX): its ignition model and the points lit at a time.
+void readCombustion(const json& j, const std::string& path, ShellCombustionDef& c) {
+  Reader r(j, path);
+  r.number("heat_transfer_rate", c.heatTransferRate);
+  r.number("ignition_temperature", c.ignitionTemperature);
+  r.number("burn_rate", c.burnRate);
+  r.number("y_max", c.yMax);
+  r.number("fuel_yield", c.fuelYield);
+  if (const json* a = r.find("ignite")) {
+    if (!a->is_array()) throw SceneError(path + "/ignite", "expected an array of {point, time, radius}");
+    for (std::size_t i = 0; i < a->size(); ++i) {
+      const std::string q = path + "/ignite/" + std::to_string(i);
+      Reader ri((*a)[i], q);
+      ShellCombustionDef::Ignition ig;
+      const json* pt = ri.find("point");
+      if (!pt) throw SceneError(q + "/point", "missing");
+      if (!pt->is_array() || pt->size() != 2 || !(*pt)[0].is_number() || !(*pt)[1].is_number())
+        throw SceneError(q + "/point", "expected an array of 2 numbers (material x, y from the centre)");
+      ig.point = Vec3d((*pt)[0].get<double>(), (*pt)[1].get<double>(), 0);
+      if (!ig.point.allFinite()) throw SceneError(q + "/point", "must be finite");
+      ri.number("time", ig.time);
+      ri.number("radius", ig.radius);
+      ri.finish();
+      c.ignite.push_back(ig);
+    }
+  }
+  r.finish();
+}
+
 const char* motionKindName(SolidMotionKind k) {
   switch (k) {
     case SolidMotionKind::Deformable: return "deformable";
@@ -529,6 +558,10 @@ SceneDef parseScene(const std::string& text) {
       rs.number("temperature", sh.temperature);
       if (const json* k = rs.find("keep")) sh.keep = readShape(*k, p + "/keep");
       if (const json* c = rs.find("cloth")) { sh.cloth.emplace(); readCloth(*c, p + "/cloth", *sh.cloth); }
+      if (const json* c = rs.find("combustion")) {
+        sh.combustion.emplace();
+        readCombustion(*c, p + "/combustion", *sh.combustion);
+      }
       if (const json* b = rs.find("burn")) {
         Reader rb(*b, p + "/burn");
         if (const json* pt = rb.find("point")) {
@@ -576,6 +609,7 @@ SceneDef parseScene(const std::string& text) {
            {{"none", CouplingKind::None}, {"one_way", CouplingKind::OneWay}, {"two_way", CouplingKind::TwoWay}});
   s.coupling = resolvedCoupling(s);
   s.liquid = resolvedLiquid(s);
+  s.fire = resolvedFire(s);
   {
     std::string uold = s.couplingPredictVelocity ? "predicted" : "effective";
     r.string("coupling_u_old", uold);
@@ -719,6 +753,16 @@ std::string sceneToJson(const SceneDef& s) {
                                {"mass_damping", c.massDamping}, {"stiffness_damping", c.stiffnessDamping},
                                {"friction", c.friction}, {"thickness", c.thickness},
                                {"self_collision", c.selfCollision}, {"pins", pins}, {"pin_radius", c.pinRadius}};
+  }
+  for (std::size_t i = 0; i < s.shells.size(); ++i) {
+    if (!s.shells[i].combustion) continue;
+    const ShellCombustionDef& c = *s.shells[i].combustion;
+    json ignite = json::array();
+    for (const auto& ig : c.ignite)
+      ignite.push_back({{"point", json::array({ig.point.x(), ig.point.y()})}, {"time", ig.time}, {"radius", ig.radius}});
+    j["shells"][i]["combustion"] = {{"heat_transfer_rate", c.heatTransferRate},
+                                    {"ignition_temperature", c.ignitionTemperature}, {"burn_rate", c.burnRate},
+                                    {"y_max", c.yMax}, {"fuel_yield", c.fuelYield}, {"ignite", ignite}};
   }
   j["kinematic_objects"] = json::array();
   for (const KinematicDef& k : s.kinematics) {
