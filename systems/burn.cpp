@@ -1,4 +1,4 @@
-// Burning shells (paper sections VII and IX). shell_burn, first in the substep: each flammable point of a
+// Burning shells (paper sections VII and IX). shell_burn, after the shell's remesh: each flammable point of a
 // sheet's material lattice relaxes toward the temperature of the air on both sides of the sheet, ignites,
 // and advances its reaction coordinate, which shell_level_set turns into phi = Y - Ymax. shell_fuel, after
 // the emission: the gas the reaction released enters the fluid as a band of fuel with a divergence
@@ -115,7 +115,7 @@ void lightPoints(const ShellLevelSet& ls, ShellBurning& b, const StepContext& ct
 SystemDesc makeShellBurnSystem(const SceneDef&, Entity fluid) {
   SystemDesc d;
   d.name = "shell_burn";
-  d.access.read<FluidDomain>().read<Temperature>().read<ShellLevelSet>().read<SolidShell>().read<ShellMotion>()
+  d.access.read<FluidDomain>().read<Temperature>().read<ShellLevelSet>().read<ShellMotion>().write<SolidShell>()
       .write<ShellBurning>();
   auto buf = std::make_shared<BurnBuffers>();
   d.run = [buf, fluid](World& w, const StepContext& ctx) {
@@ -127,7 +127,7 @@ SystemDesc makeShellBurnSystem(const SceneDef&, Entity fluid) {
     for (std::size_t s = 0; s < all.size(); ++s) {
       ShellBurning& b = all[s];
       const ShellLevelSet& ls = w.require<ShellLevelSet>(owners[s]);
-      const SolidShell& sh = w.require<SolidShell>(owners[s]);
+      SolidShell& sh = w.require<SolidShell>(owners[s]);
       if (b.weight.size() != b.reaction.size()) shellBurnWeights(ls, b.weight);  // derived; rebuilt after a load
       LatticeOnMesh& loc = buf->located[s];
       if (loc.version != sh.version) locateLattice(ls, sh, loc);
@@ -161,6 +161,7 @@ SystemDesc makeShellBurnSystem(const SceneDef&, Entity fluid) {
       if (b.totals.size() != 2) b.totals.assign(2, 0.0);
       b.totals[0] += consumed;
       b.gasRate = ls.def.combustion->fuelYield * consumed / ctx.dt;
+      copyReactionToNodes(b, float(ls.def.combustion->yMax), sh);
     }
   };
   return d;

@@ -172,7 +172,6 @@ void registerShellSystems(Schedule& schedule, const SceneDef& scene, Entity flui
   if (scene.shells.empty()) return;
   bool burns = false;
   for (const ShellDef& d : scene.shells) burns = burns || bool(d.combustion);
-  if (burns) schedule.add(makeShellBurnSystem(scene, fluid));
   SystemDesc evolve;
   evolve.name = "shell_level_set";
   evolve.access.write<ShellLevelSet>();
@@ -207,6 +206,9 @@ void registerShellSystems(Schedule& schedule, const SceneDef& scene, Entity flui
     }
   };
   schedule.add(std::move(remesh));
+  // The reaction steps on the mesh of the current phi (its lattice points' world positions come from
+  // that mesh's nodes, after a checkpoint load too), so phi takes each step's Y one substep later.
+  if (burns) schedule.add(makeShellBurnSystem(scene, fluid));
 }
 
 }  // namespace mb

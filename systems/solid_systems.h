@@ -49,8 +49,8 @@ void embeddedPointInWorld(const SolidMesh& sm, const SolidMotion* motion, const 
 
 /// One entity per shell, named after it, with ShellLevelSet and SolidShell (meshed once here).
 void createShellEntities(World& world, const SceneDef& scene);
-/// Registers shell_burn (when a shell has combustion; it reads the air of `fluid`), shell_level_set,
-/// then shell_remesh.
+/// Registers shell_level_set, shell_remesh, then shell_burn (when a shell has combustion; it reads the
+/// air of `fluid`).
 void registerShellSystems(Schedule& schedule, const SceneDef& scene, Entity fluid);
 
 struct ShellLevelSet;
