@@ -190,6 +190,47 @@ TEST(Runner, MovingSolidWritesItsSurfaceWithVelocityAndResumes) {
   for (int i = 0; i < 4; ++i) EXPECT_EQ(s[i]["state_hash"], b[i]["state_hash"]) << "frame " << i + 1;
 }
 
+// A burning shell's PLY (issue 13): per vertex its temperature, its reaction coordinate Y and whether it
+// burns (0 in the prescored region); stats.jsonl counts the area burnt and the fuel released.
+TEST(Runner, BurningSheetWritesItsReactionAndWhereItBurns) {
+  nlohmann::json j = nlohmann::json::parse(slurp(scenePath("burning_prescored_sheet")));
+  j["fluid"]["resolution"] = 12;
+  j["shells"][0]["combustion"]["ignite"][0]["radius"] = 1.0;  // the whole sheet burns from the start
+  j["shells"][0]["combustion"]["ignite"][0]["time"] = 0.0;
+  const fs::path scene = writeScene("small_burning_sheet", j.dump());
+  const fs::path out = tempDir("burning_sheet");
+  const Result r = cli("run " + scene.string() + " --out " + out.string() + " --frames 3 --quiet");
+  ASSERT_EQ(r.code, 0) << r.err;
+  const mb::PlyMesh m = mb::readPly(out / "frames" / "sheet.0003.ply");
+  ASSERT_GT(m.vertices.size(), 100u);
+  ASSERT_EQ(m.vertexProps.size(), 6u);
+  EXPECT_EQ(m.vertexProps[0].first, "temperature");
+  EXPECT_EQ(m.vertexProps[1].first, "reaction");
+  EXPECT_EQ(m.vertexProps[5].first, "burns");
+  int burning = 0, kept = 0;
+  for (std::size_t i = 0; i < m.vertices.size(); ++i) {
+    const float Y = m.vertexProps[1].second[i], burns = m.vertexProps[5].second[i];
+    // The ring of the prescored region: between radii 0.13 and 0.2 of material (0, 0.05), the sheet's
+    // centre at world (0, 0.85). Well inside it nothing reacts; elsewhere everything lit does.
+    const double rad = std::hypot(double(m.vertices[i].x()), double(m.vertices[i].y()) - 0.9);
+    if (rad > 0.14 && rad < 0.19) {
+      ++kept;
+      EXPECT_EQ(burns, 0.0f) << "vertex " << i;
+      EXPECT_EQ(Y, 0.0f) << "vertex " << i;
+    } else if (burns > 0) {
+      ++burning;
+      EXPECT_GT(Y, 0.0f) << "vertex " << i;
+    }
+  }
+  EXPECT_GT(kept, 10);
+  EXPECT_GT(burning, 10);
+  const auto s = stats(out);
+  ASSERT_EQ(s.size(), 3u);
+  EXPECT_GT(s[2]["burnt_area"]["sheet"].get<double>(), 0.0);
+  EXPECT_GT(s[2]["fuel_released"]["sheet"].get<double>(), 0.0);
+  EXPECT_GT(s[2]["fuel_volume"].get<double>(), 0.0);
+}
+
 // The command's resume and --threads on the small plume. (The engine's own checks of the same scene,
 // tests/core/simulation_test.cpp, cover an in-process resume and 1 vs 2 threads; this test runs the
 // bake at 1 thread and resumes it at 2, so the flag reaches the engine and the hashes still agree.)
