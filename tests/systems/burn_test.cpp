@@ -251,9 +251,9 @@ TEST(Burn, ASheetPinnedAtItsCornersFallsOnceTheMaterialAtThePinsHasBurnt) {
   EXPECT_GT(drop[1], 0.6);
 }
 
-// An unburnt sheet across the whole domain above a burner: the flames, their heat and their smoke stay
-// below it (the shell closes the faces it crosses, and no advection interpolates across it).
-TEST(Burn, AnUnburntSheetKeepsTheFireOnItsSide) {
+// A horizontal sheet across the whole 1 m box, 0.3 m above a fuel burner, with the given ignition
+// temperature; open below and above.
+SceneDef sheetOverABurner(double ignitionTemperature) {
   SceneDef s;
   s.name = "ceiling";
   s.fps = 24;
@@ -285,9 +285,16 @@ TEST(Burn, AnUnburntSheetKeepsTheFireOnItsSide) {
   sh.latticeSpacing = 0.05;
   sh.refinementLevels = 1;
   ShellCombustionDef c;
-  c.ignitionTemperature = 1e4;  // it never catches fire
+  c.ignitionTemperature = ignitionTemperature;
   sh.combustion = c;
   s.shells.push_back(sh);
+  return s;
+}
+
+// An unburnt sheet across the whole domain above a burner: the flames, their heat and their smoke stay
+// below it (the shell closes the faces it crosses, and no advection interpolates across it).
+TEST(Burn, AnUnburntSheetKeepsTheFireOnItsSide) {
+  const SceneDef s = sheetOverABurner(1e4);  // it never catches fire
   Simulation sim(s);
   for (int f = 0; f < s.frames; ++f) sim.stepFrame();
   World& w = sim.world();
@@ -313,6 +320,38 @@ TEST(Burn, AnUnburntSheetKeepsTheFireOnItsSide) {
   EXPECT_LT(smokeAbove, 1e-3 * smokeBelow);
   EXPECT_GT(fuelAbove, 0.0);
   EXPECT_EQ(w.all<ShellBurning>().at(0).totals[0], 0.0) << "the sheet did not catch fire";
+}
+
+// Ignition by any hot source of the scene: the same sheet at the paper's ignition temperature catches fire
+// from the burner's flames, first right above the burner.
+TEST(Burn, ASheetCatchesFireFromTheFlamesOfABurnerBelowIt) {
+  SceneDef s = sheetOverABurner(506.0);
+  Simulation sim(s);
+  const ShellLevelSet& ls = sim.world().all<ShellLevelSet>().at(0);
+  const ShellBurning& b = sim.world().all<ShellBurning>().at(0);
+  double firstTime = -1;
+  Vec2d first = Vec2d::Zero();
+  for (int f = 0; f < s.frames && firstTime < 0; ++f) {
+    sim.stepFrame();
+    double sx = 0, sy = 0;
+    int n = 0;
+    for (int j = 0; j < b.reaction.ny; ++j)
+      for (int i = 0; i < b.reaction.nx; ++i)
+        if (b.reaction(i, j, 0) > 0) {
+          const Vec2d x = ls.lattice.position(Vec2i(i, j));
+          sx += x.x();
+          sy += x.y();
+          ++n;
+        }
+    if (n) {
+      firstTime = sim.time();
+      first = Vec2d(sx / n, sy / n);
+    }
+  }
+  ASSERT_GT(firstTime, 0.0) << "the sheet caught fire";
+  std::printf("the sheet caught fire at %.3f s, first at material (%.3f, %.3f) m (the burner below (0, 0))\n", firstTime,
+              first.x(), first.y());
+  EXPECT_LT(first.norm(), 0.15);
 }
 
 TEST(Burn, BurningIsDeterministicAndResumes) {
