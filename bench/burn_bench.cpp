@@ -1,9 +1,8 @@
-// Burning sheets at the paper's resolutions (issue 13): Fig. 1's pinned cloth sheet on 121 x 193 x 121 cells
-// and Fig. 12's prescored sheet on 121 x 193 x 85, from scenes/burning_pinned_sheet.json and
-// scenes/burning_prescored_sheet.json with the fluid refined to 121 cells across and the sheet's lattice to
-// the paper's triangle counts. A disc of the sheet is lit at t = 0, so the timed frames burn from the start.
-// Reports seconds per frame (wall), the burning systems' share (shell_burn + shell_fuel), the largest
-// systems, the triangles and the substeps. The paper: 5-15 minutes per frame; the target: 10 s.
+// Burning sheets at the paper's resolutions (issue 13): scenes/burning_pinned_sheet_paper.json (Fig. 1, a
+// cloth sheet on 121 x 193 x 121 cells) and scenes/burning_prescored_sheet_paper.json (Fig. 12, 121 x 193 x
+// 85), with a disc of the sheet lit at t = 0 so the timed frames burn from the start. Reports seconds per
+// frame (wall), the burning systems' share (shell_burn + shell_fuel), the largest systems, the triangles
+// and the substeps. The paper: 5-15 minutes per frame; the target: 10 s on 2 threads.
 #include <benchmark/benchmark.h>
 
 #include <algorithm>
@@ -16,20 +15,17 @@
 
 namespace {
 
-mb::SceneDef paperSize(const char* name, int levels) {
+mb::SceneDef paperSize(const char* name) {
   mb::SceneDef s = mb::loadScene(std::string(MELTBURN_SOURCE_DIR) + "/scenes/" + name + ".json");
-  s.fluid.resolution = 121;
   s.output.vdb = false;
-  mb::ShellDef& sh = s.shells.at(0);
-  sh.refinementLevels = levels;
-  sh.combustion->ignite = {{mb::Vec3d(0.0, -0.2, 0.0), 0.0, 0.1}};
+  s.shells.at(0).combustion->ignite = {{mb::Vec3d(0.0, -0.2, 0.0), 0.0, 0.1}};
   return s;
 }
 
-void runBurn(benchmark::State& state, const char* name, int levels) {
+void runBurn(benchmark::State& state, const char* name) {
   mb::SimulationOptions o;
   o.threads = static_cast<int>(state.range(0));
-  mb::Simulation sim(paperSize(name, levels), o);
+  mb::Simulation sim(paperSize(name), o);
   sim.stepFrame();  // the lit disc starts burning and its fire starts moving
   std::map<std::string, double> systems;
   double wall = 0;
@@ -53,10 +49,10 @@ void runBurn(benchmark::State& state, const char* name, int levels) {
   for (std::size_t i = 0; i < std::min<std::size_t>(4, top.size()); ++i) state.counters[top[i].second + "_s"] = top[i].first;
 }
 
-// Fig. 1: 13K triangles in the paper; the 0.6 m sheet at h0 0.05 m and 3 levels has ~12K when refined.
-void BM_Fig1PinnedSheet(benchmark::State& state) { runBurn(state, "burning_pinned_sheet", 3); }
+// Fig. 1: 13K triangles in the paper.
+void BM_Fig1PinnedSheet(benchmark::State& state) { runBurn(state, "burning_pinned_sheet_paper"); }
 // Fig. 12: 37K triangles in the paper.
-void BM_Fig12PrescoredSheet(benchmark::State& state) { runBurn(state, "burning_prescored_sheet", 3); }
+void BM_Fig12PrescoredSheet(benchmark::State& state) { runBurn(state, "burning_prescored_sheet_paper"); }
 
 }  // namespace
 
