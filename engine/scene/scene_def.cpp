@@ -287,6 +287,11 @@ void validate(const SceneDef& s) {
   }
   if (s.output.checkpointEvery < 1) throw SceneError("/output/checkpoint_every", "must be >= 1");
   if (s.output.keepCheckpoints < 0) throw SceneError("/output/keep_checkpoints", "must be >= 0");
+  if (s.camera) {
+    if (!(s.camera->fov > 0 && s.camera->fov < 180)) throw SceneError("/camera/fov", "must be in (0, 180) degrees");
+    if ((s.camera->lookAt - s.camera->position).norm() < 1e-9)
+      throw SceneError("/camera/look_at", "must differ from /camera/position (the camera would look nowhere)");
+  }
 }
 
 std::size_t estimateMemory(const SceneDef& s) {

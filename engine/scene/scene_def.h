@@ -264,6 +264,14 @@ struct LiquidDef {
 /// scene is deformable or rigid, else OneWay (resolvedCoupling(); the loader and Simulation resolve it).
 enum class CouplingKind { Auto, None, OneWay, TwoWay };
 
+/// Where the preview looks from (engine/render/preview.h): a pinhole camera. Absent from a scene: the
+/// preview frames the whole domain from its front (+z side), looking along -z.
+struct CameraDef {
+  Vec3d position = Vec3d(0.5, 1.0, 4.0);  ///< m, world
+  Vec3d lookAt = Vec3d(0.5, 1.0, 0.5);    ///< m, world; must differ from position
+  double fov = 40.0;                       ///< degrees, vertical field of view, in (0, 180)
+};
+
 struct OutputDef {
   bool vdb = true;
   int checkpointEvery = 1;              ///< frames between checkpoints (resume goes back to the last one)
@@ -290,6 +298,7 @@ struct SceneDef {
   /// false, its effective velocity alone (the method of Guendelman et al. 2005 that the paper improves).
   bool couplingPredictVelocity = true;
   OutputDef output;
+  std::optional<CameraDef> camera;      ///< the preview's camera (none: the domain framed from the front)
 };
 
 /// scene.coupling, with Auto resolved: TwoWay when a solid of the scene is deformable or rigid, else OneWay.

@@ -590,6 +590,17 @@ SceneDef parseScene(const std::string& text) {
     ro.integer("keep_checkpoints", s.output.keepCheckpoints);
     ro.finish();
   }
+  if (const json* c = r.find("camera")) {
+    Reader rc(*c, "/camera");
+    CameraDef cam;
+    if (!rc.has("position")) throw SceneError("/camera/position", "missing: where the camera is (m)");
+    if (!rc.has("look_at")) throw SceneError("/camera/look_at", "missing: the point the camera looks at (m)");
+    rc.vec3("position", cam.position);
+    rc.vec3("look_at", cam.lookAt);
+    rc.number("fov", cam.fov);
+    rc.finish();
+    s.camera = cam;
+  }
   r.finish();
   validate(s);
   return s;
@@ -729,6 +740,7 @@ std::string sceneToJson(const SceneDef& s) {
   }
   j["output"] = {{"vdb", s.output.vdb}, {"checkpoint_every", s.output.checkpointEvery},
                  {"keep_checkpoints", s.output.keepCheckpoints}};
+  if (s.camera) j["camera"] = {{"position", v(s.camera->position)}, {"look_at", v(s.camera->lookAt)}, {"fov", s.camera->fov}};
   return j.dump(2) + "\n";
 }
 
