@@ -1,6 +1,6 @@
-# The engine is one shared library. OpenVDB, HDF5 and CHOLMOD are private dependencies: only
-# engine/io/*.cpp and engine/solve/cholmod*.cpp include their headers, so a host that links
-# meltburn::engine never sees them.
+# The engine is one shared library. OpenVDB, HDF5, CHOLMOD, libpng and Embree are private dependencies:
+# only engine/io/*.cpp, engine/solve/cholmod*.cpp and engine/render/surface_scene.cpp include their
+# headers, so a host that links meltburn::engine never sees them.
 file(GLOB_RECURSE MELTBURN_ENGINE_SOURCES CONFIGURE_DEPENDS
   ${PROJECT_SOURCE_DIR}/engine/*.cpp
   ${PROJECT_SOURCE_DIR}/systems/*.cpp)
@@ -15,7 +15,7 @@ target_include_directories(meltburn_engine PUBLIC
 target_link_libraries(meltburn_engine
   PUBLIC TBB::tbb Eigen3::Eigen
   PRIVATE OpenVDB::openvdb hdf5::hdf5 hdf5::hdf5_cpp nlohmann_json::nlohmann_json
-          ${CHOLMOD_LIBRARY} ${SUITESPARSECONFIG_LIBRARY})
+          ${CHOLMOD_LIBRARY} ${SUITESPARSECONFIG_LIBRARY} PNG::PNG embree)
 target_include_directories(meltburn_engine PRIVATE ${CHOLMOD_INCLUDE_DIR})
 target_compile_options(meltburn_engine PRIVATE -Wall -Wextra)
 

@@ -7,4 +7,7 @@ apt-get install -y -qq --no-install-recommends \
   build-essential cmake ninja-build pkg-config \
   libeigen3-dev libtbb-dev libopenvdb-dev libboost-iostreams-dev libhdf5-dev \
   libsuitesparse-dev libopenblas-dev nlohmann-json3-dev libcli11-dev \
-  libgtest-dev libgmock-dev googletest libbenchmark-dev >/dev/null
+  libgtest-dev libgmock-dev googletest libbenchmark-dev \
+  libpng-dev libembree-dev >/dev/null
+# Optional, not installed here: ffmpeg (the preview's movie.mp4) and blender (scripts/blender_import.py
+# and its test, skipped where blender is absent).
