@@ -227,5 +227,28 @@ TEST(SceneJson, BadDynamicsNamesTheField) {
               "/kinematic_objects/0/shape/voxel_size");
 }
 
+// The preview's camera (issue 14): optional; position and look_at required inside it.
+TEST(SceneJson, CameraIsReadValidatedAndKeptInTheResolvedScene) {
+  const SceneDef none = parseScene(kMinimal);
+  EXPECT_FALSE(none.camera.has_value());
+  EXPECT_EQ(sceneToJson(none).find("\"camera\""), std::string::npos);
+  const std::string withCamera = std::string(kMinimal).substr(0, std::string(kMinimal).size() - 1) +
+                                 R"(, "camera": {"position": [0.5, 1, 3], "look_at": [0.5, 0.5, 0.5], "fov": 30}})";
+  const SceneDef s = parseScene(withCamera);
+  ASSERT_TRUE(s.camera.has_value());
+  EXPECT_EQ(s.camera->position, Vec3d(0.5, 1, 3));
+  EXPECT_EQ(s.camera->lookAt, Vec3d(0.5, 0.5, 0.5));
+  EXPECT_EQ(s.camera->fov, 30.0);
+  EXPECT_EQ(sceneToJson(parseScene(sceneToJson(s))), sceneToJson(s));
+  expectError(R"({"camera": {"position": [0, 0, 3]}})", "/camera/look_at");
+  expectError(R"({"camera": {"look_at": [0, 0, 3]}})", "/camera/position");
+  expectError(R"({"camera": {"position": [0, 0, 3], "look_at": [0, 0, 3]}})", "/camera/look_at");
+  expectError(R"({"camera": {"position": [0, 0, 3], "look_at": [0, 0, 0], "fov": 180}})", "/camera/fov");
+  expectError(R"({"camera": {"position": [0, 0, 3], "look_at": [0, 0, 0], "fov": "wide"}})", "/camera/fov");
+  expectError(R"({"camera": {"position": [0, 0], "look_at": [0, 0, 0]}})", "/camera/position");
+  expectError(R"({"camera": {"position": [0, 0, 3], "look_at": [0, 0, 0], "zoom": 2}})", "/camera/zoom");
+  expectError(R"({"camera": [0, 0, 3]})", "/camera");
+}
+
 }  // namespace
 }  // namespace mb
