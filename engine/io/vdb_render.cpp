@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <cmath>
 #include <mutex>
+#include <limits>
 #include <optional>
 
 namespace mb {
@@ -34,6 +35,8 @@ struct VdbFrameGrids::Impl {
   // Built once per frame (the volume intersector copies and dilates the topology); workers copy them.
   std::optional<VolumeSpans> spanMaster;
   std::optional<LevelSetHit> surfaceMaster;
+  // Index box that cuts the liquid (setDomain; by default the faces of the surface's active voxels).
+  Vec3d surfaceLo = Vec3d::Zero(), surfaceHi = Vec3d::Zero();
   double dx = 1;
   Vec3d voxel0 = Vec3d::Zero();  // world position of voxel (0,0,0)'s centre
   Vec3d lo = Vec3d::Constant(1), hi = Vec3d::Constant(-1);
@@ -96,7 +99,12 @@ VdbFrameGrids::VdbFrameGrids(const std::filesystem::path& file) : impl_(std::mak
   if (m.surface && empty(m.surface)) m.surface.reset();
   // One dilation: trilinear samples reach half a voxel past the active ones.
   if (m.spans) m.spanMaster.emplace(*m.spans, 1);
-  if (m.surface) m.surfaceMaster.emplace(*m.surface);
+  if (m.surface) {
+    m.surfaceMaster.emplace(*m.surface);
+    const openvdb::CoordBBox b = m.surface->evalActiveVoxelBoundingBox();
+    m.surfaceLo = Vec3d(b.min().x(), b.min().y(), b.min().z()) - Vec3d::Constant(0.5);
+    m.surfaceHi = Vec3d(b.max().x(), b.max().y(), b.max().z()) + Vec3d::Constant(0.5);
+  }
 }
 
 VdbFrameGrids::~VdbFrameGrids() = default;
@@ -104,6 +112,10 @@ bool VdbFrameGrids::hasSurface() const { return bool(impl_->surface); }
 bool VdbFrameGrids::hasVolume() const { return bool(impl_->spans); }
 double VdbFrameGrids::voxelSize() const { return impl_->dx; }
 void VdbFrameGrids::bounds(Vec3d& lo, Vec3d& hi) const { lo = impl_->lo; hi = impl_->hi; }
+void VdbFrameGrids::setDomain(const Vec3d& lo, const Vec3d& hi) {
+  impl_->surfaceLo = impl_->toIndex(lo);
+  impl_->surfaceHi = impl_->toIndex(hi);
+}
 
 struct VdbRayWorker::Impl {
   const VdbFrameGrids::Impl& g;
@@ -141,12 +153,38 @@ bool VdbRayWorker::surfaceHit(const Vec3d& o, const Vec3d& d, double tMax, doubl
   const Vec3d e = m.g.toIndex(o);
   const double tEnd = std::min(tMax, 1e30) / m.g.dx;
   RayD ray(openvdb::Vec3d(e.x(), e.y(), e.z()), openvdb::Vec3d(d.x(), d.y(), d.z()), 1e-6, tEnd);
+  auto& acc = *m.surfaceAcc;
+  // Where the ray enters the surface's box from outside: liquid right there is cut by the box's face.
+  double tIn = 0, tOut = std::numeric_limits<double>::infinity();
+  int face = -1;
+  for (int a = 0; a < 3; ++a) {
+    if (d[a] == 0) {
+      if (e[a] < m.g.surfaceLo[a] || e[a] > m.g.surfaceHi[a]) return false;
+      continue;
+    }
+    double t0 = (m.g.surfaceLo[a] - e[a]) / d[a], t1 = (m.g.surfaceHi[a] - e[a]) / d[a];
+    if (t0 > t1) std::swap(t0, t1);
+    if (t0 > tIn) { tIn = t0; face = a; }
+    tOut = std::min(tOut, t1);
+  }
+  if (tIn > tOut || tIn >= tEnd) return false;
+  if (face >= 0) {
+    // Sampled in the outermost layer of voxels, at its centres along the face's axis: a trilinear
+    // sample at the face itself would mix in the background beyond the box and move the cut.
+    Vec3d p = e + (tIn + 1e-4) * d;
+    p[face] = std::round(p[face]);
+    if (sample(acc, openvdb::Vec3d(p.x(), p.y(), p.z())) < 0) {
+      t = tIn * m.g.dx;
+      normal = Vec3d::Zero();
+      normal[face] = d[face] > 0 ? -1 : 1;
+      return true;
+    }
+  }
   openvdb::Vec3d xyz;
   double ti = 0;
   if (!m.surfaceHit->intersectsIS(ray, xyz, ti)) return false;
   if (!(ti < tEnd)) return false;
   t = ti * m.g.dx;
-  auto& acc = *m.surfaceAcc;
   const double h = 0.5;
   const Vec3d grad(sample(acc, xyz + openvdb::Vec3d(h, 0, 0)) - sample(acc, xyz - openvdb::Vec3d(h, 0, 0)),
                    sample(acc, xyz + openvdb::Vec3d(0, h, 0)) - sample(acc, xyz - openvdb::Vec3d(0, h, 0)),

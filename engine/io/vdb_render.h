@@ -28,6 +28,10 @@ class VdbFrameGrids {
   double voxelSize() const;
   /// World box of everything this frame draws (empty when it draws nothing): lo > hi then.
   void bounds(Vec3d& lo, Vec3d& hi) const;
+  /// The fluid domain's world box. Liquid that reaches its walls has no zero crossing there (the grid
+  /// ends): surfaceHit cuts it by the box, so water in a tank is closed at the walls. Without a call,
+  /// the box of the surface's active voxels.
+  void setDomain(const Vec3d& lo, const Vec3d& hi);
 
   struct Impl;
   const Impl& impl() const { return *impl_; }

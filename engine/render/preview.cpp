@@ -59,10 +59,10 @@ std::uint8_t toByte(double linear) {
 
 // The floor: y = lo.y within [lo.x, hi.x] x [lo.z, hi.z], seen from above only.
 bool floorHit(const PreviewLook& look, const Vec3d& o, const Vec3d& d, double& t) {
-  if (look.floorLo.x() > look.floorHi.x() || !(d.y() < 0) || !(o.y() > look.floorLo.y())) return false;
-  t = (look.floorLo.y() - o.y()) / d.y();
+  if (look.domainLo.x() > look.domainHi.x() || !(d.y() < 0) || !(o.y() > look.domainLo.y())) return false;
+  t = (look.domainLo.y() - o.y()) / d.y();
   const Vec3d p = o + t * d;
-  return p.x() >= look.floorLo.x() && p.x() <= look.floorHi.x() && p.z() >= look.floorLo.z() && p.z() <= look.floorHi.z();
+  return p.x() >= look.domainLo.x() && p.x() <= look.domainHi.x() && p.z() >= look.domainLo.z() && p.z() <= look.domainHi.z();
 }
 
 }  // namespace
@@ -99,7 +99,10 @@ FrameFiles frameFiles(const fs::path& framesDir, int frame) {
 
 void renderPreviewFrame(const FrameFiles& files, const PinholeCamera& camera, const PreviewLook& look, RgbImage& out) {
   std::unique_ptr<VdbFrameGrids> grids;
-  if (!files.vdb.empty()) grids = std::make_unique<VdbFrameGrids>(files.vdb);
+  if (!files.vdb.empty()) {
+    grids = std::make_unique<VdbFrameGrids>(files.vdb);
+    if (look.domainLo.x() <= look.domainHi.x()) grids->setDomain(look.domainLo, look.domainHi);
+  }
   SurfaceScene surfaces;
   for (const fs::path& p : files.meshes) {
     PlyMesh m = readPly(p);
@@ -223,8 +226,8 @@ PreviewLook previewLookFor(const SceneDef& scene) {
   if (scene.fire) look.volume.maxTemperature = scene.fire->maxTemperature;
   look.coldTemperature = std::min(273.15, scene.fluid.ambientTemperature);
   const GridShape g = scene.fluid.shape();
-  look.floorLo = g.origin;
-  look.floorHi = g.origin + g.size();
+  look.domainLo = g.origin;
+  look.domainHi = g.origin + g.size();
   return look;
 }
 

@@ -38,9 +38,9 @@ struct PreviewLook {
   double coldTemperature = 273.15, hotTemperature = 700.0;  ///< K, the tint's range
   double burntDarkening = 0.85;                   ///< fraction of the colour a fully reacted sheet (Y = 1) loses
   Vec3d skyTop = Vec3d(0.07, 0.08, 0.1), skyBottom = Vec3d(0.02, 0.022, 0.026);  ///< dark, so smoke shows
-  /// The domain's floor (y = its lowest face, within its x and z extent), drawn as a grey plane for
-  /// orientation; no floor when lo > hi.
-  Vec3d floorLo = Vec3d::Constant(1), floorHi = Vec3d::Constant(-1);
+  /// The fluid domain's box: its floor (y = its lowest face) is drawn as a grey plane for orientation,
+  /// and liquid that reaches its walls is closed by them. None when lo > hi.
+  Vec3d domainLo = Vec3d::Constant(1), domainHi = Vec3d::Constant(-1);
   Vec3d floorColor = Vec3d(0.32, 0.32, 0.33);
 };
 

@@ -96,4 +96,27 @@ TEST(VdbRender, HotGasGlowsAndColdGasDoesNot) {
   EXPECT_THROW(mb::VdbFrameGrids(tmpFile("missing.vdb")), mb::IoError);
 }
 
+TEST(VdbRender, LiquidAgainstTheWallsIsClosedByThem) {
+  // Water filling the lower 40% of the box, wall to wall: no zero crossing on the walls, yet a ray
+  // from the front below the waterline must stop at the front wall, and one above it at the surface.
+  const mb::GridShape g = grid(32, 1.0, Vec3d::Zero());
+  mb::Array3f phi;
+  mb::test::fill(g, phi, [](const Vec3d& p) { return p.y() - 0.4; });
+  const fs::path f = tmpFile("pool.vdb");
+  mb::writeVdbFrame(f, g, {{"surface", &phi, true, float(3 * g.dx), 0.0f}}, {});
+  mb::VdbFrameGrids grids(f);
+  grids.setDomain(g.origin, g.origin + g.size());
+  mb::VdbRayWorker rays(grids);
+  double t;
+  Vec3d n;
+  ASSERT_TRUE(rays.surfaceHit(Vec3d(0.5, 0.2, 3), Vec3d(0, 0, -1), 1e30, t, n));
+  EXPECT_NEAR(t, 2.0, 1e-9);  // the front wall, z = 1
+  EXPECT_EQ(n, Vec3d(0, 0, 1));
+  const Vec3d down = Vec3d(0, -1, -1).normalized();
+  ASSERT_TRUE(rays.surfaceHit(Vec3d(0.5, 1.4, 1.5), down, 1e30, t, n));  // crosses y = 0.4 at z = 0.5
+  EXPECT_NEAR(t, std::sqrt(2.0), 0.1 * g.dx);
+  EXPECT_NEAR(n.y(), 1.0, 1e-2);
+  EXPECT_FALSE(rays.surfaceHit(Vec3d(0.5, 0.6, 3), Vec3d(0, 0, -1), 1e30, t, n));  // above the water
+}
+
 }  // namespace

@@ -45,8 +45,8 @@ mb::GridShape unitGrid(int n) {
 mb::PreviewLook measuringLook(double extinction) {
   mb::PreviewLook l;
   l.skyTop = l.skyBottom = Vec3d::Zero();
-  l.floorLo = Vec3d::Constant(1);
-  l.floorHi = Vec3d::Constant(-1);
+  l.domainLo = Vec3d::Constant(1);
+  l.domainHi = Vec3d::Constant(-1);
   l.volume.smokeColor = Vec3d::Ones();
   l.volume.smokeExtinction = extinction;
   return l;
