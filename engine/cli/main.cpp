@@ -118,6 +118,13 @@ int main(int argc, char** argv) {
   }
 
   if (previewCmd->parsed() || plotCmd->parsed()) {
+    // A directory that is not a bake is a bad argument (exit 2), like a bad scene.
+    for (const std::string& d : {outDir, outDir2}) {
+      if (d.empty()) continue;
+      const char* needed = previewCmd->parsed() ? "scene.json" : "stats.jsonl";
+      if (!std::filesystem::exists(std::filesystem::path(d) / needed))
+        return fail(2, d, std::string("not a bake directory (no ") + needed + ")");
+    }
     try {
       if (plotCmd->parsed()) {
         std::vector<std::filesystem::path> dirs{outDir};

@@ -157,7 +157,8 @@ RgbImage drawStatsPlot(const StatsPlot& plot, int width, int panelHeight) {
       drawText(img, x0 - 4 - textWidth(t), gy - 3, t, ink);
     }
     for (int k = 0; k <= 4; ++k) {
-      const double xv = xmin + k * (xmax - xmin) / 4.0;
+      double xv = xmin + k * (xmax - xmin) / 4.0;
+      if (panel.stacked) xv = std::clamp(std::round(xv), xmin + 0.5, xmax - 0.5);  // frames are whole numbers
       const std::string t = tick(xv);
       drawText(img, int(X(xv)) - textWidth(t) / 2, y1 + 6, t, ink);
     }

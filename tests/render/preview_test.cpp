@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 #include <tbb/task_arena.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include <cmath>
@@ -279,7 +280,14 @@ TEST(Preview, KnownSceneThroughTheCommand) {
   const std::string two = mb::readFile(dir / "preview" / "0010.png");
   ASSERT_EQ(std::system(cli("preview " + dir.string() + " --frames 10:10 --threads 1 --no-movie").c_str()), 0);
   EXPECT_EQ(mb::readFile(dir / "preview" / "0010.png"), two);
-  EXPECT_NE(std::system(cli("preview " + dir.string() + " --frames 12:11").c_str()), 0);
+  // Bad arguments exit 2: an empty range, a size that is not WxH, a directory that is not a bake.
+  const auto status = [](const std::string& args) { return WEXITSTATUS(std::system(cli(args).c_str())); };
+  EXPECT_EQ(status("preview " + dir.string() + " --frames 12:11"), 2);
+  EXPECT_EQ(status("preview " + dir.string() + " --size 640"), 2);
+  EXPECT_EQ(status("preview " + (dir / "frames").string()), 2);
+  EXPECT_EQ(status("plot " + dir.string() + " " + (dir / "frames").string()), 2);
+  EXPECT_EQ(status("plot " + dir.string() + " --out " + (dir / "stats.png").string()), 0);
+  EXPECT_TRUE(fs::exists(dir / "stats.png"));
 
   const mb::SceneDef s = mb::loadScene(dir / "scene.json");
   const mb::GridShape g = s.fluid.shape();
