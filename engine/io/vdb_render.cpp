@@ -39,7 +39,6 @@ struct VdbFrameGrids::Impl {
   Vec3d surfaceLo = Vec3d::Zero(), surfaceHi = Vec3d::Zero();
   double dx = 1;
   Vec3d voxel0 = Vec3d::Zero();  // world position of voxel (0,0,0)'s centre
-  Vec3d lo = Vec3d::Constant(1), hi = Vec3d::Constant(-1);
 
   Vec3d toIndex(const Vec3d& w) const { return (w - voxel0) / dx; }
 };
@@ -81,15 +80,6 @@ VdbFrameGrids::VdbFrameGrids(const std::filesystem::path& file) : impl_(std::mak
     }
     *slot = g;
   }
-  const auto grow = [&](const FloatGrid::Ptr& g) {
-    if (empty(g)) return;
-    const openvdb::CoordBBox b = g->evalActiveVoxelBoundingBox();
-    const Vec3d a = m.voxel0 + m.dx * Vec3d(b.min().x() - 0.5, b.min().y() - 0.5, b.min().z() - 0.5);
-    const Vec3d c = m.voxel0 + m.dx * Vec3d(b.max().x() + 0.5, b.max().y() + 0.5, b.max().z() + 0.5);
-    if (m.lo.x() > m.hi.x()) { m.lo = a; m.hi = c; }
-    else { m.lo = m.lo.cwiseMin(a); m.hi = m.hi.cwiseMax(c); }
-  };
-  for (const auto* g : {&m.density, &m.temperature, &m.flame, &m.fuel, &m.surface}) grow(*g);
   for (const auto* g : {&m.density, &m.temperature, &m.flame, &m.fuel}) {
     if (empty(*g)) continue;
     if (!m.spans) m.spans = FloatGrid::create(0.0f);
@@ -111,7 +101,6 @@ VdbFrameGrids::~VdbFrameGrids() = default;
 bool VdbFrameGrids::hasSurface() const { return bool(impl_->surface); }
 bool VdbFrameGrids::hasVolume() const { return bool(impl_->spans); }
 double VdbFrameGrids::voxelSize() const { return impl_->dx; }
-void VdbFrameGrids::bounds(Vec3d& lo, Vec3d& hi) const { lo = impl_->lo; hi = impl_->hi; }
 void VdbFrameGrids::setDomain(const Vec3d& lo, const Vec3d& hi) {
   impl_->surfaceLo = impl_->toIndex(lo);
   impl_->surfaceHi = impl_->toIndex(hi);

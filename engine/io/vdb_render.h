@@ -26,8 +26,6 @@ class VdbFrameGrids {
   bool hasSurface() const;  ///< a non-empty `surface` level set
   bool hasVolume() const;   ///< any of density, temperature, flame, fuel with active voxels
   double voxelSize() const;
-  /// World box of everything this frame draws (empty when it draws nothing): lo > hi then.
-  void bounds(Vec3d& lo, Vec3d& hi) const;
   /// The fluid domain's world box. Liquid that reaches its walls has no zero crossing there (the grid
   /// ends): surfaceHit cuts it by the box, so water in a tank is closed at the walls. Without a call,
   /// the box of the surface's active voxels.
