@@ -13,8 +13,14 @@ using mb::Vec3d;
 
 namespace {
 
+// The test program's scratch directory, removed when it ends.
+struct Scratch {
+  fs::path dir = fs::temp_directory_path() / ("mb_vdbrender_" + std::to_string(::getpid()));
+  ~Scratch() { fs::remove_all(dir); }
+} gScratch;
+
 fs::path tmpFile(const std::string& name) {
-  const fs::path d = fs::temp_directory_path() / ("mb_vdbrender_" + std::to_string(::getpid()));
+  const fs::path& d = gScratch.dir;
   fs::create_directories(d);
   return d / name;
 }

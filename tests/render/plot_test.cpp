@@ -11,8 +11,17 @@ namespace fs = std::filesystem;
 
 namespace {
 
+// The directories bake() made, removed when the test program ends.
+struct Cleanup {
+  std::vector<fs::path> dirs;
+  ~Cleanup() {
+    for (const auto& d : dirs) fs::remove_all(d);
+  }
+} gCleanup;
+
 fs::path bake(const std::string& name, const std::string& lines) {
   const fs::path d = fs::temp_directory_path() / ("mb_plot_" + std::to_string(::getpid()) + "_" + name);
+  gCleanup.dirs.push_back(d);
   fs::remove_all(d);
   fs::create_directories(d);
   mb::writeFileAtomic(d / "stats.jsonl", lines);

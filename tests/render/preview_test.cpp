@@ -172,6 +172,7 @@ TEST(Preview, SmokeSitsWhereTheDensityIs) {
   EXPECT_NEAR(a.sx / b.sx, 1.0, 0.03);
   EXPECT_NEAR(a.sy / b.sy, 1.0, 0.03);
   EXPECT_GT(a.sx, 1.5 * a.sy);  // the blob's shape, not just its place
+  if (!HasFailure()) fs::remove_all(dir);
 }
 
 TEST(Preview, SphereSilhouettesCoverPiRSquared) {
@@ -202,6 +203,7 @@ TEST(Preview, SphereSilhouettesCoverPiRSquared) {
     std::cout << "sphere silhouette, frame " << frame << " (1 level set, 2 PLY, 3 spray): " << ratio << " of pi R^2 = " << expected << " px\n";
     EXPECT_NEAR(ratio, 1.0, 0.02) << "frame " << frame;
   }
+  if (!HasFailure()) fs::remove_all(dir);
 }
 
 // Every kind of thing the preview draws in one frame.
@@ -251,6 +253,7 @@ TEST(Preview, SameBytesAtOneAndTwoThreads) {
   for (int y = 0; y < one.height; ++y)
     for (int x = 0; x < one.width; ++x) lit += one.at(x, y).r > 60;
   EXPECT_GT(lit, one.width * one.height / 50);
+  if (!HasFailure()) fs::remove_all(dir);
 }
 
 TEST(Preview, ContactSheetHasOneLabelledTilePerFrame) {
@@ -306,6 +309,7 @@ TEST(Preview, KnownSceneThroughTheCommand) {
   EXPECT_NEAR(a.my, b.my, 1.0);
   EXPECT_NEAR(a.sx / b.sx, 1.0, 0.05);
   EXPECT_NEAR(a.sy / b.sy, 1.0, 0.05);
+  if (!HasFailure()) fs::remove_all(dir);
 }
 
 TEST(Preview, BakeWithoutFramesInRangeIsAnError) {
@@ -315,6 +319,7 @@ TEST(Preview, BakeWithoutFramesInRangeIsAnError) {
   mb::PreviewOptions o;
   EXPECT_THROW(mb::writePreview(dir, o, log), mb::IoError);
   EXPECT_THROW(mb::writePreview(dir / "nowhere", o, log), mb::IoError);
+  fs::remove_all(dir);
 }
 
 }  // namespace
