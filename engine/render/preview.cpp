@@ -109,6 +109,12 @@ void renderPreviewFrame(const FrameFiles& files, const PinholeCamera& camera, co
     std::vector<float> temperature, reaction;
     if (const auto* t = property(m, "temperature")) temperature = *t;
     if (const auto* r = property(m, "reaction")) reaction = *r;
+    // The shading darkens by the reaction's progress, Y / Ymax.
+    std::string stem, ext;
+    int n = 0;
+    if (parseFrameName(p.filename().string(), stem, n, ext))
+      if (const auto it = look.fullReaction.find(stem); it != look.fullReaction.end() && it->second > 0)
+        for (float& y : reaction) y = float(y / it->second);
     surfaces.addMesh(m.vertices, m.faces, std::move(temperature), std::move(reaction));
   }
   if (!files.spray.empty()) {
@@ -228,6 +234,8 @@ PreviewLook previewLookFor(const SceneDef& scene) {
   const GridShape g = scene.fluid.shape();
   look.domainLo = g.origin;
   look.domainHi = g.origin + g.size();
+  for (const ShellDef& sh : scene.shells)
+    if (sh.combustion) look.fullReaction[sh.name] = sh.combustion->yMax;
   return look;
 }
 

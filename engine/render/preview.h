@@ -7,6 +7,7 @@
 /// are ray traced with simple shading, the spray is drawn as small spheres.
 #include <filesystem>
 #include <iosfwd>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -36,7 +37,9 @@ struct PreviewLook {
   Vec3d solidColor = Vec3d(0.86, 0.88, 0.9);      ///< at or below coldTemperature
   Vec3d hotColor = Vec3d(0.95, 0.38, 0.12);       ///< at or above hotTemperature
   double coldTemperature = 273.15, hotTemperature = 700.0;  ///< K, the tint's range
-  double burntDarkening = 0.85;                   ///< fraction of the colour a fully reacted sheet (Y = 1) loses
+  double burntDarkening = 0.85;                   ///< fraction of the colour a fully reacted sheet (Y = Ymax) loses
+  /// Y of full combustion per mesh name (a burning shell's combustion.y_max); 1 for the others.
+  std::map<std::string, double> fullReaction;
   Vec3d skyTop = Vec3d(0.07, 0.08, 0.1), skyBottom = Vec3d(0.02, 0.022, 0.026);  ///< dark, so smoke shows
   /// The fluid domain's box: its floor (y = its lowest face) is drawn as a grey plane for orientation,
   /// and liquid that reaches its walls is closed by them. None when lo > hi.
