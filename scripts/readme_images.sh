@@ -26,5 +26,7 @@ bake smoke_plume 48 48 8
 bake fire_burner 48 36 0
 bake melting_elastic_torus 24 24 0
 bake dam_break 24 16 0
+bake burning_pinned_sheet 84 60 0
+bake burning_prescored_sheet 96 84 0
 "$BIN" plot "$OUT/melting_elastic_torus" --out "$IMG/plot_melting_elastic_torus.png" 2>/dev/null
 echo "pictures in $IMG" >&2
