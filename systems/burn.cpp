@@ -66,10 +66,7 @@ void nodePositions(const ShellDef& d, const SolidShell& sh, const ShellMotion* m
     for (std::size_t i = 0; i < n; ++i) x[i] = Vec3f(float(m->x[3 * i]), float(m->x[3 * i + 1]), float(m->x[3 * i + 2]));
     return;
   }
-  for (std::size_t i = 0; i < n; ++i) {
-    const Vec2f q = sh.mesh.nodeMaterial[i];
-    x[i] = (d.center + d.uAxis * double(q.x()) + d.vAxis * double(q.y())).cast<float>();
-  }
+  for (std::size_t i = 0; i < n; ++i) x[i] = shellPointInWorld(d, sh.mesh.nodeMaterial[i]).cast<float>();
 }
 
 struct BurnBuffers {

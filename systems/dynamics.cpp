@@ -286,7 +286,6 @@ struct ClothCache {
   ClothWorkspace ws;
 };
 
-Vec3d shellWorld(const ShellDef& d, const Vec2f& m) { return d.center + d.uAxis * double(m.x()) + d.vAxis * double(m.y()); }
 
 // Pins: the nodes within pinRadius of each pin's material point, or the nearest node to it, while the
 // sheet is there: a pin holds only if a node of the material (phi <= 0) lies within pinRadius, or two
@@ -466,7 +465,7 @@ void createDynamicsEntities(World& world) {
     SolidShell& sh = world.require<SolidShell>(e);
     ShellMotion m;
     std::vector<Vec3d> X(sh.mesh.nodeCount());
-    for (std::size_t i = 0; i < X.size(); ++i) X[i] = shellWorld(ls.def, sh.mesh.nodeMaterial[i]);
+    for (std::size_t i = 0; i < X.size(); ++i) X[i] = shellPointInWorld(ls.def, sh.mesh.nodeMaterial[i]);
     flatten(X, m.x);
     m.v.assign(m.x.size(), 0.0);
     m.nodeKeys.resize(sh.mesh.nodeCount());

@@ -45,9 +45,6 @@ double shellPhi(const ShellDef& d, const Vec2d& x, double t, float reaction) {
   return std::max(rect, std::min(burnt, keep));
 }
 
-Vec3f toWorld(const ShellDef& d, const Vec2f& m) {
-  return (d.center + d.uAxis * double(m.x()) + d.vAxis * double(m.y())).cast<float>();
-}
 
 // `burning` (the reaction of a shell with combustion) or null.
 void fillPhi(ShellLevelSet& ls, double t, const ShellBurning* burning) {
@@ -95,7 +92,7 @@ void remeshShell(const ShellLevelSet& ls, SolidShell& sh, ShellMotion* motion) {
       if (!match) throw std::runtime_error("shell mesh: the loaded nodes do not match the mesh of the loaded level set");
     } else if (!motion->x.empty() && tr.nodeCount() == next.nodeCount() && !sameNodes(sh.mesh, next)) {
       std::vector<Vec3d> material(next.nodeCount());
-      for (std::size_t i = 0; i < material.size(); ++i) material[i] = toWorld(ls.def, next.nodeMaterial[i]).cast<double>();
+      for (std::size_t i = 0; i < material.size(); ++i) material[i] = shellPointInWorld(ls.def, next.nodeMaterial[i]);
       transferMotion(tr, material, motion->x, motion->v);
       motion->dv.clear();
     }
@@ -106,7 +103,7 @@ void remeshShell(const ShellLevelSet& ls, SolidShell& sh, ShellMotion* motion) {
   ++sh.version;
   sh.shell = marchingTriangles(sh.mesh, sh.mesh.nodePhi);
   sh.shellWorld.resize(sh.shell.vertices.size());
-  for (std::size_t v = 0; v < sh.shellWorld.size(); ++v) sh.shellWorld[v] = toWorld(ls.def, sh.shell.vertices[v]);
+  for (std::size_t v = 0; v < sh.shellWorld.size(); ++v) sh.shellWorld[v] = shellPointInWorld(ls.def, sh.shell.vertices[v]).cast<float>();
   double area = 0;
   for (const auto& t : sh.shell.triangles) {
     const Vec2f a = sh.shell.vertices[t[0]], b = sh.shell.vertices[t[1]], c = sh.shell.vertices[t[2]];
@@ -142,6 +139,10 @@ void createShellEntities(World& world, const SceneDef& scene) {
     world.add(e, std::move(sh));
     if (burning) world.add(e, std::move(*burning));
   }
+}
+
+Vec3d shellPointInWorld(const ShellDef& d, const Eigen::Vector2f& m) {
+  return d.center + d.uAxis * double(m.x()) + d.vAxis * double(m.y());
 }
 
 void shellBurnWeights(const ShellLevelSet& ls, std::vector<float>& weight) {

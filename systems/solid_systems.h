@@ -53,6 +53,10 @@ void createShellEntities(World& world, const SceneDef& scene);
 /// air of `fluid`).
 void registerShellSystems(Schedule& schedule, const SceneDef& scene, Entity fluid);
 
+/// World position of a sheet's material point (x, y) from its centre, on the plane the sheet was placed
+/// on (where a sheet that does not move stays, and where cloth starts).
+Vec3d shellPointInWorld(const ShellDef& d, const Eigen::Vector2f& material);
+
 struct ShellLevelSet;
 struct ShellBurning;
 struct SolidShell;
