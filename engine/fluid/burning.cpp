@@ -67,7 +67,9 @@ double sourceFuelBand(const GridShape& g, std::span<const Vec3f> vertices, std::
     ws.distance.resize(g.nx, g.ny, g.nz, kFar);
   const double reach = std::max(fuelBand, divBand);
   // Each triangle's cell box (reach around its bounds), computed once.
-  struct Box { Vec3i lo, hi; };
+  // Each triangle's bounding sphere rejects the cells in the corners of its box without the exact
+  // distance (the triangles are often smaller than a cell, so each cell meets many boxes).
+  struct Box { Vec3i lo, hi; Vec3d centre; double radius; };
   std::vector<Box> boxes(triangles.size());
   for (std::size_t t = 0; t < triangles.size(); ++t) {
     Vec3d lo = Vec3d::Constant(1e300), hi = Vec3d::Constant(-1e300);
@@ -76,6 +78,11 @@ double sourceFuelBand(const GridShape& g, std::span<const Vec3f> vertices, std::
       lo = lo.cwiseMin(x);
       hi = hi.cwiseMax(x);
     }
+    boxes[t].centre = Vec3d::Zero();
+    for (int c = 0; c < 3; ++c) boxes[t].centre += vertices[triangles[t][c]].cast<double>() / 3.0;
+    boxes[t].radius = 0;
+    for (int c = 0; c < 3; ++c)
+      boxes[t].radius = std::max(boxes[t].radius, (vertices[triangles[t][c]].cast<double>() - boxes[t].centre).norm());
     // Cells whose centre is within reach: centre (i + 0.5) dx from the origin.
     const Vec3d a = (lo - g.origin - Vec3d::Constant(reach)) / g.dx - Vec3d::Constant(0.5);
     const Vec3d b = (hi - g.origin + Vec3d::Constant(reach)) / g.dx - Vec3d::Constant(0.5);
@@ -101,7 +108,9 @@ double sourceFuelBand(const GridShape& g, std::span<const Vec3f> vertices, std::
         for (int k = std::max(k0, bx.lo.z()); k <= std::min(k1 - 1, bx.hi.z()); ++k)
           for (int j = bx.lo.y(); j <= bx.hi.y(); ++j)
             for (int i = bx.lo.x(); i <= bx.hi.x(); ++i) {
-              const float d = static_cast<float>(closestPointTriangle(g.cellCenter(i, j, k), A, B, C).distance);
+              const Vec3d x = g.cellCenter(i, j, k);
+              if ((x - bx.centre).norm() - bx.radius >= reach) continue;
+              const float d = static_cast<float>(closestPointTriangle(x, A, B, C).distance);
               if (d >= reach) continue;
               float& D = ws.distance(i, j, k);
               if (D == kFar) touched.push_back(std::uint32_t((std::size_t(k) * g.ny + j) * g.nx + i));
