@@ -4,6 +4,9 @@ project(meltburn VERSION 0.1.0 LANGUAGES C CXX)
 
 option(MELTBURN_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(MELTBURN_BUILD_BENCH "Build the Google Benchmark programs" ON)
+set(MELTBURN_SANITIZE "" CACHE STRING
+  "Sanitizers for the engine, tests and tools, as -fsanitize takes them: address,undefined or thread (empty: none)")
+option(MELTBURN_FUZZ "Build the libFuzzer targets of tests/fuzz (clang only; scripts/fuzz.sh)" OFF)
 
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -14,6 +17,20 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
 endif()
 # No -ffast-math: determinism and NaN detection rely on IEEE semantics.
 set(CMAKE_CXX_FLAGS_RELEASE "-O2 -DNDEBUG")
+
+# Set before any target so the engine, the command, the tests and the benchmarks are all instrumented: a
+# sanitizer sees only the code compiled with it, and ASan's container checks need both sides of a call.
+if(MELTBURN_SANITIZE)
+  set(MELTBURN_SANITIZE_FLAGS -fsanitize=${MELTBURN_SANITIZE} -fno-omit-frame-pointer)
+  if(MELTBURN_SANITIZE MATCHES "undefined")
+    # UBSan only prints and carries on by default; a test must fail on undefined behaviour.
+    list(APPEND MELTBURN_SANITIZE_FLAGS -fno-sanitize-recover=undefined)
+  endif()
+  # -O1 with line tables: reports name the line, and the instrumented suite builds and runs in CI's time.
+  set(CMAKE_CXX_FLAGS_RELEASE "-O1 -g1 -DNDEBUG")
+  add_compile_options(${MELTBURN_SANITIZE_FLAGS})
+  add_link_options(${MELTBURN_SANITIZE_FLAGS})
+endif()
 
 include(GNUInstallDirs)
 
@@ -35,4 +52,7 @@ if(MELTBURN_BUILD_TESTS)
 endif()
 if(MELTBURN_BUILD_BENCH)
   add_subdirectory(bench)
+endif()
+if(MELTBURN_FUZZ)
+  add_subdirectory(tests/fuzz)
 endif()

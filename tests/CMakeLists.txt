@@ -9,7 +9,32 @@ foreach(src ${MELTBURN_TEST_SOURCES})
   target_compile_definitions(${name} PRIVATE
     MELTBURN_SOURCE_DIR="${PROJECT_SOURCE_DIR}" MELTBURN_CLI="$<TARGET_FILE:meltburn>")
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
+  list(APPEND MELTBURN_TEST_TARGETS ${name})
 endforeach()
+
+# Labels. gtest_discover_tests names its tests only when ctest runs (each executable lists them into an
+# include file, which sets <target>_TESTS), so the labels are set by one more include file read after all
+# of those: `fast` for every test not in slow_tests.txt, `threads` for those that compare one and two
+# threads or run systems concurrently (the ThreadSanitizer pass of scripts/sanitize.sh runs -L threads).
+set(MELTBURN_LABELS_FILE ${CMAKE_CURRENT_BINARY_DIR}/meltburn_labels.cmake)
+file(WRITE ${MELTBURN_LABELS_FILE} "
+file(STRINGS [[${CMAKE_CURRENT_SOURCE_DIR}/slow_tests.txt]] slow REGEX \"^[^#]\")
+foreach(target IN ITEMS ${MELTBURN_TEST_TARGETS})
+  foreach(test IN LISTS \${target}_TESTS)
+    set(labels)
+    if(NOT test IN_LIST slow)
+      list(APPEND labels fast)
+    endif()
+    if(test MATCHES \"OneAndTwoThreads|ThreadIndependent|Concurrently|^Schedule\\\\.|^Determinism\\\\.\")
+      list(APPEND labels threads)
+    endif()
+    if(labels)
+      set_tests_properties(\"\${test}\" PROPERTIES LABELS \"\${labels}\")
+    endif()
+  endforeach()
+endforeach()
+")
+set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES ${MELTBURN_LABELS_FILE})
 
 # The find_package(meltburn) consumer: needs the engine and the command built first.
 add_test(NAME install_consumer
