@@ -4,6 +4,8 @@
 #include <hdf5.h>
 
 #include <algorithm>
+#include <cstdint>
+#include <limits>
 #include <mutex>
 #include <set>
 #include <string>
@@ -173,23 +175,54 @@ void writeText(const fs::path& path, hid_t file, hid_t lcpl, const std::string& 
   writeInt64Attr(path, ds.get(), kLengthAttr, H5T_STD_I64LE, H5T_NATIVE_INT64, &len);
 }
 
+/// A dataset's extent and element size are read from the file, so one flipped bit can claim any size, and
+/// the reader would allocate it (std::length_error or bad_alloc escaped readCheckpoint, and --resume did
+/// not fall back; a claim of a few GiB was allocated and filled before the hash check refused it). The
+/// claim is checked against the bytes that hold the data: never more than the file, and, unfiltered,
+/// stored byte for byte (chunks may pad, so at least the claim); a filtered (deflate) dataset may expand
+/// up to deflate's limit of about 1032:1.
+void checkDatasetSize(const fs::path& path, hid_t ds, const std::string& name, hsize_t count,
+                      std::size_t elementBytes, std::uintmax_t fileBytes) {
+  constexpr std::uintmax_t kDeflateMaxRatio = 1032;
+  const std::uintmax_t stored = H5Dget_storage_size(ds);
+  H5Id dcpl(H5Dget_create_plist(ds), H5Pclose);
+  if (!dcpl.valid()) fail(path, "creation properties of dataset '" + name + "'");
+  const int filters = H5Pget_nfilters(dcpl.get());
+  if (filters < 0) fail(path, "filters of dataset '" + name + "'");
+  const bool tooMany = count > std::numeric_limits<std::uintmax_t>::max() / elementBytes;
+  const std::uintmax_t claimed = tooMany ? 0 : std::uintmax_t(count) * elementBytes;
+  if (tooMany || stored > fileBytes || claimed > (filters == 0 ? stored : stored * kDeflateMaxRatio))
+    throw IoError(path, "dataset '" + name + "': claims " + (tooMany ? std::string("over 2^64") : std::to_string(claimed)) +
+                            " bytes, " + std::to_string(stored) + " stored in a file of " + std::to_string(fileBytes) +
+                            " (corrupt or truncated checkpoint)");
+}
+
 template <class T>
-void readArray(const fs::path& path, hid_t ds, const std::string& name, std::vector<T>& out) {
+void readArray(const fs::path& path, hid_t ds, const std::string& name, std::vector<T>& out, std::uintmax_t fileBytes) {
   H5Id space(H5Dget_space(ds), H5Sclose);
   if (!space.valid()) fail(path, "dataspace of dataset '" + name + "'");
   if (H5Sget_simple_extent_ndims(space.get()) != 1)
     throw IoError(path, "dataset '" + name + "': expected a 1-D array");
   hsize_t n = 0;
   H5Sget_simple_extent_dims(space.get(), &n, nullptr);
+  checkDatasetSize(path, ds, name, n, sizeof(T), fileBytes);
   out.resize(std::size_t(n));
   if (n > 0 && H5Dread(ds, H5Types<T>::mem(), H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()) < 0)
     fail(path, "read dataset '" + name + "'");
 }
 
-void readText(const fs::path& path, hid_t ds, hid_t fileType, const std::string& name, std::string& out) {
+void readText(const fs::path& path, hid_t ds, hid_t fileType, const std::string& name, std::string& out,
+              std::uintmax_t fileBytes) {
   const std::size_t size = H5Tget_size(fileType);
   if (H5Tis_variable_str(fileType) > 0 || size == 0)
     throw IoError(path, "dataset '" + name + "': expected a fixed-length string");
+  {
+    H5Id space(H5Dget_space(ds), H5Sclose);
+    if (!space.valid()) fail(path, "dataspace of dataset '" + name + "'");
+    const hssize_t points = H5Sget_simple_extent_npoints(space.get());
+    if (points != 1) throw IoError(path, "dataset '" + name + "': expected one string, found " + std::to_string(points));
+  }
+  checkDatasetSize(path, ds, name, 1, size, fileBytes);
   std::string buf(size, '\0');
   H5Id mem(H5Tcopy(fileType), H5Tclose);
   if (H5Dread(ds, mem.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, buf.data()) < 0)
@@ -238,6 +271,8 @@ StateArchive readCheckpoint(const fs::path& path) {
 void readCheckpoint(const fs::path& path, StateArchive& s) {
   std::error_code ec;
   if (!fs::exists(path, ec)) throw IoError(path, "no such file");
+  const std::uintmax_t fileBytes = fs::file_size(path, ec);
+  if (ec) throw IoError(path, "size: " + ec.message());
   std::lock_guard<std::mutex> lock(h5Mutex());
   H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
   if (H5Fis_hdf5(path.c_str()) <= 0) {
@@ -285,19 +320,19 @@ void readCheckpoint(const fs::path& path, StateArchive& s) {
     const H5T_class_t cls = H5Tget_class(type.get());
     const std::size_t size = H5Tget_size(type.get());
     if (cls == H5T_FLOAT && size == 4) {
-      readArray(path, obj.get(), name, s.f32[name]);
+      readArray(path, obj.get(), name, s.f32[name], fileBytes);
       seenF32.insert(name);
     } else if (cls == H5T_FLOAT && size == 8) {
-      readArray(path, obj.get(), name, s.f64[name]);
+      readArray(path, obj.get(), name, s.f64[name], fileBytes);
       seenF64.insert(name);
     } else if (cls == H5T_INTEGER && size == 8 && H5Tget_sign(type.get()) == H5T_SGN_2) {
-      readArray(path, obj.get(), name, s.i64[name]);
+      readArray(path, obj.get(), name, s.i64[name], fileBytes);
       seenI64.insert(name);
     } else if (cls == H5T_INTEGER && size == 1 && H5Tget_sign(type.get()) == H5T_SGN_NONE) {
-      readArray(path, obj.get(), name, s.u8[name]);
+      readArray(path, obj.get(), name, s.u8[name], fileBytes);
       seenU8.insert(name);
     } else if (cls == H5T_STRING) {
-      readText(path, obj.get(), type.get(), name, s.text[name]);
+      readText(path, obj.get(), type.get(), name, s.text[name], fileBytes);
       seenText.insert(name);
     } else {
       throw IoError(path, "dataset '" + name + "': element type is not f32, f64, i64, u8 or string");

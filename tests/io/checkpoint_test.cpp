@@ -4,10 +4,12 @@
 #include <unistd.h>
 
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <functional>
 #include <limits>
 #include <random>
+#include <string>
 
 #include "engine/io/atomic_file.h"
 #include "tests/support/file_size_limit.h"
@@ -169,6 +171,46 @@ TEST(Checkpoint, CorruptedValuesAreDetectedByTheStoredHash) {
   mb::writeFileAtomic(d / "s.h5", bytes);
   expectThrowsNaming([&] { mb::readCheckpoint(d / "s.h5"); }, d / "s.h5", "hash");
   fs::remove_all(d);
+}
+
+// Found while fuzzing (tests/fuzz/checkpoint_fuzz.cpp): a dataset's extent is read from the file and was
+// allocated as claimed, so a corrupt extent threw std::bad_alloc (not an IoError: --resume did not fall
+// back) or allocated gigabytes before the read failed. The extent is now checked against the file's size.
+TEST(Checkpoint, ADatasetWhoseExtentClaimsMoreThanTheFileHoldsIsAnIoErrorNamingIt) {
+  const fs::path d = freshDir("claim");
+  mb::StateArchive s;
+  s.f32["claim"].assign(12345, 1.0f);
+  mb::writeCheckpoint(d / "s.h5", s);
+  const std::string bytes = mb::readFile(d / "s.h5");
+  // The dataspace message holds the extent (and the same maximum extent) as 8-byte little-endian counts.
+  const auto pattern = [](std::uint64_t v) { return std::string(reinterpret_cast<const char*>(&v), 8); };
+  for (const std::uint64_t claim : {std::uint64_t(1) << 40, std::uint64_t(1) << 28}) {
+    std::string patched = bytes;
+    int replaced = 0;
+    for (std::size_t at = patched.find(pattern(12345)); at != std::string::npos; at = patched.find(pattern(12345), at + 8)) {
+      patched.replace(at, 8, pattern(claim));
+      ++replaced;
+    }
+    ASSERT_GE(replaced, 1) << "the extent 12345 should appear in the file as an 8-byte count";
+    mb::writeFileAtomic(d / "patched.h5", patched);
+    expectThrowsNaming([&] { mb::readCheckpoint(d / "patched.h5"); }, d / "patched.h5", "dataset 'claim': claims");
+  }
+  fs::remove_all(d);
+}
+
+// Inputs the checkpoint fuzzer (tests/fuzz/checkpoint_fuzz.cpp) stopped on, kept in
+// tests/fuzz/regressions/checkpoint/: each must be refused with an IoError naming the file. One makes
+// HDF5 itself ask malloc for 2^59 bytes for a corrupt object header; glibc refuses, HDF5 reports it, and
+// readCheckpoint throws (under ASan this needs allocator_may_return_null=1, which scripts/sanitize.sh and
+// scripts/fuzz.sh set, so that malloc fails as it does in production instead of aborting).
+TEST(Checkpoint, CorruptFilesFoundByFuzzingAreRefusedWithAnIoError) {
+  const fs::path dir = fs::path(MELTBURN_SOURCE_DIR) / "tests/fuzz/regressions/checkpoint";
+  int files = 0;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    ++files;
+    expectThrowsNaming([&] { mb::readCheckpoint(e.path()); }, e.path());
+  }
+  EXPECT_GE(files, 1) << "no inputs in " << dir;
 }
 
 TEST(Checkpoint, ConflictingNamesAreRefusedBeforeWriting) {
