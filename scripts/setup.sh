@@ -7,4 +7,7 @@ apt-get install -y -qq --no-install-recommends \
   build-essential cmake ninja-build pkg-config \
   libeigen3-dev libtbb-dev libopenvdb-dev libboost-iostreams-dev libhdf5-dev \
   libsuitesparse-dev libopenblas-dev nlohmann-json3-dev libcli11-dev \
-  libgtest-dev libgmock-dev googletest libbenchmark-dev >/dev/null
+  libgtest-dev libgmock-dev googletest libbenchmark-dev \
+  clang-14 clang libclang-rt-14-dev >/dev/null
+# clang and its compiler-rt (ASan, UBSan, TSan and libFuzzer runtimes) are for scripts/sanitize.sh and
+# scripts/fuzz.sh; the normal build uses g++.

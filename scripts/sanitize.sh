@@ -1,0 +1,64 @@
+#!/usr/bin/env bash
+# The sanitizer passes (issue 17), each in its own build folder, built with clang:
+#
+#   bash scripts/sanitize.sh [asan] [tsan]        (default: both)
+#
+# asan: build-asan, MELTBURN_SANITIZE=address,undefined (UB aborts the test), the engine, the command and
+#       the tests (no benchmarks), then the tests labelled `fast` (tests/slow_tests.txt lists the others).
+#       CI runs this pass after the normal suite.
+# tsan: build-tsan, MELTBURN_SANITIZE=thread, the engine and the test programs of the schedule and of the
+#       systems run at one and two threads, then the tests labelled `threads`, with
+#       tests/sanitize/tsan.supp.
+# Sanitized builds use -O1 with line tables (CMakeLists.txt). clang, not g++: on these 2-core machines g++
+# took about five times as long per instrumented file. JOBS (default: the core count) sets the build's and
+# ctest's parallelism. Exit status: that of the first pass that fails.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+jobs=${JOBS:-$(nproc)}
+passes=("$@")
+[ ${#passes[@]} -gt 0 ] || passes=(asan tsan)
+
+# allocator_may_return_null: a malloc too large to serve returns NULL as glibc's does, so the libraries
+#   that check for it (HDF5 on a corrupt header's size) report an error instead of ASan aborting; C++
+#   operator new still reports, so our own allocations are checked as before.
+# detect_leaks with the suppressions of tests/sanitize/lsan.supp (each with its reason).
+export ASAN_OPTIONS="allocator_may_return_null=1:detect_leaks=1:strict_string_checks=1:check_initialization_order=1"
+export LSAN_OPTIONS="suppressions=$PWD/tests/sanitize/lsan.supp:print_suppressions=0"
+export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
+export TSAN_OPTIONS="suppressions=$PWD/tests/sanitize/tsan.supp:halt_on_error=1:second_deadlock_stack=1"
+
+configure() {  # configure DIR SANITIZERS
+  cmake -S . -B "$1" -G Ninja -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=Release \
+    -DMELTBURN_SANITIZE="$2" -DMELTBURN_BUILD_TESTS=ON -DMELTBURN_BUILD_BENCH=OFF -DMELTBURN_FUZZ=OFF >/dev/null
+}
+
+run_ctest() {  # run_ctest DIR LABEL
+  local count
+  count=$(ctest --test-dir "$1" -N -L "$2" | sed -n 's/^Total Tests: //p')
+  if [ -z "$count" ] || [ "$count" -eq 0 ]; then
+    echo "sanitize.sh: no tests labelled $2 in $1" >&2
+    return 1
+  fi
+  ctest --test-dir "$1" -L "$2" --output-on-failure -j"$jobs"
+}
+
+for pass in "${passes[@]}"; do
+  start=$(date +%s)
+  case "$pass" in
+    asan)
+      configure build-asan address,undefined
+      cmake --build build-asan -j"$jobs"
+      built=$(date +%s)
+      run_ctest build-asan fast
+      ;;
+    tsan)
+      configure build-tsan thread
+      cmake --build build-tsan -j"$jobs" --target meltburn schedule_test simulation_test world_test \
+        dynamics_test liquid_test coupling_test heat_test melt_test
+      built=$(date +%s)
+      run_ctest build-tsan threads
+      ;;
+    *) echo "sanitize.sh: unknown pass '$pass' (asan or tsan)" >&2; exit 2 ;;
+  esac
+  echo "sanitize.sh: $pass passed: build $((built - start)) s, tests $(($(date +%s) - built)) s"
+done
