@@ -176,9 +176,9 @@ void writeText(const fs::path& path, hid_t file, hid_t lcpl, const std::string& 
 }
 
 /// A dataset's extent and element size are read from the file, so one flipped bit can claim any size, and
-/// the reader would allocate it (std::length_error or bad_alloc escaped readCheckpoint, and --resume did
-/// not fall back; a claim of a few GiB was allocated and filled before the hash check refused it). The
-/// claim is checked against the bytes that hold the data: never more than the file, and, unfiltered,
+/// the reader allocated what was claimed: past memory, std::bad_alloc escaped readCheckpoint, which is not
+/// the IoError --resume falls back on; a claim of a few GiB was allocated and zero-filled before the read
+/// failed. The claim is checked against the bytes that hold the data: never more than the file, and, unfiltered,
 /// stored byte for byte (chunks may pad, so at least the claim); a filtered (deflate) dataset may expand
 /// up to deflate's limit of about 1032:1.
 void checkDatasetSize(const fs::path& path, hid_t ds, const std::string& name, hsize_t count,

@@ -173,9 +173,9 @@ TEST(Checkpoint, CorruptedValuesAreDetectedByTheStoredHash) {
   fs::remove_all(d);
 }
 
-// Found while fuzzing (tests/fuzz/checkpoint_fuzz.cpp): a dataset's extent is read from the file and was
-// allocated as claimed, so a corrupt extent threw std::bad_alloc (not an IoError: --resume did not fall
-// back) or allocated gigabytes before the read failed. The extent is now checked against the file's size.
+// Found while writing the checkpoint fuzzer (tests/fuzz/checkpoint_fuzz.cpp): a dataset's extent is read
+// from the file and was allocated as claimed, so a corrupt extent threw std::bad_alloc (not an IoError:
+// --resume did not fall back) or allocated gigabytes before the read failed. It is now checked first.
 TEST(Checkpoint, ADatasetWhoseExtentClaimsMoreThanTheFileHoldsIsAnIoErrorNamingIt) {
   const fs::path d = freshDir("claim");
   mb::StateArchive s;
