@@ -6,6 +6,8 @@ option(MELTBURN_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(MELTBURN_BUILD_BENCH "Build the Google Benchmark programs" ON)
 set(MELTBURN_SANITIZE "" CACHE STRING
   "Sanitizers for the engine, tests and tools, as -fsanitize takes them: address,undefined or thread (empty: none)")
+set(MELTBURN_SANITIZE_SKIP "" CACHE STRING
+  "Checks of MELTBURN_SANITIZE to leave out, as -fno-sanitize takes them (scripts/sanitize.sh says which and why)")
 option(MELTBURN_FUZZ "Build the libFuzzer targets of tests/fuzz (clang only; scripts/fuzz.sh)" OFF)
 
 set(CMAKE_CXX_STANDARD 20)
@@ -19,15 +21,23 @@ endif()
 set(CMAKE_CXX_FLAGS_RELEASE "-O2 -DNDEBUG")
 
 # Set before any target so the engine, the command, the tests and the benchmarks are all instrumented: a
-# sanitizer sees only the code compiled with it, and ASan's container checks need both sides of a call.
+# sanitizer sees only the code compiled with it.
 if(MELTBURN_SANITIZE)
   set(MELTBURN_SANITIZE_FLAGS -fsanitize=${MELTBURN_SANITIZE} -fno-omit-frame-pointer)
   if(MELTBURN_SANITIZE MATCHES "undefined")
     # UBSan only prints and carries on by default; a test must fail on undefined behaviour.
     list(APPEND MELTBURN_SANITIZE_FLAGS -fno-sanitize-recover=undefined)
+    if(CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+      # Third-party code it must not instrument, each with its reason (UBSan cannot suppress at run time
+      # what -fno-sanitize-recover makes fatal).
+      list(APPEND MELTBURN_SANITIZE_FLAGS -fsanitize-ignorelist=${PROJECT_SOURCE_DIR}/tests/sanitize/ubsan_ignorelist.txt)
+    endif()
   endif()
   # -O1 with line tables: reports name the line, and the instrumented suite builds and runs in CI's time.
   set(CMAKE_CXX_FLAGS_RELEASE "-O1 -g1 -DNDEBUG")
+  if(MELTBURN_SANITIZE_SKIP)
+    list(APPEND MELTBURN_SANITIZE_FLAGS -fno-sanitize=${MELTBURN_SANITIZE_SKIP})
+  endif()
   add_compile_options(${MELTBURN_SANITIZE_FLAGS})
   add_link_options(${MELTBURN_SANITIZE_FLAGS})
 endif()
@@ -38,7 +48,7 @@ find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(TBB REQUIRED CONFIG)
 list(APPEND CMAKE_MODULE_PATH /usr/lib/x86_64-linux-gnu/cmake/OpenVDB)
 find_package(OpenVDB REQUIRED)
-find_package(HDF5 REQUIRED COMPONENTS C CXX)
+find_package(HDF5 REQUIRED COMPONENTS C)
 find_package(nlohmann_json 3.11 REQUIRED)
 find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
 find_library(CHOLMOD_LIBRARY cholmod REQUIRED)

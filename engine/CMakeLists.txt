@@ -1,6 +1,8 @@
 # The engine is one shared library. OpenVDB, HDF5 and CHOLMOD are private dependencies: only
 # engine/io/*.cpp and engine/solve/cholmod*.cpp include their headers, so a host that links
-# meltburn::engine never sees them.
+# meltburn::engine never sees them. Only HDF5's C library: its C++ library, once loaded, calls H5close
+# from its own static destructor, and that exit-time close of a file whose close failed (a full disk)
+# crashed the process (H5F__close_cb) after a checkpoint write had already failed cleanly.
 file(GLOB_RECURSE MELTBURN_ENGINE_SOURCES CONFIGURE_DEPENDS
   ${PROJECT_SOURCE_DIR}/engine/*.cpp
   ${PROJECT_SOURCE_DIR}/systems/*.cpp)
@@ -14,7 +16,7 @@ target_include_directories(meltburn_engine PUBLIC
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}/meltburn>)
 target_link_libraries(meltburn_engine
   PUBLIC TBB::tbb Eigen3::Eigen
-  PRIVATE OpenVDB::openvdb hdf5::hdf5 hdf5::hdf5_cpp nlohmann_json::nlohmann_json
+  PRIVATE OpenVDB::openvdb hdf5::hdf5 nlohmann_json::nlohmann_json
           ${CHOLMOD_LIBRARY} ${SUITESPARSECONFIG_LIBRARY})
 target_include_directories(meltburn_engine PRIVATE ${CHOLMOD_INCLUDE_DIR})
 target_compile_options(meltburn_engine PRIVATE -Wall -Wextra)

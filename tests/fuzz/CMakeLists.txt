@@ -23,7 +23,7 @@ add_library(meltburn_fuzz_readers STATIC
 target_include_directories(meltburn_fuzz_readers PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(meltburn_fuzz_readers
   PUBLIC TBB::tbb Eigen3::Eigen
-  PRIVATE OpenVDB::openvdb hdf5::hdf5 hdf5::hdf5_cpp nlohmann_json::nlohmann_json)
+  PRIVATE OpenVDB::openvdb hdf5::hdf5 nlohmann_json::nlohmann_json)
 target_compile_options(meltburn_fuzz_readers PRIVATE ${MELTBURN_FUZZ_INSTRUMENT})
 
 foreach(target scene_fuzz obj_fuzz checkpoint_fuzz)

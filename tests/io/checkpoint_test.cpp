@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <fstream>
 #include <functional>
 #include <limits>
 #include <random>
@@ -211,6 +212,24 @@ TEST(Checkpoint, CorruptFilesFoundByFuzzingAreRefusedWithAnIoError) {
     expectThrowsNaming([&] { mb::readCheckpoint(e.path()); }, e.path());
   }
   EXPECT_GE(files, 1) << "no inputs in " << dir;
+}
+
+// Found by the ASan pass (scripts/sanitize.sh): AWritePastTheFileSizeLimitFailsNamingTheFileAndKeepsTheOldOne
+// died with SIGSEGV in H5F__close_cb after its IoError. HDF5's C++ library, once loaded, calls H5close from
+// its own static destructor (H5::H5Library::termH5cpp), which closes the file whose H5Fclose failed;
+// H5dont_atexit stops only the C library's handler. The engine uses the C API alone, and g++'s --as-needed
+// had hidden the problem by dropping the unused library; clang's link keeps it. It is no longer linked.
+TEST(Checkpoint, TheHdf5CppLibraryIsNotLoaded) {
+  std::ifstream maps("/proc/self/maps");
+  ASSERT_TRUE(maps) << "cannot read /proc/self/maps";
+  bool c = false, cpp = false;
+  for (std::string line; std::getline(maps, line);) {
+    const std::size_t at = line.find("libhdf5");
+    if (at == std::string::npos) continue;
+    (line.find("cpp", at) != std::string::npos ? cpp : c) = true;
+  }
+  EXPECT_TRUE(c) << "the HDF5 C library should be mapped (the engine links it)";
+  EXPECT_FALSE(cpp) << "HDF5's C++ library is mapped: its exit-time H5close crashes on a file whose close failed";
 }
 
 TEST(Checkpoint, ConflictingNamesAreRefusedBeforeWriting) {
