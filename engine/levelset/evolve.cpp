@@ -298,8 +298,11 @@ int advectLevelSetBand(const GridShape& g, const Array3f& u, const Array3f& v, c
   // Substeps are grouped into chunks in which the fastest point moves at most a cell; each chunk
   // rebuilds the band around the moved interface, so it can never outrun the band (width >= 4 cells:
   // the interface stays at least 3 cells, WENO5's reach, inside it over a chunk).
+  // A still or slow flow moves the interface less than a cell over the whole step: one chunk. (The old
+  // int(floor(1 / max(cellsPerSubstep, 1e-12))) converted 1e12 to int, undefined behaviour that UBSan
+  // reported for every still liquid; x86 gave INT_MIN, so it rebuilt the band every substep.)
   const double cellsPerSubstep = maxRate * h;
-  const int perChunk = std::max(1, int(std::floor(1.0 / std::max(cellsPerSubstep, 1e-12))));
+  const int perChunk = cellsPerSubstep * n <= 1.0 ? n : std::max(1, int(std::floor(1.0 / cellsPerSubstep)));
   ensureShape(ws.stage1, phi);
   ensureShape(ws.stage2, phi);
   float* p = phi.ptr();

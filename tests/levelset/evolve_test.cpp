@@ -416,5 +416,24 @@ TEST(LevelSetAdvectionBand, BitIdenticalAtOneAndTwoThreads) {
   EXPECT_EQ(a.data, b.data);
 }
 
+// Found by the ASan+UBSan pass (scripts/sanitize.sh asan-full): a still flow made the chunk length
+// int(floor(1 / 1e-12)), a float-to-int conversion out of range (undefined behaviour, reported for every
+// still liquid: Liquid.StillPoolStaysStill and eight more). A still or slow flow is now one chunk, and
+// leaves the interface where it is.
+TEST(LevelSetAdvectionBand, AStillOrSlowFlowLeavesTheInterfaceInPlace) {
+  const BandCase bc;
+  for (const double speed : {0.0, 1e-9}) {
+    Array3f u, v, w, phi = bc.phi0;
+    fillMac(bc.g, u, v, w, [&](const Vec3d&) { return Vec3d(speed, 0, 0); });
+    LevelSetWorkspace ws;
+    EXPECT_GE(advectLevelSetBand(bc.g, u, v, w, 0.1, phi, ws, 6.0), 1);
+    double maxMove = 0;
+    for (std::size_t i = 0; i < phi.size(); ++i)
+      if (std::abs(bc.phi0.data[i]) < 4 * bc.g.dx) maxMove = std::max(maxMove, double(std::abs(phi.data[i] - bc.phi0.data[i])));
+    // It moves by speed * dt = 1e-10 m at most (0 when still), far below a float's resolution of phi here.
+    EXPECT_LE(maxMove, 1e-7) << "speed " << speed;
+  }
+}
+
 }  // namespace
 }  // namespace mb
