@@ -116,10 +116,16 @@ struct ArchiveVisitor final : World::NamedVisitor, FieldVisitor {
   void values(std::string_view n, std::vector<std::int8_t>& a, FieldRole r) override {
     if (r != FieldRole::State) return;
     std::vector<std::uint8_t>& bytes = load ? scratch : archive->u8[prefix + std::string(n)];
-    if (!load) { bytes.resize(a.size()); std::memcpy(bytes.data(), a.data(), a.size()); return; }
+    // memcpy only when there are bytes: an empty vector's data() may be null, and memcpy from or to null
+    // is undefined even for 0 bytes (UBSan: a dry melt-into-liquid scene has no particle signs yet).
+    if (!load) {
+      bytes.resize(a.size());
+      if (!a.empty()) std::memcpy(bytes.data(), a.data(), a.size());
+      return;
+    }
     move(archive->u8, n, bytes, false);
     a.resize(bytes.size());
-    std::memcpy(a.data(), bytes.data(), bytes.size());
+    if (!bytes.empty()) std::memcpy(a.data(), bytes.data(), bytes.size());
   }
   std::vector<std::uint8_t> scratch;
 };

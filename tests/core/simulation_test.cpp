@@ -138,5 +138,23 @@ TEST(Host, CanCancelFromACallbackAndUseItsOwnArena) {
   EXPECT_EQ(calls, 1);
 }
 
+// Found by the ASan+UBSan pass (Melting.NodeIdsPersistAcrossRemeshes): a melting solid's liquid starts dry,
+// its particle signs (int8, stored as bytes) are empty, and the snapshot memcpy'd from their data(), which
+// may be null: undefined even for 0 bytes. Saving and loading such a state must still be exact.
+TEST(Determinism, ADryMeltIntoLiquidStateSavesAndLoadsExactly) {
+  const SceneDef s = parseScene(R"({"name": "dry_melt", "fluid": {"size": [1, 1, 1], "resolution": 8},
+    "solids": [{"name": "cube", "shape": {"type": "box", "center": [0.5, 0.3, 0.5], "size": [0.3, 0.3, 0.3]},
+                "lattice_spacing": 0.15, "refinement_levels": 0, "melt_rate": 0.05}]})");
+  Simulation a(s);
+  const StateArchive dry = a.saveState();
+  bool emptyBytes = false;
+  for (const auto& [name, v] : dry.u8) emptyBytes = emptyBytes || v.empty();
+  EXPECT_TRUE(emptyBytes) << "the dry liquid should hold empty particle arrays";
+  Simulation b(s);
+  b.loadState(dry);
+  EXPECT_EQ(b.stateHash(), a.stateHash());
+  EXPECT_EQ(describeDifference(b.saveState(), dry), "");
+}
+
 }  // namespace
 }  // namespace mb
