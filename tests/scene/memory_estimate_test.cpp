@@ -12,7 +12,21 @@
 
 namespace fs = std::filesystem;
 
+// AddressSanitizer replaces the allocator: its shadow memory, red zones and a 256 MiB quarantine of freed
+// blocks doubled the measured peak (346 MiB against 147 MiB estimated in build-asan), so what is measured
+// there is ASan, not the engine.
+#if defined(__SANITIZE_ADDRESS__)
+#define MELTBURN_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define MELTBURN_ASAN 1
+#endif
+#endif
+
 TEST(MemoryEstimate, WithinAThirdOfTheMeasuredPeak) {
+#ifdef MELTBURN_ASAN
+  GTEST_SKIP() << "the peak of an AddressSanitizer build measures ASan's allocator, not the engine's memory";
+#endif
   mb::SceneDef s = mb::loadScene(std::string(MELTBURN_SOURCE_DIR) + "/scenes/smoke_plume.json");
   s.fluid.resolution = 64;  // 64 x 128 x 64 cells: large enough that the grids dominate the libraries
   const fs::path dir = fs::temp_directory_path() / ("meltburn_mem_" + std::to_string(::getpid()));
