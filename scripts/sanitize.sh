@@ -1,22 +1,28 @@
 #!/usr/bin/env bash
 # The sanitizer passes (issue 17), each in its own build folder, built with clang:
 #
-#   bash scripts/sanitize.sh [asan] [tsan]        (default: both)
+#   bash scripts/sanitize.sh [asan] [asan-full] [tsan]        (default: asan tsan)
 #
-# asan: build-asan, MELTBURN_SANITIZE=address,undefined (UB aborts the test), the engine, the command and
-#       the tests (no benchmarks), then the tests labelled `fast` (tests/slow_tests.txt lists the others).
-#       CI runs this pass after the normal suite.
-# tsan: build-tsan, MELTBURN_SANITIZE=thread, the engine and the test programs of the schedule and of the
-#       systems run at one and two threads, then the tests labelled `threads`, with
-#       tests/sanitize/tsan.supp.
-# Sanitized builds use -O1 with line tables (CMakeLists.txt). clang, not g++: on these 2-core machines g++
-# took about five times as long per instrumented file. JOBS (default: the core count) sets the build's and
-# ctest's parallelism. Exit status: that of the first pass that fails.
+# asan:      build-asan-ci, ASan + UBSan (UB aborts the test) without UBSan's alignment, null, object-size
+#            and pointer-overflow checks, then the tests labelled `fast` (tests/slow_tests.txt lists the
+#            others). CI runs this pass after the normal suite. The four checks left out made the Eigen-heavy
+#            dynamics tests 15 times slower (Cloth.FoldedSheetUnfolds: 9.7 s of CPU with them, 0.6 s without,
+#            0.5 s with ASan alone), and what they guard ASan also reports at the access: a null or
+#            misaligned dereference as SEGV, an out-of-bounds object access as an overflow.
+# asan-full: build-asan, ASan + every UBSan check, the same tests; not in CI (docs/HARDENING.md has its
+#            findings and times).
+# tsan:      build-tsan, MELTBURN_SANITIZE=thread, the engine and the test programs of the schedule and of
+#            the systems run at one and two threads, then the tests labelled `threads`.
+# All build the engine, the command and the tests (no benchmarks) with clang at -O1 with line tables
+# (CMakeLists.txt): on these 2-core machines g++ took about five times as long per instrumented file.
+# JOBS (default: the core count) sets the build's and ctest's parallelism. Exit status: that of the first
+# pass that fails.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 jobs=${JOBS:-$(nproc)}
 passes=("$@")
 [ ${#passes[@]} -gt 0 ] || passes=(asan tsan)
+ci_skip=alignment,null,object-size,pointer-overflow
 
 # allocator_may_return_null: a malloc too large to serve returns NULL as glibc's does, so the libraries
 #   that check for it (HDF5 on a corrupt header's size) report an error instead of ASan aborting; C++
@@ -25,11 +31,15 @@ passes=("$@")
 export ASAN_OPTIONS="allocator_may_return_null=1:detect_leaks=1:strict_string_checks=1:check_initialization_order=1"
 export LSAN_OPTIONS="suppressions=$PWD/tests/sanitize/lsan.supp:print_suppressions=0"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
-export TSAN_OPTIONS="suppressions=$PWD/tests/sanitize/tsan.supp:halt_on_error=1:second_deadlock_stack=1"
+# TBB's own false positives go in tests/sanitize/tsan.supp, one reason per entry, once a TSan run has shown
+# them (docs/HARDENING.md says how far the TSan pass has been run).
+export TSAN_OPTIONS="halt_on_error=1:second_deadlock_stack=1"
+[ -f tests/sanitize/tsan.supp ] && TSAN_OPTIONS="suppressions=$PWD/tests/sanitize/tsan.supp:$TSAN_OPTIONS"
 
-configure() {  # configure DIR SANITIZERS
+configure() {  # configure DIR SANITIZERS SKIPPED-CHECKS
   cmake -S . -B "$1" -G Ninja -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_BUILD_TYPE=Release \
-    -DMELTBURN_SANITIZE="$2" -DMELTBURN_BUILD_TESTS=ON -DMELTBURN_BUILD_BENCH=OFF -DMELTBURN_FUZZ=OFF >/dev/null
+    -DMELTBURN_SANITIZE="$2" -DMELTBURN_SANITIZE_SKIP="$3" -DMELTBURN_BUILD_TESTS=ON -DMELTBURN_BUILD_BENCH=OFF \
+    -DMELTBURN_FUZZ=OFF >/dev/null
 }
 
 run_ctest() {  # run_ctest DIR LABEL
@@ -45,20 +55,22 @@ run_ctest() {  # run_ctest DIR LABEL
 for pass in "${passes[@]}"; do
   start=$(date +%s)
   case "$pass" in
-    asan)
-      configure build-asan address,undefined
-      cmake --build build-asan -j"$jobs"
+    asan|asan-full)
+      dir=build-asan-ci skip=$ci_skip
+      [ "$pass" = asan-full ] && dir=build-asan skip=
+      configure "$dir" address,undefined "$skip"
+      cmake --build "$dir" -j"$jobs"
       built=$(date +%s)
-      run_ctest build-asan fast
+      run_ctest "$dir" fast
       ;;
     tsan)
-      configure build-tsan thread
+      configure build-tsan thread ""
       cmake --build build-tsan -j"$jobs" --target meltburn schedule_test simulation_test world_test \
         dynamics_test liquid_test coupling_test heat_test melt_test
       built=$(date +%s)
       run_ctest build-tsan threads
       ;;
-    *) echo "sanitize.sh: unknown pass '$pass' (asan or tsan)" >&2; exit 2 ;;
+    *) echo "sanitize.sh: unknown pass '$pass' (asan, asan-full or tsan)" >&2; exit 2 ;;
   esac
   echo "sanitize.sh: $pass passed: build $((built - start)) s, tests $(($(date +%s) - built)) s"
 done

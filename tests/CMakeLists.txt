@@ -22,7 +22,8 @@ file(STRINGS [[${CMAKE_CURRENT_SOURCE_DIR}/slow_tests.txt]] slow REGEX \"^[^#]\"
 foreach(target IN ITEMS ${MELTBURN_TEST_TARGETS})
   foreach(test IN LISTS \${target}_TESTS)
     set(labels)
-    if(NOT test IN_LIST slow)
+    list(FIND slow \"\${test}\" at)  # not IN_LIST: ctest reads this file under CMake's oldest policies
+    if(at EQUAL -1)
       list(APPEND labels fast)
     endif()
     if(test MATCHES \"OneAndTwoThreads|ThreadIndependent|Concurrently|^Schedule\\\\.|^Determinism\\\\.\")
