@@ -9,7 +9,8 @@
 # tests/fuzz/regressions/TARGET/; what it finds new goes to build-fuzz/corpus/TARGET/ (kept between runs,
 # not in git), a failing input to build-fuzz/artifacts/. The readers take files, so each input is written
 # to a temporary file in /dev/shm first (tests/fuzz/fuzz_file.h). An input that takes over 10 s is a hang,
-# over 2 GiB of memory an OOM; leaks are failures (tests/sanitize/lsan.supp lists HDF5's own, with why).
+# over 2 GiB of memory an OOM; leaks are failures (tests/sanitize/asan.supp and lsan.supp list HDF5's own
+# faults, with why).
 # Exit status: 0 when every target ran clean, 1 when one found something (its artifact is named).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -33,7 +34,7 @@ cmake --build build-fuzz -j"${JOBS:-$(nproc)}" --target "${targets[@]/%/_fuzz}"
 
 # As in scripts/sanitize.sh: a malloc too large to serve returns NULL, as glibc's does, so HDF5 reports a
 # corrupt header's size as an error instead of ASan aborting (operator new still reports).
-export ASAN_OPTIONS="allocator_may_return_null=1"
+export ASAN_OPTIONS="allocator_may_return_null=1:suppressions=$root/tests/sanitize/asan.supp"
 export LSAN_OPTIONS="suppressions=$root/tests/sanitize/lsan.supp:print_suppressions=0"
 mkdir -p build-fuzz/artifacts
 status=0

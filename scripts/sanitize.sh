@@ -27,8 +27,8 @@ ci_skip=alignment,null,object-size,pointer-overflow
 # allocator_may_return_null: a malloc too large to serve returns NULL as glibc's does, so the libraries
 #   that check for it (HDF5 on a corrupt header's size) report an error instead of ASan aborting; C++
 #   operator new still reports, so our own allocations are checked as before.
-# detect_leaks with the suppressions of tests/sanitize/lsan.supp (each with its reason).
-export ASAN_OPTIONS="allocator_may_return_null=1:detect_leaks=1:strict_string_checks=1:check_initialization_order=1"
+# detect_leaks; the suppressions of tests/sanitize/asan.supp and lsan.supp, each with its reason.
+export ASAN_OPTIONS="allocator_may_return_null=1:detect_leaks=1:strict_string_checks=1:check_initialization_order=1:suppressions=$PWD/tests/sanitize/asan.supp"
 export LSAN_OPTIONS="suppressions=$PWD/tests/sanitize/lsan.supp:print_suppressions=0"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
 # TBB's own false positives go in tests/sanitize/tsan.supp, one reason per entry, once a TSan run has shown

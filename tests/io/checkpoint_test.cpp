@@ -203,7 +203,9 @@ TEST(Checkpoint, ADatasetWhoseExtentClaimsMoreThanTheFileHoldsIsAnIoErrorNamingI
 // tests/fuzz/regressions/checkpoint/: each must be refused with an IoError naming the file. One makes
 // HDF5 itself ask malloc for 2^59 bytes for a corrupt object header; glibc refuses, HDF5 reports it, and
 // readCheckpoint throws (under ASan this needs allocator_may_return_null=1, which scripts/sanitize.sh and
-// scripts/fuzz.sh set, so that malloc fails as it does in production instead of aborting).
+// scripts/fuzz.sh set, so that malloc fails as it does in production instead of aborting). Another makes
+// HDF5 read past an attribute name that is not NUL-terminated (tests/sanitize/asan.supp says why that
+// report is HDF5's); the normal build refuses it like any corrupt file.
 TEST(Checkpoint, CorruptFilesFoundByFuzzingAreRefusedWithAnIoError) {
   const fs::path dir = fs::path(MELTBURN_SOURCE_DIR) / "tests/fuzz/regressions/checkpoint";
   int files = 0;
