@@ -65,7 +65,9 @@ template <class Exact>
 MacCheck checkMac(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, const Exact& exact) {
   MacCheck m;
   const double L = g.dx * g.nx;
-  auto at = [&](const Vec3d& x) { return L * exact((x - g.origin) / L); };
+  // Returns a Vec3d, not auto: L * exact(...) is an Eigen expression that refers to exact's temporary result,
+  // which dies at the end of the return (ASan: stack-use-after-scope in every test below).
+  auto at = [&](const Vec3d& x) -> Vec3d { return L * exact((x - g.origin) / L); };
   auto upd = [&](double num, double ex) {
     m.maxError = std::max(m.maxError, std::abs(num - ex));
     m.maxSpeed = std::max(m.maxSpeed, std::abs(ex));
@@ -98,7 +100,7 @@ TEST(PrescribedVelocity, DeformationFacesSecondOrderAndDiscretelyDivergenceFree)
     const GridShape g = cube(r == 0 ? 24 : 48, 2.0, Vec3d(-1, 0.5, 3));
     Array3f u, v, w;
     fillDeformation(g, t, T, u, v, w);
-    const MacCheck m = checkMac(g, u, v, w, [&](const Vec3d& q) { return deformationVelocity(q, t, T); });
+    const MacCheck m = checkMac(g, u, v, w, [&](const Vec3d& q) -> Vec3d { return deformationVelocity(q, t, T); });
     err[r] = m.maxError;
     std::printf("[deformation] n=%d: max face error %.3e (max speed %.3f), max |div| %.3e 1/s (speed/dx %.1f)\n",
                 g.nx, m.maxError, m.maxSpeed, m.maxDiv, m.maxSpeed / g.dx);
@@ -115,7 +117,7 @@ TEST(PrescribedVelocity, SingleVortexFacesAreFaceAveragesAndDivergenceFree) {
   g.nz = 2;
   Array3f u, v, w;
   fillSingleVortex(g, t, T, u, v, w);
-  const MacCheck m = checkMac(g, u, v, w, [&](const Vec3d& q) { return singleVortexVelocity(q, t, T); });
+  const MacCheck m = checkMac(g, u, v, w, [&](const Vec3d& q) -> Vec3d { return singleVortexVelocity(q, t, T); });
   std::printf("[single vortex] max face error %.3e (face average vs centre value), max |div| %.3e 1/s\n", m.maxError,
               m.maxDiv);
   EXPECT_LT(m.maxDiv, 1e-5 * m.maxSpeed / g.dx);
@@ -142,7 +144,7 @@ TEST(PrescribedVelocity, RigidRotationIsExactOnFacesAndDivergenceFree) {
   Array3f u, v, w;
   fillRigidRotation(g, c, omega, u, v, w);
   const double L = g.dx * g.nx;
-  const MacCheck m = checkMac(g, u, v, w, [&](const Vec3d& q) {
+  const MacCheck m = checkMac(g, u, v, w, [&](const Vec3d& q) -> Vec3d {
     return rigidRotationVelocity(c, omega, g.origin + L * q) / L;
   });
   std::printf("[rotation] max face error %.3e, max |div| %.3e 1/s\n", m.maxError, m.maxDiv);
