@@ -3,7 +3,8 @@
 // A checkpoint is our own file, but by the time it is read it has been on a farm's disks and network:
 // truncated by a full disk, flipped bits, a stray file of the same name. Any bytes must end in an
 // IoError (--resume then falls back to the checkpoint before) or a state whose hash matches the one
-// stored; anything else is a finding. The corpus is real checkpoints of small scenes.
+// stored; anything else is a finding. The corpus is real checkpoints of the small scenes in
+// tests/fuzz/checkpoint_scenes/ (`meltburn run SCENE --out DIR --threads 1`, frame 2; one cut to half).
 #include <cstdint>
 
 #include "engine/io/checkpoint.h"
