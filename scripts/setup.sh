@@ -8,6 +8,7 @@ apt-get install -y -qq --no-install-recommends \
   libeigen3-dev libtbb-dev libopenvdb-dev libboost-iostreams-dev libhdf5-dev \
   libsuitesparse-dev libopenblas-dev nlohmann-json3-dev libcli11-dev \
   libgtest-dev libgmock-dev googletest libbenchmark-dev \
-  libpng-dev libembree-dev >/dev/null
-# Optional, not installed here: ffmpeg (the preview's movie.mp4) and blender (scripts/blender_import.py
-# and its test, skipped where blender is absent).
+  libpng-dev libembree-dev clang-14 clang libclang-rt-14-dev >/dev/null
+# clang and its compiler-rt (ASan, UBSan, TSan and libFuzzer runtimes) are for scripts/sanitize.sh and
+# scripts/fuzz.sh; the normal build uses g++. Optional, not installed here: ffmpeg (the preview's
+# movie.mp4) and blender (scripts/blender_import.py and its test, skipped where blender is absent).

@@ -4,10 +4,13 @@
 #include <unistd.h>
 
 #include <cmath>
+#include <cstdint>
 #include <cstring>
+#include <fstream>
 #include <functional>
 #include <limits>
 #include <random>
+#include <string>
 
 #include "engine/io/atomic_file.h"
 #include "tests/support/file_size_limit.h"
@@ -169,6 +172,66 @@ TEST(Checkpoint, CorruptedValuesAreDetectedByTheStoredHash) {
   mb::writeFileAtomic(d / "s.h5", bytes);
   expectThrowsNaming([&] { mb::readCheckpoint(d / "s.h5"); }, d / "s.h5", "hash");
   fs::remove_all(d);
+}
+
+// Found while writing the checkpoint fuzzer (tests/fuzz/checkpoint_fuzz.cpp): a dataset's extent is read
+// from the file and was allocated as claimed, so a corrupt extent threw std::bad_alloc (not an IoError:
+// --resume did not fall back) or allocated gigabytes before the read failed. It is now checked first.
+TEST(Checkpoint, ADatasetWhoseExtentClaimsMoreThanTheFileHoldsIsAnIoErrorNamingIt) {
+  const fs::path d = freshDir("claim");
+  mb::StateArchive s;
+  s.f32["claim"].assign(12345, 1.0f);
+  mb::writeCheckpoint(d / "s.h5", s);
+  const std::string bytes = mb::readFile(d / "s.h5");
+  // The dataspace message holds the extent (and the same maximum extent) as 8-byte little-endian counts.
+  const auto pattern = [](std::uint64_t v) { return std::string(reinterpret_cast<const char*>(&v), 8); };
+  for (const std::uint64_t claim : {std::uint64_t(1) << 40, std::uint64_t(1) << 28}) {
+    std::string patched = bytes;
+    int replaced = 0;
+    for (std::size_t at = patched.find(pattern(12345)); at != std::string::npos; at = patched.find(pattern(12345), at + 8)) {
+      patched.replace(at, 8, pattern(claim));
+      ++replaced;
+    }
+    ASSERT_GE(replaced, 1) << "the extent 12345 should appear in the file as an 8-byte count";
+    mb::writeFileAtomic(d / "patched.h5", patched);
+    expectThrowsNaming([&] { mb::readCheckpoint(d / "patched.h5"); }, d / "patched.h5", "dataset 'claim': claims");
+  }
+  fs::remove_all(d);
+}
+
+// Inputs the checkpoint fuzzer (tests/fuzz/checkpoint_fuzz.cpp) stopped on, kept in
+// tests/fuzz/regressions/checkpoint/: each must be refused with an IoError naming the file. One makes
+// HDF5 itself ask malloc for 2^59 bytes for a corrupt object header; glibc refuses, HDF5 reports it, and
+// readCheckpoint throws (under ASan this needs allocator_may_return_null=1, which scripts/sanitize.sh and
+// scripts/fuzz.sh set, so that malloc fails as it does in production instead of aborting). Another makes
+// HDF5 read past an attribute name that is not NUL-terminated (tests/sanitize/asan.supp says why that
+// report is HDF5's); the normal build refuses it like any corrupt file.
+TEST(Checkpoint, CorruptFilesFoundByFuzzingAreRefusedWithAnIoError) {
+  const fs::path dir = fs::path(MELTBURN_SOURCE_DIR) / "tests/fuzz/regressions/checkpoint";
+  int files = 0;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    ++files;
+    expectThrowsNaming([&] { mb::readCheckpoint(e.path()); }, e.path());
+  }
+  EXPECT_GE(files, 1) << "no inputs in " << dir;
+}
+
+// Found by the ASan pass (scripts/sanitize.sh): AWritePastTheFileSizeLimitFailsNamingTheFileAndKeepsTheOldOne
+// died with SIGSEGV in H5F__close_cb after its IoError. HDF5's C++ library, once loaded, calls H5close from
+// its own static destructor (H5::H5Library::termH5cpp), which closes the file whose H5Fclose failed;
+// H5dont_atexit stops only the C library's handler. The engine uses the C API alone, and g++'s --as-needed
+// had hidden the problem by dropping the unused library; clang's link keeps it. It is no longer linked.
+TEST(Checkpoint, TheHdf5CppLibraryIsNotLoaded) {
+  std::ifstream maps("/proc/self/maps");
+  ASSERT_TRUE(maps) << "cannot read /proc/self/maps";
+  bool c = false, cpp = false;
+  for (std::string line; std::getline(maps, line);) {
+    const std::size_t at = line.find("libhdf5");
+    if (at == std::string::npos) continue;
+    (line.find("cpp", at) != std::string::npos ? cpp : c) = true;
+  }
+  EXPECT_TRUE(c) << "the HDF5 C library should be mapped (the engine links it)";
+  EXPECT_FALSE(cpp) << "HDF5's C++ library is mapped: its exit-time H5close crashes on a file whose close failed";
 }
 
 TEST(Checkpoint, ConflictingNamesAreRefusedBeforeWriting) {
