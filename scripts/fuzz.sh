@@ -2,9 +2,12 @@
 # Builds the libFuzzer targets (tests/fuzz/, clang, MELTBURN_FUZZ=ON, in build-fuzz/) and runs each on its
 # corpus (issue 17). CI runs it as is: every target for 60 s.
 #
-#   bash scripts/fuzz.sh [--time S] [--runs N] [TARGET...]      TARGET: scene, obj, checkpoint (default all)
+#   bash scripts/fuzz.sh [--time S] [--runs N] [--seed K] [TARGET...]   TARGET: scene, obj, checkpoint (default all)
 #
 # --time S: stop each target after S seconds (default 60); --runs N: after N inputs instead (0: no limit).
+# --seed K: libFuzzer's random seed (default 0: a new one each run). CI passes a fixed seed, so that from
+# its clean corpus it tries the same inputs every run and a red run means a change broke something, not a
+# lucky draw: docs/HARDENING.md keeps an open HDF5 input that a long unseeded campaign reaches.
 # A target's seeds are tests/fuzz/corpus/TARGET/ and the inputs it once stopped on,
 # tests/fuzz/regressions/TARGET/; what it finds new goes to build-fuzz/corpus/TARGET/ (kept between runs,
 # not in git), a failing input to build-fuzz/artifacts/. The readers take files, so each input is written
@@ -15,12 +18,13 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
-seconds=60 runs=0 targets=()
+seconds=60 runs=0 seed=0 targets=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --time) seconds=$2; shift 2 ;;
     --runs) runs=$2; seconds=0; shift 2 ;;
-    -h|--help) sed -n '2,14p' "$0"; exit 0 ;;
+    --seed) seed=$2; shift 2 ;;
+    -h|--help) sed -n '2,17p' "$0"; exit 0 ;;
     scene|obj|checkpoint) targets+=("$1"); shift ;;
     *) echo "fuzz.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
@@ -46,7 +50,7 @@ for t in "${targets[@]}"; do
   [ -f "$root/tests/fuzz/$t.dict" ] && extra+=("-dict=$root/tests/fuzz/$t.dict")
   # Paths are absolute: scene_fuzz changes directory to scenes/ before libFuzzer reads its arguments.
   if build-fuzz/tests/fuzz/${t}_fuzz -max_total_time="$seconds" -runs="$([ "$runs" -gt 0 ] && echo "$runs" || echo -1)" \
-      -timeout=10 -rss_limit_mb=2048 -print_final_stats=1 "${extra[@]}" \
+      -timeout=10 -rss_limit_mb=2048 -seed="$seed" -print_final_stats=1 "${extra[@]}" \
       -artifact_prefix="$root/build-fuzz/artifacts/$t-" "$root/build-fuzz/corpus/$t" "${seeds[@]}" \
       > "build-fuzz/$t.log" 2>&1; then
     echo "fuzz.sh: $t: clean, $(sed -n 's/^stat::number_of_executed_units: *//p' "build-fuzz/$t.log") inputs in $(sed -n 's/^stat::average_exec_per_sec: *//p' "build-fuzz/$t.log") exec/s"
