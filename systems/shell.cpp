@@ -187,7 +187,6 @@ void registerShellSystems(Schedule& schedule, const SceneDef& scene, Entity flui
   SystemDesc remesh;
   remesh.name = "shell_remesh";
   remesh.access.read<ShellLevelSet>().write<SolidShell>().write<ShellMotion>();
-  if (burns) remesh.access.read<ShellBurning>();
   // The mesh is a function of phi: it is rebuilt only when phi differs from the phi it was built from
   // (the sheet burnt further, or a checkpoint was loaded). A sheet that does not burn keeps its mesh.
   auto built = std::make_shared<std::vector<std::vector<float>>>(scene.shells.size());
@@ -196,14 +195,10 @@ void registerShellSystems(Schedule& schedule, const SceneDef& scene, Entity flui
     const auto& owners = w.owners<ShellLevelSet>();
     for (std::size_t i = 0; i < sets.size(); ++i) {
       std::vector<float>& from = (*built)[i];
-      SolidShell& sh = w.require<SolidShell>(owners[i]);
-      const ShellBurning* burning = w.get<ShellBurning>(owners[i]);
-      if (from != sets[i].phi.data) {
-        remeshShell(sets[i], sh, w.get<ShellMotion>(owners[i]));
-        from = sets[i].phi.data;
-      }
-      // The nodes are lattice points: their temperature and Y are copies (for the PLY and the fuel band).
-      if (burning) copyReactionToNodes(*burning, float(sets[i].def.combustion->yMax), sh);
+      if (from == sets[i].phi.data) continue;
+      // A burning shell's nodes take their temperature and Y from the lattice in shell_burn, next.
+      remeshShell(sets[i], w.require<SolidShell>(owners[i]), w.get<ShellMotion>(owners[i]));
+      from = sets[i].phi.data;
     }
   };
   schedule.add(std::move(remesh));
