@@ -162,6 +162,7 @@ bool solidsBoundFluid(const SceneDef& scene) {
 void registerProjectionSystems(Schedule& s, const SceneDef& scene, Entity fluid) {
   if (scene.liquid && scene.liquid->velocity) return;  // validation modes: the velocity is prescribed
   if (solidsBoundFluid(scene)) s.add(makeRasterizeSolidsSystem(scene, fluid));
+  if (scene.liquid && (solidsBoundFluid(scene) || !scene.obstacles.empty())) s.add(makeLiquidInSolidsSystem(scene, fluid));
   s.add(makeProjectionSystem(scene, fluid));
 }
 

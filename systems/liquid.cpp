@@ -10,12 +10,15 @@
 #include "components/liquid.h"
 #include "components/mac_velocity.h"
 #include "components/material_level_set.h"
+#include "components/solid_boundary.h"
 #include "components/solid_motion.h"
 #include "engine/core/parallel.h"
 #include "engine/fluid/prescribed_velocity.h"
 #include "engine/levelset/evolve.h"
+#include "engine/levelset/extrapolate.h"
 #include "engine/levelset/geometry.h"
 #include "engine/levelset/shape.h"
+#include "systems/fluid_systems.h"
 #include "systems/liquid_systems.h"
 #include "systems/solid_systems.h"
 
@@ -27,6 +30,8 @@ namespace {
 // reinitialization work there only; beyond it phi is +-band): the particles live within 3 cells and
 // WENO5 reads 3 more.
 constexpr int kBandCells = 6;
+
+constexpr std::uint8_t kSolidKind = std::uint8_t(CellKind::Solid);
 
 // The reinitialization between the two corrections decides how much the particles can restore
 // (Zalesak's disk: PDE reinitialization with a 6-cell band -0.08% area, 5 cells -0.18%, the first-order
@@ -96,7 +101,8 @@ void createLiquidEntities(World& world, const SceneDef& scene, Entity fluid) {
     // The target starts at the liquid's volume at t = 0 (no spray yet); sources and sinks move it later.
     LiquidVolumeControl vc;
     vc.state.assign(3 + scene.sources.size(), 0.0);  // one "has started" flag per source (Emitter order)
-    vc.target() = vc.measured() = levelSetVolume(g, ls.phi);
+    // Moving solids are not on the grid yet, so a liquid shape that overlaps one counts its cells here.
+    vc.target() = vc.measured() = levelSetVolume(g, ls.phi, world.require<FluidDomain>(fluid).cellKind, kSolidKind);
     world.add(fluid, std::move(vc));
   }
   world.add(fluid, std::move(ls));
@@ -225,6 +231,28 @@ SystemDesc makeParticleLevelSetSystem(const SceneDef& scene, Entity fluid, std::
   return d;
 }
 
+// The cells the projection sees as Solid this substep: the SolidBoundary's once rasterize_solids has run,
+// else the static obstacles'.
+const Array3u8& solidCellKinds(World& w, Entity fluid) {
+  const Array3u8& fixed = w.require<FluidDomain>(fluid).cellKind;
+  const SolidBoundary* sb = w.get<SolidBoundary>(fluid);
+  return sb && sb->cellKind.size() == fixed.size() ? sb->cellKind : fixed;
+}
+
+SystemDesc makeLiquidInSolidsSystem(const SceneDef& scene, Entity fluid) {
+  SystemDesc d;
+  d.name = "liquid_in_solids";
+  d.access.read<FluidDomain>().write<LiquidLevelSet>();
+  if (solidsBoundFluid(scene)) d.access.read<SolidBoundary>();
+  auto ws = std::make_shared<CellExtensionWorkspace>();
+  d.run = [=](World& w, const StepContext&) {
+    const GridShape& g = w.require<FluidDomain>(fluid).shape;
+    const Array3u8& kinds = solidCellKinds(w, fluid);
+    extendIntoCells(g, kinds, kSolidKind, float(kBandCells * g.dx), w.require<LiquidLevelSet>(fluid).phi, *ws);
+  };
+  return d;
+}
+
 SystemDesc makePrescribedVelocitySystem(const SceneDef& scene, Entity fluid) {
   SystemDesc d;
   d.name = "prescribed_velocity";
@@ -248,7 +276,7 @@ SystemDesc makePrescribedVelocitySystem(const SceneDef& scene, Entity fluid) {
 double liquidVolume(World& world, Entity fluid) {
   const LiquidLevelSet* ls = world.get<LiquidLevelSet>(fluid);
   if (!ls) return -1.0;
-  return levelSetVolume(world.require<FluidDomain>(fluid).shape, ls->phi);
+  return levelSetVolume(world.require<FluidDomain>(fluid).shape, ls->phi, solidCellKinds(world, fluid), kSolidKind);
 }
 
 double sprayVolume(World& world, Entity fluid, int particlesPerCell) {

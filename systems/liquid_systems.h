@@ -30,11 +30,22 @@ SystemDesc makeLiquidAdvectionSystem(const SceneDef& scene, Entity fluid, std::s
 /// reseeding every liquid.reseed_every frames (with particles off: the reinitialization only).
 SystemDesc makeParticleLevelSetSystem(const SceneDef& scene, Entity fluid, std::shared_ptr<LiquidBuffers> buffers);
 
+/// liquid_in_solids (after rasterize_solids, before the projection): the level set and its particles never
+/// enter a solid (paper section VIII; Guendelman et al. 2005). In every Solid cell (moving solids where the
+/// dynamics just put them, kinematic objects, static obstacles) phi becomes the extension of the liquid
+/// outside (extendIntoCells, as PhysBAM's drivers extrapolate phi into objects after advecting it). So
+/// the liquid's volume is what lies outside the solids, a cell a solid uncovers takes the phase around it
+/// (a block melting under water adds its melt to the liquid), and the advection sees a surface that meets
+/// each solid at right angles and stays a distance across it. The marker particles are left alone.
+/// Registered when the scene has a liquid with solved velocity and solids, kinematic objects or obstacles.
+SystemDesc makeLiquidInSolidsSystem(const SceneDef& scene, Entity fluid);
+
 /// prescribed_velocity (validation modes): the MAC velocity set to the scene's prescribed flow at the
 /// substep's midpoint; it replaces the velocity and projection systems.
 SystemDesc makePrescribedVelocitySystem(const SceneDef& scene, Entity fluid);
 
-/// Liquid volume inside phi < 0, m^3; < 0 when the world has no liquid.
+/// Liquid volume inside phi < 0 and outside the solids (the cells that are not Solid for the projection),
+/// m^3; < 0 when the world has no liquid.
 double liquidVolume(World& world, Entity fluid);
 
 /// Liquid carried by the spray (removed particles), m^3: each stands for 1/particlesPerCell of a cell, the

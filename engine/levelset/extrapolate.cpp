@@ -175,3 +175,69 @@ std::size_t extrapolateMacVelocity(const GridShape& g, const Array3f& phi, int b
 }
 
 }  // namespace mb
+
+namespace mb {
+
+std::size_t extendIntoCells(const GridShape& g, const Array3u8& kinds, std::uint8_t target, float limit, Array3f& q,
+                            CellExtensionWorkspace& ws) {
+  const std::size_t total = g.cellCount();
+  if (kinds.size() != total || q.size() != total) return 0;
+  const std::size_t sy = std::size_t(g.nx), sz = sy * std::size_t(g.ny);
+  if (ws.state.nx != g.nx || ws.state.ny != g.ny || ws.state.nz != g.nz || ws.state.size() != total)
+    ws.state.resize(g.nx, g.ny, g.nz);
+  const std::uint8_t* kind = kinds.ptr();
+  std::uint8_t* st = ws.state.ptr();
+  const std::size_t dims[3] = {sy, std::size_t(g.ny), std::size_t(g.nz)}, strides[3] = {1, sy, sz};
+  // Visits the face neighbours of cell idx inside the grid: fn(neighbour, the cell beyond it or -1).
+  auto forNeighbours = [&](std::size_t idx, auto&& fn) {
+    const std::size_t ijk[3] = {idx % sy, (idx / sy) % std::size_t(g.ny), idx / sz};
+    for (int a = 0; a < 3; ++a) {
+      const std::size_t s = strides[a];
+      if (ijk[a] > 0) fn(idx - s, ijk[a] > 1 ? std::ptrdiff_t(idx - 2 * s) : std::ptrdiff_t(-1));
+      if (ijk[a] + 1 < dims[a]) fn(idx + s, ijk[a] + 2 < dims[a] ? std::ptrdiff_t(idx + 2 * s) : std::ptrdiff_t(-1));
+    }
+  };
+  ws.layer.clear();
+  for (std::size_t c = 0; c < total; ++c) st[c] = kind[c] == target ? 0 : 1;
+  for (std::size_t c = 0; c < total; ++c) {
+    if (st[c] != 0) continue;
+    bool touches = false;
+    forNeighbours(c, [&](std::size_t nb, std::ptrdiff_t) { touches = touches || st[nb] == 1; });
+    if (touches) ws.layer.push_back(std::uint32_t(c));
+  }
+  for (const std::uint32_t c : ws.layer) st[c] = 2;
+  float* v = q.ptr();
+  std::size_t written = 0;
+  while (!ws.layer.empty()) {
+    ws.values.resize(ws.layer.size());
+    parallelBlocks(ws.layer.size(), 256, [&](std::size_t b, std::size_t e) {
+      for (std::size_t n = b; n < e; ++n) {
+        double sum = 0;
+        int count = 0;
+        // Linear along each axis where two cells are known (a plane is continued exactly, so a level set
+        // stays a distance and its gradient does not vanish at the region's wall), else constant.
+        forNeighbours(ws.layer[n], [&](std::size_t nb, std::ptrdiff_t beyond) {
+          if (st[nb] != 1) return;
+          sum += beyond >= 0 && st[beyond] == 1 ? 2.0 * v[nb] - v[beyond] : double(v[nb]);
+          ++count;
+        });
+        ws.values[n] = float(std::clamp(sum / count, -double(limit), double(limit)));
+      }
+    });
+    ws.next.clear();
+    for (std::size_t n = 0; n < ws.layer.size(); ++n) {
+      v[ws.layer[n]] = ws.values[n];
+      st[ws.layer[n]] = 1;
+    }
+    for (const std::uint32_t c : ws.layer)
+      forNeighbours(c, [&](std::size_t nb, std::ptrdiff_t) {
+        if (st[nb] == 0) { st[nb] = 2; ws.next.push_back(std::uint32_t(nb)); }
+      });
+    written += ws.layer.size();
+    std::sort(ws.next.begin(), ws.next.end());
+    std::swap(ws.layer, ws.next);
+  }
+  return written;
+}
+
+}  // namespace mb

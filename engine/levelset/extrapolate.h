@@ -62,4 +62,26 @@ struct MacExtrapolationWorkspace {
 std::size_t extrapolateMacVelocity(const GridShape& g, const Array3f& phi, int bandCells, Array3f& u, Array3f& v,
                                    Array3f& w, MacExtrapolationWorkspace& ws);
 
+
+/// Buffers of extendIntoCells, reused across calls.
+struct CellExtensionWorkspace {
+  std::vector<std::uint32_t> layer, next;  ///< the cells of the current and the next layer, in index order
+  std::vector<float> values;               ///< the current layer's new values
+  Array3u8 state;                          ///< 0 target not reached yet, 1 known, 2 in the next layer
+};
+
+/// Gives the cells whose kind is `target` values extended from the other cells, layer by layer: first the
+/// target cells with a face neighbour outside the target, then theirs, and so on through every target cell
+/// that a path of target cells connects to a known one (any others keep their value). Each cell takes the
+/// mean over its face neighbours known before its layer of the linear extrapolation along that axis (from
+/// the neighbour and the known cell beyond it; the neighbour's value alone where that one is not known),
+/// clamped to +-limit. Any linear field is continued exactly: a level set stays a distance across the
+/// region (its gradient does not vanish at the region's wall, which upwind advection stencils reaching
+/// into it would see), a planar surface continues straight through it, so a liquid surface meets a solid
+/// wall at right angles, and a cell that leaves the region next to the liquid holds liquid. Deterministic:
+/// the layers are built in cell order and each layer's values read only earlier layers. Returns the number
+/// of cells written.
+std::size_t extendIntoCells(const GridShape& g, const Array3u8& kinds, std::uint8_t target, float limit, Array3f& q,
+                            CellExtensionWorkspace& ws);
+
 }  // namespace mb

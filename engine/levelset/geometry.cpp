@@ -97,12 +97,14 @@ void computeCurvature(const Array3f& phi, double dx, Array3f& kappa, double maxC
   });
 }
 
-double levelSetVolume(const GridShape& g, const Array3f& phi) {
+double levelSetVolume(const GridShape& g, const Array3f& phi, const Array3u8& kinds, std::uint8_t excluded) {
   const double eps = 1.5 * g.dx;
   const float* p = phi.ptr();
+  const std::uint8_t* kind = kinds.size() == phi.size() ? kinds.ptr() : nullptr;
   const double s = deterministicSum(phi.size(), std::size_t(1) << 15, [&](std::size_t b, std::size_t e) {
     double acc = 0;
     for (std::size_t q = b; q < e; ++q) {
+      if (kind && kind[q] == excluded) continue;
       const double x = -double(p[q]);
       acc += x <= -eps ? 0.0 : x >= eps ? 1.0 : 0.5 + x / (2.0 * eps) + std::sin(std::numbers::pi * x / eps) / (2.0 * std::numbers::pi);
     }
@@ -110,5 +112,7 @@ double levelSetVolume(const GridShape& g, const Array3f& phi) {
   });
   return s * g.dx * g.dx * g.dx;
 }
+
+double levelSetVolume(const GridShape& g, const Array3f& phi) { return levelSetVolume(g, phi, Array3u8{}, 0); }
 
 }  // namespace mb

@@ -28,5 +28,8 @@ void computeCurvature(const Array3f& phi, double dx, Array3f& kappa, double maxC
 /// Heaviside of half width 1.5 dx (Osher & Fedkiw 2003 eq. 1.22), exact for a plane at any sub-cell
 /// position. Deterministic (fixed-block sum). The liquid volume, the fuel volume and the tests use it.
 double levelSetVolume(const GridShape& g, const Array3f& phi);
+/// The same over the cells whose kind in `kinds` is not `excluded` (the liquid outside the solids, whose
+/// cells hold an extension of it); kinds of another shape exclude nothing.
+double levelSetVolume(const GridShape& g, const Array3f& phi, const Array3u8& kinds, std::uint8_t excluded);
 
 }  // namespace mb

@@ -3,6 +3,8 @@
 // (exactly, up to float rounding), both sides work, the band is respected, and the result does not depend
 // on the thread count. The MAC face version (extrapolateMacVelocity): linear velocities tangent to a tilted
 // surface are extended exactly, an axis-normal surface gives the closest-point value, the band is respected.
+// The extension into a region of cells (extendIntoCells, the liquid inside solids): a plane continues
+// straight through a pillar, a submerged block holds liquid and a dry one air, the rest is untouched.
 #include "engine/levelset/extrapolate.h"
 #include "tests/support/grid_fill.h"
 
@@ -308,6 +310,87 @@ TEST(ExtrapolateMac, BandIsRespectedAndResultIsThreadIndependent) {
   });
   EXPECT_GT(beyond, 1000);
   EXPECT_GT(changed, 1000);
+}
+
+// ---- Extension into a region of cells ----
+
+// A pillar of target cells through every layer of a planar liquid surface: the surface continues straight
+// through it (the extension along the pillar's wall normals is exact for a plane normal to them).
+TEST(ExtendIntoCells, PlaneContinuesStraightThroughAPillar) {
+  const GridShape g = cube(24, 0.05);
+  Array3f phi;
+  fill(g, phi, [&](const Vec3d& p) { return p.y() - (g.origin.y() + 0.53); });
+  const Array3f exact = phi;
+  Array3u8 kinds;
+  kinds.resize(g.nx, g.ny, g.nz, 0);
+  std::size_t target = 0;
+  for (int k = 9; k < 15; ++k)
+    for (int j = 0; j < g.ny; ++j)
+      for (int i = 7; i < 12; ++i) { kinds(i, j, k) = 1; phi(i, j, k) = 1e3f; ++target; }
+  CellExtensionWorkspace ws;
+  EXPECT_EQ(extendIntoCells(g, kinds, 1, 1e3f, phi, ws), target);
+  double worst = 0;
+  for (std::size_t c = 0; c < phi.size(); ++c) worst = std::max(worst, double(std::abs(phi.data[c] - exact.data[c])));
+  EXPECT_LT(worst, 1e-6);
+}
+
+// A block under a surface takes liquid in every cell, one above it air; cells outside the region keep
+// their values, a region no path reaches keeps its own, and the result does not depend on the thread count.
+TEST(ExtendIntoCells, SubmergedBlockHoldsLiquidDryBlockAirAndOthersAreUntouched) {
+  const GridShape g = cube(20, 0.05);
+  const double level = g.origin.y() + 0.5;
+  Array3f phi0;
+  fill(g, phi0, [&](const Vec3d& p) { return p.y() - level; });
+  Array3u8 kinds;
+  kinds.resize(g.nx, g.ny, g.nz, 0);
+  auto block = [&](int j0, int j1) {
+    for (int k = 6; k < 12; ++k)
+      for (int j = j0; j < j1; ++j)
+        for (int i = 5; i < 11; ++i) { kinds(i, j, k) = 1; phi0(i, j, k) = j0 < 10 ? 0.3f : -0.3f; }  // wrong phase
+  };
+  block(2, 7);    // submerged: the surface is at j = 10
+  block(13, 18);  // dry
+  auto run = [&](int threads) {
+    tbb::global_control gc(tbb::global_control::max_allowed_parallelism, threads);
+    Array3f phi = phi0;
+    CellExtensionWorkspace ws;
+    extendIntoCells(g, kinds, 1, 1e3f, phi, ws);
+    return phi;
+  };
+  const Array3f phi = run(2);
+  EXPECT_EQ(phi.data, run(1).data);
+  for (int k = 0; k < g.nz; ++k)
+    for (int j = 0; j < g.ny; ++j)
+      for (int i = 0; i < g.nx; ++i) {
+        if (!kinds(i, j, k)) { EXPECT_EQ(phi(i, j, k), phi0(i, j, k)); continue; }
+        if (j < 10) EXPECT_LT(phi(i, j, k), 0.f) << i << " " << j << " " << k;
+        else EXPECT_GT(phi(i, j, k), 0.f) << i << " " << j << " " << k;
+      }
+  // A tilted plane through a block inside the grid: a linear field, continued exactly.
+  Array3f tilted;
+  const Vec3d nrm = Vec3d(0.3, 1.0, -0.4).normalized();
+  fill(g, tilted, [&](const Vec3d& p) { return nrm.dot(p - g.origin) - 0.45; });
+  Array3f q = tilted;
+  Array3u8 blockKinds;
+  blockKinds.resize(g.nx, g.ny, g.nz, 0);
+  for (int k = 4; k < 15; ++k)
+    for (int j = 3; j < 17; ++j)
+      for (int i = 5; i < 13; ++i) { blockKinds(i, j, k) = 1; q(i, j, k) = -7.f; }
+  {
+    CellExtensionWorkspace ws;
+    extendIntoCells(g, blockKinds, 1, 1e3f, q, ws);
+  }
+  double worst = 0;
+  for (std::size_t c = 0; c < q.size(); ++c) worst = std::max(worst, double(std::abs(q.data[c] - tilted.data[c])));
+  std::printf("[extend into cells] tilted plane through a 8 x 14 x 11 block: worst error %.2e dx\n", worst / g.dx);
+  EXPECT_LT(worst, 1e-4 * g.dx);
+  // Every cell a target: nothing is known, nothing is written.
+  Array3u8 all;
+  all.resize(g.nx, g.ny, g.nz, 1);
+  q = phi0;
+  CellExtensionWorkspace ws;
+  EXPECT_EQ(extendIntoCells(g, all, 1, 1e3f, q, ws), 0u);
+  EXPECT_EQ(q.data, phi0.data);
 }
 
 }  // namespace
