@@ -1,6 +1,7 @@
 // Fire after Nguyen, Fedkiw, Jensen 2002 (paper section VII): the blue core's level set moves with the
 // gas and burns into the fuel at the flame speed; the reaction turns fuel into hot products, with
 // temperature, soot and the expansion across the front as a divergence source.
+#include <algorithm>
 #include <cmath>
 #include <functional>
 #include <memory>
@@ -65,7 +66,8 @@ SystemDesc makeFuelAdvectionSystem(const SceneDef& scene, Entity fluid) {
       };
     }
     advectFuel(g, vel.u, vel.v, vel.w, ctx.dt, scheme, params, fuel.phi, b->phiOut, b->scratch, visible);
-    std::swap(fuel.phi.data, b->phiOut.data);
+    // Copied back, not swapped, so the component's grid keeps its allocation (see advect_scalars).
+    std::copy(b->phiOut.data.begin(), b->phiOut.data.end(), fuel.phi.data.begin());
     if (ctx.step % kReinitEvery == kReinitEvery - 1) reinitialize(g, fuel.phi, kBandCells, b->reinit, 2);
     // The products' reaction coordinate Y is advected with the other cell scalars (advect_scalars, which
     // shares one backtrace among them).

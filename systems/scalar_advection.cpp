@@ -3,6 +3,7 @@
 // over the same dt, so one RK2 backtrace (and for MacCormack one forward trace) per cell serves all of them
 // (advectCellScalars); the traces' MAC velocity samples cost several times a scalar sample, which is why
 // this beats one system per field running side by side. Newtonian cooling stays its own small system.
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <memory>
@@ -73,8 +74,11 @@ SystemDesc makeScalarAdvectionSystem(const SceneDef& scene, Entity fluid) {
       cellsNearClosedFaces(dom.shape, b->shellFaces, reach, b->nearShells);
       advectCellScalarsVisible(dom.shape, vel.u, vel.v, vel.w, ctx.dt, b->shellFaces, b->nearShells, span);
     }
+    // Copied back rather than swapped: a component's grid keeps its allocation for the whole run, so a
+    // host's view of it (the Python module's numpy arrays) keeps showing the live values. One copy per
+    // field per substep, small beside the advection.
     for (int f = 0; f < 3; ++f)
-      if (q[f]) std::swap(q[f]->data, b->out[f].data);
+      if (q[f]) std::copy(b->out[f].data.begin(), b->out[f].data.end(), q[f]->data.begin());
     if (decay > 0 && smoke) relax(smoke->value, 0.0f, static_cast<float>(std::exp(-decay * ctx.dt)));
   };
   return d;
