@@ -269,9 +269,11 @@ FrameReport Simulation::stepFrame() {
       rep.solids.push_back({world_.name(shellOwners[i]), shells[i].area, shells[i].mesh.nodeCount(), shells[i].mesh.triCount(),
                             -1.0, b ? b->consumedArea() : -1.0, b ? b->fuelReleased() : -1.0});
     }
+    // The frame counts as done before the hash, so the report's hash is the state's after the frame: what
+    // stateHash() gives then, and after loading that frame's checkpoint.
+    frame_ = frame;
     rep.stateHash = stateHash();
   });
-  frame_ = frame;
   rep.time = time_;
   rep.substeps = substep;
   for (std::size_t i = 0; i < schedule_.size(); ++i)
