@@ -53,6 +53,11 @@ struct SolidShell {
   std::vector<Vec3f> nodeWorld, velocity;    ///< cloth: node world positions and velocities (else empty)
   double area = 0;                           ///< m^2 of material left (inside phi < 0)
   std::uint64_t version = 0;                 ///< bumped whenever `mesh` is rebuilt
+  void visitFields(FieldVisitor& out) {
+    out.points("node_positions", nodeWorld, FieldRole::Transient);
+    out.points("node_velocities", velocity, FieldRole::Transient);
+    out.points("surface_vertices", shellWorld, FieldRole::Transient);
+  }
 };
 
 }  // namespace mb

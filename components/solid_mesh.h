@@ -49,6 +49,9 @@ struct SolidMesh {
     out.values("next_node_id", nextNodeId, FieldRole::State);
     out.values("temperature", temperature, FieldRole::State);
     out.values("reaction", reaction, FieldRole::State);
+    out.points("node_positions", world, FieldRole::Transient);
+    out.points("node_velocities", velocity, FieldRole::Transient);
+    out.points("surface_vertices", surfaceWorld, FieldRole::Transient);
   }
 };
 

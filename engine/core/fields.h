@@ -7,6 +7,7 @@
 #include <cstdint>
 
 #include "engine/grid/array3.h"
+#include "engine/grid/grid.h"
 
 namespace mb {
 
@@ -26,6 +27,10 @@ struct FieldVisitor {
   virtual void values(std::string_view name, std::vector<std::int64_t>& a, FieldRole role) = 0;
   virtual void values(std::string_view name, std::vector<std::uint8_t>& a, FieldRole role) = 0;
   virtual void values(std::string_view name, std::vector<std::int8_t>& a, FieldRole role) = 0;
+  /// Derived 3-vectors in the world (mesh node positions, surface vertices), rebuilt from State arrays: no
+  /// checkpoint or hash needs them, so the default ignores them; hosts that read the arrays (the Python
+  /// module's numpy views) see them here, under the same names as everything else.
+  virtual void points(std::string_view, std::vector<Vec3f>&, FieldRole) {}
 };
 
 }  // namespace mb
