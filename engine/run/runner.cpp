@@ -81,6 +81,8 @@ std::string causeOf(const IoError& e) {
   return cause;
 }
 
+}  // namespace
+
 std::string statsLine(const SceneDef& scene, const FrameReport& r, int threads) {
   json j;
   j["frame"] = r.frame;
@@ -128,6 +130,8 @@ std::string statsLine(const SceneDef& scene, const FrameReport& r, int threads) 
   j["state_hash"] = hex(r.stateHash);
   return j.dump();
 }
+
+namespace {
 
 void writeFrame(Simulation& sim, const fs::path& dir, int frame) {
   World& w = sim.world();

@@ -42,6 +42,10 @@ struct RunResult {
 /// its state hash); a corrupt or truncated newer one is skipped, with a note, and its frames run again.
 RunResult runBake(const SceneDef& scene, const RunOptions& options, std::ostream& progress);
 
+/// The frame's line of stats.jsonl (README.md, "What a run writes"), without the newline; the Python
+/// module returns the same object from step_frame.
+std::string statsLine(const SceneDef& scene, const FrameReport& report, int threads);
+
 /// The file name of frame `frame` of `stem` with extension `ext`: "fluid.0007.vdb".
 std::string frameFileName(const std::string& stem, int frame, const std::string& ext);
 
