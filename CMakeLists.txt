@@ -59,6 +59,28 @@ find_library(SUITESPARSECONFIG_LIBRARY suitesparseconfig REQUIRED)
 
 add_subdirectory(engine)
 
+# The Python module (python/), built where Debian's python3 and pybind11 are found. Not under the
+# sanitizers: the uninstrumented python3 cannot load an instrumented module, so its tests could not run.
+if(NOT MELTBURN_SANITIZE)
+  # The python3 first on PATH may be another build that sees none of Debian's packages (numpy, pytest).
+  if(NOT DEFINED Python3_EXECUTABLE AND EXISTS /usr/bin/python3)
+    set(Python3_EXECUTABLE /usr/bin/python3 CACHE FILEPATH "The python3 the module is built for")
+  endif()
+  find_package(Python3 COMPONENTS Interpreter Development.Module)
+  if(Python3_FOUND)
+    find_package(pybind11 2.10 CONFIG QUIET)
+  endif()
+endif()
+option(MELTBURN_BUILD_PYTHON "Build the Python module (pybind11)" ${pybind11_FOUND})
+if(MELTBURN_BUILD_PYTHON AND MELTBURN_SANITIZE)
+  message(STATUS "MELTBURN_SANITIZE is set: the Python module is not built")
+elseif(MELTBURN_BUILD_PYTHON)
+  if(NOT pybind11_FOUND)
+    message(FATAL_ERROR "MELTBURN_BUILD_PYTHON is ON but pybind11 or python3's headers were not found (pybind11-dev, python3-dev)")
+  endif()
+  add_subdirectory(python)
+endif()
+
 if(MELTBURN_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
