@@ -37,8 +37,28 @@ endforeach()
 ")
 set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES ${MELTBURN_LABELS_FILE})
 
-# The find_package(meltburn) consumer: needs the engine and the command built first.
+# The find_package(meltburn) consumer: needs the engine and the command built first (and the Python module,
+# when it is built: it must import from the prefix alone).
+set(install_python)
+if(TARGET meltburn_python)
+  set(install_python -DPYTHON=${Python3_EXECUTABLE} -DPYTHON_DIR=${MELTBURN_PYTHON_INSTALL_DIR})
+endif()
 add_test(NAME install_consumer
   COMMAND ${CMAKE_COMMAND} -DBUILD_DIR=${PROJECT_BINARY_DIR} -DSOURCE_DIR=${CMAKE_CURRENT_SOURCE_DIR}/install/consumer
-          -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/install_consumer -P ${CMAKE_CURRENT_SOURCE_DIR}/install/consumer_test.cmake)
+          -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/install_consumer ${install_python}
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/install/consumer_test.cmake)
 set_tests_properties(install_consumer PROPERTIES TIMEOUT 600)
+
+# The Python module's tests (tests/python/test_*.py), one ctest per file, run by Debian's python3 with
+# pytest and the module built into build/python/. They take seconds each, so they are `fast` too; the
+# sanitizer builds do not build the module, so they never meet them.
+if(TARGET meltburn_python)
+  file(GLOB MELTBURN_PYTHON_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/python/test_*.py)
+  foreach(file ${MELTBURN_PYTHON_TESTS})
+    get_filename_component(name ${file} NAME_WE)
+    # No cache or bytecode written into the source tree.
+    add_test(NAME python.${name} COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider ${file})
+    set_tests_properties(python.${name} PROPERTIES LABELS "python;fast" TIMEOUT 300 ENVIRONMENT
+      "PYTHONPATH=$<TARGET_FILE_DIR:meltburn_python>;PYTHONDONTWRITEBYTECODE=1;MELTBURN_CLI=$<TARGET_FILE:meltburn>;MELTBURN_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
+  endforeach()
+endif()

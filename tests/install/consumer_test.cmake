@@ -31,3 +31,13 @@ execute_process(COMMAND "${WORK_DIR}/build/consumer" RESULT_VARIABLE rc)
 if(NOT rc EQUAL 0)
   message(FATAL_ERROR "the consumer failed (${rc})")
 endif()
+# The Python module (when built): installed under the prefix, it imports and steps with the prefix alone on
+# PYTHONPATH, its RUNPATH finding the installed libmeltburn.so.
+if(PYTHON)
+  execute_process(COMMAND "${CMAKE_COMMAND}" -E env "PYTHONPATH=${prefix}/${PYTHON_DIR}" PYTHONDONTWRITEBYTECODE=1
+                          "${PYTHON}" -c "import meltburn; assert meltburn.__file__.startswith('${prefix}/'); meltburn.Simulation(meltburn.Scene.from_dict({'fluid': {'resolution': 8}})).step_frame()"
+                  RESULT_VARIABLE rc)
+  if(NOT rc EQUAL 0)
+    message(FATAL_ERROR "the installed Python module did not import and step (${rc})")
+  endif()
+endif()
