@@ -84,3 +84,34 @@ def test_checkpoints_round_trip_and_read_a_bakes(plume, tmp_path):
     assert other.state_hash() == hash_after(scene, 3)
     with pytest.raises(meltburn.IoError):
         other.load_checkpoint(str(tmp_path / "missing.h5"))
+
+
+
+def test_the_gil_is_released_while_the_engine_steps(plume):
+    # Another Python thread can run while the engine steps: it finds the simulation busy. Were the GIL held
+    # through the step (no callbacks, so no bytecode runs in it), that thread could never see it so.
+    import threading
+    import time
+
+    sim = meltburn.Simulation(meltburn.Scene.from_dict(plume), threads=1)
+    seen, done = threading.Event(), threading.Event()
+
+    def poll():
+        while not done.is_set():
+            try:
+                sim.state_hash()
+            except RuntimeError as e:
+                assert "stepping in another thread" in str(e)
+                seen.set()
+                return
+
+    thread = threading.Thread(target=poll)
+    thread.start()
+    try:
+        deadline = time.monotonic() + 10
+        while not seen.is_set() and time.monotonic() < deadline:
+            sim.step_frame()
+    finally:
+        done.set()
+        thread.join()
+    assert seen.is_set()
