@@ -214,21 +214,24 @@ py::object parseStatsLine(const mb::Simulation& sim, const mb::FrameReport& rep)
   return fromJson(json::parse(mb::statsLine(sim.scene(), rep, sim.threads())));
 }
 
+// The substep hook is always there: besides the host's callback it looks for Ctrl-C, so an interrupt stops
+// a long frame at the next substep (KeyboardInterrupt) instead of at its end.
 void setCallbacks(PySimulation& s) {
-  if (s.onSubstep.is_none()) {
-    s.sim->onSubstep(nullptr);
-  } else {
-    s.sim->onSubstep([&s](const mb::SubstepInfo& i) {
-      py::gil_scoped_acquire gil;
-      py::dict d;
-      d["frame"] = i.frame;
-      d["substep"] = i.substep;
-      d["dt"] = i.dt;
-      d["time"] = i.time;
-      d["frame_fraction"] = i.frameFraction;
-      return s.call(s.onSubstep, std::move(d));
-    });
-  }
+  s.sim->onSubstep([&s](const mb::SubstepInfo& i) {
+    py::gil_scoped_acquire gil;
+    if (PyErr_CheckSignals() != 0) {
+      s.callbackError = std::make_exception_ptr(py::error_already_set());
+      return false;
+    }
+    if (s.onSubstep.is_none()) return true;
+    py::dict d;
+    d["frame"] = i.frame;
+    d["substep"] = i.substep;
+    d["dt"] = i.dt;
+    d["time"] = i.time;
+    d["frame_fraction"] = i.frameFraction;
+    return s.call(s.onSubstep, std::move(d));
+  });
   if (s.onFrame.is_none()) {
     s.sim->onFrame(nullptr);
   } else {
@@ -363,8 +366,11 @@ PYBIND11_MODULE(meltburn, m) {
       .def(py::init([](const mb::SceneDef& scene, int threads) {
              if (threads < 0) throw py::value_error("threads: must be 0 (all cores) or more");
              auto s = std::make_unique<PySimulation>();
-             py::gil_scoped_release release;
-             s->sim = std::make_unique<mb::Simulation>(scene, mb::SimulationOptions{.threads = threads});
+             {
+               py::gil_scoped_release release;
+               s->sim = std::make_unique<mb::Simulation>(scene, mb::SimulationOptions{.threads = threads});
+             }
+             setCallbacks(*s);
              return s;
            }),
            py::arg("scene"), py::arg("threads") = 0, "threads: worker threads, 0 = all cores.")
