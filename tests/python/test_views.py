@@ -95,3 +95,12 @@ def test_mesh_nodes_are_n_by_3_and_detach_when_the_mesh_changes():
     now = sim.field("torus/SolidMesh/node_positions")
     assert now.shape[0] == report["solid_nodes"]["torus"]
     assert report["solid_volume"]["torus"] > 0
+
+
+def test_a_nan_written_into_a_view_stops_the_step_naming_system_and_cell(plume):
+    sim = meltburn.Simulation(meltburn.Scene.from_dict(plume))
+    sim.field("fluid/Temperature/value")[3, 3, 3] = float("nan")
+    with pytest.raises(meltburn.SimulationError) as err:
+        sim.step_frame()
+    assert err.value.frame == 1 and err.value.system
+    assert "fluid/Temperature/value at cell (3, 3, 3)" in str(err.value)
