@@ -35,7 +35,9 @@ def test_a_view_follows_the_engine_across_steps_without_refetching(plume):
     assert np.array_equal(rho, sim.field(DENSITY))
 
 
-@pytest.mark.parametrize("name", ["smoke_plume", "fire_burner", "dam_break", "melting_torus"])
+@pytest.mark.parametrize(
+    "name", ["smoke_plume", "fire_burner", "dam_break", "melting_torus", "burning_pinned_sheet", "ball_pool"]
+)
 def test_every_grid_keeps_its_allocation(name):
     # The double-buffered advections copy back rather than swap, so a grid's view never goes stale.
     sim = meltburn.Simulation(meltburn.Scene.from_dict(shipped(name, 16, 2)))
