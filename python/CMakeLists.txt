@@ -8,6 +8,7 @@ set_target_properties(meltburn_python PROPERTIES OUTPUT_NAME meltburn
   LIBRARY_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR}/python)
 target_link_libraries(meltburn_python PRIVATE meltburn_engine nlohmann_json::nlohmann_json)
 target_compile_options(meltburn_python PRIVATE -Wall -Wextra)
+target_compile_definitions(meltburn_python PRIVATE MELTBURN_VERSION="${PROJECT_VERSION}")
 
 # Where Debian's python3 looks: /usr/lib/python3/dist-packages for the prefix /usr (Python3_SITEARCH),
 # PREFIX/lib/python3.X/dist-packages otherwise (/usr/local's is on its sys.path; for another prefix, add it

@@ -319,6 +319,7 @@ py::object field(py::object self, const std::string& name) {
 
 PYBIND11_MODULE(meltburn, m) {
   m.doc() = "meltburn: melting and burning solids into liquids and gases (Losasso et al. 2006)";
+  m.attr("__version__") = MELTBURN_VERSION;
 
   gSceneError = PyErr_NewExceptionWithDoc("meltburn.SceneError",
                                           "A bad scene; `path` is the JSON path of the field at fault.", PyExc_ValueError, nullptr);
@@ -356,7 +357,8 @@ PYBIND11_MODULE(meltburn, m) {
            "The resolved scene, every default filled in (what DIR/scene.json holds).")
       .def_property_readonly("name", [](const mb::SceneDef& s) { return s.name; })
       .def_property_readonly("frames", [](const mb::SceneDef& s) { return s.frames; })
-      .def_property_readonly("fps", [](const mb::SceneDef& s) { return s.fps; });
+      .def_property_readonly("fps", [](const mb::SceneDef& s) { return s.fps; })
+      .def("__repr__", [](const mb::SceneDef& s) { return "<meltburn.Scene '" + s.name + "'>"; });
 
   py::class_<mb::StateArchive>(m, "State", "A whole simulation state in memory (Simulation.save_state).")
       .def("hash", &mb::StateArchive::hash, "The state_hash of this state.")

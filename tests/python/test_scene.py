@@ -14,6 +14,7 @@ def test_a_dict_builds_the_scene_its_json_file_does():
     from_dict = meltburn.Scene.from_dict(json.loads(path.read_text()))
     assert from_dict.to_dict() == from_file.to_dict()
     assert from_dict.name == "melting_torus" and from_dict.frames == 48
+    assert repr(from_dict) == "<meltburn.Scene 'melting_torus'>" and meltburn.__version__
 
 
 def test_defaults_are_the_loaders():
