@@ -11,6 +11,7 @@
 #include "components/mac_velocity.h"
 #include "components/material_level_set.h"
 #include "components/solid_boundary.h"
+#include "components/solid_mesh.h"
 #include "components/solid_motion.h"
 #include "engine/core/parallel.h"
 #include "engine/fluid/prescribed_velocity.h"
@@ -68,6 +69,7 @@ struct LiquidBuffers {
   LevelSetWorkspace ls;
   ParticleWorkspace particles;
   RemovedWorkspace removed;
+  DeformedContactWorkspace deformedContact;  ///< the spray against deformable solids
   Array3f obstaclePhi;  ///< signed distance of the static obstacles (cell centres), for the spray's contacts
 };
 
@@ -170,7 +172,7 @@ SystemDesc makeParticleLevelSetSystem(const SceneDef& scene, Entity fluid, std::
   sprayOpt.boundary = scene.fluid.boundary;
   const std::vector<ObstacleDef> obstacles = scene.obstacles;
   const bool solidContact = l.particles && !scene.solids.empty() && scene.coupling != CouplingKind::None;
-  if (solidContact) d.access.read<MaterialLevelSet>().read<SolidMotion>();
+  if (solidContact) d.access.read<MaterialLevelSet>().read<SolidMotion>().read<SolidMesh>();
   d.run = [=](World& w, const StepContext& ctx) {
     const FluidDomain& dom = w.require<FluidDomain>(fluid);
     const GridShape& g = dom.shape;
@@ -209,14 +211,19 @@ SystemDesc makeParticleLevelSetSystem(const SceneDef& scene, Entity fluid, std::
       });
     }
     advanceRemovedParticles(g, sprayOpt, obstacles.empty() ? nullptr : &b->obstaclePhi, ctx.dt, spray);
-    // The spray lands on the rigid and kinematic solids instead of passing through them (a deformable
-    // solid has no inverse map from the world to its material yet, so its spray still passes).
+    // The spray lands on the solids instead of passing through them: a rigid or kinematic one maps the
+    // world to its material through its placement, a deformable one through the element of its mesh
+    // (from its State, so a resumed run collides with the same mesh).
     if (solidContact) {
       const auto& sets = w.all<MaterialLevelSet>();
       const auto& owners = w.owners<MaterialLevelSet>();
       for (std::size_t s = 0; s < sets.size(); ++s) {
         const SolidMotion* m = w.get<SolidMotion>(owners[s]);
-        if (m && m->rigid.empty() && !m->x.empty()) continue;  // deformable
+        if (m && m->rigid.empty() && !m->x.empty()) {
+          collideRemovedParticlesWithDeformedSolid(g, sets[s].phi, sets[s].lattice, w.require<SolidMesh>(owners[s]).mesh,
+                                                   m->x, m->v, sprayOpt.friction, spray, b->deformedContact);
+          continue;
+        }
         const SolidPlacement pl = (m && !m->rigid.empty()) ? rigidPlacement(m->rigid) : SolidPlacement{};
         collideRemovedParticlesWithSolid(sets[s].phi, sets[s].lattice, pl, sprayOpt.friction, spray);
       }

@@ -3,10 +3,14 @@
 
 
 #include <algorithm>
+#include <array>
+#include <atomic>
+#include <limits>
 #include <cmath>
 #include <tuple>
 
 #include "engine/core/parallel.h"
+#include "engine/fluid/solid_raster.h"
 #include "engine/particles/melt_particles.h"
 #include "engine/grid/interpolate.h"
 
@@ -339,13 +343,44 @@ std::size_t writeConvertedFaceVelocities(const GridShape& g, const Array3f& phi,
   return written;
 }
 
+namespace {
+
+// The solid's outward normal in material space at X, from central differences of its level set one
+// lattice unit apart; false where the differences vanish.
+bool materialNormal(const MaterialGrid& phi, const BccLattice& lat, const Vec3d& X, Vec3d& nm) {
+  const double h = lat.unit();
+  for (int a = 0; a < 3; ++a) {
+    Vec3d e1 = X, e0 = X;
+    e1[a] += h;
+    e0[a] -= h;
+    nm[a] = sampleMaterialPhi(phi, lat, e1) - sampleMaterialPhi(phi, lat, e0);
+  }
+  if (!(nm.norm() > 0)) return false;
+  nm.normalize();
+  return true;
+}
+
+// A droplet's velocity after touching a surface of world normal nw moving at vs: its velocity relative to
+// the surface loses its part into the surface, and the tangential part at most mu times that (Coulomb).
+Vec3d contactVelocity(const Vec3d& vp, const Vec3d& vs, const Vec3d& nw, double friction) {
+  Vec3d rel = vp - vs;
+  const double vn = rel.dot(nw);
+  if (vn < 0) {
+    const Vec3d t = rel - vn * nw;
+    const double tl = t.norm();
+    rel = (tl > 0 ? std::max(0.0, 1.0 - friction * (-vn) / tl) : 0.0) * t;
+  }
+  return vs + rel;
+}
+
+}  // namespace
+
 std::size_t collideRemovedParticlesWithSolid(const MaterialGrid& phi, const BccLattice& lat,
                                              const SolidPlacement& pl, double friction, RemovedParticles& rp) {
   const std::size_t n = rp.size();
   if (n == 0) return 0;
   const Eigen::Matrix3d R = pl.q.toRotationMatrix();
   const Vec3d lo = lat.origin, hi = lat.origin + lat.h0 * lat.cells.cast<double>();
-  const double h = lat.unit();
   std::vector<std::uint8_t> hit(n, 0);
   parallelBlocks(n, kGrain, [&](std::size_t b, std::size_t e) {
     for (std::size_t p = b; p < e; ++p) {
@@ -355,25 +390,11 @@ std::size_t collideRemovedParticlesWithSolid(const MaterialGrid& phi, const BccL
       const double d = sampleMaterialPhi(phi, lat, X);
       if (!(d < 0)) continue;
       Vec3d nm;
-      for (int a = 0; a < 3; ++a) {
-        Vec3d e1 = X, e0 = X;
-        e1[a] += h;
-        e0[a] -= h;
-        nm[a] = sampleMaterialPhi(phi, lat, e1) - sampleMaterialPhi(phi, lat, e0);
-      }
-      if (!(nm.norm() > 0)) continue;
-      nm.normalize();
+      if (!materialNormal(phi, lat, X, nm)) continue;
       const Vec3d Xs = X - d * nm;  // on the surface (phi is a distance)
       const Vec3d arm = R * (Xs - pl.c);
       const Vec3d xs = pl.x + arm, vs = pl.v + pl.omega.cross(arm), nw = R * nm;
-      Vec3d rel = Vec3d(rp.vx[p], rp.vy[p], rp.vz[p]) - vs;
-      const double vn = rel.dot(nw);
-      if (vn < 0) {
-        const Vec3d t = rel - vn * nw;
-        const double tl = t.norm();
-        rel = (tl > 0 ? std::max(0.0, 1.0 - friction * (-vn) / tl) : 0.0) * t;
-      }
-      const Vec3d v = vs + rel;
+      const Vec3d v = contactVelocity(Vec3d(rp.vx[p], rp.vy[p], rp.vz[p]), vs, nw, friction);
       rp.x[p] = float(xs.x()); rp.y[p] = float(xs.y()); rp.z[p] = float(xs.z());
       rp.vx[p] = float(v.x()); rp.vy[p] = float(v.y()); rp.vz[p] = float(v.z());
       hit[p] = 1;
@@ -381,6 +402,118 @@ std::size_t collideRemovedParticlesWithSolid(const MaterialGrid& phi, const BccL
   });
   std::size_t c = 0;
   for (std::uint8_t v : hit) c += v;
+  return c;
+}
+
+std::size_t collideRemovedParticlesWithDeformedSolid(const GridShape& g, const MaterialGrid& phi, const BccLattice& lat,
+                                                     const TetMesh& mesh, const std::vector<double>& x,
+                                                     const std::vector<double>& v, double friction, RemovedParticles& rp,
+                                                     DeformedContactWorkspace& ws) {
+  const std::size_t n = rp.size();
+  if (n == 0 || mesh.tets.empty() || x.size() != 3 * mesh.nodeMaterial.size() || v.size() != x.size()) return 0;
+  // The droplets by fluid cell, so each element visits only the droplets in the cells its box overlaps.
+  const double inv = 1.0 / g.dx;
+  auto cellOf = [&](const Vec3d& p, int a) {
+    const int nn[3] = {g.nx, g.ny, g.nz};
+    return std::clamp(int(std::floor((p[a] - g.origin[a]) * inv)), 0, nn[a] - 1);
+  };
+  auto key = [&](int i, int j, int k) {
+    return std::uint32_t(std::size_t(i) + std::size_t(g.nx) * (std::size_t(j) + std::size_t(g.ny) * std::size_t(k)));
+  };
+  ws.keyed.resize(n);
+  for (std::size_t p = 0; p < n; ++p) {
+    const Vec3d xp(rp.x[p], rp.y[p], rp.z[p]);
+    ws.keyed[p] = {key(cellOf(xp, 0), cellOf(xp, 1), cellOf(xp, 2)), std::uint32_t(p)};
+  }
+  std::sort(ws.keyed.begin(), ws.keyed.end());
+  Vec3d sprayLo = Vec3d::Constant(1e300), sprayHi = Vec3d::Constant(-1e300);
+  for (std::size_t p = 0; p < n; ++p) {
+    const Vec3d xp(rp.x[p], rp.y[p], rp.z[p]);
+    sprayLo = sprayLo.cwiseMin(xp);
+    sprayHi = sprayHi.cwiseMax(xp);
+  }
+  constexpr int kNone = std::numeric_limits<int>::max();
+  ws.element.assign(n, kNone);
+  auto world = [&](int node) { return Vec3d(x[3 * std::size_t(node)], x[3 * std::size_t(node) + 1], x[3 * std::size_t(node) + 2]); };
+  // Each droplet takes the lowest-numbered element that contains it (an atomic minimum: the same at any
+  // thread count).
+  parallelBlocks(mesh.tets.size(), 256, [&](std::size_t b, std::size_t e) {
+    for (std::size_t t = b; t < e; ++t) {
+      const auto& tet = mesh.tets[t];
+      Vec3d xa[4];
+      Vec3d lo = Vec3d::Constant(1e300), hi = Vec3d::Constant(-1e300);
+      for (int a = 0; a < 4; ++a) {
+        xa[a] = world(tet[std::size_t(a)]);
+        lo = lo.cwiseMin(xa[a]);
+        hi = hi.cwiseMax(xa[a]);
+      }
+      if ((hi.array() < sprayLo.array()).any() || (lo.array() > sprayHi.array()).any()) continue;
+      for (int k = cellOf(lo, 2); k <= cellOf(hi, 2); ++k)
+        for (int j = cellOf(lo, 1); j <= cellOf(hi, 1); ++j)
+          for (int i = cellOf(lo, 0); i <= cellOf(hi, 0); ++i) {
+            const std::uint32_t c = key(i, j, k);
+            auto it = std::lower_bound(ws.keyed.begin(), ws.keyed.end(), std::make_pair(c, std::uint32_t(0)));
+            for (; it != ws.keyed.end() && it->first == c; ++it) {
+              const std::size_t p = it->second;
+              std::array<double, 4> w;
+              if (!tetBarycentric(xa[0], xa[1], xa[2], xa[3], Vec3d(rp.x[p], rp.y[p], rp.z[p]), w)) continue;
+              if (*std::min_element(w.begin(), w.end()) < -1e-9) continue;
+              std::atomic_ref<int> slot(ws.element[p]);
+              int cur = slot.load(std::memory_order_relaxed);
+              while (int(t) < cur && !slot.compare_exchange_weak(cur, int(t), std::memory_order_relaxed)) {
+              }
+            }
+          }
+    }
+  });
+  std::vector<std::uint8_t> hit(n, 0);
+  parallelBlocks(n, kGrain, [&](std::size_t b, std::size_t e) {
+    for (std::size_t p = b; p < e; ++p) {
+      if (ws.element[p] == kNone) continue;
+      const auto& tet = mesh.tets[std::size_t(ws.element[p])];
+      Vec3d xa[4], Xa[4], va[4];
+      for (int a = 0; a < 4; ++a) {
+        const int node = tet[std::size_t(a)];
+        xa[a] = world(node);
+        Xa[a] = mesh.nodeMaterial[std::size_t(node)].cast<double>();
+        va[a] = Vec3d(v[3 * std::size_t(node)], v[3 * std::size_t(node) + 1], v[3 * std::size_t(node) + 2]);
+      }
+      std::array<double, 4> w;
+      if (!tetBarycentric(xa[0], xa[1], xa[2], xa[3], Vec3d(rp.x[p], rp.y[p], rp.z[p]), w)) continue;
+      // The embedding (paper section IV): the same weights place the droplet in material space.
+      Vec3d X = Vec3d::Zero();
+      for (int a = 0; a < 4; ++a) X += w[std::size_t(a)] * Xa[a];
+      const double d = sampleMaterialPhi(phi, lat, X);
+      if (!(d < 0)) continue;
+      Vec3d nm;
+      if (!materialNormal(phi, lat, X, nm)) continue;
+      const Vec3d Xs = X - d * nm;
+      // Back to the world through the element's affine map (extended a little past it where the surface
+      // point lies in a neighbour), and the normal through its inverse transpose: F = Dx Dm^-1, so
+      // F^-T nm = Dx^-T Dm^T nm.
+      std::array<double, 4> ws2;
+      if (!tetBarycentric(Xa[0], Xa[1], Xa[2], Xa[3], Xs, ws2)) continue;
+      Vec3d xs = Vec3d::Zero(), vs = Vec3d::Zero();
+      for (int a = 0; a < 4; ++a) {
+        xs += ws2[std::size_t(a)] * xa[a];
+        vs += ws2[std::size_t(a)] * va[a];
+      }
+      Eigen::Matrix3d Dm, Dx;
+      for (int a = 0; a < 3; ++a) {
+        Dm.col(a) = Xa[a + 1] - Xa[0];
+        Dx.col(a) = xa[a + 1] - xa[0];
+      }
+      Vec3d nw = Dx.transpose().inverse() * (Dm.transpose() * nm);
+      if (!(nw.norm() > 0)) continue;
+      nw.normalize();
+      const Vec3d vel = contactVelocity(Vec3d(rp.vx[p], rp.vy[p], rp.vz[p]), vs, nw, friction);
+      rp.x[p] = float(xs.x()); rp.y[p] = float(xs.y()); rp.z[p] = float(xs.z());
+      rp.vx[p] = float(vel.x()); rp.vy[p] = float(vel.y()); rp.vz[p] = float(vel.z());
+      hit[p] = 1;
+    }
+  });
+  std::size_t c = 0;
+  for (std::uint8_t h : hit) c += h;
   return c;
 }
 

@@ -93,6 +93,26 @@ struct SolidPlacement {
 std::size_t collideRemovedParticlesWithSolid(const MaterialGrid& phi, const BccLattice& lattice,
                                              const SolidPlacement& placement, double friction, RemovedParticles& rp);
 
+/// Buffers of collideRemovedParticlesWithDeformedSolid, reused across calls.
+struct DeformedContactWorkspace {
+  std::vector<std::pair<std::uint32_t, std::uint32_t>> keyed;  ///< (fluid cell, droplet), sorted
+  std::vector<int> element;                                    ///< per droplet: the element holding it
+};
+
+/// The same contact for a deformable solid, whose world map is its mesh: `x` and `v` hold the world position
+/// and velocity of every node of `mesh` (x, y, z per node, in node order: SolidMotion). A droplet inside an
+/// element (the lowest-numbered one that holds it) takes that element's barycentric weights into material
+/// space (the embedding of paper section IV); inside the solid's level set it moves to the surface point
+/// nearest in material space, mapped back through the element, and its velocity relative to the solid's
+/// there (interpolated from the nodes) loses its part into the surface, whose world normal is the material
+/// one through the element's inverse transpose deformation gradient. Droplets are binned by the cells of
+/// `g`, so each element tests only those in the cells its box overlaps. Melt dripping from the top of an
+/// elastic body lands on it instead of falling through. Returns how many were in contact.
+std::size_t collideRemovedParticlesWithDeformedSolid(const GridShape& g, const MaterialGrid& phi, const BccLattice& lattice,
+                                                     const TetMesh& mesh, const std::vector<double>& x,
+                                                     const std::vector<double>& v, double friction, RemovedParticles& rp,
+                                                     DeformedContactWorkspace& ws);
+
 /// Buffers of the reincorporation, sized on first use and then reused; they also hold what the last
 /// reincorporateRemovedParticles converted, for writeConvertedFaceVelocities.
 struct RemovedWorkspace {

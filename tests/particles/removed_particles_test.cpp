@@ -634,5 +634,68 @@ TEST(RemovedParticles, SprayLandsOnASolidAndMovesWithIt) {
   EXPECT_NEAR(in.vz[0], 0.25, 1e-5);
 }
 
+// The same contact with a deformable solid, mapped through its mesh: a block squashed to 0.8 of its height
+// catches a droplet on its world top face; inside a sheared block moving sideways a droplet is put on the
+// image of the nearest material surface point, with the solid's velocity along the sheared face's world
+// normal (the material normal through F^-T) and its own tangential velocity.
+TEST(RemovedParticles, SprayLandsOnADeformedSolidAndMovesWithIt) {
+  ShapeDef box;
+  box.kind = ShapeKind::Box;
+  box.center = Vec3d(0.5, 0.3, 0.5);
+  box.halfExtents = Vec3d(0.1, 0.1, 0.1);
+  const BccLattice lat = bccLatticeAround(box.center - box.halfExtents, box.center + box.halfExtents, 0.04, 2);
+  MaterialGrid phi;
+  buildMaterialGrid(lat.cells * lat.unitsPerCell() + Vec3i::Ones(), lat.unit(), float(lat.h0 + 4 * lat.unit()),
+                    [&](const Vec3i& l) { return signedDistance(box, lat.position(l)); }, phi);
+  const TetMesh mesh = buildTetMesh(lat, [&](const Vec3d& p) { return signedDistance(box, p); });
+  // Nodes at x0 + A (X - c), moving at V.
+  auto place = [&](const Eigen::Matrix3d& A, const Vec3d& x0, const Vec3d& V, std::vector<double>& x, std::vector<double>& v) {
+    x.clear();
+    v.clear();
+    for (const Vec3f& X : mesh.nodeMaterial) {
+      const Vec3d p = x0 + A * (X.cast<double>() - box.center);
+      x.insert(x.end(), {p.x(), p.y(), p.z()});
+      v.insert(v.end(), {V.x(), V.y(), V.z()});
+    }
+  };
+  const GridShape g = unitCube(32);
+  RemovedParticleOptions opt;
+  DeformedContactWorkspace ws;
+  std::vector<double> x, v;
+  Eigen::Matrix3d squash = Eigen::Matrix3d::Identity();
+  squash(1, 1) = 0.8;
+  place(squash, Vec3d(0.5, 0.3, 0.5), Vec3d::Zero(), x, v);
+  RemovedParticles rp;
+  rp.push(Vec3f(0.52f, 0.6f, 0.47f), Vec3f::Zero(), float(0.2 * g.dx));
+  const double dt = 1.0 / 240;
+  for (int step = 0; step < 240; ++step) {
+    advanceRemovedParticles(g, opt, nullptr, dt, rp);
+    collideRemovedParticlesWithDeformedSolid(g, phi, lat, mesh, x, v, opt.friction, rp, ws);
+  }
+  ASSERT_EQ(rp.size(), 1u);
+  std::printf("[deformed contact] droplet at rest at y = %.5f (squashed top face 0.38), speed %.2e m/s\n", rp.y[0],
+              std::hypot(rp.vx[0], rp.vy[0], rp.vz[0]));
+  EXPECT_NEAR(rp.y[0], 0.38, 1e-3);
+  EXPECT_NEAR(rp.x[0], 0.52f, 1e-5);
+  EXPECT_LT(std::hypot(rp.vx[0], rp.vy[0], rp.vz[0]), 9.81 * dt + 1e-6);
+  // Sheared (x += 0.5 (y - c_y)) and moving along +x: the material +x face is the world plane
+  // x - 0.5 (y - 0.3) = 0.4 + 0.1, of normal (1, -0.5, 0) / |.|.
+  Eigen::Matrix3d shear = Eigen::Matrix3d::Identity();
+  shear(0, 1) = 0.5;
+  const Vec3d V(0.3, 0.0, 0.0);
+  place(shear, Vec3d(0.4, 0.3, 0.5), V, x, v);
+  RemovedParticles in;
+  in.push(Vec3f(0.49f, 0.32f, 0.5f), Vec3f(0.0f, 0.0f, 0.25f), float(0.2 * g.dx));  // material (0.58, 0.32, 0.5)
+  EXPECT_EQ(collideRemovedParticlesWithDeformedSolid(g, phi, lat, mesh, x, v, 0.0, in, ws), 1u);
+  const Vec3d nw = Vec3d(1, -0.5, 0).normalized();
+  const Vec3d xs(in.x[0], in.y[0], in.z[0]), vs(in.vx[0], in.vy[0], in.vz[0]);
+  EXPECT_NEAR(xs.x(), 0.4 + 0.1 + 0.5 * 0.02, 2e-3);  // the image of material (0.6, 0.32, 0.5)
+  EXPECT_NEAR(xs.y(), 0.32, 2e-3);
+  EXPECT_NEAR(vs.dot(nw), V.dot(nw), 1e-5);       // the solid's normal velocity
+  EXPECT_NEAR(vs.z(), 0.25, 1e-5);                // tangential kept (no friction)
+  const Vec3d t = (Vec3d(0, 0, 0.25) - V) - (Vec3d(0, 0, 0.25) - V).dot(nw) * nw;
+  EXPECT_NEAR((vs - V - t).norm(), 0.0, 1e-5);
+}
+
 }  // namespace
 }  // namespace mb
