@@ -146,6 +146,14 @@ std::shared_ptr<const ShapeMesh> readMeshShape(Reader& r, const std::string& pat
   return m;
 }
 
+// Scales a non-zero vector to unit length, leaving one already unit to within rounding untouched: a second
+// normalization can move the last bit, and the resolved scene (which a resumed bake is rebuilt from) must
+// parse back to itself.
+void normalizeStable(Vec3d& a) {
+  const double n = a.norm();
+  if (std::abs(n - 1.0) > 8 * std::numeric_limits<double>::epsilon()) a /= n;
+}
+
 ShapeDef readShape(const json& j, const std::string& path) {
   Reader r(j, path);
   ShapeDef s;
@@ -188,9 +196,8 @@ ShapeDef readShape(const json& j, const std::string& path) {
   }
   r.finish();
   if (s.kind == ShapeKind::Cylinder || s.kind == ShapeKind::Torus || s.kind == ShapeKind::Plane) {
-    const double n = s.axis.norm();
-    if (!(n > 0)) throw SceneError(path + (s.kind == ShapeKind::Plane ? "/normal" : "/axis"), "must be a non-zero vector");
-    s.axis /= n;
+    if (!(s.axis.norm() > 0)) throw SceneError(path + (s.kind == ShapeKind::Plane ? "/normal" : "/axis"), "must be a non-zero vector");
+    normalizeStable(s.axis);
   }
   return s;
 }
@@ -308,7 +315,7 @@ void readLiquid(const json& j, LiquidDef& l) {
     rv.choice("flow", p.flow, {kFlows[0], kFlows[1], kFlows[2]});
     rv.vec3("center", p.center);
     rv.vec3("axis", p.axis);
-    if (p.axis.norm() > 0) p.axis.normalize();
+    if (p.axis.norm() > 0) normalizeStable(p.axis);
     rv.number("angular_velocity", p.angularVelocity);
     rv.number("period", p.period);
     rv.finish();
@@ -360,7 +367,7 @@ void readSolidDynamics(const json& j, const std::string& path, SolidDynamicsDef&
   r.vec3("rotation_axis", d.rotationAxis);
   r.number("rotation_degrees", d.rotationDegrees);
   if (!(d.rotationAxis.norm() > 0)) throw SceneError(path + "/rotation_axis", "must be a non-zero vector");
-  d.rotationAxis.normalize();
+  normalizeStable(d.rotationAxis);
   r.finish();
 }
 
@@ -551,8 +558,8 @@ SceneDef parseScene(const std::string& text) {
       rs.vec3("center", sh.center);
       rs.vec3("u_axis", sh.uAxis);
       rs.vec3("v_axis", sh.vAxis);
-      if (sh.uAxis.norm() > 0) sh.uAxis.normalize();
-      if (sh.vAxis.norm() > 0) sh.vAxis.normalize();
+      if (sh.uAxis.norm() > 0) normalizeStable(sh.uAxis);
+      if (sh.vAxis.norm() > 0) normalizeStable(sh.vAxis);
       rs.number("lattice_spacing", sh.latticeSpacing);
       rs.integer("refinement_levels", sh.refinementLevels);
       rs.number("temperature", sh.temperature);

@@ -30,10 +30,18 @@ TEST(SceneJson, DefaultsFillTheResolvedSceneAndItRoundTrips) {
   EXPECT_EQ(sceneToJson(parseScene(resolved)), resolved);
 }
 
+// Every scene under scenes/ (the paper's examples in scenes/paper/ too) loads, is named after its file and
+// round-trips; each of the paper's examples comes at a preview size and at the paper's grid (NAME_paper).
 TEST(SceneJson, EveryShippedSceneLoadsAndRoundTrips) {
-  int count = 0;
-  for (const auto& e : std::filesystem::directory_iterator(std::string(MELTBURN_SOURCE_DIR) + "/scenes")) {
+  int count = 0, paper = 0;
+  for (const auto& e : std::filesystem::recursive_directory_iterator(std::string(MELTBURN_SOURCE_DIR) + "/scenes")) {
     if (e.path().extension() != ".json") continue;
+    if (e.path().parent_path().filename() == "paper" && !e.path().stem().string().ends_with("_paper")) {
+      ++paper;
+      std::filesystem::path big = e.path();
+      big.replace_filename(e.path().stem().string() + "_paper.json");
+      EXPECT_TRUE(std::filesystem::exists(big)) << big;
+    }
     const SceneDef s = loadScene(e.path());
     EXPECT_EQ(s.name, e.path().stem().string());
     const std::string resolved = sceneToJson(s);
@@ -41,6 +49,22 @@ TEST(SceneJson, EveryShippedSceneLoadsAndRoundTrips) {
     ++count;
   }
   EXPECT_GE(count, 10);
+  EXPECT_EQ(paper, 7) << "the paper's Figs. 1, 7, 8, 10, 12, 13 and 14";
+}
+
+// Axes are normalized once: the resolved scene's unit axes parse back to the same bits (a second division
+// by a norm within rounding of 1 moved the last bit of a tilted torus's axis and a rotation axis, so the
+// resolved scene, which a resumed bake is rebuilt from, was not a fixed point).
+TEST(SceneJson, TiltedAxesRoundTripBitForBit) {
+  const SceneDef s = parseScene(R"({
+    "solids": [{"name": "t", "shape": {"type": "torus", "center": [0.5, 1, 0.5], "axis": [0.3, 1, 0], "radius": 0.2,
+                "minor_radius": 0.05}, "dynamics": {"kind": "rigid", "rotation_axis": [1, 0.2, 0.4], "rotation_degrees": 23}}]})");
+  const std::string resolved = sceneToJson(s);
+  const SceneDef r = parseScene(resolved);
+  EXPECT_EQ(r.solids[0].shape.axis, s.solids[0].shape.axis);
+  EXPECT_EQ(r.solids[0].dynamics.rotationAxis, s.solids[0].dynamics.rotationAxis);
+  EXPECT_EQ(sceneToJson(r), resolved);
+  EXPECT_NEAR(s.solids[0].shape.axis.norm(), 1.0, 1e-15);
 }
 
 // The resolved scene keeps every optional part (it is what a resumed bake is rebuilt from): the keep
