@@ -206,13 +206,24 @@ void placeRigid(SolidMesh& sm, const std::vector<double>& r) {
   placeSolid(sm, X, V);
 }
 
+// m^3 below which a melting rigid solid is gone (a tenth of a millimetre cubed): its mass properties would
+// be those of a sliver, and at zero volume they do not exist.
+constexpr double kGoneVolume = 1e-12;
+
 // All rigid solids in one step (they collide with each other): bodies are assembled from the current
 // embedded surfaces (mass properties follow melting) and the State, stepped, and written back.
 void stepRigid(World& w, const std::vector<Entity>& rigid, DynamicsBuffers& buf, const std::vector<KinematicObject>& objects,
                const Vec3d& gravity, const StepContext& ctx) {
   RigidBodies& B = buf.bodies;
   B = RigidBodies{};
+  // A solid that has melted away (its embedded surface encloses nothing) is no body any more: it keeps
+  // its last State and takes no part in the step. Body k is rigid[live[k]].
+  std::vector<std::size_t> live;
   for (std::size_t r = 0; r < rigid.size(); ++r) {
+    const SolidMesh& sm = w.require<SolidMesh>(rigid[r]);
+    if (!sm.surface.triangles.empty() && sm.volume > kGoneVolume) live.push_back(r);
+  }
+  for (const std::size_t r : live) {
     const Entity e = rigid[r];
     const MaterialLevelSet& ls = w.require<MaterialLevelSet>(e);
     const SolidMesh& sm = w.require<SolidMesh>(e);
@@ -237,11 +248,11 @@ void stepRigid(World& w, const std::vector<Entity>& rigid, DynamicsBuffers& buf,
   // The fluid's coupling force and torque (paper section VIII: summed over the surface triangles; the
   // nodal forces carry them exactly, the embedding weights reproducing every point) as an impulse before
   // the step.
-  std::vector<Vec3d> dV(rigid.size(), Vec3d::Zero()), dW(rigid.size(), Vec3d::Zero());
+  std::vector<Vec3d> dV(live.size(), Vec3d::Zero()), dW(live.size(), Vec3d::Zero());
   std::vector<Vec3d> v0(B.v), w0(B.omega);
-  for (std::size_t r = 0; r < rigid.size(); ++r) {
-    const CouplingForces* cf = w.get<CouplingForces>(rigid[r]);
-    const SolidMesh& sm = w.require<SolidMesh>(rigid[r]);
+  for (std::size_t r = 0; r < live.size(); ++r) {
+    const CouplingForces* cf = w.get<CouplingForces>(rigid[live[r]]);
+    const SolidMesh& sm = w.require<SolidMesh>(rigid[live[r]]);
     if (!cf || cf->nodeForce.size() != 3 * sm.world.size()) continue;
     Vec3d F = Vec3d::Zero(), T = Vec3d::Zero();
     for (std::size_t i = 0; i < sm.world.size(); ++i) {
@@ -259,17 +270,17 @@ void stepRigid(World& w, const std::vector<Entity>& rigid, DynamicsBuffers& buf,
   p.gravity = gravity;
   p.time = ctx.time;
   stepRigidBodies(B, p, objects, ctx.dt, buf.rigidWs);
-  for (std::size_t r = 0; r < rigid.size(); ++r) {
-    SolidMotion& m = w.require<SolidMotion>(rigid[r]);
+  for (std::size_t r = 0; r < live.size(); ++r) {
+    SolidMotion& m = w.require<SolidMotion>(rigid[live[r]]);
     const Vec3d& x = B.x[r];
     const Eigen::Quaterniond q = B.q[r].normalized();
     const Vec3d& c = B.sdfOffset[r];
     m.rigid = {x.x(), x.y(), x.z(), q.w(), q.x(), q.y(), q.z(), B.v[r].x(), B.v[r].y(), B.v[r].z(),
                B.omega[r].x(), B.omega[r].y(), B.omega[r].z(), c.x(), c.y(), c.z()};
-    SolidMesh& sm = w.require<SolidMesh>(rigid[r]);
+    SolidMesh& sm = w.require<SolidMesh>(rigid[live[r]]);
     placeRigid(sm, m.rigid);
     // The step's acceleration besides the coupling force, as a field at the nodes where they now are.
-    if (CouplingForces* cf = w.get<CouplingForces>(rigid[r])) {
+    if (CouplingForces* cf = w.get<CouplingForces>(rigid[live[r]])) {
       const Vec3d a = (B.v[r] - v0[r] - dV[r]) / ctx.dt, alpha = (B.omega[r] - w0[r] - dW[r]) / ctx.dt;
       cf->nodeAccel.resize(3 * sm.world.size());
       for (std::size_t i = 0; i < sm.world.size(); ++i) {

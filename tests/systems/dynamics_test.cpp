@@ -282,6 +282,25 @@ TEST(Dynamics, MeltingBodiesKeepTheirMotionThroughRemeshes) {
 
 // A scene with a deformable torus, rigid cubes and cloth: the same state hash at 1 and 2 threads, and
 // after a save and a load into a fresh simulation.
+// A rigid cube that melts away entirely leaves the step: the bake goes on past it (it stopped with
+// "surfaceMassProperties: enclosed volume not positive" in the Fig. 8 scene), the other cubes keep resting
+// on the table, and the gone one holds its last state.
+TEST(Dynamics, ARigidSolidThatMeltsAwayLeavesTheStep) {
+  SceneDef s = scene("ice_stack");
+  s.solids[2].meltRate = 0.05;  // the 5 cm top cube is gone in 0.5 s
+  s.frames = 18;
+  Simulation sim(s);
+  World& w = sim.world();
+  const SolidMesh& top = w.require<SolidMesh>(entity(w, "cube2"));
+  const SolidMesh& bottom = w.require<SolidMesh>(entity(w, "cube0"));
+  const double tableTop = s.kinematics[0].shape.mesh->hi.y();
+  while (sim.frame() < s.frames) sim.stepFrame();
+  std::printf("melted cube: volume %.3e m^3 after %.2f s; bottom cube %.4f m above the table\n", top.volume, sim.time(),
+              lowestSurfacePoint(bottom) - tableTop);
+  EXPECT_LT(top.volume, 1e-12);
+  EXPECT_LT(std::abs(lowestSurfacePoint(bottom) - tableTop), 2e-3);
+}
+
 TEST(Dynamics, SameHashAtOneAndTwoThreadsAndAfterAResume) {
   SceneDef s = scene("ice_stack");
   const SceneDef torus = scene("elastic_torus"), cloth = scene("cloth_drape");
