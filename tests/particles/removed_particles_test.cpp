@@ -590,18 +590,29 @@ TEST(RemovedParticles, BitIdenticalAtOneAndTwoThreads) {
   EXPECT_EQ(fa.data, fb.data);
 }
 
+// The contact tests' solid: a 0.2 m block centred at (0.5, 0.3, 0.5), its lattice and material level set.
+struct ContactBlock {
+  ShapeDef box;
+  BccLattice lat;
+  MaterialGrid phi;
+  ContactBlock() {
+    box.kind = ShapeKind::Box;
+    box.center = Vec3d(0.5, 0.3, 0.5);
+    box.halfExtents = Vec3d(0.1, 0.1, 0.1);
+    lat = bccLatticeAround(box.center - box.halfExtents, box.center + box.halfExtents, 0.04, 2);
+    buildMaterialGrid(lat.cells * lat.unitsPerCell() + Vec3i::Ones(), lat.unit(), float(lat.h0 + 4 * lat.unit()),
+                      [&](const Vec3i& l) { return signedDistance(box, lat.position(l)); }, phi);
+  }
+};
+
 // Spray meets a solid given by its material level set: dropped onto a block it comes to rest on the top
 // face; inside a moving rigid block (turned 90 degrees about z) it is put on the surface nearest to it
 // and leaves with the block's normal velocity, keeping its own tangential velocity.
 TEST(RemovedParticles, SprayLandsOnASolidAndMovesWithIt) {
-  ShapeDef box;
-  box.kind = ShapeKind::Box;
-  box.center = Vec3d(0.5, 0.3, 0.5);
-  box.halfExtents = Vec3d(0.1, 0.1, 0.1);
-  const BccLattice lat = bccLatticeAround(box.center - box.halfExtents, box.center + box.halfExtents, 0.04, 2);
-  MaterialGrid phi;
-  buildMaterialGrid(lat.cells * lat.unitsPerCell() + Vec3i::Ones(), lat.unit(), float(lat.h0 + 4 * lat.unit()),
-                    [&](const Vec3i& l) { return signedDistance(box, lat.position(l)); }, phi);
+  const ContactBlock block;
+  const ShapeDef& box = block.box;
+  const BccLattice& lat = block.lat;
+  const MaterialGrid& phi = block.phi;
   const GridShape g = unitCube(32);
   RemovedParticleOptions opt;
   RemovedParticles rp;
@@ -639,14 +650,10 @@ TEST(RemovedParticles, SprayLandsOnASolidAndMovesWithIt) {
 // image of the nearest material surface point, with the solid's velocity along the sheared face's world
 // normal (the material normal through F^-T) and its own tangential velocity.
 TEST(RemovedParticles, SprayLandsOnADeformedSolidAndMovesWithIt) {
-  ShapeDef box;
-  box.kind = ShapeKind::Box;
-  box.center = Vec3d(0.5, 0.3, 0.5);
-  box.halfExtents = Vec3d(0.1, 0.1, 0.1);
-  const BccLattice lat = bccLatticeAround(box.center - box.halfExtents, box.center + box.halfExtents, 0.04, 2);
-  MaterialGrid phi;
-  buildMaterialGrid(lat.cells * lat.unitsPerCell() + Vec3i::Ones(), lat.unit(), float(lat.h0 + 4 * lat.unit()),
-                    [&](const Vec3i& l) { return signedDistance(box, lat.position(l)); }, phi);
+  const ContactBlock block;
+  const ShapeDef& box = block.box;
+  const BccLattice& lat = block.lat;
+  const MaterialGrid& phi = block.phi;
   const TetMesh mesh = buildTetMesh(lat, [&](const Vec3d& p) { return signedDistance(box, p); });
   // Nodes at x0 + A (X - c), moving at V.
   auto place = [&](const Eigen::Matrix3d& A, const Vec3d& x0, const Vec3d& V, std::vector<double>& x, std::vector<double>& v) {
