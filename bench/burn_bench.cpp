@@ -1,5 +1,5 @@
-// Burning sheets at the paper's resolutions (issue 13): scenes/burning_pinned_sheet_paper.json (Fig. 1, a
-// cloth sheet on 121 x 193 x 121 cells) and scenes/burning_prescored_sheet_paper.json (Fig. 12, 121 x 193 x
+// Burning sheets at the paper's resolutions (issue 13): scenes/paper/burning_pinned_sheet_paper.json (Fig. 1, a
+// cloth sheet on 121 x 193 x 121 cells) and scenes/paper/burning_prescored_sheet_paper.json (Fig. 12, 121 x 193 x
 // 85), with a disc of the sheet lit at t = 0 so the timed frames burn from the start. Reports seconds per
 // frame (wall), the burning systems' share (shell_burn + shell_fuel), the largest systems, the triangles
 // and the substeps. The paper: 5-15 minutes per frame; the target: 10 s on 2 threads.
@@ -50,9 +50,9 @@ void runBurn(benchmark::State& state, const char* name) {
 }
 
 // Fig. 1: 13K triangles in the paper.
-void BM_Fig1PinnedSheet(benchmark::State& state) { runBurn(state, "burning_pinned_sheet_paper"); }
+void BM_Fig1PinnedSheet(benchmark::State& state) { runBurn(state, "paper/burning_pinned_sheet_paper"); }
 // Fig. 12: 37K triangles in the paper.
-void BM_Fig12PrescoredSheet(benchmark::State& state) { runBurn(state, "burning_prescored_sheet_paper"); }
+void BM_Fig12PrescoredSheet(benchmark::State& state) { runBurn(state, "paper/burning_prescored_sheet_paper"); }
 
 }  // namespace
 

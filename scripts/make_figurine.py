@@ -48,7 +48,7 @@ def main():
                 faces.append((a[s], b[n], a[n]))
                 faces.append((a[s], b[s], b[n]))
     with open("scenes/meshes/figurine.obj", "w") as f:
-        f.write("# A statuette for scenes/burning_cloth_figure.json (scripts/make_figurine.py)\n")
+        f.write("# A statuette for scenes/paper/burning_cloth_figure.json (scripts/make_figurine.py)\n")
         for v in verts:
             f.write("v %.5f %.5f %.5f\n" % v)
         for t in faces:

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Regenerates the README's pictures (docs/images/*.png) from bakes of shipped scenes: every picture in
-# the README comes from here, none is drawn by hand. A few minutes on 2 cores.
+# the README comes from here, none is drawn by hand. A few minutes on 2 cores, then scripts/paper.sh for the
+# paper's examples (about 15 more).
 #   bash scripts/readme_images.sh            (after a build: build/engine/meltburn)
 # MELTBURN=path/to/meltburn and OUT=dir override the binary and the bake directory.
 set -euo pipefail
@@ -24,9 +25,7 @@ bake() {
 
 bake smoke_plume 48 48 8
 bake fire_burner 48 36 0
-bake melting_elastic_torus 24 24 0
 bake dam_break 24 16 0
-bake burning_pinned_sheet 84 60 0
-bake burning_prescored_sheet 96 84 0
-"$BIN" plot "$OUT/melting_elastic_torus" --out "$IMG/plot_melting_elastic_torus.png" 2>/dev/null
+MELTBURN=$BIN OUT=out/paper bash scripts/paper.sh
+"$BIN" plot out/paper/melting_elastic_torus --out "$IMG/plot_melting_elastic_torus.png" 2>/dev/null
 echo "pictures in $IMG" >&2

@@ -36,7 +36,7 @@ def test_a_view_follows_the_engine_across_steps_without_refetching(plume):
 
 
 @pytest.mark.parametrize(
-    "name", ["smoke_plume", "fire_burner", "dam_break", "melting_torus", "burning_pinned_sheet", "ball_pool"]
+    "name", ["smoke_plume", "fire_burner", "dam_break", "melting_torus", "paper/burning_pinned_sheet", "ball_pool"]
 )
 def test_every_grid_keeps_its_allocation(name):
     # The double-buffered advections copy back rather than swap, so a grid's view never goes stale.

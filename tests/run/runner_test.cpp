@@ -193,7 +193,7 @@ TEST(Runner, MovingSolidWritesItsSurfaceWithVelocityAndResumes) {
 // A burning shell's PLY (issue 13): per vertex its temperature, its reaction coordinate Y and whether it
 // burns (0 in the prescored region); stats.jsonl counts the area burnt and the fuel released.
 TEST(Runner, BurningSheetWritesItsReactionAndWhereItBurns) {
-  nlohmann::json j = nlohmann::json::parse(slurp(scenePath("burning_prescored_sheet")));
+  nlohmann::json j = nlohmann::json::parse(slurp(scenePath("paper/burning_prescored_sheet")));
   j["fluid"]["resolution"] = 12;
   j["shells"][0]["combustion"]["ignite"][0]["radius"] = 1.0;  // the whole sheet burns from the start
   j["shells"][0]["combustion"]["ignite"][0]["time"] = 0.0;
