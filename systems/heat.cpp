@@ -88,9 +88,13 @@ SystemDesc makeSolidHeatSystem(const SceneDef& scene, Entity fluid,
         }
       }
       stepTetHeat(sm.mesh, b->heat[s], def.thermalDiffusivity, b->rate, b->ambient, ctx.dt, sm.temperature);
-      if (std::isfinite(def.hotBandHeight))
+      // The hot band holds the nodes that are below its height in the world (a body that falls onto a hot
+      // plate heats where it lands, Fig. 10).
+      if (std::isfinite(def.hotBandHeight)) {
+        const SolidMotion* motion = w.get<SolidMotion>(owners[s]);
         for (std::size_t i = 0; i < n; ++i)
-          if (sm.mesh.nodeMaterial[i].y() < def.hotBandHeight) sm.temperature[i] = static_cast<float>(def.hotBandTemperature);
+          if (solidNodeWorld(sm, motion, i).y() < def.hotBandHeight) sm.temperature[i] = static_cast<float>(def.hotBandTemperature);
+      }
     }
   };
   return d;

@@ -21,6 +21,21 @@ namespace {
 // The procedural heat source at a world point (the paper's Fig. 10: hot near the table).
 inline bool inHotBand(const SolidDef& d, const Vec3d& x) { return x.y() < d.hotBandHeight; }
 
+}  // namespace
+
+Vec3d solidNodeWorld(const SolidMesh& sm, const SolidMotion* motion, std::size_t i) {
+  const Vec3d X = sm.mesh.nodeMaterial[i].cast<double>();
+  if (!motion) return X;
+  if (!motion->rigid.empty()) {
+    const SolidPlacement p = rigidPlacement(motion->rigid);
+    return p.x + p.q * (X - p.c);
+  }
+  if (motion->x.size() == 3 * sm.mesh.nodeCount()) return Vec3d(motion->x[3 * i], motion->x[3 * i + 1], motion->x[3 * i + 2]);
+  return X;
+}
+
+namespace {
+
 // Normal speed of the melting front at temperature T (paper section IX: linear in temperature).
 inline double meltSpeed(const SolidDef& d, double T) {
   return d.meltRate + d.meltCoefficient * std::max(0.0, T - d.meltTemperature);
@@ -94,7 +109,7 @@ void remesh(const MaterialLevelSet& ls, TetMesher& mesher, SolidMesh& sm, float 
   ++sm.version;
   if (std::isfinite(ls.def.hotBandHeight))
     for (std::size_t i = 0; i < sm.mesh.nodeCount(); ++i)
-      if (inHotBand(ls.def, sm.mesh.nodeMaterial[i].cast<double>()))
+      if (inHotBand(ls.def, solidNodeWorld(sm, motion, i)))
         sm.temperature[i] = static_cast<float>(ls.def.hotBandTemperature);
   sm.nodeKeys.resize(sm.mesh.nodeCount());
   for (std::size_t i = 0; i < sm.mesh.nodeCount(); ++i) sm.nodeKeys[i] = std::int64_t(latticeKey(sm.mesh.nodeLattice[i]));

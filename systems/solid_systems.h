@@ -41,6 +41,9 @@ struct SolidMotion;
 class TetLocator;
 /// A rigid solid's placement from SolidMotion::rigid (x, q, v, omega, c; see components/solid_motion.h).
 SolidPlacement rigidPlacement(const std::vector<double>& rigid);
+/// World position of node i of a solid's mesh from its State: a rigid body's map, a deformable solid's
+/// node position, a kinematic solid's material position (also before the dynamics made its motion).
+Vec3d solidNodeWorld(const SolidMesh& sm, const SolidMotion* motion, std::size_t i);
 /// World position x and velocity v of material point X of a solid, as an embedded point of its mesh:
 /// a rigid body's map; a deformable solid's element (located by `locator`, built on sm.mesh) and its
 /// nodes' motion; a kinematic solid's identity, at rest.

@@ -151,7 +151,11 @@ struct SolidDef {
   /// Conduction through the mesh, dT/dt = alpha lap T (m^2/s; 0: none; ice 1.2e-6, wax 1e-7): nodes far
   /// from the fluid follow their neighbours, so a large block warms from the outside in.
   double thermalDiffusivity = 0.0;
-  bool exchangesHeat() const { return heatTransferRate > 0 || thermalDiffusivity > 0; }
+  /// The node temperatures change during the run: exchange with the fluid, conduction, or a hot band
+  /// (held at its temperature wherever the solid's nodes are below its height in the world).
+  bool exchangesHeat() const {
+    return heatTransferRate > 0 || thermalDiffusivity > 0 || std::isfinite(hotBandHeight);
+  }
   /// What melts becomes liquid (paper section VI): the solid holds liquid particles that leave it as the
   /// front passes them. false: what melts vanishes (a solid that only erodes).
   bool meltIntoLiquid = true;

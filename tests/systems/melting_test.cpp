@@ -123,6 +123,52 @@ TEST(Melting, HotBandMeltsTheBottomAndLeavesTheColdTop) {
   EXPECT_FLOAT_EQ(hottest, 373.15f);
 }
 
+// The band is in the world: a rigid ball dropped from 0.25 m onto the ground does not melt while it
+// falls (its material lies above the band) and melts from the bottom once it lies in the band (the paper's
+// Fig. 10, tori falling onto a hot surface; the band read the material position, so a falling body never
+// met it).
+TEST(Melting, HotBandHeatsAFallenBodyWhereItLands) {
+  SceneDef s;
+  s.name = "block_on_hot_plate";
+  s.fps = 24;
+  s.fluid.size = Vec3d(0.6, 0.6, 0.6);
+  s.fluid.origin = Vec3d(-0.3, 0.0, -0.3);
+  s.fluid.resolution = 12;
+  s.coupling = CouplingKind::None;
+  KinematicDef ground;
+  ground.name = "ground";
+  ground.shape.kind = ShapeKind::Plane;
+  ground.shape.center = Vec3d::Zero();
+  ground.shape.axis = Vec3d::UnitY();
+  s.kinematics.push_back(ground);
+  SolidDef d;
+  d.name = "block";
+  d.shape.kind = ShapeKind::Sphere;  // a box's corners round off in the level set's reinitialization
+  d.shape.center = Vec3d(0, 0.3, 0);
+  d.shape.radius = 0.05;
+  d.latticeSpacing = 0.04;
+  d.refinementLevels = 1;
+  d.temperature = 293.15;
+  d.meltTemperature = 303.15;
+  d.meltCoefficient = 1e-3;  // 7 cm/s in the band
+  d.meltIntoLiquid = false;
+  d.hotBandHeight = 0.02;
+  d.hotBandTemperature = 373.15;
+  d.dynamics.kind = SolidMotionKind::Rigid;
+  d.dynamics.density = 900;
+  d.dynamics.restitution = 0.0;
+  s.solids.push_back(d);
+  Simulation sim(s);
+  const double v0 = sim.world().all<SolidMesh>().at(0).volume;
+  FrameReport r;
+  while (sim.time() < 0.15) r = sim.stepFrame();  // still falling: 0.11 m in 0.15 s
+  // (0.15% of its volume goes to the reinitialization of a ball 2.5 lattice cells across)
+  EXPECT_NEAR(r.solids[0].volume, v0, 5e-3 * v0) << "no melting in the air";
+  while (sim.frame() < 24) r = sim.stepFrame();
+  std::printf("[hot band] ball %.3e m^3 -> %.3e m^3 after %.2f s on the plate\n", v0, r.solids[0].volume, sim.time());
+  EXPECT_LT(r.solids[0].volume, 0.9 * v0);
+}
+
 }  // namespace
 }  // namespace mb
 
