@@ -10,7 +10,56 @@
 #include <cstddef>
 #include <vector>
 
+// ThreadSanitizer builds (scripts/sanitize.sh tsan) define MB_TSAN.
+#if defined(__SANITIZE_THREAD__)
+#define MB_TSAN 1
+#elif defined(__has_feature)
+#if __has_feature(thread_sanitizer)
+#define MB_TSAN 1
+#endif
+#endif
+#ifdef MB_TSAN
+extern "C" void __tsan_acquire(void* addr);
+extern "C" void __tsan_release(void* addr);
+#endif
+
 namespace mb {
+
+/// A happens-before edge told to ThreadSanitizer: what a thread did before tsanRelease(p) happens before
+/// what another does after a later tsanAcquire(p) on the same address. No-ops outside TSan builds.
+/// Needed because Debian's libtbb is not built with TSan: the synchronization by which TBB hands a task
+/// to a worker and reports it done is invisible to TSan, so without these every parallel loop and every
+/// step graph would look like races between the code before it, its tasks and the code after it.
+inline void tsanRelease(const void* p) {
+#ifdef MB_TSAN
+  __tsan_release(const_cast<void*>(p));
+#else
+  (void)p;
+#endif
+}
+inline void tsanAcquire(const void* p) {
+#ifdef MB_TSAN
+  __tsan_acquire(const_cast<void*>(p));
+#else
+  (void)p;
+#endif
+}
+
+/// The orders TBB guarantees for one fork-join parallel loop, told to ThreadSanitizer (see tsanRelease):
+/// everything before the loop happens before each block (construct the object before the loop, call
+/// enter() first in each block), and each block before everything after the loop (leave() last in each
+/// block, joined() after the loop). Blocks of one loop are not ordered among themselves, so a race
+/// between two of them is still reported. No-ops outside TSan builds.
+class ForkJoinSync {
+ public:
+  ForkJoinSync() { tsanRelease(&fork_); }
+  void enter() const { tsanAcquire(&fork_); }
+  void leave() const { tsanRelease(&join_); }
+  void joined() const { tsanAcquire(&join_); }
+
+ private:
+  char fork_ = 0, join_ = 0;
+};
 
 /// Runs body(begin, end) over [0, n) in blocks of `grain`, in parallel. grain = 0 runs serially
 /// (the same code, handy for debugging).
@@ -18,9 +67,15 @@ template <class Body>
 void parallelBlocks(std::size_t n, std::size_t grain, const Body& body) {
   if (n == 0) return;
   if (grain == 0) { body(std::size_t(0), n); return; }
+  const ForkJoinSync sync;
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, grain),
-                    [&](const tbb::blocked_range<std::size_t>& r) { body(r.begin(), r.end()); },
+                    [&](const tbb::blocked_range<std::size_t>& r) {
+                      sync.enter();
+                      body(r.begin(), r.end());
+                      sync.leave();
+                    },
                     tbb::simple_partitioner());
+  sync.joined();
 }
 
 /// Deterministic reduction: blockFn(begin, end) -> T over fixed blocks of `block` items, combined
@@ -32,10 +87,14 @@ T deterministicReduce(std::size_t n, std::size_t block, T identity, const BlockF
   block = std::max<std::size_t>(block, 1);
   const std::size_t nb = (n + block - 1) / block;
   std::vector<T> partial(nb, identity);
+  const ForkJoinSync sync;
   tbb::parallel_for(std::size_t(0), nb, [&](std::size_t b) {
+    sync.enter();
     const std::size_t lo = b * block, hi = std::min(n, lo + block);
     partial[b] = blockFn(lo, hi);
+    sync.leave();
   });
+  sync.joined();
   T acc = identity;
   for (const T& p : partial) acc = combine(acc, p);
   return acc;

@@ -18,6 +18,7 @@
 #include <ostream>
 #include <streambuf>
 
+#include "engine/core/parallel.h"
 #include "engine/io/atomic_file.h"
 
 namespace mb {
@@ -52,7 +53,9 @@ void buildLeaves(GridT& grid, int ex, int ey, int ez, const VoxelFn& voxel) {
   const std::size_t n = std::size_t(lx) * ly * lz;
   std::vector<LeafT*> leaves(n, nullptr);
   const auto bg = grid.background();
+  const ForkJoinSync sync;  // TBB's fork and join, told to ThreadSanitizer (engine/core/parallel.h)
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 4), [&](const tbb::blocked_range<std::size_t>& r) {
+    sync.enter();
     for (std::size_t b = r.begin(); b != r.end(); ++b) {
       const int bx = int(b % lx), by = int((b / lx) % ly), bz = int(b / (std::size_t(lx) * ly));
       const openvdb::Coord o(bx * kDim, by * kDim, bz * kDim);
@@ -66,7 +69,9 @@ void buildLeaves(GridT& grid, int ex, int ey, int ez, const VoxelFn& voxel) {
           }
       if (any) leaves[b] = leaf; else delete leaf;
     }
+    sync.leave();
   });
+  sync.joined();
   auto& tree = grid.tree();
   for (LeafT* leaf : leaves)
     if (leaf) tree.addLeaf(leaf);

@@ -17,6 +17,7 @@
 
 #include <unistd.h>
 
+#include "engine/core/parallel.h"
 #include "engine/io/atomic_file.h"
 #include "engine/io/ply_io.h"
 #include "engine/io/png_io.h"
@@ -132,7 +133,9 @@ void renderPreviewFrame(const FrameFiles& files, const PinholeCamera& camera, co
   const Vec3d eye = camera.position();
   const bool drawSurface = grids && grids->hasSurface(), drawVolume = grids && grids->hasVolume();
 
+  const ForkJoinSync sync;  // TBB's fork and join, told to ThreadSanitizer (engine/core/parallel.h)
   tbb::parallel_for(tbb::blocked_range<int>(0, H, 4), [&](const tbb::blocked_range<int>& rows) {
+    sync.enter();
     std::optional<VdbRayWorker> rays;
     if (grids) rays.emplace(*grids);
     for (int y = rows.begin(); y != rows.end(); ++y) {
@@ -182,7 +185,9 @@ void renderPreviewFrame(const FrameFiles& files, const PinholeCamera& camera, co
         out.set(x, y, {toByte(color.x()), toByte(color.y()), toByte(color.z())});
       }
     }
+    sync.leave();
   });
+  sync.joined();
 }
 
 RgbImage contactSheet(const std::vector<std::pair<int, const RgbImage*>>& frames, int tileWidth, int columns) {
