@@ -9,6 +9,8 @@
 #include <set>
 #include <sstream>
 
+#include "engine/core/parallel.h"
+
 namespace mb {
 
 SystemError::SystemError(std::string sys, int fr, const std::string& cause)
@@ -23,7 +25,26 @@ struct Schedule::Graph {
   World* world = nullptr;
   const StepContext* ctx = nullptr;
   std::vector<std::exception_ptr> errors;
+  // The edges into each node (its direct predecessors).
+  std::vector<std::vector<int>> preds;
+  // stopped[i]: node i failed or was skipped this run. Written by node i alone, read only by its direct
+  // successors, which the graph runs after it. (A node once read every node's error: a data race on
+  // std::exception_ptr with any system running at the same time, and whether an independent system ran
+  // after a failure depended on timing.)
+  std::vector<char> stopped;
+  // Addresses for the graph's happens-before edges, told to ThreadSanitizer (engine/core/parallel.h):
+  // node i acquires each predecessor's done[p] before it starts and releases done[i] last, and run()
+  // acquires every done[i] after wait_for_all (see also gStepStart).
+  std::vector<char> done;
 };
+
+namespace {
+// run() releases this before the start message and every node acquires it first of all, so that what came
+// before run() (building the graph and the node's own closure included) happens before every system, as
+// TBB guarantees. One address for all schedules, since a node reads it before its captures: it would hide
+// a race only between one schedule's systems and code before another schedule's run() on another thread.
+char gStepStart = 0;
+}  // namespace
 
 Schedule::Schedule() = default;
 Schedule::~Schedule() = default;
@@ -87,22 +108,33 @@ void Schedule::build() {
   graph_ = std::make_unique<Graph>();
   Graph& G = *graph_;
   G.errors.assign(n, nullptr);
+  G.preds.assign(n, {});
+  for (auto [a, b] : edges_) G.preds[b].push_back(a);
+  G.stopped.assign(n, 0);
+  G.done.assign(n, 0);
   for (int i = 0; i < n; ++i) {
     G.nodes.push_back(std::make_unique<tbb::flow::continue_node<tbb::flow::continue_msg>>(
         G.g, [this, i](const tbb::flow::continue_msg&) {
+          tsanAcquire(&gStepStart);
           Graph& gr = *graph_;
-          // A failed predecessor leaves its outputs half-made: later systems are skipped.
-          for (const auto& e : gr.errors)
-            if (e) return;
-          const SystemDesc& s = systems_[i];
-          const auto t0 = std::chrono::steady_clock::now();
-          try {
-            s.run(*gr.world, *gr.ctx);
-            if (after_) after_(*gr.world, *gr.ctx, s);
-          } catch (...) {
-            gr.errors[i] = std::current_exception();
+          for (int p : gr.preds[i]) tsanAcquire(&gr.done[p]);
+          // A failed predecessor leaves its outputs half-made: its dependents (and theirs) are skipped;
+          // systems with no path from it still run.
+          bool skip = false;
+          for (int p : gr.preds[i]) skip = skip || gr.stopped[p];
+          if (!skip) {
+            const SystemDesc& s = systems_[i];
+            const auto t0 = std::chrono::steady_clock::now();
+            try {
+              s.run(*gr.world, *gr.ctx);
+              if (after_) after_(*gr.world, *gr.ctx, s);
+            } catch (...) {
+              gr.errors[i] = std::current_exception();
+            }
+            seconds_[i] += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
           }
-          seconds_[i] += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+          gr.stopped[i] = skip || gr.errors[i] != nullptr;
+          tsanRelease(&gr.done[i]);
         }));
   }
   std::vector<char> hasPred(n, 0);
@@ -121,8 +153,11 @@ void Schedule::run(World& world, const StepContext& ctx) {
   G.world = &world;
   G.ctx = &ctx;
   std::fill(G.errors.begin(), G.errors.end(), nullptr);
+  std::fill(G.stopped.begin(), G.stopped.end(), 0);
+  tsanRelease(&gStepStart);
   G.start.try_put(tbb::flow::continue_msg());
   G.g.wait_for_all();
+  for (const char& d : G.done) tsanAcquire(&d);
   // Report the first failure in registration order, so the message does not depend on timing.
   for (std::size_t i = 0; i < G.errors.size(); ++i) {
     if (!G.errors[i]) continue;

@@ -13,6 +13,7 @@ namespace {
 struct A { static constexpr const char* kName = "A"; };
 struct B { static constexpr const char* kName = "B"; };
 struct C { static constexpr const char* kName = "C"; };
+struct D { static constexpr const char* kName = "D"; };
 
 SystemDesc sys(std::string name, Access acc, SystemFn fn = [](World&, const StepContext&) {}) {
   return SystemDesc{std::move(name), std::move(acc), std::move(fn)};
@@ -75,6 +76,53 @@ TEST(Schedule, FailureNamesTheSystemAndFrameAndStopsDependents) {
     EXPECT_NE(std::string(e.what()).find("bad cell (1, 2, 3)"), std::string::npos);
   }
   EXPECT_FALSE(ranAfter);
+}
+
+// A system that fails while an independent one runs at the same time: only the failed system's dependents,
+// direct or not, are skipped. Each node once read every node's error slot, a data race with the failing
+// system's write that ThreadSanitizer reports here (the tsan pass of scripts/sanitize.sh), and a timing-
+// dependent skip of independent systems that started after the failure.
+TEST(Schedule, AFailureSkipsOnlyItsDependentsWhileOthersRunConcurrently) {
+  tbb::task_arena arena(2);
+  std::atomic<int> started{0};
+  bool overlapped = true, otherRan = false, afterOtherRan = false, afterBrokenRan = false, chainRan = false;
+  auto meet = [&] {
+    ++started;
+    const auto t0 = std::chrono::steady_clock::now();
+    while (started.load() < 2) {
+      if (std::chrono::steady_clock::now() - t0 > std::chrono::seconds(5)) { overlapped = false; return; }
+      std::this_thread::yield();
+    }
+  };
+  Schedule s;
+  s.add(sys("broken", Access().read<A>().write<B>(), [&](World&, const StepContext&) {
+    meet();
+    throw std::runtime_error("bad cell");
+  }));
+  s.add(sys("other", Access().read<A>().write<C>(), [&](World&, const StepContext&) {
+    meet();
+    otherRan = true;
+  }));
+  s.add(sys("afterBroken", Access().read<B>().write<D>(), [&](World&, const StepContext&) { afterBrokenRan = true; }));
+  s.add(sys("afterAfterBroken", Access().read<D>(), [&](World&, const StepContext&) { chainRan = true; }));
+  s.add(sys("afterOther", Access().read<C>(), [&](World&, const StepContext&) { afterOtherRan = true; }));
+  World w;
+  StepContext ctx;
+  ctx.frame = 3;
+  std::string failed;
+  arena.execute([&] {
+    try {
+      s.run(w, ctx);
+    } catch (const SystemError& e) {
+      failed = e.system;
+    }
+  });
+  EXPECT_TRUE(overlapped) << "the two systems did not run at the same time";
+  EXPECT_EQ(failed, "broken");
+  EXPECT_TRUE(otherRan);
+  EXPECT_TRUE(afterOtherRan) << "a system with no path from the failed one is not skipped";
+  EXPECT_FALSE(afterBrokenRan);
+  EXPECT_FALSE(chainRan) << "a dependent of a skipped system is skipped too";
 }
 
 }  // namespace
