@@ -75,11 +75,21 @@ class World {
     if (!p) throw std::logic_error(std::string("entity lacks component ") + T::kName);
     return *p;
   }
-  /// All components of type T, densely packed, with their owners (same order).
+  /// All components of type T, densely packed, with their owners (same order). Neither creates T's store
+  /// when the world has none (an empty vector, never grown: components come only through add(), which
+  /// is not called during a step). Systems call them while other systems run, and creating a store writes
+  /// the table of stores that every get() reads: a data race ThreadSanitizer found between two systems,
+  /// where a resize of the table could free it under the other's read.
   template <class T>
-  std::vector<T>& all() { return store<T>().dense; }
+  std::vector<T>& all() {
+    auto* s = findStore<T>();
+    return s ? s->dense : emptyVector<T>();
+  }
   template <class T>
-  const std::vector<Entity>& owners() { return store<T>().owners; }
+  const std::vector<Entity>& owners() {
+    auto* s = findStore<T>();
+    return s ? s->owners : emptyVector<Entity>();
+  }
   /// The single component of type T in the world (e.g. the fluid domain's grids), or nullptr.
   template <class T>
   T* single() {
@@ -142,6 +152,11 @@ class World {
     if (stores_.size() <= std::size_t(id)) stores_.resize(id + 1);
     if (!stores_[id]) stores_[id] = std::make_unique<Store<T>>();
     return static_cast<Store<T>&>(*stores_[id]);
+  }
+  template <class V>
+  static std::vector<V>& emptyVector() {
+    static std::vector<V> none;
+    return none;
   }
   template <class T>
   Store<T>* findStore() {

@@ -1,5 +1,8 @@
 #include <gtest/gtest.h>
 
+#include <string>
+#include <thread>
+
 #include "engine/core/world.h"
 
 namespace mb {
@@ -7,6 +10,9 @@ namespace {
 
 struct Mass { static constexpr const char* kName = "Mass"; double value = 0; };
 struct Tag { static constexpr const char* kName = "Tag"; int id = 0; };
+struct Absent1 { static constexpr const char* kName = "Absent1"; };
+struct Absent2 { static constexpr const char* kName = "Absent2"; };
+struct Absent3 { static constexpr const char* kName = "Absent3"; };
 
 TEST(World, HandlesCarryGenerationsSoStaleHandlesAreRefused) {
   World w;
@@ -36,6 +42,33 @@ TEST(World, StoresAreDenseAndStayConsistentAfterRemoval) {
   const auto& owners = w.owners<Tag>();
   for (std::size_t n = 0; n < owners.size(); ++n) EXPECT_EQ(w.require<Tag>(owners[n]).id, w.all<Tag>()[n].id);
   EXPECT_THROW(w.add(es[0], Tag{}), std::logic_error);  // one component of a type per entity
+}
+
+// all<T>() and owners<T>() of a type the world has no component of are empty and leave the world as it
+// was, so systems may call them while others read the world (the step graph runs independent systems at
+// once). They used to create T's store, writing the table of stores that a concurrent get() reads: under
+// ThreadSanitizer (the tsan pass of scripts/sanitize.sh) this test reported that race, as the step of the
+// burning and coupled scenes did.
+TEST(World, LookingUpAbsentComponentTypesWritesNothingWhileAnotherThreadReadsConcurrently) {
+  World w;
+  const Entity e = w.create("e");
+  w.add(e, Mass{3.0});
+  double sum = 0;
+  std::thread reader([&] {
+    for (int i = 0; i < 2000; ++i) sum += w.require<Mass>(e).value;
+  });
+  EXPECT_TRUE(w.owners<Absent1>().empty());
+  EXPECT_TRUE(w.all<Absent2>().empty());
+  EXPECT_TRUE(w.owners<Absent3>().empty());
+  EXPECT_TRUE(w.all<Absent3>().empty());
+  reader.join();
+  EXPECT_EQ(sum, 6000.0);
+  EXPECT_STREQ(w.componentName(componentId<Absent1>()), "?") << "a look-up created the store";
+  EXPECT_STREQ(w.componentName(componentId<Absent2>()), "?");
+  EXPECT_STREQ(w.componentName(componentId<Mass>()), "Mass");
+  // A store made later by add() is found as before.
+  w.add(e, Absent1{});
+  EXPECT_EQ(w.owners<Absent1>().size(), 1u);
 }
 
 }  // namespace
