@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <cstddef>
+#include <utility>
 #include <vector>
 
 // ThreadSanitizer builds (scripts/sanitize.sh tsan) define MB_TSAN.
@@ -19,6 +20,7 @@
 #endif
 #endif
 #ifdef MB_TSAN
+#include <tbb/task_arena.h>
 extern "C" void __tsan_acquire(void* addr);
 extern "C" void __tsan_release(void* addr);
 #endif
@@ -61,6 +63,21 @@ class ForkJoinSync {
   char fork_ = 0, join_ = 0;
 };
 
+/// Returns f(). In ThreadSanitizer builds f runs in an arena of one thread, so that every TBB loop inside
+/// it runs on the calling thread. For OpenVDB's algorithms (mesh to level set, flood fill, dilation, a
+/// tree's parallel destruction): their loops run in OpenVDB's headers and in libopenvdb and libtbb, none
+/// instrumented or annotated, so TSan could only report their task hand-offs as races; serial, it still
+/// checks the calling thread's accesses against the other threads'. A no-op wrapper otherwise.
+template <class F>
+decltype(auto) serialUnderTsan(F&& f) {
+#ifdef MB_TSAN
+  tbb::task_arena one(1);
+  return one.execute(std::forward<F>(f));
+#else
+  return std::forward<F>(f)();
+#endif
+}
+
 /// Runs body(begin, end) over [0, n) in blocks of `grain`, in parallel. grain = 0 runs serially
 /// (the same code, handy for debugging).
 template <class Body>
@@ -78,6 +95,22 @@ void parallelBlocks(std::size_t n, std::size_t grain, const Body& body) {
   sync.joined();
 }
 
+/// tbb::parallel_for(0, n, fn): fn(i) for every index in [0, n), in parallel, told to ThreadSanitizer as
+/// in parallelBlocks. It uses the blocked_range form with the same (auto) partitioner, because there TBB
+/// copies this closure into its tasks; in the index form every worker reads the caller's closure, on the
+/// caller's stack, before it can acquire anything, which TSan reports.
+template <class Fn>
+void parallelFor(std::size_t n, const Fn& fn) {
+  if (n == 0) return;
+  const ForkJoinSync sync;
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n), [&](const tbb::blocked_range<std::size_t>& r) {
+    sync.enter();
+    for (std::size_t i = r.begin(); i != r.end(); ++i) fn(i);
+    sync.leave();
+  });
+  sync.joined();
+}
+
 /// Deterministic reduction: blockFn(begin, end) -> T over fixed blocks of `block` items, combined
 /// left to right with combine(T, T). The result does not depend on the thread count.
 template <class T, class BlockFn, class Combine>
@@ -87,14 +120,10 @@ T deterministicReduce(std::size_t n, std::size_t block, T identity, const BlockF
   block = std::max<std::size_t>(block, 1);
   const std::size_t nb = (n + block - 1) / block;
   std::vector<T> partial(nb, identity);
-  const ForkJoinSync sync;
-  tbb::parallel_for(std::size_t(0), nb, [&](std::size_t b) {
-    sync.enter();
+  parallelFor(nb, [&](std::size_t b) {
     const std::size_t lo = b * block, hi = std::min(n, lo + block);
     partial[b] = blockFn(lo, hi);
-    sync.leave();
   });
-  sync.joined();
   T acc = identity;
   for (const T& p : partial) acc = combine(acc, p);
   return acc;

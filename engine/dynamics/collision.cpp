@@ -458,16 +458,12 @@ void gatherBlocks(std::size_t n, std::size_t grain, std::vector<std::vector<T>>&
   grain = std::max<std::size_t>(grain, 1);
   const std::size_t nb = (n + grain - 1) / grain;
   if (blocks.size() < nb) blocks.resize(nb);
-  const ForkJoinSync sync;  // TBB's fork and join, told to ThreadSanitizer (engine/core/parallel.h)
-  tbb::parallel_for(std::size_t(0), nb, [&](std::size_t b) {
-    sync.enter();
+  parallelFor(nb, [&](std::size_t b) {
     std::vector<T>& o = blocks[b];
     o.clear();
     const std::size_t lo = b * grain, hi = std::min(n, lo + grain);
     for (std::size_t i = lo; i < hi; ++i) fn(i, o);
-    sync.leave();
   });
-  sync.joined();
   out.clear();
   for (std::size_t b = 0; b < nb; ++b) out.insert(out.end(), blocks[b].begin(), blocks[b].end());
 }

@@ -107,8 +107,8 @@ void writeObj(const fs::path& path, const TriangleMesh& mesh) {
   writeFileAtomic(path, out);
 }
 
-void meshToLevelSet(const TriangleMesh& mesh, const GridShape& g, int bandCells, Array3f& phi) {
-  if (bandCells < 1) throw std::invalid_argument("meshToLevelSet: bandCells must be >= 1");
+namespace {
+void meshToLevelSetImpl(const TriangleMesh& mesh, const GridShape& g, int bandCells, Array3f& phi) {
   initVdb();
   std::vector<openvdb::Vec3s> points;
   points.reserve(mesh.vertices.size());
@@ -140,6 +140,13 @@ void meshToLevelSet(const TriangleMesh& mesh, const GridShape& g, int bandCells,
         for (int i = 0; i < g.nx; ++i)
           phi(i, j, k) = std::clamp(acc.getValue(openvdb::Coord(i, j, k)), -band, band);
   });
+}
+}  // namespace
+
+void meshToLevelSet(const TriangleMesh& mesh, const GridShape& g, int bandCells, Array3f& phi) {
+  if (bandCells < 1) throw std::invalid_argument("meshToLevelSet: bandCells must be >= 1");
+  // OpenVDB's mesh-to-volume loops and the grid's destruction: see serialUnderTsan.
+  serialUnderTsan([&] { meshToLevelSetImpl(mesh, g, bandCells, phi); });
 }
 
 }  // namespace mb

@@ -49,14 +49,10 @@ std::uint64_t hashChunked(const void* data, std::size_t bytes, std::uint64_t see
   const auto* p = static_cast<const unsigned char*>(data);
   const std::size_t n = (bytes + kChunkBytes - 1) / kChunkBytes;
   std::vector<std::uint64_t> part(n);
-  const ForkJoinSync sync;  // TBB's fork and join, told to ThreadSanitizer (engine/core/parallel.h)
-  tbb::parallel_for(std::size_t(0), n, [&](std::size_t c) {
-    sync.enter();
+  parallelFor(n, [&](std::size_t c) {
     const std::size_t lo = c * kChunkBytes, len = std::min(kChunkBytes, bytes - lo);
     part[c] = hashBytes(p + lo, len, seed + c);
-    sync.leave();
   });
-  sync.joined();
   return hashBytes(part.data(), n * sizeof(std::uint64_t), seed ^ bytes);
 }
 

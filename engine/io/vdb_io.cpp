@@ -275,7 +275,7 @@ openvdb::GridPtrVecPtr readAllGrids(const fs::path& path, openvdb::MetaMap::Ptr*
 template <class Fn>
 auto translateErrors(const fs::path& path, const Fn& fn) {
   try {
-    return fn();
+    return serialUnderTsan(fn);  // OpenVDB's own loops: see engine/core/parallel.h
   } catch (const IoError&) {
     throw;
   } catch (const std::exception& e) {  // openvdb::Exception and std::bad_alloc among them

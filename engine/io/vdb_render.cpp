@@ -13,6 +13,8 @@
 #include <limits>
 #include <optional>
 
+#include "engine/core/parallel.h"
+
 namespace mb {
 
 namespace {
@@ -44,6 +46,11 @@ struct VdbFrameGrids::Impl {
 };
 
 VdbFrameGrids::VdbFrameGrids(const std::filesystem::path& file) : impl_(std::make_unique<Impl>()) {
+  // OpenVDB's loops (topology union, the intersector's dilation, the bounding box): see serialUnderTsan.
+  serialUnderTsan([&] { load(file); });
+}
+
+void VdbFrameGrids::load(const std::filesystem::path& file) {
   initVdb();
   Impl& m = *impl_;
   openvdb::GridPtrVecPtr grids;
@@ -97,7 +104,9 @@ VdbFrameGrids::VdbFrameGrids(const std::filesystem::path& file) : impl_(std::mak
   }
 }
 
-VdbFrameGrids::~VdbFrameGrids() = default;
+VdbFrameGrids::~VdbFrameGrids() {
+  serialUnderTsan([&] { impl_.reset(); });  // a tree's destruction runs in parallel inside OpenVDB
+}
 bool VdbFrameGrids::hasSurface() const { return bool(impl_->surface); }
 bool VdbFrameGrids::hasVolume() const { return bool(impl_->spans); }
 double VdbFrameGrids::voxelSize() const { return impl_->dx; }

@@ -35,6 +35,7 @@ class VdbFrameGrids {
   const Impl& impl() const { return *impl_; }
 
  private:
+  void load(const std::filesystem::path& file);
   std::unique_ptr<Impl> impl_;
 };
 

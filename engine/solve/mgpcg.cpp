@@ -267,13 +267,7 @@ struct MgpcgSolver::Impl {
   double blockSum(std::size_t n, std::size_t block, const Fn& fn) {
     const std::size_t nb = (n + block - 1) / block;
     if (partials.size() < nb) partials.resize(nb);
-    const ForkJoinSync sync;  // TBB's fork and join, told to ThreadSanitizer (engine/core/parallel.h)
-    tbb::parallel_for(std::size_t(0), nb, [&](std::size_t bi) {
-      sync.enter();
-      partials[bi] = fn(bi * block, std::min(n, (bi + 1) * block));
-      sync.leave();
-    });
-    sync.joined();
+    parallelFor(nb, [&](std::size_t bi) { partials[bi] = fn(bi * block, std::min(n, (bi + 1) * block)); });
     double acc = 0.0;
     for (std::size_t bi = 0; bi < nb; ++bi) acc += partials[bi];
     return acc;
@@ -284,13 +278,9 @@ struct MgpcgSolver::Impl {
   void blockSum2(std::size_t n, std::size_t block, double& outA, double& outB, const Fn& fn) {
     const std::size_t nb = (n + block - 1) / block;
     if (partials.size() < 2 * nb) partials.resize(2 * nb);
-    const ForkJoinSync sync;  // as in blockSum
-    tbb::parallel_for(std::size_t(0), nb, [&](std::size_t bi) {
-      sync.enter();
+    parallelFor(nb, [&](std::size_t bi) {
       fn(bi * block, std::min(n, (bi + 1) * block), partials[2 * bi], partials[2 * bi + 1]);
-      sync.leave();
     });
-    sync.joined();
     outA = 0.0; outB = 0.0;
     for (std::size_t bi = 0; bi < nb; ++bi) { outA += partials[2 * bi]; outB += partials[2 * bi + 1]; }
   }
