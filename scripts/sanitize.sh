@@ -11,8 +11,9 @@
 #            misaligned dereference as SEGV, an out-of-bounds object access as an overflow.
 # asan-full: build-asan, ASan + every UBSan check, the same tests; not in CI (docs/HARDENING.md has its
 #            findings and times).
-# tsan:      build-tsan, MELTBURN_SANITIZE=thread, the engine and the test programs of the schedule and of
-#            the systems run at one and two threads, then the tests labelled `threads`.
+# tsan:      build-tsan, MELTBURN_SANITIZE=thread, the engine, the command and every test program holding a
+#            test labelled `threads` (CMake's meltburn_threads_tests), then those tests: the schedule's, the
+#            determinism ones and every test that compares one and two threads (tests/CMakeLists.txt).
 # All build the engine, the command and the tests (no benchmarks) with clang at -O1 with line tables
 # (CMakeLists.txt): on these 2-core machines g++ took about five times as long per instrumented file.
 # JOBS (default: the core count) sets the build's and ctest's parallelism. Exit status: that of the first
@@ -31,8 +32,9 @@ ci_skip=alignment,null,object-size,pointer-overflow
 export ASAN_OPTIONS="allocator_may_return_null=1:detect_leaks=1:strict_string_checks=1:check_initialization_order=1:suppressions=$PWD/tests/sanitize/asan.supp"
 export LSAN_OPTIONS="suppressions=$PWD/tests/sanitize/lsan.supp:print_suppressions=0"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
-# TBB's own false positives go in tests/sanitize/tsan.supp, one reason per entry, once a TSan run has shown
-# them (docs/HARDENING.md says how far the TSan pass has been run).
+# Debian's libtbb is not built with TSan, so its synchronization is invisible: the orders TBB guarantees to
+# our code are annotated in engine/core/parallel.h and schedule.cpp, and the reports on TBB's own task and
+# graph objects are suppressed in tests/sanitize/tsan.supp, one reason per entry (docs/HARDENING.md).
 export TSAN_OPTIONS="halt_on_error=1:second_deadlock_stack=1"
 [ -f tests/sanitize/tsan.supp ] && TSAN_OPTIONS="suppressions=$PWD/tests/sanitize/tsan.supp:$TSAN_OPTIONS"
 
@@ -65,8 +67,7 @@ for pass in "${passes[@]}"; do
       ;;
     tsan)
       configure build-tsan thread ""
-      cmake --build build-tsan -j"$jobs" --target meltburn schedule_test simulation_test world_test \
-        dynamics_test liquid_test coupling_test heat_test melt_test
+      cmake --build build-tsan -j"$jobs" --target meltburn meltburn_threads_tests
       built=$(date +%s)
       run_ctest build-tsan threads
       ;;

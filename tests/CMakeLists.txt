@@ -1,6 +1,12 @@
 find_package(GTest REQUIRED)
 include(GoogleTest)
+# The tests labelled `threads` (below): those that compare one and two threads or run systems concurrently.
+set(MELTBURN_THREADS_REGEX
+    "OneAndTwoThreads|ThreadIndependent|Concurrently|IsDeterministicAndResumes|^Schedule\\.|^Determinism\\.")
 # One executable per test file (tests/<folder>/<name>_test.cpp), so a system's tests build and run alone.
+# meltburn_threads_tests builds those with a `threads` test (a TEST or TEST_F whose Suite.Name matches), so
+# that the ThreadSanitizer pass builds exactly the programs it runs.
+add_custom_target(meltburn_threads_tests)
 file(GLOB_RECURSE MELTBURN_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_test.cpp)
 foreach(src ${MELTBURN_TEST_SOURCES})
   get_filename_component(name ${src} NAME_WE)
@@ -10,6 +16,16 @@ foreach(src ${MELTBURN_TEST_SOURCES})
     MELTBURN_SOURCE_DIR="${PROJECT_SOURCE_DIR}" MELTBURN_CLI="$<TARGET_FILE:meltburn>")
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
   list(APPEND MELTBURN_TEST_TARGETS ${name})
+  # Reading the file makes it a configure input: a test added to it reaches the target on the next build.
+  set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${src})
+  file(STRINGS ${src} declared REGEX "^TEST(_F)?\\([A-Za-z0-9_]+, *[A-Za-z0-9_]+\\)")
+  foreach(line IN LISTS declared)
+    string(REGEX REPLACE "^TEST(_F)?\\(([A-Za-z0-9_]+), *([A-Za-z0-9_]+)\\).*" "\\2.\\3" test "${line}")
+    if(test MATCHES "${MELTBURN_THREADS_REGEX}")
+      add_dependencies(meltburn_threads_tests ${name})
+      break()
+    endif()
+  endforeach()
 endforeach()
 
 # Labels. gtest_discover_tests names its tests only when ctest runs (each executable lists them into an
@@ -26,7 +42,7 @@ foreach(target IN ITEMS ${MELTBURN_TEST_TARGETS})
     if(at EQUAL -1)
       list(APPEND labels fast)
     endif()
-    if(test MATCHES \"OneAndTwoThreads|ThreadIndependent|Concurrently|^Schedule\\\\.|^Determinism\\\\.\")
+    if(test MATCHES [[${MELTBURN_THREADS_REGEX}]])
       list(APPEND labels threads)
     endif()
     if(labels)
