@@ -70,10 +70,14 @@ void lineCrossings(const GridShape& g, int axis, const std::vector<Vec3f>& verti
   out.reserve(total);
   for (const auto& p : partial) out.insert(out.end(), p.begin(), p.end());
   // A total order (a triangle crosses a line at most once), so the result is the same at any thread count.
-  tbb::parallel_sort(out.begin(), out.end(), [](const LineCrossing& x, const LineCrossing& y) {
-    if (x.line != y.line) return x.line < y.line;
-    if (x.s != y.s) return x.s < y.s;
-    return x.triangle < y.triangle;
+  // TBB's sort hands the elements between its own tasks, which ThreadSanitizer cannot see (libtbb is not
+  // instrumented), so under TSan it runs on this thread (engine/core/parallel.h).
+  serialUnderTsan([&] {
+    tbb::parallel_sort(out.begin(), out.end(), [](const LineCrossing& x, const LineCrossing& y) {
+      if (x.line != y.line) return x.line < y.line;
+      if (x.s != y.s) return x.s < y.s;
+      return x.triangle < y.triangle;
+    });
   });
 }
 
