@@ -33,8 +33,9 @@ export ASAN_OPTIONS="allocator_may_return_null=1:detect_leaks=1:strict_string_ch
 export LSAN_OPTIONS="suppressions=$PWD/tests/sanitize/lsan.supp:print_suppressions=0"
 export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
 # Debian's libtbb is not built with TSan, so its synchronization is invisible: the orders TBB guarantees to
-# our code are annotated in engine/core/parallel.h and schedule.cpp, and the reports on TBB's own task and
-# graph objects are suppressed in tests/sanitize/tsan.supp, one reason per entry (docs/HARDENING.md).
+# our code are annotated in engine/core/parallel.h and schedule.cpp, OpenVDB's loops and TBB's sort run on
+# one thread in TSan builds (serialUnderTsan), and the reports on TBB's own task and graph objects are
+# suppressed in tests/sanitize/tsan.supp, one reason per entry (docs/HARDENING.md has what each matched).
 export TSAN_OPTIONS="halt_on_error=1:second_deadlock_stack=1"
 [ -f tests/sanitize/tsan.supp ] && TSAN_OPTIONS="suppressions=$PWD/tests/sanitize/tsan.supp:$TSAN_OPTIONS"
 
