@@ -458,7 +458,7 @@ void gatherBlocks(std::size_t n, std::size_t grain, std::vector<std::vector<T>>&
   grain = std::max<std::size_t>(grain, 1);
   const std::size_t nb = (n + grain - 1) / grain;
   if (blocks.size() < nb) blocks.resize(nb);
-  tbb::parallel_for(std::size_t(0), nb, [&](std::size_t b) {
+  parallelFor(nb, [&](std::size_t b) {
     std::vector<T>& o = blocks[b];
     o.clear();
     const std::size_t lo = b * grain, hi = std::min(n, lo + grain);

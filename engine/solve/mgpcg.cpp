@@ -267,9 +267,7 @@ struct MgpcgSolver::Impl {
   double blockSum(std::size_t n, std::size_t block, const Fn& fn) {
     const std::size_t nb = (n + block - 1) / block;
     if (partials.size() < nb) partials.resize(nb);
-    tbb::parallel_for(std::size_t(0), nb, [&](std::size_t bi) {
-      partials[bi] = fn(bi * block, std::min(n, (bi + 1) * block));
-    });
+    parallelFor(nb, [&](std::size_t bi) { partials[bi] = fn(bi * block, std::min(n, (bi + 1) * block)); });
     double acc = 0.0;
     for (std::size_t bi = 0; bi < nb; ++bi) acc += partials[bi];
     return acc;
@@ -280,7 +278,7 @@ struct MgpcgSolver::Impl {
   void blockSum2(std::size_t n, std::size_t block, double& outA, double& outB, const Fn& fn) {
     const std::size_t nb = (n + block - 1) / block;
     if (partials.size() < 2 * nb) partials.resize(2 * nb);
-    tbb::parallel_for(std::size_t(0), nb, [&](std::size_t bi) {
+    parallelFor(nb, [&](std::size_t bi) {
       fn(bi * block, std::min(n, (bi + 1) * block), partials[2 * bi], partials[2 * bi + 1]);
     });
     outA = 0.0; outB = 0.0;
