@@ -18,7 +18,7 @@ examples=(
   "1  burning_pinned_sheet     60"
   "7  melting_elastic_torus    24"
   "8  ice_cubes_hot_stream     60"
-  "10 tori_on_hot_plate        40"
+  "10 tori_on_hot_plate        22"
   "12 burning_prescored_sheet  84"
   "13 ice_cubes_floating       60"
   "14 burning_cloth_figure     96"
