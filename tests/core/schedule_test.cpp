@@ -33,27 +33,34 @@ TEST(Schedule, ConflictsBecomeEdgesInRegistrationOrderAndAreReduced) {
   EXPECT_NE(dot.find("s1 -> s3 [label=\"B,A\"]"), std::string::npos);
 }
 
-TEST(Schedule, IndependentSystemsRunConcurrently) {
-  // Two readers of A with no conflict between them: each waits until the other has started, which
-  // can only finish if the graph runs them at the same time.
-  tbb::task_arena arena(2);
+// Two systems meet here: each waits until the other has arrived, which can only finish if the graph runs
+// them at the same time (after 5 s the wait gives up and overlapped is false).
+struct Rendezvous {
   std::atomic<int> started{0};
   bool overlapped = true;
-  auto body = [&](World&, const StepContext&) {
+  void meet() {
     ++started;
     const auto t0 = std::chrono::steady_clock::now();
     while (started.load() < 2) {
       if (std::chrono::steady_clock::now() - t0 > std::chrono::seconds(5)) { overlapped = false; return; }
       std::this_thread::yield();
     }
-  };
+  }
+};
+
+TEST(Schedule, IndependentSystemsRunConcurrently) {
+  // Two readers of A with no conflict between them: each waits until the other has started, which
+  // can only finish if the graph runs them at the same time.
+  tbb::task_arena arena(2);
+  Rendezvous meeting;
+  auto body = [&](World&, const StepContext&) { meeting.meet(); };
   Schedule s;
   s.add(sys("r1", Access().read<A>().write<B>(), body));
   s.add(sys("r2", Access().read<A>().write<C>(), body));
   World w;
   StepContext ctx;
   arena.execute([&] { s.run(w, ctx); });
-  EXPECT_TRUE(overlapped);
+  EXPECT_TRUE(meeting.overlapped);
   EXPECT_TRUE(s.edges().empty());
 }
 
@@ -84,16 +91,9 @@ TEST(Schedule, FailureNamesTheSystemAndFrameAndStopsDependents) {
 // dependent skip of independent systems that started after the failure.
 TEST(Schedule, AFailureSkipsOnlyItsDependentsWhileOthersRunConcurrently) {
   tbb::task_arena arena(2);
-  std::atomic<int> started{0};
-  bool overlapped = true, otherRan = false, afterOtherRan = false, afterBrokenRan = false, chainRan = false;
-  auto meet = [&] {
-    ++started;
-    const auto t0 = std::chrono::steady_clock::now();
-    while (started.load() < 2) {
-      if (std::chrono::steady_clock::now() - t0 > std::chrono::seconds(5)) { overlapped = false; return; }
-      std::this_thread::yield();
-    }
-  };
+  Rendezvous meeting;
+  bool otherRan = false, afterOtherRan = false, afterBrokenRan = false, chainRan = false;
+  auto meet = [&] { meeting.meet(); };
   Schedule s;
   s.add(sys("broken", Access().read<A>().write<B>(), [&](World&, const StepContext&) {
     meet();
@@ -117,7 +117,7 @@ TEST(Schedule, AFailureSkipsOnlyItsDependentsWhileOthersRunConcurrently) {
       failed = e.system;
     }
   });
-  EXPECT_TRUE(overlapped) << "the two systems did not run at the same time";
+  EXPECT_TRUE(meeting.overlapped) << "the two systems did not run at the same time";
   EXPECT_EQ(failed, "broken");
   EXPECT_TRUE(otherRan);
   EXPECT_TRUE(afterOtherRan) << "a system with no path from the failed one is not skipped";
