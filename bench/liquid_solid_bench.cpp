@@ -113,7 +113,7 @@ void BM_SprayOnDeformedTorus(benchmark::State& state) {
   for (auto _ : state) {
     RemovedParticles rp = s.droplets;  // a fresh copy each time (about 0.3 MB)
     hits = collideRemovedParticlesWithDeformedSolid(s.g, s.phi, s.lat, s.mesh, s.x, s.v, 0.5, rp, ws);
-    benchmark::DoNotOptimize(rp.x.data());
+    benchmark::DoNotOptimize(rp.position.data());
   }
   state.counters["tets"] = double(s.mesh.tets.size());
   state.counters["in_contact"] = double(hits);

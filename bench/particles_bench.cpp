@@ -80,13 +80,12 @@ void advectReference(const GridShape& g, const Array3f& u, const Array3f& v, con
   };
   parallelBlocks(ps.size(), 4096, [&](std::size_t lo, std::size_t hi) {
     for (std::size_t p = lo; p < hi; ++p) {
-      const Vec3f X((ps.x[p] - ox) * invDx, (ps.y[p] - oy) * invDx, (ps.z[p] - oz) * invDx);
+      const Vec3f X((ps.position[p].x() - ox) * invDx, (ps.position[p].y() - oy) * invDx,
+                    (ps.position[p].z() - oz) * invDx);
       const Vec3f X1 = X + vel(X);
       const Vec3f X2 = 0.75f * X + 0.25f * (X1 + vel(X1));
       const Vec3f X3 = (1.f / 3.f) * X + (2.f / 3.f) * (X2 + vel(X2));
-      ps.x[p] = ox + dx * X3.x();
-      ps.y[p] = oy + dx * X3.y();
-      ps.z[p] = oz + dx * X3.z();
+      ps.position[p] = Vec3f(ox + dx * X3.x(), oy + dx * X3.y(), oz + dx * X3.z());
     }
   });
 }

@@ -24,9 +24,7 @@ struct LiquidParticles {
   static constexpr const char* kName = "LiquidParticles";
   ParticleSet set;
   void visitFields(FieldVisitor& out) {
-    out.values("x", set.x, FieldRole::State);
-    out.values("y", set.y, FieldRole::State);
-    out.values("z", set.z, FieldRole::State);
+    out.points("position", set.position, FieldRole::State);
     out.values("radius", set.radius, FieldRole::State);
     out.values("sign", set.sign, FieldRole::State);
     out.values("removed", set.removed, FieldRole::State);
@@ -55,12 +53,8 @@ struct SprayParticles {
   static constexpr const char* kName = "SprayParticles";
   RemovedParticles set;
   void visitFields(FieldVisitor& out) {
-    out.values("x", set.x, FieldRole::State);
-    out.values("y", set.y, FieldRole::State);
-    out.values("z", set.z, FieldRole::State);
-    out.values("vx", set.vx, FieldRole::State);
-    out.values("vy", set.vy, FieldRole::State);
-    out.values("vz", set.vz, FieldRole::State);
+    out.points("position", set.position, FieldRole::State);
+    out.points("velocity", set.velocity, FieldRole::State);
     out.values("radius", set.radius, FieldRole::State);
   }
 };

@@ -23,9 +23,7 @@ struct MeltParticles {
 
   double meltedVolume() const { return double(released.at(0)) * particleVolume; }
   void visitFields(FieldVisitor& out) {
-    out.values("x", set.x, FieldRole::State);
-    out.values("y", set.y, FieldRole::State);
-    out.values("z", set.z, FieldRole::State);
+    out.points("position", set.position, FieldRole::State);
     out.values("radius", set.radius, FieldRole::State);
     out.values("released", released, FieldRole::State);
     index.valid = false;

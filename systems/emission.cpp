@@ -41,7 +41,7 @@ void deleteParticlesInside(const ShapeDef& shape, int sign, ParticleSet& ps) {
   std::size_t marked = 0;
   for (std::size_t i = 0; i < ps.size(); ++i) {
     if (ps.sign[i] != sign || ps.removed[i]) continue;
-    const Vec3d x(ps.x[i], ps.y[i], ps.z[i]);
+    const Vec3d x = ps.position[i].cast<double>();
     if ((x.array() < lo.array()).any() || (x.array() > hi.array()).any()) continue;
     if (signedDistance(shape, x) < 0) { ps.removed[i] = 1; ++marked; }
   }

@@ -111,7 +111,7 @@ SystemDesc makeMeltReleaseSystem(const SceneDef&, Entity fluid) {
       // Serial, in particle order: the spray's order is the same at any thread count.
       for (const std::uint32_t i : b->escaped) {
         Vec3d x, v;
-        embeddedPointInWorld(sm, motion, b->locators[s], ls.lattice, Vec3d(mp.set.x[i], mp.set.y[i], mp.set.z[i]), x, v);
+        embeddedPointInWorld(sm, motion, b->locators[s], ls.lattice, mp.set.position[i].cast<double>(), x, v);
         spray.push(x.cast<float>(), v.cast<float>(), mp.set.radius[i]);
         mp.set.radius[i] = -1.0f;
       }

@@ -76,11 +76,8 @@ if(TARGET meltburn_python)
     add_test(NAME python.${name} COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider ${file})
     list(APPEND MELTBURN_PYTHON_TEST_NAMES python.${name})
   endforeach()
-  # The example, for a few frames, so that it keeps working (it prints its table where matplotlib is absent).
-  add_test(NAME python.example_melting_torus
-    COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/examples/python/melting_torus.py 4
-    WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
-  set_tests_properties(${MELTBURN_PYTHON_TEST_NAMES} python.example_melting_torus PROPERTIES LABELS "python;fast"
+  # test_example.py runs examples/python/ as a user does, so that they keep working.
+  set_tests_properties(${MELTBURN_PYTHON_TEST_NAMES} PROPERTIES LABELS "python;fast"
     TIMEOUT 300 ENVIRONMENT
     "PYTHONPATH=$<TARGET_FILE_DIR:meltburn_python>;PYTHONDONTWRITEBYTECODE=1;MELTBURN_CLI=$<TARGET_FILE:meltburn>;MELTBURN_SOURCE_DIR=${PROJECT_SOURCE_DIR}")
 endif()

@@ -27,9 +27,11 @@ struct FieldVisitor {
   virtual void values(std::string_view name, std::vector<std::int64_t>& a, FieldRole role) = 0;
   virtual void values(std::string_view name, std::vector<std::uint8_t>& a, FieldRole role) = 0;
   virtual void values(std::string_view name, std::vector<std::int8_t>& a, FieldRole role) = 0;
-  /// Derived 3-vectors in the world (mesh node positions, surface vertices), rebuilt from State arrays: no
-  /// checkpoint or hash needs them, so the default ignores them; hosts that read the arrays (the Python
-  /// module's numpy views) see them here, under the same names as everything else.
+  /// Arrays of 3-vectors: particle positions and velocities (State), mesh node positions and surface
+  /// vertices (Transient, rebuilt from State arrays). A State one is checkpointed and hashed as 3N floats
+  /// (x0 y0 z0 x1 ...) and takes the stored length on load, as `values` do; hosts that read the arrays
+  /// (the Python module's numpy views) see them as (N, 3). The default ignores them, for visitors that
+  /// need only the other arrays.
   virtual void points(std::string_view, std::vector<Vec3f>&, FieldRole) {}
 };
 

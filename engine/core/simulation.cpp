@@ -84,7 +84,15 @@ struct FiniteCheck final : World::NamedVisitor, FieldVisitor {
   void values(std::string_view, std::vector<std::int64_t>&, FieldRole) override {}
   void values(std::string_view, std::vector<std::uint8_t>&, FieldRole) override {}
   void values(std::string_view, std::vector<std::int8_t>&, FieldRole) override {}
+  void points(std::string_view name, std::vector<Vec3f>& a, FieldRole) override {
+    const std::size_t bad = a.empty() ? std::numeric_limits<std::size_t>::max() : firstNonFinite(a[0].data(), 3 * a.size());
+    if (bad != std::numeric_limits<std::size_t>::max())
+      throw std::runtime_error("non-finite value in " + prefix + std::string(name) + " at element " +
+                               std::to_string(bad / 3) + " (" + std::string(1, "xyz"[bad % 3]) + ")");
+  }
 };
+
+static_assert(sizeof(Vec3f) == 3 * sizeof(float), "points are stored as 3N floats");
 
 // Copies State arrays into an archive (save) or back out of it (load).
 struct ArchiveVisitor final : World::NamedVisitor, FieldVisitor {
@@ -126,6 +134,25 @@ struct ArchiveVisitor final : World::NamedVisitor, FieldVisitor {
     move(archive->u8, n, bytes, false);
     a.resize(bytes.size());
     if (!bytes.empty()) std::memcpy(a.data(), bytes.data(), bytes.size());
+  }
+  // 3-vectors go to the f32 map as 3N floats, x0 y0 z0 x1 ... (the numpy (N, 3) layout).
+  void points(std::string_view n, std::vector<Vec3f>& a, FieldRole r) override {
+    if (r != FieldRole::State) return;
+    const std::string key = prefix + std::string(n);
+    if (!load) {
+      std::vector<float>& f = archive->f32[key];
+      f.resize(3 * a.size());
+      if (!a.empty()) std::memcpy(f.data(), a[0].data(), f.size() * sizeof(float));
+      return;
+    }
+    auto it = archive->f32.find(key);
+    if (it == archive->f32.end()) throw std::runtime_error("state has no entry '" + key + "'");
+    const std::vector<float>& f = it->second;
+    if (f.size() % 3 != 0)
+      throw std::runtime_error("state entry '" + key + "' has " + std::to_string(f.size()) +
+                               " values, not a whole number of 3-vectors");
+    a.resize(f.size() / 3);
+    if (!a.empty()) std::memcpy(a[0].data(), f.data(), f.size() * sizeof(float));
   }
   std::vector<std::uint8_t> scratch;
 };

@@ -11,15 +11,15 @@ namespace mb {
 namespace {
 
 // Lattice coordinate of material point p, clamped into the box.
-Vec3i latticeCell(const MaterialGrid& g, const BccLattice& lat, float x, float y, float z) {
+Vec3i latticeCell(const MaterialGrid& g, const BccLattice& lat, const Vec3f& p) {
   const double u = lat.unit();
-  Vec3i l(int(std::floor((x - lat.origin.x()) / u)), int(std::floor((y - lat.origin.y()) / u)),
-          int(std::floor((z - lat.origin.z()) / u)));
+  Vec3i l(int(std::floor((p.x() - lat.origin.x()) / u)), int(std::floor((p.y() - lat.origin.y()) / u)),
+          int(std::floor((p.z() - lat.origin.z()) / u)));
   return l.cwiseMax(Vec3i::Zero()).cwiseMin(g.dims - Vec3i::Ones());
 }
 
-std::size_t tileOf(const MaterialGrid& g, const BccLattice& lat, float x, float y, float z) {
-  const Vec3i l = latticeCell(g, lat, x, y, z);
+std::size_t tileOf(const MaterialGrid& g, const BccLattice& lat, const Vec3f& p) {
+  const Vec3i l = latticeCell(g, lat, p);
   return std::size_t(g.tileIndex(l.x() >> 3, l.y() >> 3, l.z() >> 3));
 }
 
@@ -86,9 +86,7 @@ std::size_t seedMeltParticles(const MaterialGrid& phi, const BccLattice& lat, co
           }
           const double v = sampleMaterialPhi(phi, lat, p);
           if (!(v < 0)) continue;
-          o.x.push_back(float(p.x()));
-          o.y.push_back(float(p.y()));
-          o.z.push_back(float(p.z()));
+          o.position.push_back(p.cast<float>());
           o.radius.push_back(float(std::clamp(-v, rMin, rMax)));
         }
       }
@@ -97,24 +95,20 @@ std::size_t seedMeltParticles(const MaterialGrid& phi, const BccLattice& lat, co
   // Stable counting sort by tile.
   MeltParticleArrays all;
   for (const MeltParticleArrays& o : rowOut) {
-    all.x.insert(all.x.end(), o.x.begin(), o.x.end());
-    all.y.insert(all.y.end(), o.y.begin(), o.y.end());
-    all.z.insert(all.z.end(), o.z.begin(), o.z.end());
+    all.position.insert(all.position.end(), o.position.begin(), o.position.end());
     all.radius.insert(all.radius.end(), o.radius.begin(), o.radius.end());
   }
   std::vector<std::uint32_t> cursor(phi.tileGridSize() + 1, 0);
   std::vector<std::uint32_t> tile(all.size());
   for (std::size_t p = 0; p < all.size(); ++p) {
-    tile[p] = std::uint32_t(tileOf(phi, lat, all.x[p], all.y[p], all.z[p]));
+    tile[p] = std::uint32_t(tileOf(phi, lat, all.position[p]));
     ++cursor[tile[p] + 1];
   }
   std::partial_sum(cursor.begin(), cursor.end(), cursor.begin());
   out.resize(all.size());
   for (std::size_t p = 0; p < all.size(); ++p) {
     const std::uint32_t q = cursor[tile[p]]++;
-    out.x[q] = all.x[p];
-    out.y[q] = all.y[p];
-    out.z[q] = all.z[p];
+    out.position[q] = all.position[p];
     out.radius[q] = all.radius[p];
   }
   return out.size();
@@ -124,7 +118,7 @@ void indexMeltParticles(const MaterialGrid& g, const BccLattice& lat, const Melt
                         MeltParticleIndex& index) {
   index.begin.assign(g.tileGridSize() + 1, 0);
   index.occupied.clear();
-  for (std::size_t i = 0; i < p.size(); ++i) ++index.begin[tileOf(g, lat, p.x[i], p.y[i], p.z[i]) + 1];
+  for (std::size_t i = 0; i < p.size(); ++i) ++index.begin[tileOf(g, lat, p.position[i]) + 1];
   for (std::size_t t = 0; t < g.tileGridSize(); ++t) {
     if (index.begin[t + 1] > 0) index.occupied.push_back(std::uint32_t(t));
     index.begin[t + 1] += index.begin[t];
@@ -175,11 +169,11 @@ void findEscapedMeltParticles(const MaterialGrid& g, const BccLattice& lat, cons
         if (hasValues) {
           // phi is a distance (1-Lipschitz): the trilinear value is at most the nearest lattice point's plus
           // half a unit diagonal, so one lookup rules out most particles of a front tile.
-          const Vec3d q = (Vec3d(p.x[i], p.y[i], p.z[i]) - lat.origin) / lat.unit();
+          const Vec3d q = (p.position[i].cast<double>() - lat.origin) / lat.unit();
           const Vec3i l(int(std::lround(q.x())), int(std::lround(q.y())), int(std::lround(q.z())));
           if (g.atClamped(l) + halfDiagonal < p.radius[i] && g.atClamped(l) < clampLevel - halfDiagonal) continue;
         }
-        const double v = hasValues ? sampleMaterialPhi(g, lat, Vec3d(p.x[i], p.y[i], p.z[i])) : double(g.background);
+        const double v = hasValues ? sampleMaterialPhi(g, lat, p.position[i].cast<double>()) : double(g.background);
         if (v > p.radius[i] || v >= clampLevel) found[s].push_back(i);
       }
     }
@@ -192,9 +186,7 @@ std::size_t compactMeltParticles(const MaterialGrid& g, const BccLattice& lat, M
   std::size_t w = 0;
   for (std::size_t i = 0; i < p.size(); ++i) {
     if (p.radius[i] < 0) continue;
-    p.x[w] = p.x[i];
-    p.y[w] = p.y[i];
-    p.z[w] = p.z[i];
+    p.position[w] = p.position[i];
     p.radius[w] = p.radius[i];
     ++w;
   }

@@ -24,9 +24,10 @@ namespace mb {
 
 /// The particles of one solid, material positions (m) and radii (m; < 0: left the solid).
 struct MeltParticleArrays {
-  std::vector<float> x, y, z, radius;
-  std::size_t size() const { return x.size(); }
-  void resize(std::size_t n) { x.resize(n); y.resize(n); z.resize(n); radius.resize(n); }
+  std::vector<Vec3f> position;
+  std::vector<float> radius;
+  std::size_t size() const { return position.size(); }
+  void resize(std::size_t n) { position.resize(n, Vec3f::Zero()); radius.resize(n); }
 };
 
 /// Derived from the arrays: the particles of each tile of the material grid's tile grid (a range, as

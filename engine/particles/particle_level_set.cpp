@@ -76,9 +76,7 @@ void makeParticle(const GridShape& g, const PhiSampler& s, const ParticleLevelSe
     }
     lambda *= 0.5f;
   }
-  ps.x[out] = p.x();
-  ps.y[out] = p.y();
-  ps.z[out] = p.z();
+  ps.position[out] = p;
   ps.sign[out] = std::int8_t(sg);
   ps.radius[out] = std::clamp(sg * ph, rMin, rMax);
   ps.removed[out] = 0;
@@ -170,13 +168,13 @@ void lerpBatch(const float* d, const int* i, const int* j, const int* k, int sy,
 }
 
 /// phi at a batch of world points (PhiSampler::at's values, bit for bit); lanes past m repeat lane 0.
-void samplePhiBatch(const PhiSampler& s, const float* x, const float* y, const float* z, int m, float* out) {
+void samplePhiBatch(const PhiSampler& s, const Vec3f* x, int m, float* out) {
   float X[kBatch], Y[kBatch], Z[kBatch];
   for (int q = 0; q < kBatch; ++q) {
-    const int r = q < m ? q : 0;
-    X[q] = (x[r] - s.ox) * s.invDx;
-    Y[q] = (y[r] - s.oy) * s.invDx;
-    Z[q] = (z[r] - s.oz) * s.invDx;
+    const Vec3f& p = x[q < m ? q : 0];
+    X[q] = (p.x() - s.ox) * s.invDx;
+    Y[q] = (p.y() - s.oy) * s.invDx;
+    Z[q] = (p.z() - s.oz) * s.invDx;
   }
   AxisBatch ax, ay, az;
   ax.computeCentre(X, s.phi.nx);
@@ -230,9 +228,7 @@ void advectParticles(const GridShape& g, const Array3f& u, const Array3f& v, con
   const MacBatchSampler mac(u, v, w);
   const float ox = float(g.origin.x()), oy = float(g.origin.y()), oz = float(g.origin.z());
   const float invDx = float(1.0 / g.dx), dx = float(g.dx), c = float(dt / g.dx);
-  float* px = ps.x.data();
-  float* py = ps.y.data();
-  float* pz = ps.z.data();
+  Vec3f* pos = ps.position.data();
   static_assert(kParticleGrain % kBatch == 0, "blocks hold whole batches");
   parallelBlocks(ps.size(), kParticleGrain, [&](std::size_t lo, std::size_t hi) {
     float X[kBatch], Y[kBatch], Z[kBatch], X1[kBatch], Y1[kBatch], Z1[kBatch], X2[kBatch], Y2[kBatch], Z2[kBatch];
@@ -241,10 +237,10 @@ void advectParticles(const GridShape& g, const Array3f& u, const Array3f& v, con
       // A short last batch repeats its first particle in the unused lanes (computed, not written).
       const int m = int(std::min<std::size_t>(kBatch, hi - p0));
       for (int q = 0; q < kBatch; ++q) {
-        const std::size_t p = p0 + std::size_t(q < m ? q : 0);
-        X[q] = (px[p] - ox) * invDx;
-        Y[q] = (py[p] - oy) * invDx;
-        Z[q] = (pz[p] - oz) * invDx;
+        const Vec3f& p = pos[p0 + std::size_t(q < m ? q : 0)];
+        X[q] = (p.x() - ox) * invDx;
+        Y[q] = (p.y() - oy) * invDx;
+        Z[q] = (p.z() - oz) * invDx;
       }
       // TVD-RK3 (Shu & Osher 1988) in cell-index units, as in Enright et al. 2002 for the particles.
       mac.sample(X, Y, Z, a, b, d);
@@ -261,9 +257,9 @@ void advectParticles(const GridShape& g, const Array3f& u, const Array3f& v, con
       }
       mac.sample(X2, Y2, Z2, a, b, d);
       for (int q = 0; q < m; ++q) {
-        px[p0 + q] = ox + dx * ((1.f / 3.f) * X[q] + (2.f / 3.f) * (X2[q] + c * a[q]));
-        py[p0 + q] = oy + dx * ((1.f / 3.f) * Y[q] + (2.f / 3.f) * (Y2[q] + c * b[q]));
-        pz[p0 + q] = oz + dx * ((1.f / 3.f) * Z[q] + (2.f / 3.f) * (Z2[q] + c * d[q]));
+        pos[p0 + q] = Vec3f(ox + dx * ((1.f / 3.f) * X[q] + (2.f / 3.f) * (X2[q] + c * a[q])),
+                            oy + dx * ((1.f / 3.f) * Y[q] + (2.f / 3.f) * (Y2[q] + c * b[q])),
+                            oz + dx * ((1.f / 3.f) * Z[q] + (2.f / 3.f) * (Z2[q] + c * d[q])));
       }
     }
   });
@@ -284,10 +280,10 @@ std::size_t correctLevelSet(const GridShape& g, const ParticleLevelSetOptions& o
         for (std::size_t p = lo; p < hi; ++p) {
           // phi at the particles a batch at a time (SIMD), then the rare escapes one by one.
           const std::size_t q = (p - lo) % kBatch;
-          if (q == 0) samplePhiBatch(s, &ps.x[p], &ps.y[p], &ps.z[p], int(std::min<std::size_t>(kBatch, hi - p)), phiP);
+          if (q == 0) samplePhiBatch(s, &ps.position[p], int(std::min<std::size_t>(kBatch, hi - p)), phiP);
           if (ps.removed[p]) continue;
           const float sg = ps.sign[p], r = ps.radius[p];
-          const float px = ps.x[p], py = ps.y[p], pz = ps.z[p];
+          const float px = ps.position[p].x(), py = ps.position[p].y(), pz = ps.position[p].z();
           if (!(sg * phiP[q] < -r)) continue;
           ++n;
           const float X = (px - s.ox) * s.invDx, Y = (py - s.oy) * s.invDx, Z = (pz - s.oz) * s.invDx;
@@ -329,7 +325,7 @@ std::size_t adjustParticleRadii(const GridShape& g, const Array3f& phi, const Pa
         float phiP[kBatch];
         for (std::size_t p = lo; p < hi; ++p) {
           const std::size_t q = (p - lo) % kBatch;
-          if (q == 0) samplePhiBatch(s, &ps.x[p], &ps.y[p], &ps.z[p], int(std::min<std::size_t>(kBatch, hi - p)), phiP);
+          if (q == 0) samplePhiBatch(s, &ps.position[p], int(std::min<std::size_t>(kBatch, hi - p)), phiP);
           if (ps.removed[p]) continue;
           // Enright eq. 3.3: r = clamp(s phi, r_min, r_max), so a particle on the wrong side takes r_min and
           // keeps correcting phi wherever it escaped by more than r_min. Removal then looks at that radius
@@ -359,7 +355,7 @@ std::size_t markParticlesInLocalMaxima(const GridShape& g, const Array3f& phi, i
         for (std::size_t q = lo; q < hi; ++q) {
           if (ps.sign[q] != want || ps.removed[q]) continue;
           // r <= r_max = dx/2 and cell centres are dx apart, so the sphere can hold only the nearest one.
-          const float X = (ps.x[q] - ox) * invDx, Y = (ps.y[q] - oy) * invDx, Z = (ps.z[q] - oz) * invDx;
+          const float X = (ps.position[q].x() - ox) * invDx, Y = (ps.position[q].y() - oy) * invDx, Z = (ps.position[q].z() - oz) * invDx;
           const int i = std::clamp(int(std::floor(X)), 0, nx - 1), j = std::clamp(int(std::floor(Y)), 0, ny - 1),
                     k = std::clamp(int(std::floor(Z)), 0, nz - 1);
           const float ddx = float(i) + 0.5f - X, ddy = float(j) + 0.5f - Y, ddz = float(k) + 0.5f - Z;
@@ -392,7 +388,7 @@ ReseedStats reseedParticles(const GridShape& g, const Array3f& phi, const Partic
   parallelBlocks(n, kParticleGrain, [&](std::size_t lo, std::size_t hi) {
     for (std::size_t p = lo; p < hi; ++p) {
       if (ps.removed[p]) { ws.cellOf[p] = kKeepRemoved; continue; }
-      const float px = ps.x[p], py = ps.y[p], pz = ps.z[p];
+      const float px = ps.position[p].x(), py = ps.position[p].y(), pz = ps.position[p].z();
       if (ps.sign[p] * s.at(px, py, pz) > bMax + rMax) { ws.cellOf[p] = kNoCell; continue; }
       const int i = std::clamp(int(std::floor((px - s.ox) * s.invDx)), 0, g.nx - 1);
       const int j = std::clamp(int(std::floor((py - s.oy) * s.invDx)), 0, g.ny - 1);
@@ -409,7 +405,7 @@ ReseedStats reseedParticles(const GridShape& g, const Array3f& phi, const Partic
     if (c == kNoCell) continue;
     if (c != kKeepRemoved && ws.cellCount.data[c]++ >= perCell) continue;
     if (keep != p) {
-      ps.x[keep] = ps.x[p]; ps.y[keep] = ps.y[p]; ps.z[keep] = ps.z[p];
+      ps.position[keep] = ps.position[p];
       ps.radius[keep] = ps.radius[p]; ps.sign[keep] = ps.sign[p]; ps.removed[keep] = ps.removed[p];
     }
     ++keep;
@@ -446,7 +442,7 @@ std::size_t compactRemovedParticles(ParticleSet& ps) {
   for (std::size_t p = 0; p < n; ++p) {
     if (ps.removed[p]) continue;
     if (keep != p) {
-      ps.x[keep] = ps.x[p]; ps.y[keep] = ps.y[p]; ps.z[keep] = ps.z[p];
+      ps.position[keep] = ps.position[p];
       ps.radius[keep] = ps.radius[p]; ps.sign[keep] = ps.sign[p]; ps.removed[keep] = 0;
     }
     ++keep;

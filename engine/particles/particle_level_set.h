@@ -22,17 +22,18 @@
 
 namespace mb {
 
-/// Marker particles as a structure of arrays (plain data; all arrays have size()).
+/// Marker particles as a structure of arrays (plain data; all arrays have size()). A position is one
+/// element, as a mesh node's is: a host sees the positions as one (N, 3) array without a copy.
 struct ParticleSet {
-  std::vector<float> x, y, z;         ///< world position
+  std::vector<Vec3f> position;        ///< world position
   std::vector<float> radius;          ///< world units, in [minRadius, maxRadius] (Enright eq. 3.3)
   std::vector<std::int8_t> sign;      ///< +1: seeded in phi > 0, -1: seeded in phi < 0
   std::vector<std::uint8_t> removed;  ///< 1: escaped too far (Losasso et al. section VI: removed particles)
 
-  std::size_t size() const { return x.size(); }
+  std::size_t size() const { return position.size(); }
   /// Resizes every array (new entries are zero / not removed).
   void resize(std::size_t n) {
-    x.resize(n); y.resize(n); z.resize(n); radius.resize(n); sign.resize(n); removed.resize(n);
+    position.resize(n, Vec3f::Zero()); radius.resize(n); sign.resize(n); removed.resize(n);
   }
   void clear() { resize(0); }
 };

@@ -31,8 +31,8 @@ void compactStaying(RemovedParticles& rp, const std::vector<std::uint8_t>& actio
   for (std::size_t p = 0; p < n; ++p) {
     if (action[p] != kStay) continue;
     if (keep != p) {
-      rp.x[keep] = rp.x[p]; rp.y[keep] = rp.y[p]; rp.z[keep] = rp.z[p];
-      rp.vx[keep] = rp.vx[p]; rp.vy[keep] = rp.vy[p]; rp.vz[keep] = rp.vz[p];
+      rp.position[keep] = rp.position[p];
+      rp.velocity[keep] = rp.velocity[p];
       rp.radius[keep] = rp.radius[p];
     }
     ++keep;
@@ -54,8 +54,8 @@ RemovedTransferStats transferRemovedParticles(const GridShape& g, const Array3f&
       // make no liquid if reincorporated, so it is deleted (Enright, Marschner, Fedkiw 2002 likewise keep
       // only the negative removed particles, as spray).
       if (ps.sign[p] < 0) {
-        const Vec3d vel = sampleMacVelocity(g, u, v, w, Vec3d(ps.x[p], ps.y[p], ps.z[p]));
-        rp.push(Vec3f(ps.x[p], ps.y[p], ps.z[p]), vel.cast<float>(), ps.radius[p]);
+        const Vec3d vel = sampleMacVelocity(g, u, v, w, ps.position[p].cast<double>());
+        rp.push(ps.position[p], vel.cast<float>(), ps.radius[p]);
         ++st.moved;
       } else {
         ++st.dropped;
@@ -63,7 +63,7 @@ RemovedTransferStats transferRemovedParticles(const GridShape& g, const Array3f&
       continue;
     }
     if (keep != p) {
-      ps.x[keep] = ps.x[p]; ps.y[keep] = ps.y[p]; ps.z[keep] = ps.z[p];
+      ps.position[keep] = ps.position[p];
       ps.radius[keep] = ps.radius[p]; ps.sign[keep] = ps.sign[p]; ps.removed[keep] = 0;
     }
     ++keep;
@@ -99,14 +99,12 @@ std::size_t advanceRemovedParticles(const GridShape& g, const RemovedParticleOpt
     for (int a = 0; a < 3; ++a) vel[a] = keep * t[a];
   };
   std::vector<std::uint8_t> leave(n, kStay);
-  std::vector<float>* pos[3] = {&rp.x, &rp.y, &rp.z};
-  std::vector<float>* velv[3] = {&rp.vx, &rp.vy, &rp.vz};
   parallelBlocks(n, kGrain, [&](std::size_t b, std::size_t e) {
     for (std::size_t p = b; p < e; ++p) {
       float x0[3], x[3], vel[3];
       for (int a = 0; a < 3; ++a) {
-        x0[a] = (*pos[a])[p];
-        vel[a] = (*velv[a])[p];
+        x0[a] = rp.position[p][a];
+        vel[a] = rp.velocity[p][a];
         x[a] = x0[a] + vel[a] * h + gv[a] * half;  // free flight, exact under constant gravity
         vel[a] += gv[a] * h;
       }
@@ -163,8 +161,8 @@ std::size_t advanceRemovedParticles(const GridShape& g, const RemovedParticleOpt
         }
       }
       for (int a = 0; a < 3; ++a) {
-        (*pos[a])[p] = x[a];
-        (*velv[a])[p] = vel[a];
+        rp.position[p][a] = x[a];
+        rp.velocity[p][a] = vel[a];
       }
     }
   });
@@ -196,7 +194,7 @@ ReincorporationStats reincorporateRemovedParticles(const GridShape& g, const Par
   ws.cellOf.resize(n);
   parallelBlocks(n, kGrain, [&](std::size_t b, std::size_t e) {
     for (std::size_t p = b; p < e; ++p) {
-      const float px = rp.x[p], py = rp.y[p], pz = rp.z[p], r = rp.radius[p];
+      const float px = rp.position[p].x(), py = rp.position[p].y(), pz = rp.position[p].z(), r = rp.radius[p];
       const int i = std::clamp(int(std::floor((px - ox) * invDx)), 0, nx - 1);
       const int j = std::clamp(int(std::floor((py - oy) * invDx)), 0, ny - 1);
       const int k = std::clamp(int(std::floor((pz - oz) * invDx)), 0, nz - 1);
@@ -229,7 +227,7 @@ ReincorporationStats reincorporateRemovedParticles(const GridShape& g, const Par
     if (a0 == kStay && ws.count.data[ws.cellOf[p]] >= dense) ws.action[p] = kConvert;
     const std::uint8_t a = ws.action[p];
     if (a == kStay) continue;
-    const float px = rp.x[p], py = rp.y[p], pz = rp.z[p], r = rp.radius[p];
+    const float px = rp.position[p].x(), py = rp.position[p].y(), pz = rp.position[p].z(), r = rp.radius[p];
     if (a == kConvert) {
       ++st.converting;
       const std::uint32_t c = ws.cellOf[p];
@@ -242,7 +240,7 @@ ReincorporationStats reincorporateRemovedParticles(const GridShape& g, const Par
         ws.convertedCells.push_back(c);
       }
       ws.cx.push_back(px); ws.cy.push_back(py); ws.cz.push_back(pz);
-      ws.cvx.push_back(rp.vx[p]); ws.cvy.push_back(rp.vy[p]); ws.cvz.push_back(rp.vz[p]);
+      ws.cvx.push_back(rp.velocity[p].x()); ws.cvy.push_back(rp.velocity[p].y()); ws.cvz.push_back(rp.velocity[p].z());
       ws.cr.push_back(r);
     } else {
       ++st.reincorporated;
@@ -251,7 +249,7 @@ ReincorporationStats reincorporateRemovedParticles(const GridShape& g, const Par
     // adjustParticleRadii; until then it stays in Enright's admissible range).
     const std::size_t q = ps.size();
     ps.resize(q + 1);
-    ps.x[q] = px; ps.y[q] = py; ps.z[q] = pz;
+    ps.position[q] = Vec3f(px, py, pz);
     ps.radius[q] = std::clamp(r, rMin, rMax);
     ps.sign[q] = -1;
     ps.removed[q] = 0;
@@ -265,9 +263,9 @@ ReincorporationStats reincorporateRemovedParticles(const GridShape& g, const Par
     parallelBlocks(firstNew, kGrain, [&](std::size_t b, std::size_t e) {
       for (std::size_t q = b; q < e; ++q) {
         if (ps.sign[q] < 0 || ps.removed[q]) continue;
-        const int i = std::clamp(int(std::floor((ps.x[q] - ox) * invDx)), 0, nx - 1);
-        const int j = std::clamp(int(std::floor((ps.y[q] - oy) * invDx)), 0, ny - 1);
-        const int k = std::clamp(int(std::floor((ps.z[q] - oz) * invDx)), 0, nz - 1);
+        const int i = std::clamp(int(std::floor((ps.position[q].x() - ox) * invDx)), 0, nx - 1);
+        const int j = std::clamp(int(std::floor((ps.position[q].y() - oy) * invDx)), 0, ny - 1);
+        const int k = std::clamp(int(std::floor((ps.position[q].z() - oz) * invDx)), 0, nz - 1);
         if (ws.converted(i, j, k)) ps.removed[q] = 1;
       }
     });
@@ -384,7 +382,7 @@ std::size_t collideRemovedParticlesWithSolid(const MaterialGrid& phi, const BccL
   std::vector<std::uint8_t> hit(n, 0);
   parallelBlocks(n, kGrain, [&](std::size_t b, std::size_t e) {
     for (std::size_t p = b; p < e; ++p) {
-      const Vec3d x(rp.x[p], rp.y[p], rp.z[p]);
+      const Vec3d x(rp.position[p].cast<double>());
       const Vec3d X = R.transpose() * (x - pl.x) + pl.c;
       if ((X.array() <= lo.array()).any() || (X.array() >= hi.array()).any()) continue;
       const double d = sampleMaterialPhi(phi, lat, X);
@@ -394,9 +392,9 @@ std::size_t collideRemovedParticlesWithSolid(const MaterialGrid& phi, const BccL
       const Vec3d Xs = X - d * nm;  // on the surface (phi is a distance)
       const Vec3d arm = R * (Xs - pl.c);
       const Vec3d xs = pl.x + arm, vs = pl.v + pl.omega.cross(arm), nw = R * nm;
-      const Vec3d v = contactVelocity(Vec3d(rp.vx[p], rp.vy[p], rp.vz[p]), vs, nw, friction);
-      rp.x[p] = float(xs.x()); rp.y[p] = float(xs.y()); rp.z[p] = float(xs.z());
-      rp.vx[p] = float(v.x()); rp.vy[p] = float(v.y()); rp.vz[p] = float(v.z());
+      const Vec3d v = contactVelocity(rp.velocity[p].cast<double>(), vs, nw, friction);
+      rp.position[p] = xs.cast<float>();
+      rp.velocity[p] = v.cast<float>();
       hit[p] = 1;
     }
   });
@@ -422,13 +420,13 @@ std::size_t collideRemovedParticlesWithDeformedSolid(const GridShape& g, const M
   };
   ws.keyed.resize(n);
   for (std::size_t p = 0; p < n; ++p) {
-    const Vec3d xp(rp.x[p], rp.y[p], rp.z[p]);
+    const Vec3d xp(rp.position[p].cast<double>());
     ws.keyed[p] = {key(cellOf(xp, 0), cellOf(xp, 1), cellOf(xp, 2)), std::uint32_t(p)};
   }
   std::sort(ws.keyed.begin(), ws.keyed.end());
   Vec3d sprayLo = Vec3d::Constant(1e300), sprayHi = Vec3d::Constant(-1e300);
   for (std::size_t p = 0; p < n; ++p) {
-    const Vec3d xp(rp.x[p], rp.y[p], rp.z[p]);
+    const Vec3d xp(rp.position[p].cast<double>());
     sprayLo = sprayLo.cwiseMin(xp);
     sprayHi = sprayHi.cwiseMax(xp);
   }
@@ -456,7 +454,7 @@ std::size_t collideRemovedParticlesWithDeformedSolid(const GridShape& g, const M
             for (; it != ws.keyed.end() && it->first == c; ++it) {
               const std::size_t p = it->second;
               std::array<double, 4> w;
-              if (!tetBarycentric(xa[0], xa[1], xa[2], xa[3], Vec3d(rp.x[p], rp.y[p], rp.z[p]), w)) continue;
+              if (!tetBarycentric(xa[0], xa[1], xa[2], xa[3], rp.position[p].cast<double>(), w)) continue;
               if (*std::min_element(w.begin(), w.end()) < -1e-9) continue;
               std::atomic_ref<int> slot(ws.element[p]);
               int cur = slot.load(std::memory_order_relaxed);
@@ -479,7 +477,7 @@ std::size_t collideRemovedParticlesWithDeformedSolid(const GridShape& g, const M
         va[a] = Vec3d(v[3 * std::size_t(node)], v[3 * std::size_t(node) + 1], v[3 * std::size_t(node) + 2]);
       }
       std::array<double, 4> w;
-      if (!tetBarycentric(xa[0], xa[1], xa[2], xa[3], Vec3d(rp.x[p], rp.y[p], rp.z[p]), w)) continue;
+      if (!tetBarycentric(xa[0], xa[1], xa[2], xa[3], rp.position[p].cast<double>(), w)) continue;
       // The embedding (paper section IV): the same weights place the droplet in material space.
       Vec3d X = Vec3d::Zero();
       for (int a = 0; a < 4; ++a) X += w[std::size_t(a)] * Xa[a];
@@ -506,9 +504,9 @@ std::size_t collideRemovedParticlesWithDeformedSolid(const GridShape& g, const M
       Vec3d nw = Dx.transpose().inverse() * (Dm.transpose() * nm);
       if (!(nw.norm() > 0)) continue;
       nw.normalize();
-      const Vec3d vel = contactVelocity(Vec3d(rp.vx[p], rp.vy[p], rp.vz[p]), vs, nw, friction);
-      rp.x[p] = float(xs.x()); rp.y[p] = float(xs.y()); rp.z[p] = float(xs.z());
-      rp.vx[p] = float(vel.x()); rp.vy[p] = float(vel.y()); rp.vz[p] = float(vel.z());
+      const Vec3d vel = contactVelocity(rp.velocity[p].cast<double>(), vs, nw, friction);
+      rp.position[p] = xs.cast<float>();
+      rp.velocity[p] = vel.cast<float>();
       hit[p] = 1;
     }
   });

@@ -27,20 +27,18 @@ namespace mb {
 
 /// Removed (spray) particles as a structure of arrays (all arrays have size()).
 struct RemovedParticles {
-  std::vector<float> x, y, z;     ///< world position
-  std::vector<float> vx, vy, vz;  ///< world velocity (m/s)
-  std::vector<float> radius;      ///< world units: the sphere that converts cells and is reincorporated
+  std::vector<Vec3f> position;  ///< world position
+  std::vector<Vec3f> velocity;  ///< world velocity (m/s)
+  std::vector<float> radius;    ///< world units: the sphere that converts cells and is reincorporated
 
-  std::size_t size() const { return x.size(); }
+  std::size_t size() const { return position.size(); }
   void resize(std::size_t n) {
-    x.resize(n); y.resize(n); z.resize(n); vx.resize(n); vy.resize(n); vz.resize(n); radius.resize(n);
+    position.resize(n, Vec3f::Zero()); velocity.resize(n, Vec3f::Zero()); radius.resize(n);
   }
   void clear() { resize(0); }
   /// Appends one particle (e.g. one shed by a melting solid, with the solid's velocity there).
   void push(const Vec3f& p, const Vec3f& v, float r) {
-    x.push_back(p.x()); y.push_back(p.y()); z.push_back(p.z());
-    vx.push_back(v.x()); vy.push_back(v.y()); vz.push_back(v.z());
-    radius.push_back(r);
+    position.push_back(p); velocity.push_back(v); radius.push_back(r);
   }
 };
 

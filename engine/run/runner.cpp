@@ -226,10 +226,13 @@ void writeSpray(Simulation& sim, const fs::path& dir, int frame) {
   const SprayParticles* sp = sim.world().get<SprayParticles>(sim.fluid());
   if (!sp) return;
   const RemovedParticles& r = sp->set;
-  std::vector<Vec3f> points(r.size());
-  for (std::size_t i = 0; i < r.size(); ++i) points[i] = Vec3f(r.x[i], r.y[i], r.z[i]);
-  writePly(dir / frameFileName("particles", frame, "ply"), points, {},
-           {{"vx", &r.vx}, {"vy", &r.vy}, {"vz", &r.vz}, {"radius", &r.radius}});
+  std::vector<float> vel[3];
+  for (int a = 0; a < 3; ++a) {
+    vel[a].resize(r.size());
+    for (std::size_t i = 0; i < r.size(); ++i) vel[a][i] = r.velocity[i][a];
+  }
+  writePly(dir / frameFileName("particles", frame, "ply"), r.position, {},
+           {{"vx", &vel[0]}, {"vy", &vel[1]}, {"vz", &vel[2]}, {"radius", &r.radius}});
 }
 
 int readLastFrame(const fs::path& marker) {

@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstdio>
 
+#include "components/liquid.h"
 #include "components/mac_velocity.h"
 #include "components/temperature.h"
 #include "engine/core/simulation.h"
@@ -154,6 +155,35 @@ TEST(Determinism, ADryMeltIntoLiquidStateSavesAndLoadsExactly) {
   b.loadState(dry);
   EXPECT_EQ(b.stateHash(), a.stateHash());
   EXPECT_EQ(describeDifference(b.saveState(), dry), "");
+}
+
+// Particle positions are one array of 3-vectors (an (N, 3) view for hosts); the state keeps them as 3N
+// floats, x0 y0 z0 x1 ..., and a stored array that is not whole 3-vectors is refused, naming it.
+TEST(Determinism, ParticlePositionsAreStoredAsThreeFloatsEachAndAPartOfOneIsRefused) {
+  SceneDef s = loadScene(std::string(MELTBURN_SOURCE_DIR) + "/scenes/dam_break.json");
+  s.fluid.resolution = 16;
+  Simulation a(s);
+  a.stepFrame();
+  const ParticleSet& ps = a.world().require<LiquidParticles>(a.fluid()).set;
+  ASSERT_GT(ps.size(), 1000u);
+  StateArchive st = a.saveState();
+  const std::string key = "fluid/LiquidParticles/position";
+  ASSERT_EQ(st.f32.count(key), 1u);
+  std::vector<float>& stored = st.f32[key];
+  ASSERT_EQ(stored.size(), 3 * ps.size());
+  const std::size_t last = ps.size() - 1;
+  EXPECT_EQ(stored[3 * last + 1], ps.position[last].y());
+  Simulation b(s);
+  b.loadState(st);
+  EXPECT_EQ(b.stateHash(), a.stateHash());
+  stored.push_back(0.5f);
+  try {
+    b.loadState(st);
+    FAIL() << "a position array of 3N + 1 floats was accepted";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("'" + key + "'"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("3-vectors"), std::string::npos) << e.what();
+  }
 }
 
 }  // namespace

@@ -44,16 +44,16 @@ TEST(MeltParticles, SeededParticlesMeasureTheSolidsVolumeAndSitInsideIt) {
   // 1/sqrt(n) = 0.1%.
   EXPECT_NEAR(carried / volume, 1.0, 0.002);
   for (std::size_t i = 0; i < n; ++i) {
-    const double phi = sampleMaterialPhi(b.phi, b.lattice, Vec3d(p.x[i], p.y[i], p.z[i]));
+    const double phi = sampleMaterialPhi(b.phi, b.lattice, p.position[i].cast<double>());
     ASSERT_LT(phi, 0.0);
     EXPECT_NEAR(p.radius[i], std::clamp(-phi, 0.1 * b.fluid.dx, 0.5 * b.fluid.dx), 1e-6);
   }
   // The same draw for the same key; another key draws other points.
   MeltParticleArrays q;
   seedMeltParticles(b.phi, b.lattice, b.fluid, opt, 7, q);
-  EXPECT_EQ(p.x, q.x);
+  EXPECT_EQ(p.position, q.position);
   seedMeltParticles(b.phi, b.lattice, b.fluid, opt, 8, q);
-  EXPECT_NE(p.x, q.x);
+  EXPECT_NE(p.position, q.position);
 }
 
 // After the front has moved, the scan over the band's tiles finds exactly what a scan of every particle
@@ -71,7 +71,7 @@ TEST(MeltParticles, TheBandScanFindsExactlyTheParticlesTheFrontPassed) {
     std::vector<std::uint32_t> found, brute;
     findEscapedMeltParticles(b.phi, b.lattice, p, index, ws, found);
     for (std::size_t i = 0; i < p.size(); ++i)
-      if (p.radius[i] >= 0 && sampleMaterialPhi(b.phi, b.lattice, Vec3d(p.x[i], p.y[i], p.z[i])) > p.radius[i])
+      if (p.radius[i] >= 0 && sampleMaterialPhi(b.phi, b.lattice, p.position[i].cast<double>()) > p.radius[i])
         brute.push_back(std::uint32_t(i));
     std::printf("[scan] round %d: %zu of %zu particles left the solid\n", round, found.size(), p.size());
     EXPECT_GT(found.size(), 0u);
@@ -84,7 +84,7 @@ TEST(MeltParticles, TheBandScanFindsExactlyTheParticlesTheFrontPassed) {
   for (std::size_t i = 0; i < before.size(); ++i)
     if (before.radius[i] >= 0) {
       ASSERT_LT(w, p.size());
-      EXPECT_EQ(p.x[w], before.x[i]);
+      EXPECT_EQ(p.position[w].x(), before.position[i].x());
       ++w;
     }
   EXPECT_EQ(w, p.size());

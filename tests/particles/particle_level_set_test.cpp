@@ -27,7 +27,7 @@ using test::fill;
 using test::fillMac;
 
 float phiAt(const GridShape& g, const Array3f& phi, const ParticleSet& ps, std::size_t p) {
-  return sampleCells(g, phi, Vec3d(ps.x[p], ps.y[p], ps.z[p]));
+  return sampleCells(g, phi, ps.position[p].cast<double>());
 }
 
 // ---------------------------------------------------------------------------------------------------------
@@ -56,7 +56,7 @@ TEST(ParticleSeeding, RightCountPerBandCellAndEveryParticleOnItsSide) {
     Array3<int> count;
     count.resize(g.nx, g.ny, g.nz, 0);
     for (std::size_t p = 0; p < n; ++p) {
-      const Vec3d X = toIndexSpace(g, Vec3d(ps.x[p], ps.y[p], ps.z[p]));
+      const Vec3d X = toIndexSpace(g, ps.position[p].cast<double>());
       ++count(int(std::floor(X.x())), int(std::floor(X.y())), int(std::floor(X.z())));
       const float d = ps.sign[p] * phiAt(g, phi, ps, p);
       ASSERT_GE(d, 0.f);
@@ -106,9 +106,9 @@ TEST(ParticleAdvection, BatchedRk3MatchesThePlainPerComponentRk3Exactly) {
     ps.resize(1000 + 7);
     for (std::size_t p = 0; p < ps.size(); ++p) {
       // Points in a box a cell larger than the domain on every side.
-      ps.x[p] = float(g.origin.x() + g.dx * (-1 + (g.nx + 2) * particleRandom(1, 2, p, 0, 0)));
-      ps.y[p] = float(g.origin.y() + g.dx * (-1 + (g.ny + 2) * particleRandom(1, 2, p, 0, 1)));
-      ps.z[p] = float(g.origin.z() + g.dx * (-1 + (g.nz + 2) * particleRandom(1, 2, p, 0, 2)));
+      ps.position[p].x() = float(g.origin.x() + g.dx * (-1 + (g.nx + 2) * particleRandom(1, 2, p, 0, 0)));
+      ps.position[p].y() = float(g.origin.y() + g.dx * (-1 + (g.ny + 2) * particleRandom(1, 2, p, 0, 1)));
+      ps.position[p].z() = float(g.origin.z() + g.dx * (-1 + (g.nz + 2) * particleRandom(1, 2, p, 0, 2)));
     }
     ParticleSet ref = ps;
     const double dt = 0.07;
@@ -121,13 +121,14 @@ TEST(ParticleAdvection, BatchedRk3MatchesThePlainPerComponentRk3Exactly) {
                    c * sampleIndex(w, lw, X.x(), X.y(), X.z()));
     };
     for (std::size_t p = 0; p < ref.size(); ++p) {
-      const Vec3f X((ref.x[p] - ox) * invDx, (ref.y[p] - oy) * invDx, (ref.z[p] - oz) * invDx);
+      const Vec3f X((ref.position[p].x() - ox) * invDx, (ref.position[p].y() - oy) * invDx,
+                    (ref.position[p].z() - oz) * invDx);
       const Vec3f X1 = X + vel(X);
       const Vec3f X2 = 0.75f * X + 0.25f * (X1 + vel(X1));
       const Vec3f X3 = (1.f / 3.f) * X + (2.f / 3.f) * (X2 + vel(X2));
-      ASSERT_EQ(ps.x[p], ox + dx * X3.x()) << p;
-      ASSERT_EQ(ps.y[p], oy + dx * X3.y()) << p;
-      ASSERT_EQ(ps.z[p], oz + dx * X3.z()) << p;
+      ASSERT_EQ(ps.position[p].x(), ox + dx * X3.x()) << p;
+      ASSERT_EQ(ps.position[p].y(), oy + dx * X3.y()) << p;
+      ASSERT_EQ(ps.position[p].z(), oz + dx * X3.z()) << p;
     }
   }
 }
@@ -265,8 +266,8 @@ TEST(ParticleCorrection, EscapedParticlesTakeTheMinimumRadiusAndLeaveBeyondOneAn
   const double heights[] = {0.05, 0.12, 0.2, -0.3, -0.8};
   ps.resize(std::size(heights));
   for (std::size_t q = 0; q < ps.size(); ++q) {
-    ps.x[q] = ps.z[q] = float(0.3 + 0.1 * q);
-    ps.y[q] = float(0.5 + heights[q] * g.dx);
+    ps.position[q].x() = ps.position[q].z() = float(0.3 + 0.1 * q);
+    ps.position[q].y() = float(0.5 + heights[q] * g.dx);
     ps.radius[q] = float(0.4 * g.dx);
     ps.sign[q] = -1;
   }
@@ -323,7 +324,7 @@ TEST(ParticleCorrection, TrappedAirParticlesShrinkLeaveAndStopCarvingTheLiquid) 
           const Vec3d x = g.cellCenter(5 + 6 * a, 4 + 2 * c, 5 + 6 * b) + Vec3d(0.1, -0.05, 0.08) * g.dx;
           ps.resize(ps.size() + 1);
           const std::size_t q = ps.size() - 1;
-          ps.x[q] = float(x.x()); ps.y[q] = float(x.y()); ps.z[q] = float(x.z());
+          ps.position[q].x() = float(x.x()); ps.position[q].y() = float(x.y()); ps.position[q].z() = float(x.z());
           ps.radius[q] = float(opt.maxRadiusCells * g.dx);
           ps.sign[q] = 1;
           ps.removed[q] = 0;
@@ -417,9 +418,7 @@ TEST(ParticleLevelSet, BitIdenticalAtOneAndTwoThreads) {
               a.rs.added);
   EXPECT_GT(a.escaped, 0u);
   EXPECT_EQ(a.phi.data, b.phi.data);
-  EXPECT_EQ(a.ps.x, b.ps.x);
-  EXPECT_EQ(a.ps.y, b.ps.y);
-  EXPECT_EQ(a.ps.z, b.ps.z);
+  EXPECT_EQ(a.ps.position, b.ps.position);
   EXPECT_EQ(a.ps.radius, b.ps.radius);
   EXPECT_EQ(a.ps.sign, b.ps.sign);
   EXPECT_EQ(a.ps.removed, b.ps.removed);
@@ -446,11 +445,11 @@ TEST(ParticleReseeding, DeletesFarAndOverfullAndRefills) {
   Array3f moved;
   fill(g, moved, [&](const Vec3d& p) { return (p - c - Vec3d(2 * g.dx, 0, 0)).norm() - 0.3; });
   ps.removed[0] = 1;  // a removed particle survives reseeding
-  const float x0 = ps.x[0];
+  const float x0 = ps.position[0].x();
   // Make one band cell of the new level set overfull: 5 extra copies of a particle of cell (12, 10, 15),
   // just inside the moved sphere's +z side (phi = -0.023 at its centre).
   auto cellOf = [&](std::size_t p) {
-    const Vec3d X = toIndexSpace(g, Vec3d(ps.x[p], ps.y[p], ps.z[p]));
+    const Vec3d X = toIndexSpace(g, ps.position[p].cast<double>());
     return Vec3i(int(std::floor(X.x())), int(std::floor(X.y())), int(std::floor(X.z())));
   };
   const Vec3i full(12, 10, 15);
@@ -462,7 +461,7 @@ TEST(ParticleReseeding, DeletesFarAndOverfullAndRefills) {
   for (int k = 0; k < 5; ++k) {
     const std::size_t q = ps.size();
     ps.resize(q + 1);
-    ps.x[q] = ps.x[src]; ps.y[q] = ps.y[src]; ps.z[q] = ps.z[src];
+    ps.position[q] = ps.position[src];
     ps.radius[q] = ps.radius[src]; ps.sign[q] = ps.sign[src]; ps.removed[q] = 0;
   }
   const std::size_t before = ps.size();
@@ -472,7 +471,7 @@ TEST(ParticleReseeding, DeletesFarAndOverfullAndRefills) {
   EXPECT_GT(st.deleted, 5u);
   EXPECT_GT(st.added, 0u);
   EXPECT_EQ(ps.removed[0], 1);
-  EXPECT_EQ(ps.x[0], x0);
+  EXPECT_EQ(ps.position[0].x(), x0);
   // The survivors come first (stable compaction), each within b_max + r_max = 3.5 dx of the interface on its
   // side; the new ones follow. A new particle drawn in a band cell's corner may lie beyond 3.5 dx (the cell
   // centre is within 3 dx, the corner up to 0.87 dx further): the next reseeding replaces it.

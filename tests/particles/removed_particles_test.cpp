@@ -65,6 +65,8 @@ TEST(RemovedParticles, DropletThrownUpFallsBallisticallyAndRejoinsThePool) {
   const std::size_t n = rp.size();
   ASSERT_GT(n, 50u);
   const RemovedParticles start = rp;
+  const double yStart = double(std::max_element(start.position.begin(), start.position.end(),
+                                                [](const Vec3f& a, const Vec3f& b) { return a.y() < b.y(); })->y());
   RemovedParticleOptions opt;
   ParticleLevelSetOptions plsOpt;
   plsOpt.minRadiusCells = 0.1;
@@ -81,10 +83,10 @@ TEST(RemovedParticles, DropletThrownUpFallsBallisticallyAndRejoinsThePool) {
       // Until the first particle is back in the pool every particle is still in the set, in order.
       const double t = (steps + 1) * dt;
       for (std::size_t p = 0; p < n; ++p) {
-        const Vec3d x0(start.x[p], start.y[p], start.z[p]);
+        const Vec3d x0 = start.position[p].cast<double>();
         const Vec3d exact = x0 + v0.cast<double>() * t + 0.5 * gr * t * t;
-        maxDev = std::max(maxDev, (Vec3d(rp.x[p], rp.y[p], rp.z[p]) - exact).norm());
-        apex = std::max(apex, double(rp.y[p]));
+        maxDev = std::max(maxDev, (rp.position[p].cast<double>() - exact).norm());
+        apex = std::max(apex, double(rp.position[p].y()));
       }
     }
     const ReincorporationStats st = reincorporateRemovedParticles(g, plsOpt, phi, rp, ps, ws);
@@ -96,7 +98,7 @@ TEST(RemovedParticles, DropletThrownUpFallsBallisticallyAndRejoinsThePool) {
               "max deviation from x0 + v0 t + g t^2/2 before contact %.2e m (%.2e dx); top %.4f m "
               "(exact %.4f)\n",
               n, firstContact + 1, (firstContact + 1) * dt, steps, maxDev, maxDev / g.dx, apex,
-              double(*std::max_element(start.y.begin(), start.y.end())) + 1.5 * 1.5 / (2 * 9.81));
+              yStart + 1.5 * 1.5 / (2 * 9.81));
   ASSERT_GE(firstContact, 0);
   // Ballistic: the time to fall from y0 with v0 to y = 0.25 - r is sqrt-exact; the first contact must
   // come at the step the lowest droplet crosses phi = -r (within one step).
@@ -106,7 +108,7 @@ TEST(RemovedParticles, DropletThrownUpFallsBallisticallyAndRejoinsThePool) {
   // Float rounding of ~100 steps of positions near 0.5 m: well below a thousandth of a cell.
   EXPECT_LT(maxDev, 1e-3 * g.dx);
   // The top of the flight, sampled once per step: within g dt^2 / 2 of y0 + v0^2 / (2 g).
-  const double yTop = double(*std::max_element(start.y.begin(), start.y.end())) + 1.5 * 1.5 / (2 * 9.81);
+  const double yTop = yStart + 1.5 * 1.5 / (2 * 9.81);
   EXPECT_NEAR(apex, yTop, 0.5 * 9.81 * dt * dt + 1e-5);
   // Rejoined: every droplet is a negative particle level set particle inside the pool again.
   EXPECT_EQ(rp.size(), 0u);
@@ -116,7 +118,7 @@ TEST(RemovedParticles, DropletThrownUpFallsBallisticallyAndRejoinsThePool) {
   for (std::size_t p = 0; p < n; ++p) {
     EXPECT_EQ(ps.sign[p], -1);
     EXPECT_EQ(ps.removed[p], 0);
-    EXPECT_LT(sampleCells(g, phi, Vec3d(ps.x[p], ps.y[p], ps.z[p])), -ps.radius[p]);
+    EXPECT_LT(sampleCells(g, phi, ps.position[p].cast<double>()), -ps.radius[p]);
   }
   // Liquid volume: droplets that fall back in make no new liquid and take none away.
   EXPECT_EQ(phi.data, phi0.data);
@@ -263,9 +265,9 @@ TEST(RemovedParticles, ADropletInsideTheLiquidRejoinsItAndOneAboveStaysSpray) {
   const ReincorporationStats st = reincorporateRemovedParticles(g, plsOpt, phi, rp, ps, ws);
   EXPECT_EQ(st.reincorporated, 1u);
   ASSERT_EQ(ps.size(), 1u);
-  EXPECT_FLOAT_EQ(ps.y[0], float(0.25 - 1.4 * r));
+  EXPECT_FLOAT_EQ(ps.position[0].y(), float(0.25 - 1.4 * r));
   ASSERT_EQ(rp.size(), 1u);
-  EXPECT_FLOAT_EQ(rp.y[0], float(0.25 + 0.6 * r));
+  EXPECT_FLOAT_EQ(rp.position[0].y(), float(0.25 + 0.6 * r));
 }
 
 // The conversion rule's edge: a cell holding exactly half of particles_per_cell droplets would take phi =
@@ -322,7 +324,7 @@ TEST(RemovedParticles, CellsTheDropletsMakeLiquidLoseTheirAirMarkers) {
   auto addAir = [&](const Vec3d& p) {
     const std::size_t q = ps.size();
     ps.resize(q + 1);
-    ps.x[q] = float(p.x()); ps.y[q] = float(p.y()); ps.z[q] = float(p.z());
+    ps.position[q].x() = float(p.x()); ps.position[q].y() = float(p.y()); ps.position[q].z() = float(p.z());
     ps.radius[q] = float(0.3 * g.dx);
     ps.sign[q] = 1;
     ps.removed[q] = 0;
@@ -398,12 +400,12 @@ TEST(RemovedParticles, NoParticleEndsInsideAWallOrAnObstacle) {
   // during the step back onto it (plus a hundredth of a cell off a solid): g (|v_n| dt + 0.01 dx) at
   // most, less than the 1/2 v_n^2 the same contact removes except at the slowest impacts.
   auto energy = [&](std::size_t p) {
-    const Vec3d x(rp.x[p], rp.y[p], rp.z[p]), v(rp.vx[p], rp.vy[p], rp.vz[p]);
+    const Vec3d x = rp.position[p].cast<double>(), v = rp.velocity[p].cast<double>();
     return 0.5 * v.squaredNorm() - opt.gravity.dot(x);
   };
   auto kinetic = [&] {
     double k = 0;
-    for (std::size_t p = 0; p < rp.size(); ++p) k += 0.5 * Vec3d(rp.vx[p], rp.vy[p], rp.vz[p]).squaredNorm();
+    for (std::size_t p = 0; p < rp.size(); ++p) k += 0.5 * rp.velocity[p].cast<double>().squaredNorm();
     return k;
   };
   const double kinetic0 = kinetic();
@@ -419,7 +421,7 @@ TEST(RemovedParticles, NoParticleEndsInsideAWallOrAnObstacle) {
     ASSERT_EQ(advanceRemovedParticles(g, opt, &solid, dt, rp), 0u);
     double total = 0;
     for (std::size_t p = 0; p < rp.size(); ++p) {
-      const Vec3d x(rp.x[p], rp.y[p], rp.z[p]);
+      const Vec3d x = rp.position[p].cast<double>();
       const double s = sampleCells(g, solid, x);
       ASSERT_GE(s, 0.0) << "particle " << p << " step " << step;
       minSolid = std::min(minSolid, s);
@@ -448,7 +450,7 @@ TEST(RemovedParticles, NoParticleEndsInsideAWallOrAnObstacle) {
   std::size_t moving = 0;
   double maxSpeed = 0;
   for (std::size_t p = 0; p < rp.size(); ++p) {
-    const double sp = Vec3d(rp.vx[p], rp.vy[p], rp.vz[p]).norm();
+    const double sp = rp.velocity[p].cast<double>().norm();
     maxSpeed = std::max(maxSpeed, sp);
     moving += sp > 0;
   }
@@ -483,19 +485,19 @@ TEST(RemovedParticles, SlidingOnTheFloorDeceleratesAtMuG) {
     x += vx * dt;
     vx -= 0.5 * 9.81 * dt;
   }
-  std::printf("[friction] after 0.1 s: vx %.5f (mu g law %.5f), y - r %.2e\n", rp.vx[0], vx, rp.y[0] - r);
-  EXPECT_NEAR(rp.vx[0], vx, 1e-4);
-  EXPECT_NEAR(rp.x[0], x, 1e-4);
-  EXPECT_EQ(rp.vy[0], 0.f);
-  EXPECT_FLOAT_EQ(rp.y[0], r);
+  std::printf("[friction] after 0.1 s: vx %.5f (mu g law %.5f), y - r %.2e\n", rp.velocity[0].x(), vx, rp.position[0].y() - r);
+  EXPECT_NEAR(rp.velocity[0].x(), vx, 1e-4);
+  EXPECT_NEAR(rp.position[0].x(), x, 1e-4);
+  EXPECT_EQ(rp.velocity[0].y(), 0.f);
+  EXPECT_FLOAT_EQ(rp.position[0].y(), r);
   // Into a side wall at an angle: the normal part is gone, and friction takes mu |v_n| of the tangential.
   RemovedParticles hit;
   hit.push(Vec3f(1.f - r, 0.5f, 0.5f), Vec3f(2.f, 0.f, 1.f), r);
   opt.gravity = Vec3d::Zero();
   advanceRemovedParticles(g, opt, nullptr, dt, hit);
-  EXPECT_EQ(hit.vx[0], 0.f);
-  EXPECT_NEAR(hit.vz[0], 1.f - 0.5f * 2.f, 1e-6);
-  EXPECT_FLOAT_EQ(hit.x[0], 1.f - r);
+  EXPECT_EQ(hit.velocity[0].x(), 0.f);
+  EXPECT_NEAR(hit.velocity[0].z(), 1.f - 0.5f * 2.f, 1e-6);
+  EXPECT_FLOAT_EQ(hit.position[0].x(), 1.f - r);
   // Through an open side the particle leaves the domain.
   opt.boundary[int(Side::XMax)] = BoundaryKind::Open;
   RemovedParticles out;
@@ -514,9 +516,9 @@ TEST(RemovedParticles, TransferTakesNegativesWithTheGridVelocity) {
   ParticleSet ps;
   ps.resize(200);
   for (std::size_t p = 0; p < 200; ++p) {
-    ps.x[p] = float(particleRandom(3, 0, p, 0, 0));
-    ps.y[p] = float(particleRandom(3, 0, p, 0, 1));
-    ps.z[p] = float(particleRandom(3, 0, p, 0, 2));
+    ps.position[p].x() = float(particleRandom(3, 0, p, 0, 0));
+    ps.position[p].y() = float(particleRandom(3, 0, p, 0, 1));
+    ps.position[p].z() = float(particleRandom(3, 0, p, 0, 2));
     ps.radius[p] = float(0.1 * g.dx + 0.001 * p);
     ps.sign[p] = p % 2 ? 1 : -1;
     ps.removed[p] = p % 3 == 0;
@@ -538,15 +540,15 @@ TEST(RemovedParticles, TransferTakesNegativesWithTheGridVelocity) {
   for (std::size_t p = 0; p < 200; ++p) {
     if (p % 3 == 0) {
       if (p % 2) continue;
-      EXPECT_EQ(rp.x[q], before.x[p]);
+      EXPECT_EQ(rp.position[q].x(), before.position[p].x());
       EXPECT_EQ(rp.radius[q], before.radius[p]);
-      const Vec3d exact = omega.cross(Vec3d(before.x[p], before.y[p], before.z[p]) - c);
+      const Vec3d exact = omega.cross(before.position[p].cast<double>() - c);
       // Linear field: trilinear sampling is exact inside the faces' box; near the walls the clamped
       // sample is off by at most half a cell of the gradient (|omega| dx / 2).
-      EXPECT_LT((Vec3d(rp.vx[q], rp.vy[q], rp.vz[q]) - exact).norm(), 0.5 * omega.norm() * g.dx + 1e-5);
+      EXPECT_LT((rp.velocity[q].cast<double>() - exact).norm(), 0.5 * omega.norm() * g.dx + 1e-5);
       ++q;
     } else {
-      EXPECT_EQ(ps.x[kept], before.x[p]);
+      EXPECT_EQ(ps.position[kept].x(), before.position[p].x());
       EXPECT_EQ(ps.sign[kept], before.sign[p]);
       EXPECT_EQ(ps.removed[kept], 0);
       ++kept;
@@ -583,10 +585,9 @@ TEST(RemovedParticles, BitIdenticalAtOneAndTwoThreads) {
   const auto [rb, pb, fb] = run(2);
   std::printf("[determinism] %zu still flying, %zu reincorporated\n", ra.size(), pa.size());
   EXPECT_GT(pa.size(), 0u);
-  EXPECT_EQ(ra.x, rb.x);
-  EXPECT_EQ(ra.vy, rb.vy);
-  EXPECT_EQ(pa.x, pb.x);
-  EXPECT_EQ(pa.y, pb.y);
+  EXPECT_EQ(ra.position, rb.position);
+  EXPECT_EQ(ra.velocity, rb.velocity);
+  EXPECT_EQ(pa.position, pb.position);
   EXPECT_EQ(fa.data, fb.data);
 }
 
@@ -623,12 +624,12 @@ TEST(RemovedParticles, SprayLandsOnASolidAndMovesWithIt) {
     collideRemovedParticlesWithSolid(phi, lat, SolidPlacement{}, opt.friction, rp);
   }
   ASSERT_EQ(rp.size(), 1u);
-  std::printf("[solid contact] droplet at rest at y = %.5f (top face 0.4), speed %.2e m/s\n", rp.y[0],
-              std::hypot(rp.vx[0], rp.vy[0], rp.vz[0]));
+  std::printf("[solid contact] droplet at rest at y = %.5f (top face 0.4), speed %.2e m/s\n", rp.position[0].y(),
+              rp.velocity[0].norm());
   // One step of gravity lands it a little inside before the contact puts it back on the face.
-  EXPECT_NEAR(rp.y[0], 0.4, 1e-3);
-  EXPECT_NEAR(rp.x[0], 0.52f, 1e-6);
-  EXPECT_LT(std::hypot(rp.vx[0], rp.vy[0], rp.vz[0]), 9.81 * dt + 1e-6);
+  EXPECT_NEAR(rp.position[0].y(), 0.4, 1e-3);
+  EXPECT_NEAR(rp.position[0].x(), 0.52f, 1e-6);
+  EXPECT_LT(rp.velocity[0].norm(), 9.81 * dt + 1e-6);
   // A rigid placement: the block's material centre c sits at x, turned 90 degrees about z, moving at v.
   SolidPlacement pl;
   pl.c = box.center;
@@ -639,10 +640,10 @@ TEST(RemovedParticles, SprayLandsOnASolidAndMovesWithIt) {
   // 0.02 m below the block's top face in the world (its material +x face after the turn).
   in.push(Vec3f(0.3f, 0.68f, 0.5f), Vec3f(0.5f, -1.0f, 0.25f), float(0.2 * g.dx));
   EXPECT_EQ(collideRemovedParticlesWithSolid(phi, lat, pl, 0.0, in), 1u);
-  EXPECT_NEAR(in.y[0], 0.7, 2e-3);
-  EXPECT_NEAR(in.vy[0], 2.0, 1e-5);   // the block's normal velocity
-  EXPECT_NEAR(in.vx[0], 0.5, 1e-5);   // tangential kept (no friction)
-  EXPECT_NEAR(in.vz[0], 0.25, 1e-5);
+  EXPECT_NEAR(in.position[0].y(), 0.7, 2e-3);
+  EXPECT_NEAR(in.velocity[0].y(), 2.0, 1e-5);   // the block's normal velocity
+  EXPECT_NEAR(in.velocity[0].x(), 0.5, 1e-5);   // tangential kept (no friction)
+  EXPECT_NEAR(in.velocity[0].z(), 0.25, 1e-5);
 }
 
 // The same contact with a deformable solid, mapped through its mesh: a block squashed to 0.8 of its height
@@ -680,11 +681,11 @@ TEST(RemovedParticles, SprayLandsOnADeformedSolidAndMovesWithIt) {
     collideRemovedParticlesWithDeformedSolid(g, phi, lat, mesh, x, v, opt.friction, rp, ws);
   }
   ASSERT_EQ(rp.size(), 1u);
-  std::printf("[deformed contact] droplet at rest at y = %.5f (squashed top face 0.38), speed %.2e m/s\n", rp.y[0],
-              std::hypot(rp.vx[0], rp.vy[0], rp.vz[0]));
-  EXPECT_NEAR(rp.y[0], 0.38, 1e-3);
-  EXPECT_NEAR(rp.x[0], 0.52f, 1e-5);
-  EXPECT_LT(std::hypot(rp.vx[0], rp.vy[0], rp.vz[0]), 9.81 * dt + 1e-6);
+  std::printf("[deformed contact] droplet at rest at y = %.5f (squashed top face 0.38), speed %.2e m/s\n", rp.position[0].y(),
+              rp.velocity[0].norm());
+  EXPECT_NEAR(rp.position[0].y(), 0.38, 1e-3);
+  EXPECT_NEAR(rp.position[0].x(), 0.52f, 1e-5);
+  EXPECT_LT(rp.velocity[0].norm(), 9.81 * dt + 1e-6);
   // Sheared (x += 0.5 (y - c_y)) and moving along +x: the material +x face is the world plane
   // x - 0.5 (y - 0.3) = 0.4 + 0.1, of normal (1, -0.5, 0) / |.|.
   Eigen::Matrix3d shear = Eigen::Matrix3d::Identity();
@@ -695,7 +696,7 @@ TEST(RemovedParticles, SprayLandsOnADeformedSolidAndMovesWithIt) {
   in.push(Vec3f(0.49f, 0.32f, 0.5f), Vec3f(0.0f, 0.0f, 0.25f), float(0.2 * g.dx));  // material (0.58, 0.32, 0.5)
   EXPECT_EQ(collideRemovedParticlesWithDeformedSolid(g, phi, lat, mesh, x, v, 0.0, in, ws), 1u);
   const Vec3d nw = Vec3d(1, -0.5, 0).normalized();
-  const Vec3d xs(in.x[0], in.y[0], in.z[0]), vs(in.vx[0], in.vy[0], in.vz[0]);
+  const Vec3d xs = in.position[0].cast<double>(), vs(in.velocity[0].cast<double>());
   EXPECT_NEAR(xs.x(), 0.4 + 0.1 + 0.5 * 0.02, 2e-3);  // the image of material (0.6, 0.32, 0.5)
   EXPECT_NEAR(xs.y(), 0.32, 2e-3);
   EXPECT_NEAR(vs.dot(nw), V.dot(nw), 1e-5);       // the solid's normal velocity

@@ -106,3 +106,22 @@ def test_a_nan_written_into_a_view_stops_the_step_naming_system_and_cell(plume):
         sim.step_frame()
     assert err.value.frame == 1 and err.value.system
     assert "fluid/Temperature/value at cell (3, 3, 3)" in str(err.value)
+
+
+def test_particle_positions_are_one_n_by_3_view_the_next_step_reads():
+    scene = shipped("dam_break", 16, 1)
+    sim = meltburn.Simulation(meltburn.Scene.from_dict(scene))
+    pos = sim.field("fluid/LiquidParticles/position")
+    radius = sim.field("fluid/LiquidParticles/radius")
+    assert pos.shape == (radius.shape[0], 3) and radius.shape[0] > 1000
+    assert pos.dtype == np.float32 and pos.flags.writeable
+    # One allocation, x y z of a particle side by side: no copy was made to give the (N, 3) shape.
+    assert pos.strides == (12, 4) and pos.base is not None
+    assert np.array_equal(sim.field("fluid/LiquidParticles/position"), pos)
+    # The column of water fills x < 0.6 of the 2 x 1 x 1 tank; its markers live within 3 cells of its surface.
+    assert pos.min() >= 0.0 and pos[:, 1:].max() <= 1.0 and pos[:, 0].max() < 0.6 + 3 * 2.0 / 16
+    # A write reaches the engine: a NaN in particle 7's y stops the next step, naming the array and element.
+    pos[7, 1] = float("nan")
+    with pytest.raises(meltburn.SimulationError) as err:
+        sim.step_frame()
+    assert "fluid/LiquidParticles/position at element 7 (y)" in str(err.value)
