@@ -27,6 +27,8 @@ foreach(src ${MELTBURN_TEST_SOURCES})
     endif()
   endforeach()
 endforeach()
+# The checkpoint tests craft HDF5 files our writer never makes (consistent metadata, impossible claims).
+target_link_libraries(checkpoint_test PRIVATE hdf5::hdf5)
 
 # Labels. gtest_discover_tests names its tests only when ctest runs (each executable lists them into an
 # include file, which sets <target>_TESTS), so the labels are set by one more include file read after all

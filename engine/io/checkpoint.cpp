@@ -18,7 +18,14 @@ namespace fs = std::filesystem;
 
 namespace {
 
-constexpr int kFormatVersion = 1;
+// 2: particle positions and spray velocities are 3N-float arrays ("position", "velocity"), and the file
+// carries HDF5's metadata checksums (below).
+constexpr int kFormatVersion = 2;
+// Superblock version 2 and later come with the 1.8 file format, whose superblock, object headers, heaps and
+// B-trees carry checksums, so HDF5 itself refuses corrupt metadata. Older files use symbol-table groups
+// without them: on one such corrupt file (tests/fuzz/regressions/checkpoint/hdf5_2gib_rss.h5) HDF5's group
+// walk kept 80 million cache allocations live (2.5 GB) before failing. Our writer never makes them.
+constexpr unsigned kMinSuperblockVersion = 2;
 constexpr const char* kVersionAttr = "meltburn_checkpoint";
 constexpr const char* kHashAttr = "state_hash";
 constexpr const char* kLengthAttr = "length";
@@ -246,7 +253,11 @@ void writeCheckpoint(const fs::path& path, const StateArchive& state, const Chec
   std::lock_guard<std::mutex> lock(h5Mutex());
   H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);  // errors become IoError, not prints on stderr
   commitAtomic(path, [&](const fs::path& tmp) {
-    H5Id file(H5Fcreate(tmp.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT), H5Fclose);
+    // The 1.8 format at least (readable by HDF5 1.8 and h5py): checksummed metadata, see kMinSuperblockVersion.
+    H5Id fapl(H5Pcreate(H5P_FILE_ACCESS), H5Pclose);
+    if (!fapl.valid() || H5Pset_libver_bounds(fapl.get(), H5F_LIBVER_V18, H5F_LIBVER_LATEST) < 0)
+      fail(path, "file access properties");
+    H5Id file(H5Fcreate(tmp.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl.get()), H5Fclose);
     if (!file.valid()) fail(path, "create " + tmp.string());
     H5Id lcpl(H5Pcreate(H5P_LINK_CREATE), H5Pclose);
     if (!lcpl.valid() || H5Pset_create_intermediate_group(lcpl.get(), 1) < 0) fail(path, "link properties");
@@ -281,6 +292,13 @@ void readCheckpoint(const fs::path& path, StateArchive& s) {
   }
   H5Id file(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose);
   if (!file.valid()) fail(path, "open");
+  // Only the superblock has been read so far: refuse a file without metadata checksums before any walk.
+  H5F_info2_t info;
+  if (H5Fget_info2(file.get(), &info) < 0) fail(path, "file information");
+  if (info.super.version < kMinSuperblockVersion)
+    throw IoError(path, "HDF5 superblock version " + std::to_string(info.super.version) +
+                            " (no metadata checksums): not a checkpoint of this format (corrupt, or written by "
+                            "another program or an older meltburn)");
 
   std::int64_t version = 0;
   std::uint64_t storedHash = 0;

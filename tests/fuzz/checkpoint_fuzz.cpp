@@ -4,7 +4,8 @@
 // truncated by a full disk, flipped bits, a stray file of the same name. Any bytes must end in an
 // IoError (--resume then falls back to the checkpoint before) or a state whose hash matches the one
 // stored; anything else is a finding. The corpus is real checkpoints of the small scenes in
-// tests/fuzz/checkpoint_scenes/ (`meltburn run SCENE --out DIR --threads 1`, frame 2; one cut to half).
+// tests/fuzz/checkpoint_scenes/ (`meltburn run SCENE --out DIR --threads 1`, frame 2; one cut to half),
+// rewritten whenever the checkpoint format changes (format 2: HDF5's checksummed 1.8 metadata).
 #include <cstdint>
 
 #include "engine/io/checkpoint.h"

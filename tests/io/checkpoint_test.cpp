@@ -1,6 +1,7 @@
 #include "engine/io/checkpoint.h"
 
 #include <gtest/gtest.h>
+#include <hdf5.h>
 #include <unistd.h>
 
 #include <cmath>
@@ -176,7 +177,10 @@ TEST(Checkpoint, CorruptedValuesAreDetectedByTheStoredHash) {
 
 // Found while writing the checkpoint fuzzer (tests/fuzz/checkpoint_fuzz.cpp): a dataset's extent is read
 // from the file and was allocated as claimed, so a corrupt extent threw std::bad_alloc (not an IoError:
-// --resume did not fall back) or allocated gigabytes before the read failed. It is now checked first.
+// --resume did not fall back) or allocated gigabytes before the read failed. A flipped extent is now caught
+// by HDF5's metadata checksum; a file whose metadata is consistent but claims more than it stores (made
+// here with HDF5 itself: a chunked dataset of 2^40 or 2^28 floats with no chunk written) by the reader's
+// check of the claim against the stored bytes.
 TEST(Checkpoint, ADatasetWhoseExtentClaimsMoreThanTheFileHoldsIsAnIoErrorNamingIt) {
   const fs::path d = freshDir("claim");
   mb::StateArchive s;
@@ -194,7 +198,36 @@ TEST(Checkpoint, ADatasetWhoseExtentClaimsMoreThanTheFileHoldsIsAnIoErrorNamingI
     }
     ASSERT_GE(replaced, 1) << "the extent 12345 should appear in the file as an 8-byte count";
     mb::writeFileAtomic(d / "patched.h5", patched);
-    expectThrowsNaming([&] { mb::readCheckpoint(d / "patched.h5"); }, d / "patched.h5", "dataset 'claim': claims");
+    expectThrowsNaming([&] { mb::readCheckpoint(d / "patched.h5"); }, d / "patched.h5", "checksum");
+
+    const fs::path crafted = d / "crafted.h5";
+    {
+      const hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
+      H5Pset_libver_bounds(fapl, H5F_LIBVER_V18, H5F_LIBVER_LATEST);
+      const hid_t file = H5Fcreate(crafted.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl);
+      ASSERT_GE(file, 0);
+      const std::int64_t version = 2;
+      const std::uint64_t hash = 0;
+      const hid_t scalar = H5Screate(H5S_SCALAR);
+      const hid_t va = H5Acreate2(file, "meltburn_checkpoint", H5T_STD_I64LE, scalar, H5P_DEFAULT, H5P_DEFAULT);
+      H5Awrite(va, H5T_NATIVE_INT64, &version);
+      const hid_t ha = H5Acreate2(file, "state_hash", H5T_STD_U64LE, scalar, H5P_DEFAULT, H5P_DEFAULT);
+      H5Awrite(ha, H5T_NATIVE_UINT64, &hash);
+      const hsize_t extent = claim, chunk = 1024;
+      const hid_t space = H5Screate_simple(1, &extent, &extent);
+      const hid_t dcpl = H5Pcreate(H5P_DATASET_CREATE);
+      H5Pset_chunk(dcpl, 1, &chunk);
+      const hid_t ds = H5Dcreate2(file, "claim", H5T_IEEE_F32LE, space, H5P_DEFAULT, dcpl, H5P_DEFAULT);
+      ASSERT_GE(ds, 0);
+      for (hid_t a : {va, ha}) H5Aclose(a);
+      H5Dclose(ds);
+      H5Pclose(dcpl);
+      for (hid_t sp : {space, scalar}) H5Sclose(sp);
+      H5Fclose(file);
+      H5Pclose(fapl);
+    }
+    ASSERT_LT(fs::file_size(crafted), 100'000u);
+    expectThrowsNaming([&] { mb::readCheckpoint(crafted); }, crafted, "dataset 'claim': claims");
   }
   fs::remove_all(d);
 }
@@ -214,6 +247,28 @@ TEST(Checkpoint, CorruptFilesFoundByFuzzingAreRefusedWithAnIoError) {
     expectThrowsNaming([&] { mb::readCheckpoint(e.path()); }, e.path());
   }
   EXPECT_GE(files, 1) << "no inputs in " << dir;
+}
+
+// The writer uses HDF5's 1.8 format (superblock version 2, checksummed metadata) and the reader refuses
+// anything older before walking it: hdf5_2gib_rss.h5, a corrupt old-format file checkpoint_fuzz found, made
+// HDF5's symbol-table walk hold 2.5 GB before it failed; it is now an IoError from its superblock alone.
+TEST(Checkpoint, OnlyFilesWithMetadataChecksumsAreWalked) {
+  const fs::path d = freshDir("superblock");
+  mb::StateArchive s;
+  s.f32["fluid/LiquidParticles/position"] = {0.25f, 0.5f, 0.75f};
+  s.i64["frame"] = {3};
+  mb::writeCheckpoint(d / "state.h5", s);
+  {
+    std::ifstream in(d / "state.h5", std::ios::binary);
+    char head[9] = {};
+    in.read(head, 9);
+    ASSERT_EQ(std::memcmp(head, "\x89HDF\r\n\x1a\n", 8), 0) << "no HDF5 signature at offset 0";
+    EXPECT_GE(int(head[8]), 2) << "superblock version";
+  }
+  EXPECT_EQ(mb::describeDifference(mb::readCheckpoint(d / "state.h5"), s), "");
+  const fs::path old = fs::path(MELTBURN_SOURCE_DIR) / "tests/fuzz/regressions/checkpoint/hdf5_2gib_rss.h5";
+  expectThrowsNaming([&] { mb::readCheckpoint(old); }, old, "superblock version 0");
+  fs::remove_all(d);
 }
 
 // Found by the ASan pass (scripts/sanitize.sh): AWritePastTheFileSizeLimitFailsNamingTheFileAndKeepsTheOldOne
