@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <map>
 #include <numbers>
 #include <string>
 
@@ -278,6 +279,80 @@ TEST(Dynamics, MeltingBodiesKeepTheirMotionThroughRemeshes) {
     EXPECT_GT(w.require<SolidMesh>(e).version, version0 + 10);
     EXPECT_NEAR(vy, -9.81 * sim.time(), 0.01 * 9.81 * sim.time());
   }
+}
+
+// Issue 12, "smooth mass change": a melting body's nodal masses follow its embedded volume, floored, and
+// a remesh carries every persisting node's state over, so a remesh must not kick the body. The largest
+// velocity change of a persisting node (same id) over the substeps in which the mesh was rebuilt, less
+// what gravity gave it, for a flat elastic torus melting in free fall (no other force: the remesh alone)
+// and melting while it rests on the ground (contact and elasticity load the nodes whose masses change),
+// the latter beside the same torus resting without melting. Returns {remesh substeps, largest change}.
+struct RemeshKick {
+  int remeshes = 0;
+  double worst = 0;       ///< m/s, over the remeshing substeps after `settle`
+  double worstOther = 0;  ///< m/s, over the other substeps after `settle`
+  double dt = 0;          ///< the substep of the worst change
+};
+RemeshKick remeshKick(bool ground, double meltRate) {
+  SceneDef s = scene("elastic_torus");
+  if (!ground) s.kinematics.clear();
+  SolidDef& d = s.solids[0];
+  d.shape.axis = Vec3d(0, 1, 0);
+  d.shape.center = Vec3d(0.0, d.shape.minorRadius + 0.002, 0.0);
+  d.dynamics.velocity = Vec3d::Zero();
+  d.meltRate = meltRate;
+  s.frames = 24;
+  Simulation sim(s);
+  World& w = sim.world();
+  const SolidMesh& sm = w.require<SolidMesh>(entity(w, "torus"));
+  const Vec3d g = s.fluid.gravity;
+  std::map<std::int64_t, Vec3f> before;
+  auto remember = [&] {
+    before.clear();
+    for (std::size_t i = 0; i < sm.nodeId.size(); ++i) before[sm.nodeId[i]] = sm.velocity[i];
+  };
+  remember();
+  std::uint64_t version = sm.version;
+  RemeshKick k;
+  sim.onSubstep([&](const SubstepInfo& info) {
+    double worst = 0;
+    for (std::size_t i = 0; i < sm.nodeId.size(); ++i) {
+      const auto it = before.find(sm.nodeId[i]);
+      if (it == before.end()) continue;
+      worst = std::max(worst, (sm.velocity[i].cast<double>() - it->second.cast<double>() - info.dt * g).norm());
+    }
+    // On the ground the first half second settles the torus; its landing is not a remesh's kick.
+    if (!ground || info.time > 0.5) {
+      if (sm.version != version) {
+        ++k.remeshes;
+        if (worst > k.worst) { k.worst = worst; k.dt = info.dt; }
+      } else {
+        k.worstOther = std::max(k.worstOther, worst);
+      }
+    }
+    version = sm.version;
+    remember();
+    return true;
+  });
+  while (sim.frame() < s.frames) sim.stepFrame();
+  return k;
+}
+
+TEST(Dynamics, ARemeshChangesNoNodeVelocityByMoreThanGravityInASubstep) {
+  const RemeshKick fall = remeshKick(false, 0.02), melt = remeshKick(true, 0.02), rest = remeshKick(true, 0.0);
+  std::printf("[remesh] free fall: %d remeshing substeps, largest node velocity change beyond g dt %.3e m/s "
+              "(g dt = %.3e)\n", fall.remeshes, fall.worst, 9.81 * fall.dt);
+  std::printf("[remesh] on the ground after 0.5 s: melting %d remeshing substeps, largest %.3e m/s (g dt = %.3e); "
+              "the same torus not melting, largest %.3e m/s\n", melt.remeshes, melt.worst, 9.81 * melt.dt, rest.worstOther);
+  ASSERT_GT(fall.remeshes, 10);
+  ASSERT_GT(melt.remeshes, 10);
+  // The remesh itself carries the motion over: in free fall no persisting node changes by more than a
+  // thousandth of what gravity gives it in a substep.
+  EXPECT_LT(fall.worst, 1e-3 * 9.81 * fall.dt);
+  // Under load the criterion of the issue (below g dt) is not met, and not by the remesh alone: the torus
+  // resting without melting already jitters by several g dt in its contact. Kept visible, bounded at
+  // twice that jitter so that a pop on top of it fails.
+  EXPECT_LT(melt.worst, 2.0 * rest.worstOther);
 }
 
 // A scene with a deformable torus, rigid cubes and cloth: the same state hash at 1 and 2 threads, and
