@@ -18,10 +18,14 @@ namespace mb {
 
 struct CouplingForces {
   static constexpr const char* kName = "CouplingForces";
-  std::vector<double> nodeForce;  ///< N, x y z per mesh node (empty: no force this substep)
+  std::vector<double> nodeForce;  ///< N, x y z per mesh node, rigid bodies (empty: no force this substep)
+  /// m/s^2, x y z per mesh node: the coupling pressure as the material's acceleration, for deformable
+  /// bodies (engine/fluid/coupling.h, pressureAccelerations; empty: no force this substep)
+  std::vector<double> nodeFluidAccel;
   std::vector<double> nodeAccel;  ///< m/s^2, x y z per mesh node, the last step's (empty: gravity alone)
   void visitFields(FieldVisitor& out) {
     out.values("node_force", nodeForce, FieldRole::Transient);
+    out.values("node_fluid_accel", nodeFluidAccel, FieldRole::Transient);
     out.values("node_accel", nodeAccel, FieldRole::State);
   }
 };

@@ -412,10 +412,24 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
     ss.couplingUnconverged = unconverged ? 1 : 0;
     ss.couplingUnconvergedResidual = unconverged ? st.relativeResidual : 0.0;
     b.sampler.build(in, b.pressure);
-    // Each moving body's surface forces, spread to its mesh nodes through the embedding weights.
-    for (const Entity e : w.owners<CouplingForces>()) {
+    // Each moving body's forces on its mesh nodes. Rigid bodies: the surface integral of the paper,
+    // through the embedding weights (force and torque are all they take). Deformable bodies: the same
+    // pressure as an acceleration of their material (pressureAccelerations says why).
+    const std::vector<Entity>& solids = w.owners<SolidMesh>();
+    for (std::size_t n = 0; n < solids.size(); ++n) {
+      const Entity e = solids[n];
+      CouplingForces* cfp = w.get<CouplingForces>(e);
+      if (!cfp) continue;
+      CouplingForces& cf = *cfp;
       const SolidMesh& sm = w.require<SolidMesh>(e);
-      CouplingForces& cf = w.require<CouplingForces>(e);
+      const SolidDynamicsDef& dyn = w.require<MaterialLevelSet>(e).def.dynamics;
+      if (dyn.kind == SolidMotionKind::Deformable) {
+        cf.nodeForce.clear();
+        pressureAccelerations(b.sampler, b.kind, g, dyn.density, sm.world, cf.nodeFluidAccel);
+        continue;
+      }
+      cf.nodeFluidAccel.clear();
+      cf.nodeForce.assign(3 * sm.mesh.nodeCount(), 0.0);
       surfacePressureForces(b.sampler, sm.surfaceWorld, sm.surface.triangles, b.vertexForce);
       cf.nodeForce.assign(3 * sm.mesh.nodeCount(), 0.0);
       for (std::size_t s = 0; s < b.vertexForce.size(); ++s) {

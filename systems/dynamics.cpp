@@ -153,15 +153,17 @@ void stepDeformable(World& w, Entity e, FemCache& c, const std::vector<Kinematic
       extractRotation(Ds * b.DmInv[t], b.rotation[t], kColdRotationIterations);
     }
   }
-  // The fluid's coupling force (paper section VIII) as an impulse dt f / m on each node before the implicit
-  // step: backward Euler with the force in its right-hand side is the same step.
+  // The fluid's coupling pressure (paper section VIII) as an impulse dt a on each node before the implicit
+  // step (a the material's acceleration from it, CouplingForces::nodeFluidAccel): backward Euler with the
+  // force m a in its right-hand side is the same step.
   CouplingForces* cf = w.get<CouplingForces>(e);
   std::vector<Vec3d> v0;
+  const bool forced = cf && cf->nodeFluidAccel.size() == 3 * b.nodeCount();
   if (cf) {
     v0 = b.v;
-    if (cf->nodeForce.size() == 3 * b.nodeCount())
+    if (forced)
       for (std::size_t i = 0; i < b.nodeCount(); ++i)
-        for (int k = 0; k < 3; ++k) b.v[i][k] += ctx.dt * cf->nodeForce[3 * i + std::size_t(k)] / b.mass[i];
+        for (int k = 0; k < 3; ++k) b.v[i][k] += ctx.dt * cf->nodeFluidAccel[3 * i + std::size_t(k)];
   }
   FemParams p;
   p.gravity = gravity;
@@ -174,12 +176,11 @@ void stepDeformable(World& w, Entity e, FemCache& c, const std::vector<Kinematic
     throw std::runtime_error("solid_dynamics: the implicit step of solid '" + w.name(e) + "' did not converge");
   // What the step did besides the coupling force, for the next coupling solve's u_old.
   if (cf) {
-    const bool forced = cf->nodeForce.size() == 3 * b.nodeCount();
     cf->nodeAccel.resize(3 * b.nodeCount());
     for (std::size_t i = 0; i < b.nodeCount(); ++i)
       for (int k = 0; k < 3; ++k)
         cf->nodeAccel[3 * i + std::size_t(k)] =
-            (b.v[i][k] - v0[i][k]) / ctx.dt - (forced ? cf->nodeForce[3 * i + std::size_t(k)] / b.mass[i] : 0.0);
+            (b.v[i][k] - v0[i][k]) / ctx.dt - (forced ? cf->nodeFluidAccel[3 * i + std::size_t(k)] : 0.0);
   }
   flatten(b.x, m.x);
   flatten(b.v, m.v);

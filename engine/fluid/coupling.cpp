@@ -164,6 +164,56 @@ double PressureSampler::sample(const Vec3d& x) const {
   return s;
 }
 
+Vec3d PressureSampler::gradientAtCell(const Array3u8& kind, int i, int j, int k) const {
+  const double pc = at(i, j, k);
+  const int n[3] = {g_.nx, g_.ny, g_.nz};
+  Vec3d grad;
+  for (int a = 0; a < 3; ++a) {
+    double side[2];
+    for (int s = 0; s < 2; ++s) {
+      int q[3] = {i, j, k};
+      q[a] += s ? 1 : -1;
+      if (q[a] < 0 || q[a] >= n[a]) { side[s] = at(q[0], q[1], q[2]); continue; }  // the ghost ring
+      const std::uint8_t kn = kind(q[0], q[1], q[2]);
+      side[s] = kn == kFluid ? at(q[0], q[1], q[2]) : kn == kAir ? 0.0 : pc;
+    }
+    grad[a] = (side[1] - side[0]) / (2.0 * g_.dx);
+  }
+  return grad;
+}
+
+void pressureAccelerations(const PressureSampler& p, const Array3u8& kind, const GridShape& g,
+                           double density, const std::vector<Vec3f>& nodes, std::vector<double>& accel) {
+  accel.assign(3 * nodes.size(), 0.0);
+  const int n[3] = {g.nx, g.ny, g.nz};
+  parallelBlocks(nodes.size(), 1024, [&](std::size_t lo, std::size_t hi) {
+    for (std::size_t a = lo; a < hi; ++a) {
+      const Vec3d q = (nodes[a].cast<double>() - g.origin) / g.dx - Vec3d::Constant(0.5);
+      int i0[3];
+      double f[3];
+      for (int d = 0; d < 3; ++d) {
+        i0[d] = int(std::floor(q[d]));
+        f[d] = q[d] - i0[d];
+      }
+      Vec3d grad = Vec3d::Zero();
+      double wsum = 0.0;
+      for (int c = 0; c < 8; ++c) {
+        const int idx[3] = {i0[0] + (c & 1), i0[1] + ((c >> 1) & 1), i0[2] + ((c >> 2) & 1)};
+        if (idx[0] < 0 || idx[1] < 0 || idx[2] < 0 || idx[0] >= n[0] || idx[1] >= n[1] || idx[2] >= n[2]) continue;
+        const std::size_t cell = std::size_t(idx[0]) + std::size_t(g.nx) * (std::size_t(idx[1]) + std::size_t(g.ny) * std::size_t(idx[2]));
+        if (kind.data[cell] != kFluid) continue;
+        const double wgt = ((c & 1) ? f[0] : 1 - f[0]) * (((c >> 1) & 1) ? f[1] : 1 - f[1]) * (((c >> 2) & 1) ? f[2] : 1 - f[2]);
+        if (!(wgt > 0)) continue;
+        grad += wgt * p.gradientAtCell(kind, idx[0], idx[1], idx[2]);
+        wsum += wgt;
+      }
+      if (!(wsum > 0)) continue;
+      const Vec3d acc = -grad / (wsum * density);
+      for (int d = 0; d < 3; ++d) accel[3 * a + std::size_t(d)] = acc[d];
+    }
+  });
+}
+
 Vec3d surfacePressureForces(const PressureSampler& p, const std::vector<Vec3f>& vertices,
                             const std::vector<std::array<int, 3>>& triangles, std::vector<Vec3d>& vertexForce) {
   vertexForce.assign(vertices.size(), Vec3d::Zero());

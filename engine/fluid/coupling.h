@@ -66,6 +66,10 @@ class PressureSampler {
   /// p at world point x (Pa); 0 where the liquid's level set (if any) is >= 0 at x, and outside the grid
   /// (no fluid there pushes).
   double sample(const Vec3d& x) const;
+  /// grad p at the centre of unknown cell (i, j, k) (Pa/m), central differences with what the solve saw
+  /// beside it: an Air neighbour at 0 (Dirichlet at its centre), a static Solid one at this cell's value
+  /// (zero normal derivative), a wall's or open side's ghost as sample() has it.
+  Vec3d gradientAtCell(const Array3u8& kind, int i, int j, int k) const;
 
  private:
   GridShape g_;
@@ -76,6 +80,19 @@ class PressureSampler {
     return p_[std::size_t(i + 1) + std::size_t(px_) * (std::size_t(j + 1) + std::size_t(py_) * std::size_t(k + 1))];
   }
 };
+
+/// The coupling pressure as the acceleration of a deformable solid's material: at each node (world
+/// position), -grad p / rho_solid, with grad p trilinear between the centres of the solve's unknown cells
+/// around the node (fluid and moving bodies; weights renormalized over those, 0 when there is none),
+/// written to `accel` (3 per node). The dynamics applies it to every node's own mass, so the net force is
+/// -int grad p dV over the body, the surface integral's (-oint p n dA) up to discretization, and a body of
+/// the fluid's density in the fluid at rest takes exactly the acceleration that cancels gravity.
+/// The surface form (the paper's, kept for rigid bodies) puts the force on the nodes of the elements the
+/// surface cuts, whose masses follow the embedded volume down to a floor of 5% of the mean: in water,
+/// where the pressure is a thousand times the air's, those nodes took kicks of tens of m/s in a substep
+/// and a submerged elastic torus came apart within its first substeps.
+void pressureAccelerations(const PressureSampler& p, const Array3u8& kind, const GridShape& g, double density,
+                           const std::vector<Vec3f>& nodes, std::vector<double>& accel);
 
 /// Pressure forces on a closed surface (outward counter-clockwise triangles, world positions): each
 /// triangle's force -p(barycentre) area n, one third to each of its vertices, added to `vertexForce`

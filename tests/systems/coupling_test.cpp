@@ -12,6 +12,7 @@
 #include "components/mac_velocity.h"
 #include "components/smoke_density.h"
 #include "components/solid_boundary.h"
+#include "components/solid_mesh.h"
 #include "components/solid_motion.h"
 #include "engine/core/simulation.h"
 #include "tests/support/determinism.h"
@@ -278,6 +279,36 @@ TEST(TwoWayCoupling, NeutrallyBuoyantBallStaysAtRest) {
   EXPECT_LT(improved, 1e-3 * scale);
 }
 
+// The same ball made elastic (E = 2e5 Pa, a soft jelly, and 2e9 Pa, near rigid): it must stay at rest
+// too. Its nodes take the coupling pressure as the acceleration -grad p / rho of their material
+// (pressureAccelerations, engine/fluid/coupling.h). With the paper's surface integral spread through the
+// embedding weights instead, the nodes of the cut elements (masses down to 5% of the mean) took kicks of
+// tens of m/s in a substep and a submerged elastic torus came apart within its first substeps (2026-12-23).
+TEST(TwoWayCoupling, NeutrallyBuoyantElasticBallStaysAtRest) {
+  const double scale = std::sqrt(9.81 * 1.0);
+  for (const double youngs : {2e5, 2e9}) {
+    SceneDef s = ballInWater(1000, CouplingKind::TwoWay);
+    s.frames = 24;
+    SolidDynamicsDef& d = s.solids[0].dynamics;
+    d.kind = SolidMotionKind::Deformable;
+    d.youngsModulus = youngs;
+    d.poissonRatio = 0.3;
+    Simulation sim(s);
+    double vmax = 0, volumeChange = 0;
+    const double v0 = sim.world().all<SolidMesh>().at(0).volume;
+    while (sim.frame() < s.frames) {
+      sim.stepFrame();
+      for (const SolidMotion& m : sim.world().all<SolidMotion>())
+        for (std::size_t i = 0; i + 2 < m.v.size(); i += 3)
+          vmax = std::max(vmax, Vec3d(m.v[i], m.v[i + 1], m.v[i + 2]).norm());
+      volumeChange = std::max(volumeChange, std::abs(sim.world().all<SolidMesh>().at(0).volume / v0 - 1));
+    }
+    std::printf("neutral elastic ball (E %.0e Pa) over 1 s: max node speed %.3g m/s = %.3g sqrt(g L); volume within %.2g\n",
+                youngs, vmax, vmax / scale, volumeChange);
+    EXPECT_LT(vmax, 1e-3 * scale);
+    EXPECT_LT(volumeChange, 1e-3);
+  }
+}
 
 // A flat rigid box (0.4 x 0.16 x 0.4 m) released at rest at its Archimedes draft in a 1 m tank of water
 // 0.5 m deep, 32 cells. Returns the draft (surface level at the tank's corners less the box's bottom),
