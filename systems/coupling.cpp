@@ -415,12 +415,8 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
     // Each moving body's forces on its mesh nodes. Rigid bodies: the surface integral of the paper,
     // through the embedding weights (force and torque are all they take). Deformable bodies: the same
     // pressure as an acceleration of their material (pressureAccelerations says why).
-    const std::vector<Entity>& solids = w.owners<SolidMesh>();
-    for (std::size_t n = 0; n < solids.size(); ++n) {
-      const Entity e = solids[n];
-      CouplingForces* cfp = w.get<CouplingForces>(e);
-      if (!cfp) continue;
-      CouplingForces& cf = *cfp;
+    for (const Entity e : w.owners<CouplingForces>()) {
+      CouplingForces& cf = w.require<CouplingForces>(e);
       const SolidMesh& sm = w.require<SolidMesh>(e);
       const SolidDynamicsDef& dyn = w.require<MaterialLevelSet>(e).def.dynamics;
       if (dyn.kind == SolidMotionKind::Deformable) {
@@ -429,7 +425,6 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
         continue;
       }
       cf.nodeFluidAccel.clear();
-      cf.nodeForce.assign(3 * sm.mesh.nodeCount(), 0.0);
       surfacePressureForces(b.sampler, sm.surfaceWorld, sm.surface.triangles, b.vertexForce);
       cf.nodeForce.assign(3 * sm.mesh.nodeCount(), 0.0);
       for (std::size_t s = 0; s < b.vertexForce.size(); ++s) {
