@@ -398,11 +398,12 @@ FemStepStats stepFem(FemBody& b, const FemParams& p, const std::vector<Kinematic
   };
   double firstResidual = 0.0;
   for (int it = 0; it < std::max(1, p.newtonIterations); ++it) {
-    // x_k = x0 + dt v_k; the residual of M (v - v0) = dt (f(x) - D v + M g).
-    if (it > 0)
-      parallelBlocks(n, p.grain, [&](std::size_t lo, std::size_t hi) {
-        for (std::size_t i = lo; i < hi; ++i) b.x[i] = ws.x0[i] + dt * b.v[i];
-      });
+    // x_k = x0 + dt v_k; the residual of M (v - v0) = dt (f(x) - D v + M g). The first iterate too
+    // (v_0 = v0): forces at x0 alone would drop the h^2 K v0 term of Baraff and Witkin's linearised step
+    // (1998, eq. 18), and a body would not resist the velocity it starts the step with.
+    parallelBlocks(n, p.grain, [&](std::size_t lo, std::size_t hi) {
+      for (std::size_t i = lo; i < hi; ++i) b.x[i] = ws.x0[i] + dt * b.v[i];
+    });
     computeElasticForces(b, ws.force, ws, p.rotationIterations, p.grain);
     assembleStiffness(b, ws, p.grain);
     if (beta != 0.0) blockMultiply(b, ws.blocks, b.v, ws.tmp, p.grain);

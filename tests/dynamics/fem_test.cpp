@@ -136,6 +136,38 @@ TEST(FemEnergy, FreeVibrationNeverGainsEnergy) {
   EXPECT_LT(e, e0);
 }
 
+// One linearised step, as the engine takes it away from contact (a single Newton iteration), of a stiff
+// block (E 2e7 Pa, density 500) at rest shape moving with a uniform compression (0.5 m/s at its faces)
+// at a frame-sized step: backward Euler resists the velocity it starts with, so the block ends the step
+// barely strained, and no energy appears. With the elastic forces taken at x0 for the first iterate, the
+// step dropped Baraff and Witkin's h^2 K v0 term: the block kept its velocity, its volume went to 40% of
+// rest in the one step and its energy from 0.036 J to 2600 J (2026-12-23; an elastic torus hitting water
+// at 2 m/s came apart that way).
+TEST(FemEnergy, OneLinearisedStepResistsTheVelocityItStartsWith) {
+  const double h = 0.02;
+  const GridMesh g = kuhnBox(4, 4, 4, h);
+  FemMaterial mat;
+  mat.youngsModulus = 2e7;
+  mat.density = 500;
+  FemBody b = makeFemBody(g.x, g.tets, mat);
+  const Vec3d centre = Vec3d::Constant(2 * h);
+  for (std::size_t i = 0; i < b.x.size(); ++i) b.v[i] = -0.5 / (2 * h) * (b.x[i] - centre);
+  FemParams p;
+  p.gravity.setZero();
+  p.newtonIterations = 3;
+  p.linearWithoutContact = true;
+  FemWorkspace ws;
+  const double v0 = totalVolume(b), e0 = femKineticEnergy(b);
+  const FemStepStats st = stepFem(b, p, {}, 1.0 / 48, ws);
+  const double e1 = femKineticEnergy(b) + femElasticEnergy(b);
+  std::printf("stiff block compressed at 0.5 m/s, one step of 1/48 s: volume %.4f of rest, energy %.3e J -> %.3e J "
+              "(%d Newton iteration)\n",
+              totalVolume(b) / v0, e0, e1, st.newtonIterations);
+  EXPECT_EQ(st.newtonIterations, 1);
+  EXPECT_NEAR(totalVolume(b) / v0, 1.0, 0.01);
+  EXPECT_LE(e1, e0);
+}
+
 TEST(FemInversion, InvertedTetRecovers) {
   std::vector<Vec3d> X = {Vec3d(0, 0, 0), Vec3d(0.1, 0, 0), Vec3d(0, 0.1, 0), Vec3d(0, 0, 0.1)};
   FemMaterial mat;
