@@ -34,6 +34,23 @@ constexpr int kBandCells = 6;
 
 constexpr std::uint8_t kSolidKind = std::uint8_t(CellKind::Solid);
 
+// 1 in each cell a solid or kinematic object covers whose faces move (a nonzero solid velocity on any of
+// its six faces: the substep's motion of what covers it), 0 elsewhere.
+void markMovingSolidCells(const GridShape& g, const SolidBoundary& sb, Array3u8& moving) {
+  if (moving.nx != g.nx || moving.ny != g.ny || moving.nz != g.nz || moving.size() != g.cellCount())
+    moving.resize(g.nx, g.ny, g.nz);
+  parallelBlocks(std::size_t(g.ny) * g.nz, 16, [&](std::size_t r0, std::size_t r1) {
+    for (std::size_t r = r0; r < r1; ++r) {
+      const int j = int(r % std::size_t(g.ny)), k = int(r / std::size_t(g.ny));
+      for (int i = 0; i < g.nx; ++i) {
+        const std::size_t c = std::size_t(i) + std::size_t(g.nx) * r;
+        moving.data[c] = sb.owner[c] != 0 && (sb.u(i, j, k) != 0.0f || sb.u(i + 1, j, k) != 0.0f || sb.v(i, j, k) != 0.0f ||
+                                              sb.v(i, j + 1, k) != 0.0f || sb.w(i, j, k) != 0.0f || sb.w(i, j, k + 1) != 0.0f);
+      }
+    }
+  });
+}
+
 // The reinitialization between the two corrections decides how much the particles can restore
 // (Zalesak's disk: PDE reinitialization with a 6-cell band -0.08% area, 5 cells -0.18%, the first-order
 // fast sweeping -1.9%): distances must be right past the particles' 3-cell band. phi is already a distance
@@ -251,11 +268,31 @@ SystemDesc makeLiquidInSolidsSystem(const SceneDef& scene, Entity fluid) {
   d.name = "liquid_in_solids";
   d.access.read<FluidDomain>().write<LiquidLevelSet>();
   if (solidsBoundFluid(scene)) d.access.read<SolidBoundary>();
-  auto ws = std::make_shared<CellExtensionWorkspace>();
+  struct Buffers {
+    CellExtensionWorkspace extension;
+    Array3u8 moving;  ///< 1: a Solid cell whose solid moves (a face of it has a nonzero velocity)
+  };
+  auto b = std::make_shared<Buffers>();
   d.run = [=](World& w, const StepContext&) {
     const GridShape& g = w.require<FluidDomain>(fluid).shape;
     const Array3u8& kinds = solidCellKinds(w, fluid);
-    extendIntoCells(g, kinds, kSolidKind, float(kBandCells * g.dx), w.require<LiquidLevelSet>(fluid).phi, *ws);
+    // In the cells of a solid that moves, the constant extension: the liquid beside a moving wall moves
+    // with it, and the upwind stencils of the next advection reach into the wall's cells, where the linear
+    // extension continued the free surface through the solid. That surface then moved with the liquid: a
+    // body falling into a pool opened an air gap under itself within a substep of its entry and fell
+    // through the pool unopposed, losing 10% of the liquid in 2 s; ball_pool.json lost 0.64% and had face
+    // speeds of 100 m/s (with it: within 0.1%, 14 m/s; 2026-12-23). In a wall at rest the fluid's normal
+    // velocity vanishes and the linear extension keeps what the advection needs there, plus a distance
+    // function through the solid and the phase of the continued surface in the cells a melting solid
+    // uncovers (the melt balance of a static block: +4.79% with it, +12.2% with the constant extension).
+    const Array3u8* moving = nullptr;
+    const SolidBoundary* sb = w.get<SolidBoundary>(fluid);
+    if (sb && &kinds == &sb->cellKind && sb->solidCells > 0) {
+      markMovingSolidCells(g, *sb, b->moving);
+      moving = &b->moving;
+    }
+    extendIntoCells(g, kinds, kSolidKind, float(kBandCells * g.dx), w.require<LiquidLevelSet>(fluid).phi, b->extension,
+                    moving);
   };
   return d;
 }

@@ -36,7 +36,9 @@ SystemDesc makeParticleLevelSetSystem(const SceneDef& scene, Entity fluid, std::
 /// outside (extendIntoCells, as PhysBAM's drivers extrapolate phi into objects after advecting it). So
 /// the liquid's volume is what lies outside the solids, a cell a solid uncovers takes the phase around it
 /// (a block melting under water adds its melt to the liquid), and the advection sees a surface that meets
-/// each solid at right angles and stays a distance across it. The marker particles are left alone.
+/// each solid at right angles and stays a distance across it. In the cells of a solid that moves the
+/// extension is constant instead (no gradient across the wall: the liquid a body drives into or pulls away
+/// from stays liquid). The marker particles are left alone.
 /// Registered when the scene has a liquid with solved velocity and solids, kinematic objects or obstacles.
 SystemDesc makeLiquidInSolidsSystem(const SceneDef& scene, Entity fluid);
 

@@ -179,13 +179,14 @@ std::size_t extrapolateMacVelocity(const GridShape& g, const Array3f& phi, int b
 namespace mb {
 
 std::size_t extendIntoCells(const GridShape& g, const Array3u8& kinds, std::uint8_t target, float limit, Array3f& q,
-                            CellExtensionWorkspace& ws) {
+                            CellExtensionWorkspace& ws, const Array3u8* constantCells) {
   const std::size_t total = g.cellCount();
   if (kinds.size() != total || q.size() != total) return 0;
   const std::size_t sy = std::size_t(g.nx), sz = sy * std::size_t(g.ny);
   if (ws.state.nx != g.nx || ws.state.ny != g.ny || ws.state.nz != g.nz || ws.state.size() != total)
     ws.state.resize(g.nx, g.ny, g.nz);
   const std::uint8_t* kind = kinds.ptr();
+  const std::uint8_t* flat = constantCells && constantCells->size() == total ? constantCells->ptr() : nullptr;
   std::uint8_t* st = ws.state.ptr();
   const std::size_t dims[3] = {sy, std::size_t(g.ny), std::size_t(g.nz)}, strides[3] = {1, sy, sz};
   // Visits the face neighbours of cell idx inside the grid: fn(neighbour, the cell beyond it or -1).
@@ -216,9 +217,10 @@ std::size_t extendIntoCells(const GridShape& g, const Array3u8& kinds, std::uint
         int count = 0;
         // Linear along each axis where two cells are known (a plane is continued exactly, so a level set
         // stays a distance and its gradient does not vanish at the region's wall), else constant.
+        const bool linear = !(flat && flat[ws.layer[n]]);
         forNeighbours(ws.layer[n], [&](std::size_t nb, std::ptrdiff_t beyond) {
           if (st[nb] != 1) return;
-          sum += beyond >= 0 && st[beyond] == 1 ? 2.0 * v[nb] - v[beyond] : double(v[nb]);
+          sum += linear && beyond >= 0 && st[beyond] == 1 ? 2.0 * v[nb] - v[beyond] : double(v[nb]);
           ++count;
         });
         ws.values[n] = float(std::clamp(sum / count, -double(limit), double(limit)));

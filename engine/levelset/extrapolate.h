@@ -80,8 +80,10 @@ struct CellExtensionWorkspace {
 /// into it would see), a planar surface continues straight through it, so a liquid surface meets a solid
 /// wall at right angles, and a cell that leaves the region next to the liquid holds liquid. Deterministic:
 /// the layers are built in cell order and each layer's values read only earlier layers. Returns the number
-/// of cells written.
+/// of cells written. A cell where `constantCells` (optional, the grid's shape) is nonzero takes the plain
+/// mean of its known neighbours instead: a constant extension, no gradient across the wall, so the wall
+/// layer holds what lies beside it (the liquid's level set in a moving solid: see liquid_in_solids).
 std::size_t extendIntoCells(const GridShape& g, const Array3u8& kinds, std::uint8_t target, float limit, Array3f& q,
-                            CellExtensionWorkspace& ws);
+                            CellExtensionWorkspace& ws, const Array3u8* constantCells = nullptr);
 
 }  // namespace mb

@@ -4,8 +4,10 @@
 // on the thread count. The MAC face version (extrapolateMacVelocity): linear velocities tangent to a tilted
 // surface are extended exactly, an axis-normal surface gives the closest-point value, the band is respected.
 // The extension into a region of cells (extendIntoCells, the liquid inside solids): a plane continues
-// straight through a pillar, a submerged block holds liquid and a dry one air, the rest is untouched.
+// straight through a pillar, a submerged block holds liquid and a dry one air, the rest is untouched, and
+// in a moving block's cells the constant extension keeps the liquid pushed away from it liquid.
 #include "engine/levelset/extrapolate.h"
+#include "engine/levelset/evolve.h"
 #include "tests/support/grid_fill.h"
 
 #include <Eigen/Geometry>
@@ -391,6 +393,60 @@ TEST(ExtendIntoCells, SubmergedBlockHoldsLiquidDryBlockAirAndOthersAreUntouched)
   CellExtensionWorkspace ws;
   EXPECT_EQ(extendIntoCells(g, all, 1, 1e3f, q, ws), 0u);
   EXPECT_EQ(q.data, phi0.data);
+}
+
+// A block whose underside is two cells below a free surface, and the liquid under it pushed down at
+// 0.5 m/s (what a body driving into a pool does to the liquid it meets), the block's cells extended again
+// after every step as liquid_in_solids does. With the block's cells marked for the constant extension the
+// column under it stays liquid: the advection's upwind stencil reads the block's cells, which hold the
+// liquid's value. With the linear extension the block carries the plane of the surface through it, the
+// surface in the column moves down with the liquid and reaches the cells under the block (the falling
+// body's air gap, 2026-12-23); the test shows both.
+TEST(ExtendIntoCells, LiquidPushedAwayFromAMovingBlockStaysLiquid) {
+  const GridShape g = cube(24, 0.05);
+  const double level = g.origin.y() + 0.6;  // between rows 11 and 12
+  Array3f phi0;
+  fill(g, phi0, [&](const Vec3d& p) { return p.y() - level; });
+  Array3u8 kinds;
+  kinds.resize(g.nx, g.ny, g.nz, 0);
+  for (int k = 8; k < 16; ++k)
+    for (int j = 10; j < 16; ++j)
+      for (int i = 8; i < 16; ++i) kinds(i, j, k) = 1;
+  Array3f u, v, w;
+  u.resize(g.nx + 1, g.ny, g.nz, 0.0f);
+  v.resize(g.nx, g.ny + 1, g.nz, 0.0f);
+  w.resize(g.nx, g.ny, g.nz + 1, 0.0f);
+  for (int k = 8; k < 16; ++k)
+    for (int j = 0; j <= 10; ++j)
+      for (int i = 8; i < 16; ++i) v(i, j, k) = -0.5f;
+  auto wettest = [&](const Array3u8* constant) {
+    Array3f phi = phi0;
+    CellExtensionWorkspace ext;
+    LevelSetWorkspace ls;
+    extendIntoCells(g, kinds, 1, 1e3f, phi, ext, constant);
+    for (int step = 0; step < 15; ++step) {  // 0.3 s: the liquid moves three cells
+      advectLevelSet(g, u, v, w, 0.02, phi, ls);
+      extendIntoCells(g, kinds, 1, 1e3f, phi, ext, constant);
+    }
+    float most = -1e9f;
+    for (int k = 9; k < 15; ++k)
+      for (int j = 1; j < 10; ++j)
+        for (int i = 9; i < 15; ++i) most = std::max(most, phi(i, j, k));
+    return most;
+  };
+  const float constant = wettest(&kinds), linear = wettest(nullptr);
+  std::printf("[extend into cells] under a block pushing the liquid down: largest phi %.3f dx with the constant "
+              "extension, %.3f dx with the linear one (liquid < 0)\n",
+              constant / g.dx, linear / g.dx);
+  EXPECT_LT(constant, 0.0f);
+  EXPECT_GT(linear, 0.0f);  // what the constant extension is there for
+  // The wall layer holds its known neighbours' mean: a cell of the underside away from the block's edges
+  // takes the value of the liquid right below it.
+  Array3f phi = phi0;
+  CellExtensionWorkspace ext;
+  extendIntoCells(g, kinds, 1, 1e3f, phi, ext, &kinds);
+  for (int k = 9; k < 15; ++k)
+    for (int i = 9; i < 15; ++i) EXPECT_FLOAT_EQ(phi(i, 10, k), phi(i, 9, k)) << i << " " << k;
 }
 
 }  // namespace

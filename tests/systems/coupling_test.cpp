@@ -130,7 +130,12 @@ TEST(Coupling, BodyLoweredIntoAPoolRaisesItsLevelByTheSubmergedVolume) {
   // A 1 m tank, 32 cells, water 15.8 cells deep; a kinematic block 10 x 20 x 10 cells (its faces on cell
   // faces once it rests) is lowered from above the water until its bottom is 4 cells above the floor,
   // its top still out of the water. The water it displaces, A_b (L - b), raises the level L over the
-  // tank's area A: L = (h0 A - A_b b) / (A - A_b).
+  // tank's area A: L = (V - A_b b) / (A - A_b), V the liquid's volume (h0 A at the start). The level is
+  // checked against the volume the liquid has (the displacement), and the volume on its own (what the
+  // level set keeps): the rise against h0 A alone mixes the two. Before the constant extension in moving
+  // solids (2026-12-23) the rise against h0 A was -2.84%, within 3%, because two errors cancelled: the
+  // liquid lost 0.78% (the surface continued through the block moved down with it, an air gap under the
+  // block) and the level stood 8.86% above the displacement of what was left.
   const int n = 32;
   const double dx = 1.0 / n, side = 10 * dx, height = 20 * dx;
   SceneDef s;
@@ -161,20 +166,24 @@ TEST(Coupling, BodyLoweredIntoAPoolRaisesItsLevelByTheSubmergedVolume) {
   // The level is averaged over the last 2.5 s, after the block stops at 1.1 s: the corners slosh with a
   // period of about 0.75 s and an amplitude of a sixth of the rise, so a window of 1.25 s (1.7 periods)
   // biased the mean by up to 3% either way.
-  double level = 0;
+  double level = 0, volume = 0;
   int samples = 0;
   while (sim.frame() < s.frames) {
     rep = sim.stepFrame();
-    if (sim.frame() > s.frames - 60) { level += meanLevel(sim); ++samples; }
+    if (sim.frame() > s.frames - 60) { level += meanLevel(sim); volume += rep.liquidVolume; ++samples; }
   }
   level /= samples;
+  volume /= samples;
   const double A = 1.0, Ab = side * side;
   const double expected = (h0 * A - Ab * restBottom) / (A - Ab) - h0;
+  const double displaced = (volume * h0 / v0 - Ab * restBottom) / (A - Ab) - h0;  // the same with the volume kept
   const double rise = level - level0;
-  std::printf("lowered block: level %.4f -> %.4f m, rise %.5f m vs %.5f (%+.2f%%); liquid volume %+.2f%%, max |u| %.3f\n",
-              level0, level, rise, expected, 100 * (rise / expected - 1), 100 * (rep.liquidVolume / v0 - 1),
-              rep.maxVelocity);
-  EXPECT_NEAR(rise / expected, 1.0, 0.03);
+  std::printf("lowered block: level %.4f -> %.4f m, rise %.5f m vs %.5f for the liquid it has (%+.2f%%) and %.5f for "
+              "the liquid it started with (%+.2f%%); liquid volume %+.2f%%, max |u| %.3f\n",
+              level0, level, rise, displaced, 100 * (rise / displaced - 1), expected, 100 * (rise / expected - 1),
+              100 * (volume / v0 - 1), rep.maxVelocity);
+  EXPECT_NEAR(rise / displaced, 1.0, 0.03);
+  EXPECT_NEAR(volume / v0, 1.0, 0.01);
 }
 
 TEST(Coupling, FallingRigidSphereDragsTheAir) {
@@ -416,6 +425,74 @@ TEST(TwoWayCoupling, HeavyBallSinksToTheFloorAndLightBallRisesToTheSurface) {
               heavy, light);
   EXPECT_LT(heavy, 0.2);
   EXPECT_GT(light, 0.7);
+}
+
+// The paper's elastic torus (E 2e5 Pa, a soft rubber, density 500) dropped flat from 0.23 m into a pool
+// 0.4 m deep, 32 cells, 2 s. It enters at 2.2 m/s, plunges to about a torus height below its floating
+// level (energy: it is half as heavy as the water it displaces), comes back up past that level and bobs
+// about it. Before 2026-12-23 it fell through the pool to the floor and crumpled there: the implicit step
+// of the solids let a body keep any velocity pattern it started a step with (elastic forces at x0 alone,
+// see stepFem), and the liquid's level set, extended linearly into the body, moved down with it, so the
+// body met air under itself (the constant extension in moving solids, liquid_in_solids).
+TEST(TwoWayCoupling, ElasticTorusDroppedIntoWaterFloatsAndBobs) {
+  SceneDef s;
+  s.name = "torus_pool";
+  s.fps = 24;
+  s.frames = 48;
+  s.fluid.size = Vec3d(1, 1, 1);
+  s.fluid.resolution = 32;
+  s.fluid.boundary.fill(BoundaryKind::Wall);
+  s.fluid.boundary[int(Side::YMax)] = BoundaryKind::Open;
+  const double level = 0.4;
+  LiquidDef& l = s.liquid.emplace();
+  l.shape = box(Vec3d(0.5, level - 1.0, 0.5), Vec3d(2, 2, 2));
+  l.particlesPerCell = 16;
+  SolidDef sd;
+  sd.name = "torus";
+  sd.shape.kind = ShapeKind::Torus;
+  sd.shape.center = Vec3d(0.5, 0.7, 0.5);
+  sd.shape.axis = Vec3d(0, 1, 0);
+  sd.shape.radius = 0.2;
+  sd.shape.minorRadius = 0.07;
+  sd.latticeSpacing = 0.04;
+  sd.refinementLevels = 1;
+  sd.dynamics.kind = SolidMotionKind::Deformable;
+  sd.dynamics.density = 500;
+  sd.dynamics.youngsModulus = 2e5;
+  sd.dynamics.stiffnessDamping = 2e-4;
+  s.solids.push_back(sd);
+  Simulation sim(s);
+  World& w = sim.world();
+  const SolidMesh& sm = w.all<SolidMesh>().at(0);
+  const SolidMotion& m = w.all<SolidMotion>().at(0);
+  const double v0 = sm.volume;
+  double pool0 = -1, pool = -1, lowestSurface = 1e9, fastest = 0, volumeChange = 0, lastSecond = 0, prev = 0, prevRate = 0;
+  int turns = 0, n = 0;
+  while (sim.frame() < s.frames) {
+    pool = sim.stepFrame().liquidVolume;
+    if (pool0 < 0) pool0 = pool;  // in the air for its first frames: the pool as it starts
+    double y = 0;
+    for (std::size_t i = 1; i < m.x.size(); i += 3) y += m.x[i];
+    y /= double(m.x.size() / 3);
+    for (std::size_t i = 0; i + 2 < m.v.size(); i += 3) fastest = std::max(fastest, Vec3d(m.v[i], m.v[i + 1], m.v[i + 2]).norm());
+    for (const Vec3f& p : sm.surfaceWorld) lowestSurface = std::min(lowestSurface, double(p.y()));
+    volumeChange = std::max(volumeChange, std::abs(sm.volume / v0 - 1));
+    const double rate = y - prev;
+    if (sim.frame() > 2 && rate * prevRate < 0) ++turns;  // the centre stopped and turned back
+    if (sim.frame() > s.frames - s.fps) { lastSecond += y; ++n; }
+    prev = y;
+    prevRate = rate;
+  }
+  lastSecond /= n;
+  std::printf("elastic torus into water: lowest surface point %.3f m (floor 0), %d turns of its centre, centre over the "
+              "last second %.3f m (Archimedes %.3f), fastest node %.2f m/s, volume within %.2g, pool volume %+.2f%%\n",
+              lowestSurface, turns, lastSecond, level, fastest, volumeChange, 100 * (pool / pool0 - 1));
+  EXPECT_GT(lowestSurface, 0.03);        // stopped by the water, not the floor
+  EXPECT_GE(turns, 3);                   // down, up, down, up: it bobs
+  EXPECT_NEAR(lastSecond, level, 0.04);  // about its floating level
+  EXPECT_LT(fastest, 4.0);               // entered at 2.2 m/s; no node flies off
+  EXPECT_LT(volumeChange, 0.01);
+  EXPECT_NEAR(pool / pool0, 1.0, 0.015);
 }
 
 TEST(TwoWayCoupling, CoupledSceneIsDeterministicAndResumes) {
