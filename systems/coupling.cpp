@@ -411,7 +411,7 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
       throw std::runtime_error(unconvergedMessage("the coupling pressure solve", st.iterations, st.relativeResidual, opt.tolerance));
     ss.couplingUnconverged = unconverged ? 1 : 0;
     ss.couplingUnconvergedResidual = unconverged ? st.relativeResidual : 0.0;
-    b.sampler.build(in, b.pressure);
+    b.sampler.build(in, b.pressure, phi);
     // Each moving body's forces on its mesh nodes. Rigid bodies: the surface integral of the paper,
     // through the embedding weights (force and torque are all they take). Deformable bodies: the same
     // pressure as an acceleration of their material (pressureAccelerations says why).

@@ -58,9 +58,10 @@ MgpcgStats solveCouplingPressure(const CouplingSolveInput& in, const MgpcgOption
   return st;
 }
 
-void PressureSampler::build(const CouplingSolveInput& in, const Array3f& pressure) {
+void PressureSampler::build(const CouplingSolveInput& in, const Array3f& pressure, const Array3f* surfacePhi) {
   g_ = *in.grid;
   phi_ = in.liquidPhi;
+  surfacePhi_ = surfacePhi ? surfacePhi : in.liquidPhi;
   const int nx = g_.nx, ny = g_.ny, nz = g_.nz;
   px_ = nx + 2;
   py_ = ny + 2;
@@ -145,7 +146,7 @@ void PressureSampler::build(const CouplingSolveInput& in, const Array3f& pressur
 double PressureSampler::sample(const Vec3d& x) const {
   const Vec3d rel = x - g_.origin, size = g_.size();
   if ((rel.array() < 0.0).any() || (rel.array() > size.array()).any()) return 0.0;
-  if (phi_ && sampleCells(g_, *phi_, x) >= 0.0f) return 0.0;
+  if (surfacePhi_ && sampleCells(g_, *surfacePhi_, x) >= 0.0f) return 0.0;
   const Vec3d q = (x - g_.origin) / g_.dx - Vec3d::Constant(0.5);
   const int n[3] = {g_.nx, g_.ny, g_.nz};
   int i0[3];

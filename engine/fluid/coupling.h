@@ -61,9 +61,13 @@ MgpcgStats solveCouplingPressure(const CouplingSolveInput& in, const MgpcgOption
 /// comment), sampled trilinearly between cell centres.
 class PressureSampler {
  public:
-  /// `pressure` from solveCouplingPressure with the same input.
-  void build(const CouplingSolveInput& in, const Array3f& pressure);
-  /// p at world point x (Pa); 0 where the liquid's level set (if any) is >= 0 at x, and outside the grid
+  /// `pressure` from solveCouplingPressure with the same input. `surfacePhi`: the level set sample() tells
+  /// air by (default in.liquidPhi). The coupling passes the liquid's own, whose values inside the solids
+  /// are the liquid or air beside them (liquid_in_solids), not the solve's, which is 0 in a moving body's
+  /// cells: that read as air wherever a point's stencil was all body cells, and the underside of a ball
+  /// resting on the floor felt no pressure at all (29 N up for its 28.7 N weight, 41 N of buoyancy).
+  void build(const CouplingSolveInput& in, const Array3f& pressure, const Array3f* surfacePhi = nullptr);
+  /// p at world point x (Pa); 0 where the surface level set (if any) is >= 0 at x, and outside the grid
   /// (no fluid there pushes).
   double sample(const Vec3d& x) const;
   /// grad p at the centre of unknown cell (i, j, k) (Pa/m), central differences with what the solve saw
@@ -75,7 +79,8 @@ class PressureSampler {
   GridShape g_;
   int px_ = 0, py_ = 0, pz_ = 0;  // padded dims
   std::vector<double> p_;         // (nx+2)(ny+2)(nz+2), cell (i,j,k) at (i+1, j+1, k+1)
-  const Array3f* phi_ = nullptr;
+  const Array3f* phi_ = nullptr;         ///< the solve's (the ghost-fluid extension into air)
+  const Array3f* surfacePhi_ = nullptr;  ///< sample()'s air test
   double at(int i, int j, int k) const {
     return p_[std::size_t(i + 1) + std::size_t(px_) * (std::size_t(j + 1) + std::size_t(py_) * std::size_t(k + 1))];
   }

@@ -412,6 +412,29 @@ TEST(TwoWayCoupling, RisingBallAccelerationShowsTheAddedMass) {
   EXPECT_NEAR(a / sphere, 1.0, 0.25);
 }
 
+// A ball of density 700 released at rest 5 mm above the floor rises as fast as the same ball released in
+// mid-water (over its first 2 frames; the wall adds a little to its added mass). The coupling's pressure on
+// the ball's underside used to be read as air there: the sampler took the solve's level set, 0 in the
+// body's cells, and every point whose stencil was all body cells (the underside, between the lowest cell
+// centres and the floor) felt no pressure. The floor ball then sank onto the floor (-7 mm against +11 mm in
+// mid-water), and ball_pool.json's ball, once it had crashed to the floor, stayed there.
+TEST(TwoWayCoupling, ABallOnTheFloorRisesAsFastAsOneInMidWater) {
+  auto rise = [](double y0) {
+    SceneDef s = ballInWater(700, CouplingKind::TwoWay);
+    s.fluid.resolution = 32;
+    s.frames = 2;
+    s.solids[0].shape.center.y() = y0;
+    Simulation sim(s);
+    while (sim.frame() < s.frames) sim.stepFrame();
+    return rigidState(sim, "ball").x.y() - y0;
+  };
+  const double floor = rise(0.155), middle = rise(0.4);
+  std::printf("ball of density 700 over 1/12 s: rises %.4f m from the floor, %.4f m from mid-water (ratio %.2f)\n", floor,
+              middle, floor / middle);
+  EXPECT_GT(middle, 0.0);
+  EXPECT_NEAR(floor / middle, 1.0, 0.3);
+}
+
 TEST(TwoWayCoupling, HeavyBallSinksToTheFloorAndLightBallRisesToTheSurface) {
   // Radius 0.15 m, starting at 0.4 m in water 0.8 m deep. The light one reaches the surface after about
   // 0.25 s at 2.8 m/s and jumps out 0.5 m, as a real one would; it does not come to float: at its second
