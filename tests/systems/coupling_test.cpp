@@ -28,6 +28,23 @@ ShapeDef box(const Vec3d& c, const Vec3d& size) {
   return s;
 }
 
+// A closed 1 m tank open at the top, `resolution` cells, 2 s at 24 fps, water up to `level` (16 particles
+// per cell).
+SceneDef waterTank(const char* name, int resolution, double level) {
+  SceneDef s;
+  s.name = name;
+  s.fps = 24;
+  s.frames = 48;
+  s.fluid.size = Vec3d(1, 1, 1);
+  s.fluid.resolution = resolution;
+  s.fluid.boundary.fill(BoundaryKind::Wall);
+  s.fluid.boundary[int(Side::YMax)] = BoundaryKind::Open;
+  LiquidDef& l = s.liquid.emplace();
+  l.shape = box(Vec3d(0.5, level - 1.0, 0.5), Vec3d(2, 2, 2));
+  l.particlesPerCell = 16;
+  return s;
+}
+
 // A closed 1 m box of still air, 24 cells, and a 0.25 m paddle moving along +x at `speed`.
 SceneDef paddleScene(double speed, CouplingKind coupling) {
   SceneDef s;
@@ -226,18 +243,8 @@ namespace {
 
 // A 1 m tank of still water 0.8 m deep, 24 cells, with a rigid ball of radius 0.15 m at its middle.
 SceneDef ballInWater(double density, CouplingKind coupling) {
-  SceneDef s;
-  s.name = "ball_in_water";
-  s.fps = 24;
-  s.frames = 48;
+  SceneDef s = waterTank("ball_in_water", 24, 0.8);
   s.coupling = coupling;
-  s.fluid.size = Vec3d(1, 1, 1);
-  s.fluid.resolution = 24;
-  s.fluid.boundary.fill(BoundaryKind::Wall);
-  s.fluid.boundary[int(Side::YMax)] = BoundaryKind::Open;
-  LiquidDef& l = s.liquid.emplace();
-  l.shape = box(Vec3d(0.5, -0.2, 0.5), Vec3d(2, 2, 2));
-  l.particlesPerCell = 16;
   SolidDef sd;
   sd.name = "ball";
   sd.shape.kind = ShapeKind::Sphere;
@@ -324,18 +331,8 @@ TEST(TwoWayCoupling, NeutrallyBuoyantElasticBallStaysAtRest) {
 // averaged over the last second of 2 s.
 double floatingDraft(double density, int resolution, double* sway = nullptr) {
   const double height = 0.16, draft0 = height * density / 1000.0;
-  SceneDef s;
-  s.name = "floating_box";
-  s.fps = 24;
-  s.frames = 48;
-  s.fluid.size = Vec3d(1, 1, 1);
-  s.fluid.resolution = resolution;
-  s.fluid.boundary.fill(BoundaryKind::Wall);
-  s.fluid.boundary[int(Side::YMax)] = BoundaryKind::Open;
   const double h0 = 0.5;
-  LiquidDef& l = s.liquid.emplace();
-  l.shape = box(Vec3d(0.5, h0 - 1.0, 0.5), Vec3d(2, 2, 2));
-  l.particlesPerCell = 16;
+  SceneDef s = waterTank("floating_box", resolution, h0);
   SolidDef sd;
   sd.name = "ball";
   sd.shape = box(Vec3d(0.5, h0 - draft0 + 0.5 * height, 0.5), Vec3d(0.4, height, 0.4));
@@ -458,18 +455,8 @@ TEST(TwoWayCoupling, HeavyBallSinksToTheFloorAndLightBallRisesToTheSurface) {
 // see stepFem), and the liquid's level set, extended linearly into the body, moved down with it, so the
 // body met air under itself (the constant extension in moving solids, liquid_in_solids).
 TEST(TwoWayCoupling, ElasticTorusDroppedIntoWaterFloatsAndBobs) {
-  SceneDef s;
-  s.name = "torus_pool";
-  s.fps = 24;
-  s.frames = 48;
-  s.fluid.size = Vec3d(1, 1, 1);
-  s.fluid.resolution = 32;
-  s.fluid.boundary.fill(BoundaryKind::Wall);
-  s.fluid.boundary[int(Side::YMax)] = BoundaryKind::Open;
   const double level = 0.4;
-  LiquidDef& l = s.liquid.emplace();
-  l.shape = box(Vec3d(0.5, level - 1.0, 0.5), Vec3d(2, 2, 2));
-  l.particlesPerCell = 16;
+  SceneDef s = waterTank("torus_pool", 32, level);
   SolidDef sd;
   sd.name = "torus";
   sd.shape.kind = ShapeKind::Torus;
