@@ -155,19 +155,10 @@ TEST(Coupling, BodyLoweredIntoAPoolRaisesItsLevelByTheSubmergedVolume) {
   // block) and the level stood 8.86% above the displacement of what was left.
   const int n = 32;
   const double dx = 1.0 / n, side = 10 * dx, height = 20 * dx;
-  SceneDef s;
-  s.name = "lowered_block";
-  s.fps = 24;
-  s.frames = 96;
-  s.fluid.size = Vec3d(1, 1, 1);
-  s.fluid.resolution = n;
-  s.fluid.boundary.fill(BoundaryKind::Wall);
-  s.fluid.boundary[int(Side::YMax)] = BoundaryKind::Open;
-  s.fluid.advection = AdvectionKind::SemiLagrangian;
   const double h0 = (15.5 + 0.3) * dx;
-  LiquidDef& l = s.liquid.emplace();
-  l.shape = box(Vec3d(0.5, h0 - 1.0, 0.5), Vec3d(2, 2, 2));
-  l.particlesPerCell = 16;
+  SceneDef s = waterTank("lowered_block", n, h0);
+  s.frames = 96;
+  s.fluid.advection = AdvectionKind::SemiLagrangian;
   const double restBottom = 4 * dx, startBottom = h0 + 2 * dx;
   KinematicDef k;
   k.name = "block";
