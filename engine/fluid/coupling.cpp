@@ -60,7 +60,7 @@ MgpcgStats solveCouplingPressure(const CouplingSolveInput& in, const MgpcgOption
 
 void PressureSampler::build(const CouplingSolveInput& in, const Array3f& pressure, const Array3f* surfacePhi) {
   g_ = *in.grid;
-  phi_ = in.liquidPhi;
+  const Array3f* phi = in.liquidPhi;  // the solve's: the ghost-fluid extension into the air
   surfacePhi_ = surfacePhi ? surfacePhi : in.liquidPhi;
   const int nx = g_.nx, ny = g_.ny, nz = g_.nz;
   px_ = nx + 2;
@@ -95,8 +95,8 @@ void PressureSampler::build(const CouplingSolveInput& in, const Array3f& pressur
           if (a < 0 || b < 0 || c < 0 || a >= nx || b >= ny || c >= nz) continue;
           const std::size_t n = cell(a, b, c);
           if (kind.data[n] != kFluid) continue;
-          if (kc == kAir && phi_) {
-            const double pl = (*phi_).data[n], pa = (*phi_).data[cell(i, j, k)];
+          if (kc == kAir && phi) {
+            const double pl = phi->data[n], pa = phi->data[cell(i, j, k)];
             if (!(pl < 0) || !(pa >= 0)) continue;
             const double theta = std::clamp(pl / (pl - pa), double(kGhostFluidThetaMin), 1.0);
             sum += pressure.data[n] * (theta - 1.0) / theta;

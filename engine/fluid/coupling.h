@@ -79,7 +79,6 @@ class PressureSampler {
   GridShape g_;
   int px_ = 0, py_ = 0, pz_ = 0;  // padded dims
   std::vector<double> p_;         // (nx+2)(ny+2)(nz+2), cell (i,j,k) at (i+1, j+1, k+1)
-  const Array3f* phi_ = nullptr;         ///< the solve's (the ghost-fluid extension into air)
   const Array3f* surfacePhi_ = nullptr;  ///< sample()'s air test
   double at(int i, int j, int k) const {
     return p_[std::size_t(i + 1) + std::size_t(px_) * (std::size_t(j + 1) + std::size_t(py_) * std::size_t(k + 1))];
