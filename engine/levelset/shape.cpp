@@ -121,6 +121,55 @@ void shapeBounds(const ShapeDef& s, Vec3d& lo, Vec3d& hi) {
   }
 }
 
+namespace {
+// How far signedDistance may exceed the true distance outside the shape. The primitives are exact, and
+// min/max over children never exceed the distance to a union, an intersection or a difference (each
+// child's |distance| is at most the true one, on its side). A mesh is trilinear in samples of its exact
+// distance, which is 1-Lipschitz, so the interpolant differs from it by at most the distance to the
+// farthest corner of a voxel, sqrt(3) voxels (float storage adds far less than that).
+double distanceOverestimate(const ShapeDef& s) {
+  double e = 0.0;
+  if (s.kind == ShapeKind::Mesh && s.mesh) e = std::sqrt(3.0) * s.mesh->voxelSize;
+  for (const ShapeDef& c : s.children) e = std::max(e, distanceOverestimate(c));
+  return e;
+}
+
+// Cells [l, h] (inclusive, per axis): is any centre inside? The block's centres all lie within its half
+// diagonal of the block's middle, so a middle farther outside than that (plus the overestimate) rules
+// the block out; otherwise the longest axis is halved.
+bool blockCovered(const ShapeDef& s, const GridShape& g, const int l[3], const int h[3], double slack) {
+  if (l[0] == h[0] && l[1] == h[1] && l[2] == h[2]) return signedDistance(s, g.cellCenter(l[0], l[1], l[2])) <= 0.0;
+  const Vec3d a = g.cellCenter(l[0], l[1], l[2]), b = g.cellCenter(h[0], h[1], h[2]);
+  if (signedDistance(s, 0.5 * (a + b)) > 0.5 * (b - a).norm() + slack) return false;
+  int d = 0;
+  for (int e = 1; e < 3; ++e)
+    if (h[e] - l[e] > h[d] - l[d]) d = e;
+  const int mid = l[d] + (h[d] - l[d]) / 2;
+  int h0[3] = {h[0], h[1], h[2]}, l1[3] = {l[0], l[1], l[2]};
+  h0[d] = mid;
+  l1[d] = mid + 1;
+  return blockCovered(s, g, l, h0, slack) || blockCovered(s, g, l1, h, slack);
+}
+}  // namespace
+
+bool coversACellCentre(const ShapeDef& s, const GridShape& g) {
+  Vec3d lo, hi;
+  shapeBounds(s, lo, hi);
+  int l[3], h[3];
+  for (int d = 0; d < 3; ++d) {
+    const int n = d == 0 ? g.nx : d == 1 ? g.ny : g.nz;
+    // Clamped in double before the conversion: a far shape's index would overflow an int.
+    const double a = std::isfinite(lo[d]) ? (lo[d] - g.origin[d]) / g.dx - 0.5 : 0.0;
+    const double b = std::isfinite(hi[d]) ? (hi[d] - g.origin[d]) / g.dx - 0.5 : n - 1.0;
+    const double ca = std::ceil(a), fb = std::floor(b);
+    if (!(ca <= fb) || ca > n - 1.0 || fb < 0.0) return false;
+    l[d] = static_cast<int>(std::max(0.0, ca));
+    h[d] = static_cast<int>(std::min(n - 1.0, fb));
+  }
+  // A tenth of a cell on top: rounding in the block middles' distances must not rule out a centre.
+  return blockCovered(s, g, l, h, distanceOverestimate(s) + 0.1 * g.dx);
+}
+
 double shapeVolume(const ShapeDef& s) {
   constexpr double pi = std::numbers::pi;
   switch (s.kind) {

@@ -51,6 +51,13 @@ double signedDistance(const ShapeDef& s, const Vec3d& p);
 /// Axis-aligned bounds of the inside (planes are unbounded: +-infinity on the open sides).
 void shapeBounds(const ShapeDef& s, Vec3d& lo, Vec3d& hi);
 
+/// True when the shape contains (signedDistance <= 0) the centre of at least one cell of `g`. Blocks of
+/// cells whose centre lies farther outside than the block's half diagonal are skipped whole, so a shape
+/// that covers nothing costs about the cells near its surface, not its bounding box (a 5 m long domain
+/// once cost 45M distances). Safe because signedDistance never overestimates the distance outside (see
+/// the cpp: exact primitives, CSG bounds, meshes within their sampling error).
+bool coversACellCentre(const ShapeDef& s, const GridShape& g);
+
 /// Volume of the shape where it is known in closed form (primitives, not CSG or planes); < 0 otherwise.
 double shapeVolume(const ShapeDef& s);
 

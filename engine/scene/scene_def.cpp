@@ -55,26 +55,6 @@ void checkMeshBand(const ShapeDef& s, double h0, const std::string& path) {
   for (std::size_t i = 0; i < s.children.size(); ++i) checkMeshBand(s.children[i], h0, path + "/children/" + std::to_string(i));
 }
 
-// True when the shape contains the centre of at least one cell of the grid.
-bool coversACell(const ShapeDef& s, const GridShape& g) {
-  Vec3d lo, hi;
-  shapeBounds(s, lo, hi);
-  int l[3], h[3];
-  for (int d = 0; d < 3; ++d) {
-    const int n = d == 0 ? g.nx : d == 1 ? g.ny : g.nz;
-    const double a = std::isfinite(lo[d]) ? (lo[d] - g.origin[d]) / g.dx - 0.5 : 0.0;
-    const double b = std::isfinite(hi[d]) ? (hi[d] - g.origin[d]) / g.dx - 0.5 : n - 1.0;
-    l[d] = std::max(0, static_cast<int>(std::ceil(a)));
-    h[d] = std::min(n - 1, static_cast<int>(std::floor(b)));
-    if (l[d] > h[d]) return false;
-  }
-  for (int k = l[2]; k <= h[2]; ++k)
-    for (int j = l[1]; j <= h[1]; ++j)
-      for (int i = l[0]; i <= h[0]; ++i)
-        if (signedDistance(s, g.cellCenter(i, j, k)) <= 0) return true;
-  return false;
-}
-
 // Names that become file names: non-empty, letters, digits, '_' and '-'.
 void checkFileName(const std::string& name, const std::string& path) {
   if (name.empty()) throw SceneError(path, "must not be empty (it names the output files)");
@@ -179,14 +159,14 @@ void validate(const SceneDef& s) {
       throw SceneError(p + "/kind", "a liquid source or sink needs a /liquid section");
     if ((src.kind == SourceKind::Smoke || src.kind == SourceKind::Fuel) && s.liquid)
       throw SceneError(p + "/kind", "a scene with a /liquid section has liquid sources and sinks only");
-    if (!coversACell(src.shape, g)) throw SceneError(p + "/shape", "lies outside the fluid domain (covers no cell centre)");
+    if (!coversACellCentre(src.shape, g)) throw SceneError(p + "/shape", "lies outside the fluid domain (covers no cell centre)");
   }
   if (s.liquid) {
     const LiquidDef& l = *s.liquid;
     if (s.fire) throw SceneError("/liquid", "a scene has either a liquid or a fire, not both");
     if (l.shape) {
       validateShape(*l.shape, "/liquid/shape");
-      if (!coversACell(*l.shape, g)) throw SceneError("/liquid/shape", "lies outside the fluid domain (covers no cell centre)");
+      if (!coversACellCentre(*l.shape, g)) throw SceneError("/liquid/shape", "lies outside the fluid domain (covers no cell centre)");
     }
     positive(l.density, "/liquid/density");
     positive(l.temperature, "/liquid/temperature");
@@ -207,7 +187,7 @@ void validate(const SceneDef& s) {
   for (std::size_t i = 0; i < s.obstacles.size(); ++i) {
     const std::string p = "/obstacles/" + std::to_string(i);
     validateShape(s.obstacles[i].shape, p + "/shape");
-    if (!coversACell(s.obstacles[i].shape, g)) throw SceneError(p + "/shape", "lies outside the fluid domain (covers no cell centre)");
+    if (!coversACellCentre(s.obstacles[i].shape, g)) throw SceneError(p + "/shape", "lies outside the fluid domain (covers no cell centre)");
   }
   for (std::size_t i = 0; i < s.solids.size(); ++i) {
     const SolidDef& so = s.solids[i];
