@@ -52,6 +52,26 @@ TEST(SceneJson, EveryShippedSceneLoadsAndRoundTrips) {
   EXPECT_EQ(paper, 7) << "the paper's Figs. 1, 7, 8, 10, 12, 13 and 14";
 }
 
+// The inputs the scene fuzzer stopped on (tests/fuzz/regressions/scene/, which seed every fuzz run): 5 m long
+// domains whose liquid cylinder misses the grid or reaches it only high up. The scan behind "covers no cell
+// centre" took 2.2 s and 30 s on them in the fuzz build (tests/levelset/shape_test.cpp checks the block
+// skipping that replaced it); here, the answers: the first is refused naming its shape, the second loads.
+TEST(SceneJson, TheInputsTheFuzzerStoppedOnAreAnsweredNamingTheField) {
+  const std::string dir = std::string(MELTBURN_SOURCE_DIR) + "/tests/fuzz/regressions/scene/";
+  const auto read = [&](const char* name) {
+    std::ifstream in(dir + name);
+    return std::string(std::istreambuf_iterator<char>(in), {});
+  };
+  try {
+    (void)parseScene(read("liquid_outside_a_long_domain.json"));
+    ADD_FAILURE() << "a liquid outside the domain was accepted";
+  } catch (const SceneError& e) {
+    EXPECT_EQ(e.path, "/liquid/shape");
+  }
+  const SceneDef reached = parseScene(read("liquid_reaching_a_long_domain_high_up.json"));
+  EXPECT_EQ(reached.fluid.shape().nz, 1278);  // 254 x 254 x 1278: 82M cells
+}
+
 // Axes are normalized once: the resolved scene's unit axes parse back to the same bits (a second division
 // by a norm within rounding of 1 moved the last bit of a tilted torus's axis and a rotation axis, so the
 // resolved scene, which a resumed bake is rebuilt from, was not a fixed point).
