@@ -19,6 +19,7 @@
 #include "engine/dynamics/fem.h"
 #include "engine/dynamics/rigid.h"
 #include "engine/mesh/marching_tets.h"
+#include "systems/fluid_systems.h"
 #include "systems/solid_systems.h"
 
 namespace mb {
@@ -381,6 +382,56 @@ std::vector<KinematicObject> kinematicObjects(const SceneDef& scene) {
   return out;
 }
 
+std::vector<KinematicObject> domainWallObjects(const FluidDef& fluid) {
+  std::vector<KinematicObject> out;
+  const GridShape g = fluid.shape();
+  const Vec3d lo = g.origin, hi = g.origin + g.size();
+  for (int side = 0; side < 6; ++side) {
+    if (fluid.boundary[side] != BoundaryKind::Wall) continue;
+    const int d = side / 2;
+    const bool low = side % 2 == 0;
+    KinematicObject o;
+    o.shape.kind = ShapeKind::Plane;
+    o.shape.center = low ? lo : hi;
+    o.shape.axis = Vec3d::Zero();
+    o.shape.axis[d] = low ? 1.0 : -1.0;  // the plane's outward normal points into the domain
+    o.friction = 0.0;                    // contact takes the larger coefficient: the solid's own
+    out.push_back(std::move(o));
+  }
+  return out;
+}
+
+void checkSolidsInsideDomainWalls(World& world, const SceneDef& scene) {
+  if (!solidsBoundFluid(scene)) return;
+  const std::vector<KinematicObject> walls = domainWallObjects(scene.fluid);
+  // A surface point behind a wall would meet it as a contact as deep as the distance: the penalty would
+  // throw the body across the domain in one step. A hundredth of a cell allows a body resting on a wall.
+  const double tolerance = 0.01 * scene.fluid.shape().dx;
+  const auto check = [&](const std::vector<Vec3f>& points, const std::string& path) {
+    for (const KinematicObject& wall : walls) {
+      double deepest = 0.0;
+      for (const Vec3f& p : points) deepest = std::min(deepest, signedDistance(wall.shape, p.cast<double>()));
+      if (deepest < -tolerance) {
+        const Vec3d& n = wall.shape.axis;
+        const int d = std::abs(n.x()) > 0.5 ? 0 : std::abs(n.y()) > 0.5 ? 1 : 2;
+        const std::string side = std::string(1, "xyz"[d]) + (n[d] > 0 ? "-" : "+");
+        throw SceneError(path, "starts " + std::to_string(-deepest) + " m beyond the fluid domain's " + side +
+                                   " wall (/fluid/boundary), which the moving solids collide with; move it inside or make that side open");
+      }
+    }
+  };
+  for (const Entity e : world.owners<SolidMotion>()) {
+    const std::string& name = world.require<MaterialLevelSet>(e).def.name;
+    for (std::size_t i = 0; i < scene.solids.size(); ++i)
+      if (scene.solids[i].name == name) check(world.require<SolidMesh>(e).surfaceWorld, "/solids/" + std::to_string(i));
+  }
+  for (const Entity e : world.owners<ShellMotion>()) {
+    const std::string& name = world.require<ShellLevelSet>(e).def.name;
+    for (std::size_t i = 0; i < scene.shells.size(); ++i)
+      if (scene.shells[i].name == name) check(world.require<SolidShell>(e).nodeWorld, "/shells/" + std::to_string(i));
+  }
+}
+
 SolidPlacement rigidPlacement(const std::vector<double>& r) {
   SolidPlacement p;
   p.x = Vec3d(r[0], r[1], r[2]);
@@ -490,7 +541,11 @@ void createDynamicsEntities(World& world) {
 }
 
 void registerDynamicsSystems(Schedule& schedule, const SceneDef& scene) {
-  const std::vector<KinematicObject> objects = kinematicObjects(scene);
+  std::vector<KinematicObject> objects = kinematicObjects(scene);
+  // Where the solids bound the fluid, the fluid's walls bound the solids: a body that sinks to the floor
+  // of its tank rests there instead of leaving the domain (the fluid would then lose its boundary).
+  if (solidsBoundFluid(scene))
+    for (KinematicObject& o : domainWallObjects(scene.fluid)) objects.push_back(std::move(o));
   const Vec3d gravity = scene.fluid.gravity;
   bool solids = false, cloth = false;
   for (const SolidDef& s : scene.solids) solids = solids || s.dynamics.kind != SolidMotionKind::Kinematic;

@@ -119,6 +119,12 @@ void transferMotion(const NodeTransfer& tr, const std::vector<Vec3d>& newMateria
 
 /// The scene's kinematic objects as the dynamics and the fluid's boundary see them.
 std::vector<KinematicObject> kinematicObjects(const SceneDef& scene);
+/// The fluid domain's wall sides as planes the solids and shells collide with (open sides are not walls).
+/// The dynamics add them where the solids bound the fluid (solidsBoundFluid); the fluid has its own walls.
+std::vector<KinematicObject> domainWallObjects(const FluidDef& fluid);
+/// Throws SceneError naming the solid or shell (/solids/i, /shells/i) when, where the dynamics collide
+/// with the domain's walls, a moving one starts beyond a wall. After createDynamicsEntities.
+void checkSolidsInsideDomainWalls(World& world, const SceneDef& scene);
 
 /// Places a moving solid's SolidMesh (node world positions and velocities, embedded surface, volume) where
 /// its SolidMotion says: what the dynamics leave after a step, redone from the State alone (after a

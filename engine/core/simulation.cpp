@@ -201,6 +201,7 @@ void Simulation::build() {
     createMeltEntities(world_, scene_);
     createShellEntities(world_, scene_);
     createDynamicsEntities(world_);
+    checkSolidsInsideDomainWalls(world_, scene_);
     createCouplingEntities(world_, scene_);
     registerSolidSystems(schedule_, scene_, fluid_);
     registerShellSystems(schedule_, scene_, fluid_);

@@ -263,6 +263,7 @@ TEST(Dynamics, MeltingBodiesKeepTheirMotionThroughRemeshes) {
   {
     SceneDef s = scene("elastic_torus");
     s.kinematics.clear();
+    s.fluid.boundary[int(Side::YMin)] = BoundaryKind::Open;
     s.solids[0].latticeSpacing = 0.06;
     s.solids[0].meltRate = 0.02;
     s.solids[0].dynamics.velocity = Vec3d::Zero();
@@ -295,7 +296,10 @@ struct RemeshKick {
 };
 RemeshKick remeshKick(bool ground, double meltRate) {
   SceneDef s = scene("elastic_torus");
-  if (!ground) s.kinematics.clear();
+  if (!ground) {
+    s.kinematics.clear();
+    s.fluid.boundary[int(Side::YMin)] = BoundaryKind::Open;  // the domain's floor is a wall the solid would land on
+  }
   SolidDef& d = s.solids[0];
   d.shape.axis = Vec3d(0, 1, 0);
   d.shape.center = Vec3d(0.0, d.shape.minorRadius + 0.002, 0.0);
@@ -376,6 +380,75 @@ TEST(Dynamics, ARigidSolidThatMeltsAwayLeavesTheStep) {
   EXPECT_LT(std::abs(lowestSurfacePoint(bottom) - tableTop), 2e-3);
 }
 
+// The fluid domain's walls bound the solids that bound the fluid: an ice cube with no table or floor object
+// lands on the domain's floor and rests there; one thrown sideways hits the x+ wall without passing it and
+// comes to rest on the floor inside; with the floor open it falls out of the domain, as every solid did
+// before the walls were collision objects (Fig. 13's cubes left through the floor).
+TEST(Dynamics, TheFluidDomainsWallsAreWallsForTheSolids) {
+  SceneDef s = scene("ice_stack");
+  s.kinematics.clear();
+  s.solids.resize(1);  // cube0, 5 cm, its centre 0.426 m above the domain's floor at y = 0
+  s.frames = 24;
+  const double half = 0.025, wallX = s.fluid.origin.x() + s.fluid.size.x();
+  struct Result { Vec3d x, v; double furthestX = -1e30, lowestY = 1e30; };
+  const auto run = [](const SceneDef& scene) {
+    Simulation sim(scene);
+    const SolidMesh& sm = sim.world().require<SolidMesh>(entity(sim.world(), "cube0"));
+    Result r;
+    sim.onSubstep([&](const SubstepInfo&) {
+      for (const Vec3f& p : sm.surfaceWorld) {
+        r.furthestX = std::max(r.furthestX, double(p.x()));
+        r.lowestY = std::min(r.lowestY, double(p.y()));
+      }
+      return true;
+    });
+    while (sim.frame() < scene.frames) sim.stepFrame();
+    const SolidMotion& m = sim.world().require<SolidMotion>(entity(sim.world(), "cube0"));
+    r.x = Vec3d(m.rigid[0], m.rigid[1], m.rigid[2]);
+    r.v = Vec3d(m.rigid[7], m.rigid[8], m.rigid[9]);
+    return r;
+  };
+  const Result rest = run(s);
+  SceneDef thrown = s;
+  thrown.solids[0].dynamics.velocity = Vec3d(2.0, 0.0, 0.0);  // 0.58 m sideways before it lands: the wall is 0.5 m away
+  const Result wall = run(thrown);
+  SceneDef open = s;
+  open.fluid.boundary[int(Side::YMin)] = BoundaryKind::Open;
+  const Result fallen = run(open);
+  std::printf("domain walls after 1 s: dropped cube centre %.4f m above the floor (half side %.3f), speed %.1e m/s, "
+              "lowest surface point %.1e m; thrown cube: furthest surface point %.1e m from the x+ wall, rests %.3f m "
+              "from it at y = %.4f; floor open: centre at y = %.3f m\n",
+              rest.x.y(), half, rest.v.norm(), rest.lowestY, wallX - wall.furthestX, wallX - wall.x.x(), wall.x.y(), fallen.x.y());
+  EXPECT_NEAR(rest.x.y(), half, 2e-3);
+  EXPECT_LT(rest.v.norm(), 1e-2);
+  EXPECT_GT(rest.lowestY, -2e-3);
+  EXPECT_GT(wallX - wall.furthestX, -2e-3);  // never more than 2 mm into the wall
+  EXPECT_NEAR(wall.x.y(), half, 2e-3);
+  EXPECT_LT(wall.v.norm(), 1e-2);
+  EXPECT_LT(fallen.x.y(), -3.0);  // free fall from 0.426 m for 1 s: 0.426 - 4.9
+}
+
+// A moving solid or shell that starts beyond a wall would meet it as one deep contact: the scene is refused,
+// naming the solid and the side, before anything runs. Open sides and scenes whose solids do not bound the
+// fluid (coupling "none") take no walls and are not checked.
+TEST(Dynamics, ASolidStartingBeyondADomainWallIsRefusedNamingIt) {
+  SceneDef s = scene("ice_stack");
+  s.solids[1].shape.center.x() = 0.49;  // 5 cm wide: 2 cm beyond the x+ wall at 0.5
+  try {
+    Simulation sim(s);
+    ADD_FAILURE() << "the scene was accepted";
+  } catch (const SceneError& e) {
+    EXPECT_EQ(e.path, "/solids/1");
+    EXPECT_NE(std::string(e.what()).find("x+ wall"), std::string::npos) << e.what();
+  }
+  SceneDef open = s;
+  open.fluid.boundary[int(Side::XMax)] = BoundaryKind::Open;
+  EXPECT_NO_THROW(Simulation{open});
+  SceneDef uncoupled = s;
+  uncoupled.coupling = CouplingKind::None;
+  EXPECT_NO_THROW(Simulation{uncoupled});
+}
+
 TEST(Dynamics, SameHashAtOneAndTwoThreadsAndAfterAResume) {
   SceneDef s = scene("ice_stack");
   const SceneDef torus = scene("elastic_torus"), cloth = scene("cloth_drape");
@@ -387,6 +460,8 @@ TEST(Dynamics, SameHashAtOneAndTwoThreadsAndAfterAResume) {
   s.shells.push_back(cloth.shells[0]);
   s.shells.back().latticeSpacing = 0.1;
   s.shells.back().center = Vec3d(0, 0.55, 0);
+  s.fluid.origin = cloth.fluid.origin;  // the sheet is wider than the ice stack's domain, whose walls it would start beyond
+  s.fluid.size = cloth.fluid.size;
   s.frames = 6;
   test::expectSameHashAtOneAndTwoThreadsAndAfterAResume(s, 3);
 }
