@@ -199,33 +199,6 @@ struct Solver {
     }
   }
 
-  // Collision impulse with restitution e and Coulomb friction mu (Guendelman et al. 2003 sec. 7.1,
-  // Mirtich's formula): stick if the sticking impulse lies in the friction cone, else slide.
-  bool collide(const RigidContact& c, double threshold) {
-    // Slow approaches are resting contact, left to the contact pass: applying independent sticking
-    // impulses to hundreds of resting points one after the other would only make them jitter.
-    const Vec3d u = relativeVelocity(c);
-    const double un = u.dot(c.n);
-    if (-un <= threshold) return false;
-    const double e = c.e;
-    const Matrix3d K = impulseMatrix(c, true, true);
-    const Vec3d target = -e * un * c.n;
-    Vec3d J = K.ldlt().solve(target - u);
-    const double jn = J.dot(c.n);
-    const Vec3d jt = J - jn * c.n;
-    if (jn <= 0.0 || jt.norm() > c.mu * jn) {
-      Vec3d ut = u - un * c.n;
-      const double utn = ut.norm();
-      const Vec3d t = utn > 1e-14 ? Vec3d(ut / utn) : Vec3d::Zero();
-      const Vec3d dir = c.n - c.mu * t;
-      const double denom = c.n.dot(K * dir);
-      if (denom <= 0.0) return false;
-      J = (-(1.0 + e) * un / denom) * dir;
-    }
-    apply(c, J, true, true);
-    return true;
-  }
-
   // One projected Gauss-Seidel update of a contact: normal impulse accumulated and clamped >= 0 so that
   // u_n reaches the target, then friction accumulated and clamped to the cone |jt| <= mu jn.
   void contactUpdate(RigidContact& c, double targetUn, bool activeA, bool activeB) {
@@ -359,14 +332,30 @@ RigidStepStats stepRigidBodies(RigidBodies& B, const RigidParams& p, const std::
   }
   const double t1 = p.time + dt;
 
-  // (1) Collisions, at positions predicted with v + g dt; repeated because impulses change predictions.
+  // (1) Collisions, at positions predicted with v + g dt; repeated because impulses change predictions
+  // (Guendelman et al. 2003 sec. 7.1). The points of one detection act together: each approaching point
+  // (faster than the restitution threshold; slower ones are resting contact, left to step 3) targets the
+  // normal velocity -e u_n it arrived with, and their impulses are found by projected Gauss-Seidel with
+  // Coulomb friction, as the contacts of step 3 are. One point after the other, each stopping only
+  // itself, a box landing flat on a face turned about its first corner: with e = 0 it left the ground at
+  // 0.5 m/s spinning at 15 rad/s (RigidCollision.ABoxLandingFlatStopsOrBouncesWithoutTurning).
+  std::vector<double>& target = ws.target;
   for (int it = 0; it < p.collisionIterations; ++it) {
     s.predict(dt, dt * p.gravity);
     s.detect(objects, t1, p, 0.0);
-    int applied = 0;
-    for (const RigidContact& c : ws.contacts) applied += s.collide(c, p.restitutionThreshold);
-    stats.collisions += applied;
-    if (applied == 0) break;
+    std::size_t hits = 0;
+    for (const RigidContact& c : ws.contacts) {
+      const double un = s.relativeVelocity(c).dot(c.n);
+      if (-un <= p.restitutionThreshold) continue;
+      target.resize(hits + 1);
+      target[hits] = -c.e * un;
+      ws.contacts[hits++] = c;
+    }
+    ws.contacts.resize(hits);
+    stats.collisions += int(hits);
+    if (hits == 0) break;
+    for (int sweep = 0; sweep < p.contactIterations; ++sweep)
+      for (std::size_t k = 0; k < hits; ++k) s.contactUpdate(ws.contacts[k], target[k], true, true);
   }
 
   // (2) Velocity update.
@@ -380,7 +369,6 @@ RigidStepStats stepRigidBodies(RigidBodies& B, const RigidParams& p, const std::
   s.predict(dt, Vec3d::Zero());
   s.detect(objects, t1, p, p.contactMargin);
   stats.contacts = int(ws.contacts.size());
-  std::vector<double>& target = ws.target;
   target.resize(ws.contacts.size());
   for (std::size_t k = 0; k < ws.contacts.size(); ++k) {
     const RigidContact& c = ws.contacts[k];

@@ -118,7 +118,7 @@ struct RigidParams {
 };
 
 struct RigidStepStats {
-  int collisions = 0;           ///< collision impulses applied
+  int collisions = 0;           ///< approaching points of the collision passes, summed over the passes
   int contacts = 0;             ///< contact points in the contact pass
 };
 

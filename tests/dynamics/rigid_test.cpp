@@ -294,6 +294,48 @@ TEST(RigidCollision, RestitutionSetsBounceHeight) {
   EXPECT_NEAR(apex, e * e * h, 0.05 * e * e * h);
 }
 
+// A box that lands flat on a face meets the ground at all the face's vertices at once: the impulses of one
+// collision must act together. Dropped from 0.5 m (3.1 m/s at impact) with e = 0 it stops on the ground
+// without bouncing or turning; with e = 0.5 it bounces to e^2 h, still without turning. Applied one vertex
+// after the other, the first vertex's impulse turned the box about that corner: with e = 0 it left the
+// ground at 0.5 m/s spinning at 20 rad/s (the Fig. 13 cube thrown against the domain's wall).
+TEST(RigidCollision, ABoxLandingFlatStopsOrBouncesWithoutTurning) {
+  const double h = 0.5;
+  const Vec3d half = Vec3d::Constant(0.05);
+  const Surface s = boxSurface(half, 4);
+  for (const double e : {0.0, 0.5}) {
+    RigidBodies B;
+    addRigidBody(B, s.v, s.t, analyticBox(half), 917, 0.5, e, Eigen::Quaterniond::Identity(), Vec3d(0, h + half.y(), 0));
+    RigidWorkspace ws;
+    RigidParams p;
+    const double dt = 1.0 / 240;
+    bool landed = false;
+    double apex = 0, spin = 0, rebound = 0;
+    for (int step = 0; step < 240; ++step) {
+      p.time = step * dt;
+      const double vy = B.v[0].y();
+      stepRigidBodies(B, p, {groundPlane()}, dt, ws);
+      if (!landed && B.v[0].y() > vy + 1.0) landed = true;  // the impact: gravity alone lowers vy
+      if (landed) {
+        apex = std::max(apex, B.x[0].y() - half.y());
+        spin = std::max(spin, B.omega[0].norm());
+        rebound = std::max(rebound, B.v[0].y());
+      }
+    }
+    ASSERT_TRUE(landed);
+    std::printf("box landing flat, e = %.1f: rebound %.3f m/s (e v = %.3f), apex %.4f m (e^2 h = %.4f), spin %.2e rad/s, "
+                "at the end %.4f m above the ground\n", e, rebound, e * std::sqrt(2 * 9.81 * h), apex, e * e * h, spin,
+                B.x[0].y() - half.y());
+    EXPECT_LT(spin, 1e-3);
+    if (e == 0.0) {
+      EXPECT_LT(rebound, 0.05);
+      EXPECT_NEAR(B.x[0].y(), half.y(), 1e-3);  // at rest on the ground
+    } else {
+      EXPECT_NEAR(apex, e * e * h, 0.05 * e * e * h);
+    }
+  }
+}
+
 RigidBodies stackOfThree() {
   RigidBodies B;
   const Vec3d half = Vec3d::Constant(0.1);
