@@ -371,6 +371,49 @@ TEST(TwoWayCoupling, FloatingBoxesFloatNearTheirArchimedesDraft) {
   EXPECT_LT(drafts[0], drafts[1]);
 }
 
+// Melting (issue 12): an ice cube (917 kg/m^3, 0.2 m) released at its Archimedes draft in a 1 m tank of water
+// 0.5 m deep, 32 cells, melting at 2 cm/s on every face. Its draft fraction (the water level at the tank's
+// corners less its lowest surface point, over its height) should stay the density ratio as it shrinks:
+// Archimedes does not care about size. Measured over 0.5-1 s and 1.5-2 s (0.18 m and 0.14 m tall).
+TEST(TwoWayCoupling, AMeltingIceCubeKeepsItsDraftFractionAsItShrinks) {
+  const double side = 0.2, h0 = 0.5, ratio = 0.917;
+  SceneDef s = waterTank("melting_ice", 32, h0);
+  SolidDef sd;
+  sd.name = "ice";
+  sd.shape = box(Vec3d(0.5, h0 - ratio * side + 0.5 * side, 0.5), Vec3d::Constant(side));
+  sd.latticeSpacing = 0.04;
+  sd.refinementLevels = 1;
+  sd.meltRate = 0.02;
+  sd.dynamics.kind = SolidMotionKind::Rigid;
+  sd.dynamics.density = 1000.0 * ratio;
+  s.solids.push_back(sd);
+  Simulation sim(s);
+  const SolidMesh& sm = sim.world().require<SolidMesh>(sim.world().owners<SolidMesh>().at(0));
+  double early = 0, late = 0, heightEarly = 0, heightLate = 0;
+  int ne = 0, nl = 0;
+  while (sim.frame() < s.frames) {
+    sim.stepFrame();
+    double lo = 1e9, hi = -1e9;
+    for (const Vec3f& p : sm.surfaceWorld) {
+      lo = std::min(lo, double(p.y()));
+      hi = std::max(hi, double(p.y()));
+    }
+    const double fraction = (meanLevel(sim) - lo) / (hi - lo);
+    if (sim.time() > 0.5 + 1e-9 && sim.time() <= 1.0 + 1e-9) { early += fraction; heightEarly += hi - lo; ++ne; }
+    if (sim.time() > 1.5 + 1e-9) { late += fraction; heightLate += hi - lo; ++nl; }
+  }
+  early /= ne;
+  late /= nl;
+  std::printf("melting ice cube: draft fraction %.4f at %.3f m tall (0.5-1 s), %.4f at %.3f m (1.5-2 s); density ratio %.3f "
+              "(%+.1f%%, %+.1f%%)\n", early, heightEarly / ne, late, heightLate / nl, ratio, 100 * (early / ratio - 1),
+              100 * (late / ratio - 1));
+  EXPECT_LT(heightLate / nl, heightEarly / ne - 0.03);  // it did shrink
+  // Near neutral density the coupling solve's bias that sinks the light boxes above (+7 to +12%) is small.
+  EXPECT_NEAR(early / ratio, 1.0, 0.02);
+  EXPECT_NEAR(late / ratio, 1.0, 0.02);
+  EXPECT_NEAR(late, early, 0.01);
+}
+
 // The ball's centre height after `seconds`, and its mean over the last second.
 double ballHeightAfter(double density, double seconds, double* lastSecondMean = nullptr) {
   SceneDef s = ballInWater(density, CouplingKind::TwoWay);
