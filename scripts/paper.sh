@@ -20,7 +20,7 @@ examples=(
   "8  ice_cubes_hot_stream     60"
   "10 tori_on_hot_plate        22"
   "12 burning_prescored_sheet  84"
-  "13 ice_cubes_floating       60"
+  "13 ice_cubes_floating       33"
   "14 burning_cloth_figure     96"
 )
 want=("$@")
