@@ -1,14 +1,17 @@
-// I/O layer throughput at the sizes a run produces: a 128^3 state (hash, HDF5 checkpoint) and a 128^3
-// frame of five grids (OpenVDB). Files go to the system temp directory and include the fsync.
+// I/O layer throughput at the sizes a run produces: a 128^3 state (hash, HDF5 checkpoint), a 128^3 frame of
+// five grids (OpenVDB) and a mesh shape's level set. Files go to the system temp directory and include the
+// fsync.
 #include <benchmark/benchmark.h>
 #include <tbb/global_control.h>
 #include <unistd.h>
 
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <random>
 
 #include "engine/io/checkpoint.h"
+#include "engine/io/mesh_to_levelset.h"
 #include "engine/io/ply_io.h"
 #include "engine/io/state_archive.h"
 #include "engine/io/vdb_io.h"
@@ -147,3 +150,27 @@ int main(int argc, char** argv) {
   fs::remove_all(benchDir());
   return 0;
 }
+
+/// A mesh shape's level set as the scene loader makes it: the table of scenes/meshes at a 2 mm voxel (312 x 212
+/// x 312 cells, 20.6M, 82 MB), band 4. fill_ratio: the time over that of filling the same array once (the
+/// memory bandwidth the dense copy cannot beat).
+void BM_MeshToLevelSetTable2mm(benchmark::State& st) {
+  tbb::global_control threads(tbb::global_control::max_allowed_parallelism, std::size_t(st.range(0)));
+  const mb::TriangleMesh mesh = mb::readObj(fs::path(MELTBURN_SOURCE_DIR) / "scenes/meshes/table.obj");
+  mb::GridShape g;
+  g.dx = 0.002;
+  g.nx = 312, g.ny = 212, g.nz = 312;
+  g.origin = mb::Vec3d(-0.3, 0.0, -0.3) - mb::Vec3d::Constant(6 * g.dx);
+  mb::Array3f phi;
+  phi.resize(g.nx, g.ny, g.nz);
+  const auto t0 = std::chrono::steady_clock::now();
+  phi.resize(g.nx, g.ny, g.nz, 1.0f);
+  benchmark::DoNotOptimize(phi.ptr());
+  const double fill = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const auto t1 = std::chrono::steady_clock::now();
+  for (auto _ : st) mb::meshToLevelSet(mesh, g, 4, phi);
+  const double each = std::chrono::duration<double>(std::chrono::steady_clock::now() - t1).count() / double(st.iterations());
+  st.SetItemsProcessed(std::int64_t(st.iterations() * phi.size()));
+  st.counters["fill_ratio"] = each / fill;
+}
+BENCHMARK(BM_MeshToLevelSetTable2mm)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);

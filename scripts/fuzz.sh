@@ -11,9 +11,10 @@
 # A target's seeds are tests/fuzz/corpus/TARGET/ and the inputs it once stopped on,
 # tests/fuzz/regressions/TARGET/; what it finds new goes to build-fuzz/corpus/TARGET/ (kept between runs,
 # not in git), a failing input to build-fuzz/artifacts/. The readers take files, so each input is written
-# to a temporary file in /dev/shm first (tests/fuzz/fuzz_file.h). An input that takes over 10 s is a hang,
-# over 2 GiB of memory an OOM; leaks are failures (tests/sanitize/asan.supp and lsan.supp list HDF5's own
-# faults, with why).
+# to a temporary file in /dev/shm first (tests/fuzz/fuzz_file.h). An input that takes over 10 s is a hang
+# (30 s for scenes: a mesh shape at the loader's cap of 1.5e8 cells takes 9.5 s in this build, all of it
+# OpenVDB's meshing and the dense copy, bounded work, not a hang), over 2 GiB of memory an OOM; leaks are
+# failures (tests/sanitize/asan.supp and lsan.supp list HDF5's own faults, with why).
 # Exit status: 0 when every target ran clean, 1 when one found something (its artifact is named).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -24,7 +25,7 @@ while [ $# -gt 0 ]; do
     --time) seconds=$2; shift 2 ;;
     --runs) runs=$2; seconds=0; shift 2 ;;
     --seed) seed=$2; shift 2 ;;
-    -h|--help) sed -n '2,17p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,18p' "$0"; exit 0 ;;
     scene|obj|checkpoint) targets+=("$1"); shift ;;
     *) echo "fuzz.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
@@ -49,8 +50,10 @@ for t in "${targets[@]}"; do
   extra=()
   [ -f "$root/tests/fuzz/$t.dict" ] && extra+=("-dict=$root/tests/fuzz/$t.dict")
   # Paths are absolute: scene_fuzz changes directory to scenes/ before libFuzzer reads its arguments.
+  timeout=10
+  [ "$t" = scene ] && timeout=30
   if build-fuzz/tests/fuzz/${t}_fuzz -max_total_time="$seconds" -runs="$([ "$runs" -gt 0 ] && echo "$runs" || echo -1)" \
-      -timeout=10 -rss_limit_mb=2048 -seed="$seed" -print_final_stats=1 "${extra[@]}" \
+      -timeout="$timeout" -rss_limit_mb=2048 -seed="$seed" -print_final_stats=1 "${extra[@]}" \
       -artifact_prefix="$root/build-fuzz/artifacts/$t-" "$root/build-fuzz/corpus/$t" "${seeds[@]}" \
       > "build-fuzz/$t.log" 2>&1; then
     echo "fuzz.sh: $t: clean, $(sed -n 's/^stat::number_of_executed_units: *//p' "build-fuzz/$t.log") inputs in $(sed -n 's/^stat::average_exec_per_sec: *//p' "build-fuzz/$t.log") exec/s"

@@ -158,7 +158,7 @@ void writeFrame(Simulation& sim, const fs::path& dir, int frame) {
 // A run killed while writing leaves its temporary behind (never a half-written final file); the
 // next run in the directory sweeps them up.
 void removeStaleTemporaries(const fs::path& dir) {
-  for (const fs::path sub : {dir, dir / "frames", dir / "checkpoints"}) {
+  for (const fs::path& sub : {dir, dir / "frames", dir / "checkpoints"}) {
     std::error_code ec;
     for (const auto& e : fs::directory_iterator(sub, ec)) {
       const std::string name = e.path().filename().string();

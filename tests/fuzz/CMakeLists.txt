@@ -10,7 +10,9 @@ endif()
 # rather than linked from meltburn_engine: the fuzzer only steers by code that carries its coverage
 # instrumentation, and this is a minute's compile where the whole engine is many. A reader that starts
 # to use another engine file needs it added here (the link says which).
+# coverage_ignore.txt lists the per-cell loops whose coverage hooks only slow the fuzzer down (with why).
 set(MELTBURN_FUZZ_INSTRUMENT -fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined
+  -fsanitize-coverage-ignorelist=${CMAKE_CURRENT_SOURCE_DIR}/coverage_ignore.txt
   -fno-omit-frame-pointer -gline-tables-only)
 add_library(meltburn_fuzz_readers STATIC
   ${PROJECT_SOURCE_DIR}/engine/scene/scene_json.cpp
