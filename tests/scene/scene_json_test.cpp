@@ -1,8 +1,12 @@
+#include <Eigen/Geometry>
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 
+#include "engine/levelset/shape.h"
 #include "engine/scene/scene_json.h"
 
 namespace mb {
@@ -269,6 +273,44 @@ TEST(SceneJson, BadDynamicsNamesTheField) {
               "/kinematic_objects/0/path/1/time");
   expectError(R"({"kinematic_objects": [{"name": "k", "shape": {"type": "mesh", "file": "x.obj"}}]})",
               "/kinematic_objects/0/shape/voxel_size");
+}
+
+// A mesh shape at the loader's cap of 1.5e8 distance cells: the table of scenes/meshes at 1.02 mm is 601 x 405
+// x 601 = 1.46e8 cells and loads, every value within the band, the inside (the cells below 0) the table's
+// volume; at 1 mm (1.54e8) it is refused naming its voxel_size. The dense copy from OpenVDB at this size took 62 s in the fuzz build before
+// it went leaf by leaf (docs/HARDENING.md).
+TEST(SceneJson, AMeshShapeAtTheCellCapLoadsAndAFinerOneIsRefusedNamingItsVoxelSize) {
+  const std::string table = std::string(MELTBURN_SOURCE_DIR) + "/scenes/meshes/table.obj";
+  const auto scene = [&](const char* voxel) {
+    return R"({"name": "cap", "fluid": {"resolution": 8, "size": [1, 1, 1], "origin": [-0.5, 0, -0.5]},
+      "kinematic_objects": [{"name": "table", "shape": {"type": "mesh", "file": ")" + table + R"(", "voxel_size": )" +
+           voxel + "}}]}";
+  };
+  const SceneDef s = parseScene(scene("0.00102"));
+  const ShapeMesh& m = *s.kinematics.at(0).shape.mesh;
+  ASSERT_EQ(m.grid.nx, 601);
+  ASSERT_EQ(m.grid.ny, 405);
+  ASSERT_EQ(m.grid.nz, 601);
+  const float band = float(m.band * m.grid.dx);
+  std::size_t inside = 0, outOfBand = 0;
+  for (const float v : m.phi.data) {
+    inside += v < 0.0f;
+    outOfBand += !(std::abs(v) <= band);
+  }
+  // The table's solid: a 0.6 x 0.05 x 0.6 m top and four 0.05 x 0.05 m legs reaching 0.35 m up to it.
+  const double volume = 0.6 * 0.05 * 0.6 + 4 * 0.05 * 0.05 * 0.35;
+  const double cells = double(inside) * m.grid.dx * m.grid.dx * m.grid.dx;
+  std::printf("table at 1.02 mm: %zu inside cells, %.6f m^3 against %.6f (%+.3f%%)\n", inside, cells, volume,
+              100 * (cells / volume - 1));
+  EXPECT_EQ(outOfBand, 0u);
+  // A cell counts by its centre, so each face of the table is off by its area times its offset from the
+  // nearest plane of cell faces (measured -0.12% in all); a wrongly filled tile of the copy would be 8^3 or
+  // 128^3 cells, 0.5 or 2200 cm^3, against 215 cm^3 for this 1%.
+  EXPECT_NEAR(cells / volume, 1.0, 0.01);
+  ShapeDef shape = s.kinematics.at(0).shape;
+  EXPECT_FLOAT_EQ(float(signedDistance(shape, Vec3d(0.0, 0.375, 0.0))), -band);  // the middle of the top
+  EXPECT_FLOAT_EQ(float(signedDistance(shape, Vec3d(0.0, 0.2, 0.0))), band);     // under it, between the legs
+  expectError(scene("0.001"), "/kinematic_objects/0/shape/voxel_size");
 }
 
 // The preview's camera (issue 14): optional; position and look_at required inside it.
