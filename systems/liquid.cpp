@@ -135,6 +135,11 @@ SystemDesc makeLiquidAdvectionSystem(const SceneDef& scene, Entity fluid, std::s
   if (particles) d.access.write<LiquidParticles>();
   const bool control = scene.liquid->volumeControl.enabled && !scene.liquid->velocity;
   const LiquidDef liquidDef = *scene.liquid;
+  // Air, not liquid, flows in through the open sides (OpenSideInflow); the tolerance is PhysBAM's, the
+  // speed gravity gives in a frame, so a still pool beside an open side keeps its zero-gradient surface.
+  OpenSideInflow inflow;
+  inflow.boundary = scene.fluid.boundary;
+  inflow.tolerance = scene.fluid.gravity.norm() / scene.fps;
   auto outflux = std::make_shared<std::vector<double>>();  // per Emitter, m^3/s (static shapes: computed once)
   if (control) {
     d.access.write<LiquidVolumeControl>().read<Emitter>();
@@ -171,7 +176,7 @@ SystemDesc makeLiquidAdvectionSystem(const SceneDef& scene, Entity fluid, std::s
       else vc.target() += delta;
     }
     const MacVelocity& vel = w.require<MacVelocity>(fluid);
-    advectLevelSetBand(g, vel.u, vel.v, vel.w, ctx.dt, w.require<LiquidLevelSet>(fluid).phi, b->ls, kBandCells);
+    advectLevelSetBand(g, vel.u, vel.v, vel.w, ctx.dt, w.require<LiquidLevelSet>(fluid).phi, b->ls, kBandCells, 0.5, &inflow);
     if (particles) advectParticles(g, vel.u, vel.v, vel.w, ctx.dt, w.require<LiquidParticles>(fluid).set);
   };
   return d;

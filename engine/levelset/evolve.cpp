@@ -74,6 +74,9 @@ inline void rkRow(const float* ps, const float* pb, float* po, int nx, int ny, i
     gather(p, oxi, fx);
     gather(p, oy, fy);
     gather(p, oz, fz);
+    // A rate may replace the zero-gradient values beyond the domain (AirInflowAdvectionRate).
+    if constexpr (requires { rate.fixGhosts(i, j, k, fx, fy, fz); })
+      if (i < 3 || i >= nx - 3 || j < 3 || j >= ny - 3 || k < 3 || k >= nz - 3) rate.fixGhosts(i, j, k, fx, fy, fz);
     const double val = double(p[0]) + dt * rate(idx, fx, fy, fz);
     po[idx] = a == 0.0 ? float(val) : float(a * double(pb[idx]) + b * val);
   }
@@ -272,6 +275,37 @@ struct AdvectionRate {
   }
 };
 
+/// AdvectionRate with the open sides' ghost values of PhysBAM's BOUNDARY_PHI_WATER (the paper's library):
+/// where the boundary cell is liquid (phi <= 0) and the boundary face carries flow into the domain faster
+/// than the tolerance, the cells beyond it are air at their distance, m dx + max(-dx/2, phi_b) for the m-th;
+/// elsewhere the zero-gradient values stay. Without it, air flowing in at an open side brought the liquid
+/// of the boundary cell with it: a jet that had reached the open top of ball_pool.json left a one-cell
+/// thread of liquid hanging from the top, falling at 5-9 m/s while the inflow rebuilt it, so the pool gained
+/// liquid for the rest of the bake (+2.5% in 2 s).
+struct AirInflowAdvectionRate : AdvectionRate {
+  const Array3f *u, *v, *w;
+  bool open[6];
+  double tolerance, dx;
+  void fixAxis(int c, int n, double inwardLow, double inwardHigh, bool openLow, bool openHigh, double* f) const {
+    if (openLow && c < 3) {
+      const double b = f[3 - c];
+      if (b <= 0.0 && inwardLow > tolerance)
+        for (int t = 0; t < 3 - c; ++t) f[t] = double(3 - c - t) * dx + std::max(-0.5 * dx, b);
+    }
+    if (openHigh && c >= n - 3) {
+      const double b = f[3 + (n - 1 - c)];
+      if (b <= 0.0 && inwardHigh > tolerance)
+        for (int t = 3 + (n - c); t < 7; ++t) f[t] = double(c + t - 3 - (n - 1)) * dx + std::max(-0.5 * dx, b);
+    }
+  }
+  void fixGhosts(int i, int j, int k, double* fx, double* fy, double* fz) const {
+    const int nx = v->nx, ny = u->ny, nz = u->nz;
+    fixAxis(i, nx, (*u)(0, j, k), -(*u)(nx, j, k), open[0], open[1], fx);
+    fixAxis(j, ny, (*v)(i, 0, k), -(*v)(i, ny, k), open[2], open[3], fy);
+    fixAxis(k, nz, (*w)(i, j, 0), -(*w)(i, j, nz), open[4], open[5], fz);
+  }
+};
+
 }  // namespace
 
 int advectLevelSet(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
@@ -286,14 +320,13 @@ int advectLevelSet(const GridShape& g, const Array3f& u, const Array3f& v, const
   return n;
 }
 
-int advectLevelSetBand(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
-                       Array3f& phi, LevelSetWorkspace& ws, double bandCells, double cfl) {
-  if (phi.size() == 0) return 0;
-  const double maxRate = prepareAdvection(g, u, v, w, phi, ws);
+namespace {
+template <class Rate>
+int advectBand(const GridShape& g, double dt, double maxRate, Array3f& phi, LevelSetWorkspace& ws, double bandCells,
+               double cfl, const Rate& rate) {
   const int n = substepsFor(dt, maxRate, cfl);
   if (n == 0) return 0;
   const double h = dt / n;
-  const AdvectionRate rate{ws.uc.ptr(), ws.vc.ptr(), ws.wc.ptr(), 1.0 / g.dx};
   const float width = float(bandCells * g.dx);
   // Substeps are grouped into chunks in which the fastest point moves at most a cell; each chunk
   // rebuilds the band around the moved interface, so it can never outrun the band (width >= 4 cells:
@@ -319,6 +352,21 @@ int advectLevelSetBand(const GridShape& g, const Array3f& u, const Array3f& v, c
     for (int s = s0; s < std::min(n, s0 + perChunk); ++s) rk3StepBand(phi, ws, h, rate);
   }
   return n;
+}
+}  // namespace
+
+int advectLevelSetBand(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
+                       Array3f& phi, LevelSetWorkspace& ws, double bandCells, double cfl, const OpenSideInflow* inflow) {
+  if (phi.size() == 0) return 0;
+  const double maxRate = prepareAdvection(g, u, v, w, phi, ws);
+  const AdvectionRate rate{ws.uc.ptr(), ws.vc.ptr(), ws.wc.ptr(), 1.0 / g.dx};
+  bool anyOpen = false;
+  if (inflow)
+    for (BoundaryKind b : inflow->boundary) anyOpen = anyOpen || b == BoundaryKind::Open;
+  if (!anyOpen) return advectBand(g, dt, maxRate, phi, ws, bandCells, cfl, rate);
+  AirInflowAdvectionRate open{rate, &u, &v, &w, {}, inflow->tolerance, g.dx};
+  for (int side = 0; side < 6; ++side) open.open[side] = inflow->boundary[std::size_t(side)] == BoundaryKind::Open;
+  return advectBand(g, dt, maxRate, phi, ws, bandCells, cfl, open);
 }
 
 int evolveNormalSpeed(const GridShape& g, const Array3f& speed, double dt, Array3f& phi, LevelSetWorkspace& ws,

@@ -47,8 +47,20 @@ int advectLevelSet(const GridShape& g, const Array3f& u, const Array3f& v, const
 /// band's edge (WENO5 reads 3 cells). Inside the band, where the dense run's values are within the band
 /// too, the result equals advectLevelSet's up to the influence of the clamped far values; pair it with
 /// reinitializePde (narrowBand, the same or a smaller band) as for the dense run. Returns the substeps.
+/// A liquid's open domain sides, for advectLevelSetBand: where the flow enters the domain through an open
+/// side faster than `tolerance` (m/s) beside a liquid boundary cell, it brings air, not more of that
+/// liquid (PhysBAM's BOUNDARY_PHI_WATER; the tolerance there is g times a frame of 1/24 s). Wall sides
+/// carry no normal flow and keep the zero-gradient extension.
+struct OpenSideInflow {
+  DomainBoundary boundary{};
+  double tolerance = 0.0;
+};
+
+/// With `inflow`, the open sides' ghost values follow OpenSideInflow; without it, every side is a
+/// zero-gradient extension.
 int advectLevelSetBand(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
-                       Array3f& phi, LevelSetWorkspace& ws, double bandCells, double cfl = 0.5);
+                       Array3f& phi, LevelSetWorkspace& ws, double bandCells, double cfl = 0.5,
+                       const OpenSideInflow* inflow = nullptr);
 
 /// Moves the level set along its normal with the cell-centred speed V (world units per second, > 0
 /// moves the interface toward phi > 0, i.e. grows the inside): phi_t + V |grad phi| = 0, Godunov's

@@ -435,5 +435,74 @@ TEST(LevelSetAdvectionBand, AStillOrSlowFlowLeavesTheInterfaceInPlace) {
   }
 }
 
+// The open sides of a liquid (PhysBAM's BOUNDARY_PHI_WATER): a vertical sheet of liquid three cells thick
+// that spans the whole height of a domain whose top is open, in air falling at 1 m/s. Air comes in at the
+// top, so the sheet's top falls with the flow, as the top of the same sheet ending inside the domain does. With the top's zero-gradient extension alone the
+// sheet stays whole, as ball_pool.json's thread of liquid did: a y-invariant sheet that the inflow rebuilds
+// as fast as it falls. Flow leaving through the top, flow slower than the tolerance, and a wall top keep
+// the extension (the sheet stays whole).
+TEST(LevelSetAdvectionBand, AirFlowsInThroughAnOpenSideAndLiquidDoesNot) {
+  GridShape g;
+  g.nx = 16; g.ny = 32; g.nz = 4;
+  g.dx = 1.0 / 32;
+  const auto sheet = [&](double topY) {
+    Array3f phi;
+    phi.resize(g.nx, g.ny, g.nz);
+    for (int k = 0; k < g.nz; ++k)
+      for (int j = 0; j < g.ny; ++j)
+        for (int i = 0; i < g.nx; ++i) {
+          const Vec3d c = g.cellCenter(i, j, k);
+          phi(i, j, k) = float(std::max(std::abs(c.x() - 0.25) - 1.5 * g.dx, c.y() - topY));
+        }
+    return phi;
+  };
+  // The height of the sheet in its middle column: where phi crosses zero above its highest liquid cell.
+  const auto top = [&](const Array3f& phi) {
+    int j = -1;
+    for (int jj = 0; jj < g.ny; ++jj)
+      if (phi(8, jj, 1) < 0) j = jj;
+    if (j == g.ny - 1) return 1.0;
+    const double a = phi(8, j, 1), b = phi(8, j + 1, 1);
+    return (j + 0.5 + a / (a - b)) * g.dx;
+  };
+  const auto run = [&](const Array3f& phi0, double speed, BoundaryKind topSide, bool withInflow, int steps = 10) {
+    Array3f u, v, w, phi = phi0;
+    fillMac(g, u, v, w, [&](const Vec3d&) { return Vec3d(0, speed, 0); });
+    OpenSideInflow inflow;
+    inflow.boundary.fill(BoundaryKind::Wall);
+    inflow.boundary[3] = topSide;  // y+
+    inflow.tolerance = 9.81 / 24;
+    LevelSetWorkspace ws;
+    PdeReinitOptions ro;  // as the liquid does after each advection
+    ro.bandCells = 4;
+    ro.narrowBand = true;
+    for (int s = 0; s < steps; ++s) {
+      advectLevelSetBand(g, u, v, w, 0.025, phi, ws, 4.0, 0.5, withInflow ? &inflow : nullptr);
+      reinitializePde(g, phi, ws, ro);
+    }
+    return top(phi);
+  };
+  const Array3f whole = sheet(2.0), inside = sheet(0.875);
+  const double insideFall = 0.875 - run(inside, -1.0, BoundaryKind::Wall, true);
+  const double openFall = 1.0 - run(whole, -1.0, BoundaryKind::Open, true);
+  // The speed once the new top has formed, from 0.15 s to 0.4 s.
+  const double speed = (run(whole, -1.0, BoundaryKind::Open, true, 6) - run(whole, -1.0, BoundaryKind::Open, true, 16)) / 0.25;
+  const double extended = run(whole, -1.0, BoundaryKind::Open, false), leaving = run(whole, 1.0, BoundaryKind::Open, true);
+  const double slow = run(whole, -0.2, BoundaryKind::Open, true), walled = run(whole, -1.0, BoundaryKind::Wall, true);
+  std::printf("[open top] in 0.25 s at 1 m/s down the sheet's top falls %.3f m from the open top, %.3f m from inside the "
+              "domain (the flow: 0.25), then at %.3f m/s; it stays at %.3f with a zero-gradient top, %.3f with the flow "
+              "leaving, %.3f below the tolerance, %.3f under a wall\n",
+              openFall, insideFall, speed, extended, leaving, slow, walled);
+  // The new top forms a cell or two late (measured 2.0 cells: the first substeps' tip at the boundary,
+  // where the reinitialization sees a zero-gradient side), then falls with the flow.
+  EXPECT_NEAR(insideFall, 0.25, 0.1 * g.dx);
+  EXPECT_NEAR(openFall, insideFall, 2.5 * g.dx);
+  EXPECT_NEAR(speed, 1.0, 0.05);
+  EXPECT_DOUBLE_EQ(extended, 1.0);
+  EXPECT_DOUBLE_EQ(leaving, 1.0);
+  EXPECT_DOUBLE_EQ(slow, 1.0);
+  EXPECT_DOUBLE_EQ(walled, 1.0);
+}
+
 }  // namespace
 }  // namespace mb
