@@ -9,6 +9,7 @@
 #include <vector>
 #include <algorithm>
 
+#include "components/fluid_domain.h"
 #include "components/liquid.h"
 #include "components/mac_velocity.h"
 #include "engine/core/simulation.h"
@@ -64,6 +65,55 @@ TEST(Liquid, StillPoolStaysStill) {
   std::printf("still pool: max |u| over 100 steps %.3g m/s = %.3g sqrt(g h); volume %+.3g%%\n", vmax, vmax / scale,
               100 * (sim.stepFrame().liquidVolume / v0 - 1));
   EXPECT_LT(vmax, 1e-3 * scale);
+}
+
+// A column of water standing on a pool and reaching up through the tank's open top falls into the pool:
+// from 0.4 s on (free fall from the top takes 0.45 s; the column's top leaves the top at once) no liquid is
+// left in the upper half of the tank, and at 0.5 s the tank holds the liquid it started with (level set +
+// spray, within the 2% a 24-cell tank loses to the numerics in that time). Air flows in at the top, not
+// liquid (OpenSideInflow): with the top's zero-gradient extension alone the column hung from the top while
+// it fell, fed by its own inflow, and the tank kept filling (ball_pool.json's splash jet left such a
+// thread). Later, the impact throws a jet back up to the top at 18 m/s (faces after 0.55 s; not checked).
+TEST(Liquid, AColumnReachingTheOpenTopFallsIntoThePoolAndNothingMoreComesIn) {
+  SceneDef s;
+  s.name = "column";
+  s.fps = 24;
+  s.frames = 12;  // 0.5 s
+  s.fluid.size = Vec3d(1, 1, 1);
+  s.fluid.resolution = 24;
+  s.fluid.boundary.fill(BoundaryKind::Wall);
+  s.fluid.boundary[int(Side::YMax)] = BoundaryKind::Open;
+  LiquidDef& l = s.liquid.emplace();
+  ShapeDef pool, column, both;
+  pool.kind = column.kind = ShapeKind::Box;
+  pool.center = Vec3d(0.5, -0.7, 0.5);  // up to 0.3 m, wider than the tank
+  pool.halfExtents = Vec3d(1.0, 1.0, 1.0);
+  column.center = Vec3d(0.5, 1.0, 0.5);  // 0.125 m square, from the pool to beyond the top
+  column.halfExtents = Vec3d(0.0625, 0.75, 0.0625);
+  both.kind = ShapeKind::Union;
+  both.children = {pool, column};
+  l.shape = both;
+  l.particlesPerCell = 16;
+  Simulation sim(s);
+  const GridShape& g = sim.world().require<FluidDomain>(sim.fluid()).shape;
+  const Array3f& phi = sim.world().require<LiquidLevelSet>(sim.fluid()).phi;
+  const double v0 = liquidVolume(sim.world(), sim.fluid());
+  int upper = 0;  // liquid cells in the upper half, summed over the frames from 0.4 s
+  double vmax = 0;
+  while (sim.frame() < s.frames) {
+    const FrameReport rep = sim.stepFrame();
+    vmax = std::max(vmax, rep.maxVelocity);
+    if (rep.time < 0.4) continue;
+    for (int k = 0; k < g.nz; ++k)
+      for (int j = g.ny / 2; j < g.ny; ++j)
+        for (int i = 0; i < g.nx; ++i) upper += phi(i, j, k) < 0;
+  }
+  const double v = liquidVolume(sim.world(), sim.fluid()) + sprayVolume(sim.world(), sim.fluid(), l.particlesPerCell);
+  std::printf("column into the pool: liquid cells in the upper half from 0.4 s %d, liquid + spray at 0.5 s %+.2f%% of "
+              "the start (pool 0.3 m^3 + column 0.0109 m^3), fastest face %.1f m/s (the fall from the top: 4.4)\n",
+              upper, 100 * (v / v0 - 1), vmax);
+  EXPECT_EQ(upper, 0);
+  EXPECT_NEAR(v / v0, 1.0, 0.02);
 }
 
 // What one dam-break run (32 x 16 x 16, the shipped scene's 2 s) did to the liquid's volume, relative to the
