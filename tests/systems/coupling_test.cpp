@@ -468,10 +468,10 @@ TEST(TwoWayCoupling, ABallOnTheFloorRisesAsFastAsOneInMidWater) {
 
 TEST(TwoWayCoupling, HeavyBallSinksToTheFloorAndLightBallRisesToTheSurface) {
   // Radius 0.15 m, starting at 0.4 m in water 0.8 m deep. The light one reaches the surface after about
-  // 0.25 s at 2.8 m/s and jumps out 0.5 m, as a real one would; it does not come to float: at its second
-  // crossing of the surface the coupling pushes it out far harder (4.8 m/s, then 17 m/s on re-entry),
-  // the free surface's weak point of the paper's solve (the body's cells are a fluid beside Dirichlet
-  // air), so only the rise is checked.
+  // 0.25 s at 2.8 m/s and jumps out 0.5 m, as a real one would; it does not come to float: it re-enters at
+  // 3 m/s and is thrown out as high again (open, issue 11: it loses no height to its splash; the force
+  // coupling is explicit, and the ball is lighter than the water it drags along), so only the rise is
+  // checked.
   const double heavy = ballHeightAfter(2000, 1.5);
   const double light = ballHeightAfter(200, 0.25);
   std::printf("after 1.5 s a ball of density 2000 is at %.3f m (the floor at 0: at rest on it, 0.15); after 0.25 s one "
