@@ -15,6 +15,7 @@
 
 #include "engine/core/parallel.h"
 #include "engine/io/atomic_file.h"
+#include "engine/io/vdb_io.h"
 
 namespace mb {
 namespace fs = std::filesystem;
@@ -147,6 +148,9 @@ void meshToLevelSetImpl(const TriangleMesh& mesh, const GridShape& g, int bandCe
 
 void meshToLevelSet(const TriangleMesh& mesh, const GridShape& g, int bandCells, Array3f& phi) {
   if (bandCells < 1) throw std::invalid_argument("meshToLevelSet: bandCells must be >= 1");
+  if (!(g.dx >= kVdbMinVoxelSize))
+    throw std::invalid_argument("meshToLevelSet: a voxel of " + std::to_string(g.dx) + " m is under the " +
+                                std::to_string(kVdbMinVoxelSize) + " m OpenVDB can transform");
   // OpenVDB's mesh-to-volume loops and the grid's destruction: see serialUnderTsan.
   serialUnderTsan([&] { meshToLevelSetImpl(mesh, g, bandCells, phi); });
 }

@@ -34,7 +34,7 @@ void writeObj(const std::filesystem::path& path, const TriangleMesh& mesh);
 /// Signed distance of a closed mesh at the cell centres of g into phi (resized to nx*ny*nz): exact within
 /// bandCells cells of the surface (OpenVDB meshToLevelSet, half width bandCells voxels, voxel centres on
 /// the cell centres), +-bandCells * dx beyond it (inside negative). Parallel dense copy. Throws
-/// std::invalid_argument for an index out of range or bandCells < 1.
+/// std::invalid_argument for an index out of range, bandCells < 1 or dx under kVdbMinVoxelSize.
 void meshToLevelSet(const TriangleMesh& mesh, const GridShape& g, int bandCells, Array3f& phi);
 
 }  // namespace mb

@@ -19,6 +19,12 @@
 
 namespace mb {
 
+/// The smallest voxel OpenVDB's linear transforms accept: its ScaleMap refuses a scale whose determinant
+/// dx^3 is under 3e-15 ("Non-zero scale values required"), dx = 1.44e-5 m; rounded up. The scene loader
+/// refuses finer fluid grids and mesh voxels (naming the field), since a frame or a mesh's distance could
+/// not be made at that scale.
+constexpr double kVdbMinVoxelSize = 1.5e-5;
+
 /// One cell-centred scalar field to write (shape nx*ny*nz).
 struct VdbScalarView {
   std::string name;              ///< the grid's name in the file ("density", "surface", ...)

@@ -1,5 +1,7 @@
 #include "engine/scene/scene_def.h"
 
+#include "engine/io/vdb_io.h"
+
 #include <cctype>
 #include <cmath>
 
@@ -122,6 +124,9 @@ void validate(const SceneDef& s) {
   const GridShape g = f.shape();
   if (g.ny < 1 || g.nz < 1) throw SceneError("/fluid/size", "gives fewer than one cell along y or z at this resolution");
   if (double(g.nx) * g.ny * g.nz > 1.2e9) throw SceneError("/fluid/resolution", "too many cells (over 1.2e9)");
+  if (!(g.dx >= kVdbMinVoxelSize))
+    throw SceneError("/fluid/resolution", "gives cells of " + std::to_string(g.dx) + " m, under the " +
+                                              std::to_string(kVdbMinVoxelSize) + " m the OpenVDB frames can hold");
   positive(f.density, "/fluid/density");
   positive(f.ambientTemperature, "/fluid/ambient_temperature");
   nonNegative(f.vorticity, "/fluid/vorticity");

@@ -3,6 +3,7 @@
 #include <nlohmann/json.hpp>
 
 #include "engine/io/mesh_to_levelset.h"
+#include "engine/io/vdb_io.h"
 
 #include <cmath>
 #include <fstream>
@@ -111,6 +112,8 @@ std::shared_ptr<const ShapeMesh> readMeshShape(Reader& r, const std::string& pat
   r.integer("band", m->band);
   if (!(m->scale > 0)) throw SceneError(path + "/scale", "must be positive");
   if (!(m->voxelSize > 0)) throw SceneError(path + "/voxel_size", "missing or not positive: the spacing of the mesh's distance grid (m)");
+  if (m->voxelSize < kVdbMinVoxelSize)
+    throw SceneError(path + "/voxel_size", "under " + std::to_string(kVdbMinVoxelSize) + " m, the smallest voxel OpenVDB meshes at");
   if (m->band < 1 || m->band > 64) throw SceneError(path + "/band", "must be in 1..64");
   std::filesystem::path f(file);
   if (f.is_relative()) f = gSceneDir / f;

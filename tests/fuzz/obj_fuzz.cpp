@@ -10,6 +10,7 @@
 #include <limits>
 
 #include "engine/io/mesh_to_levelset.h"
+#include "engine/io/vdb_io.h"
 #include "tests/fuzz/fuzz_file.h"
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
@@ -31,6 +32,9 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   const int band = 2;
   mb::GridShape g;
   g.dx = extent / 8;
+  // The loader refuses voxels OpenVDB cannot transform (under kVdbMinVoxelSize, naming voxel_size);
+  // meshToLevelSet throws std::invalid_argument for them (MeshToLevelSet.AVoxelOpenVdbCannotTransformIsRefused).
+  if (g.dx < mb::kVdbMinVoxelSize) return 0;
   g.origin = lo - mb::Vec3d::Constant((band + 1) * g.dx);
   const mb::Vec3d cells = ((hi - lo) / g.dx).array().ceil() + 2.0 * (band + 1);
   g.nx = int(cells.x());

@@ -3,6 +3,7 @@
 // signed distance in the band (the cube to 1e-4 dx, the sphere to 0.05 dx) and the clamp beyond it;
 // malformed files are refused.
 #include "engine/io/mesh_to_levelset.h"
+#include "engine/io/vdb_io.h"
 
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -158,6 +159,32 @@ TEST(MeshToLevelSet, MalformedObjIsRefusedWithTheLine) {
   EXPECT_THROW(readObj(dir / "bad3.obj"), IoError);
   EXPECT_THROW(readObj(dir / "missing.obj"), IoError);
   fs::remove_all(dir);
+}
+
+// OpenVDB's transforms refuse voxels under kVdbMinVoxelSize (1.44e-5 m: a scale whose determinant is under
+// 3e-15), throwing its ArithmeticError. The OBJ fuzzer found that escaping meshToLevelSet for a mesh
+// 1.2e-12 m across on its 8-cell grid (tests/fuzz/regressions/obj/): such a voxel is now refused up front
+// with std::invalid_argument, which the scene loader's voxel_size check never lets through. A voxel at
+// the limit works.
+TEST(MeshToLevelSet, AVoxelOpenVdbCannotTransformIsRefused) {
+  const TriangleMesh tiny = readObj(std::filesystem::path(MELTBURN_SOURCE_DIR) /
+                                    "tests/fuzz/regressions/obj/mesh_under_openvdbs_smallest_voxel.obj");
+  ASSERT_FALSE(tiny.triangles.empty());
+  GridShape g;
+  g.nx = g.ny = g.nz = 8;
+  g.dx = 1.2e-12 / 8;
+  Array3f phi;
+  EXPECT_THROW(meshToLevelSet(tiny, g, 2, phi), std::invalid_argument);
+  // A 0.1 mm cube at the smallest voxel: its centre is inside.
+  const fs::path dir = tempDir();
+  writeText(dir / "small.obj", boxObj(Vec3d::Zero(), Vec3d::Constant(1e-4)));
+  const TriangleMesh small = readObj(dir / "small.obj");
+  g.dx = kVdbMinVoxelSize;
+  g.nx = g.ny = g.nz = 12;
+  g.origin = Vec3d::Constant(-3 * g.dx);
+  ASSERT_NO_THROW(meshToLevelSet(small, g, 2, phi));
+  EXPECT_LT(phi(6, 6, 6), 0.0f);
+  EXPECT_GT(phi(0, 0, 0), 0.0f);
 }
 
 }  // namespace

@@ -313,6 +313,17 @@ TEST(SceneJson, AMeshShapeAtTheCellCapLoadsAndAFinerOneIsRefusedNamingItsVoxelSi
   expectError(scene("0.001"), "/kinematic_objects/0/shape/voxel_size");
 }
 
+// Scales OpenVDB cannot transform (kVdbMinVoxelSize, 1.5e-5 m) are refused at load, naming the field: a fluid
+// of 12.5 um cells used to run and then stop with exit 1 writing its first frame ("Non-zero scale values
+// required"), and a mesh voxel that small reached OpenVDB's exception.
+TEST(SceneJson, ScalesTheOpenVdbFilesCannotHoldAreRefusedNamingTheField) {
+  expectError(R"({"name": "t", "fluid": {"resolution": 8, "size": [1e-4, 1e-4, 1e-4]}})", "/fluid/resolution");
+  EXPECT_NO_THROW(parseScene(R"({"name": "t", "fluid": {"resolution": 8, "size": [1.2e-4, 1.2e-4, 1.2e-4]}})"));
+  expectError(R"({"name": "t", "fluid": {"resolution": 8, "size": [1, 1, 1]},
+    "kinematic_objects": [{"name": "k", "shape": {"type": "mesh", "file": "x.obj", "voxel_size": 1e-6}}]})",
+              "/kinematic_objects/0/shape/voxel_size");
+}
+
 // The preview's camera (issue 14): optional; position and look_at required inside it.
 TEST(SceneJson, CameraIsReadValidatedAndKeptInTheResolvedScene) {
   const SceneDef none = parseScene(kMinimal);
