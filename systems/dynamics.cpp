@@ -408,16 +408,15 @@ void checkSolidsInsideDomainWalls(World& world, const SceneDef& scene) {
   // throw the body across the domain in one step. A hundredth of a cell allows a body resting on a wall.
   const double tolerance = 0.01 * scene.fluid.shape().dx;
   const auto check = [&](const std::vector<Vec3f>& points, const std::string& path) {
-    for (const KinematicObject& wall : walls) {
+    std::size_t w = 0;  // domainWallObjects makes one plane per wall side, in side order
+    for (int side = 0; side < 6; ++side) {
+      if (scene.fluid.boundary[std::size_t(side)] != BoundaryKind::Wall) continue;
+      const KinematicObject& wall = walls[w++];
       double deepest = 0.0;
       for (const Vec3f& p : points) deepest = std::min(deepest, signedDistance(wall.shape, p.cast<double>()));
-      if (deepest < -tolerance) {
-        const Vec3d& n = wall.shape.axis;
-        const int d = std::abs(n.x()) > 0.5 ? 0 : std::abs(n.y()) > 0.5 ? 1 : 2;
-        const std::string side = std::string(1, "xyz"[d]) + (n[d] > 0 ? "-" : "+");
-        throw SceneError(path, "starts " + std::to_string(-deepest) + " m beyond the fluid domain's " + side +
+      if (deepest < -tolerance)
+        throw SceneError(path, "starts " + std::to_string(-deepest) + " m beyond the fluid domain's " + kSideNames[side] +
                                    " wall (/fluid/boundary), which the moving solids collide with; move it inside or make that side open");
-      }
     }
   };
   for (const Entity e : world.owners<SolidMotion>()) {

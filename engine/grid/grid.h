@@ -34,6 +34,8 @@ enum class Side : int { XMin = 0, XMax = 1, YMin = 2, YMax = 3, ZMin = 4, ZMax =
 /// velocity). Open: free in- and outflow at ambient pressure (Dirichlet p = 0 in the ghost cell).
 enum class BoundaryKind : std::uint8_t { Wall = 0, Open = 1 };
 using DomainBoundary = std::array<BoundaryKind, 6>;
+/// The sides' names in scene files (/fluid/boundary), in Side order.
+inline constexpr const char* kSideNames[6] = {"x-", "x+", "y-", "y+", "z-", "z+"};
 
 /// The kind of each cell for the pressure solve. Fluid cells carry an unknown; Solid cells are
 /// obstacles (Neumann, their faces take the solid's velocity); Air cells are at p = 0 (free surface).

@@ -130,8 +130,11 @@ void meshToLevelSetImpl(const TriangleMesh& mesh, const GridShape& g, int bandCe
   const Vec3d c0 = g.cellCenter(0, 0, 0);
   xf->postTranslate(openvdb::Vec3d(c0.x(), c0.y(), c0.z()));
   const float band = float(bandCells * g.dx);
-  phi.resize(g.nx, g.ny, g.nz, band);
-  if (tris.empty()) return;
+  if (tris.empty()) {
+    phi.resize(g.nx, g.ny, g.nz, band);
+    return;
+  }
+  phi.resize(g.nx, g.ny, g.nz);  // every cell is written by the copy below
   openvdb::FloatGrid::Ptr grid = openvdb::tools::meshToLevelSet<openvdb::FloatGrid>(*xf, points, tris, float(bandCells));
   // The band is enforced on the tree, where it is narrow: inactive voxels and tiles become exactly +-band
   // (the sign-flooded background), active ones are clamped to it (OpenVDB's values reach the band edge but

@@ -231,7 +231,6 @@ json shapeToJson(const ShapeDef& s) {
   return j;
 }
 
-const char* kSideNames[6] = {"x-", "x+", "y-", "y+", "z-", "z+"};
 
 void readFluid(const json& j, FluidDef& f) {
   Reader r(j, "/fluid");
