@@ -257,6 +257,7 @@ struct MgpcgSolver::Impl {
   CholmodSolver coarse;  // the coarsest level's exact solve (SuiteSparse), factored once at setup
   std::vector<std::size_t> coarseCells;  // unknown -> cell
   std::vector<double> coarseB, coarseX;
+  std::vector<LowRankTerm> lowRank;  // J^T C J terms of the operator (Fluid columns only)
   // CG vectors.
   Array3d r, p, q;
   std::vector<double> partials;
@@ -560,6 +561,7 @@ void MgpcgSolver::setup(const Array3u8& kind, const DomainBoundary& boundary, co
   setOptions(options);
   Impl& m = *impl_;
   m.ready = false;
+  m.lowRank.clear();
   // Levels are rebuilt in place: for an unchanged grid shape their buffers keep their allocations (a new
   // cell-kind pattern, e.g. a moving solid, then costs no fresh pages).
   std::size_t count = 0;
@@ -649,6 +651,52 @@ void MgpcgSolver::applyPreconditioner(const Array3d& r, Array3d& z) {
   for (std::size_t c = 0; c < L0.sys.cellCount(); ++c) z.data[c] = double(L0.x.data[c]);
 }
 
+void MgpcgSolver::setLowRank(std::vector<LowRankTerm> terms) {
+  Impl& m = *impl_;
+  if (!m.ready) throw std::logic_error("MgpcgSolver::setLowRank before setup");
+  const std::uint8_t* kind = m.levels[0].sys.kind.ptr();
+  const std::size_t n = m.levels[0].sys.cellCount();
+  for (LowRankTerm& t : terms) {
+    std::size_t k = 0;
+    for (std::size_t c = 0; c < t.cells.size(); ++c) {
+      if (t.cells[c] >= n) throw std::invalid_argument("MgpcgSolver::setLowRank: a cell outside the grid");
+      if (kind[t.cells[c]] != kFluid) continue;
+      t.cells[k] = t.cells[c];
+      t.J[k++] = t.J[c];
+    }
+    t.cells.resize(k);
+    t.J.resize(k);
+  }
+  m.lowRank = std::move(terms);
+}
+
+namespace {
+
+// y += J^T C J x over the terms; returns x . (J^T C J x). Serial and in a fixed order (the terms' supports
+// are a body's surface cells, small beside the grid): the same sums at any thread count.
+double applyLowRank(const std::vector<LowRankTerm>& terms, const double* x, double* y) {
+  double xy = 0.0;
+  for (const LowRankTerm& t : terms) {
+    double a[6] = {0, 0, 0, 0, 0, 0};
+    for (std::size_t c = 0; c < t.cells.size(); ++c)
+      for (int d = 0; d < 6; ++d) a[d] += t.J[c][std::size_t(d)] * x[t.cells[c]];
+    double ca[6];
+    for (int d = 0; d < 6; ++d) {
+      ca[d] = 0.0;
+      for (int e = 0; e < 6; ++e) ca[d] += t.C[std::size_t(6 * d + e)] * a[e];
+      xy += a[d] * ca[d];
+    }
+    for (std::size_t c = 0; c < t.cells.size(); ++c) {
+      double s = 0.0;
+      for (int d = 0; d < 6; ++d) s += t.J[c][std::size_t(d)] * ca[d];
+      y[t.cells[c]] += s;
+    }
+  }
+  return xy;
+}
+
+}  // namespace
+
 MgpcgStats MgpcgSolver::solve(const Array3d& bIn, Array3d& xOut) {
   Impl& m = *impl_;
   if (!m.ready) throw std::logic_error("MgpcgSolver::solve before setup");
@@ -708,7 +756,7 @@ MgpcgStats MgpcgSolver::solve(const Array3d& bIn, Array3d& xOut) {
   while (it < m.opt.maxIterations) {
     ++it;
     // q = A p and p.q, row by row (the row is still in cache for the dot).
-    const double pq = m.blockSum(rows, rowGrain, [&](std::size_t r0, std::size_t r1) {
+    const double pqGrid = m.blockSum(rows, rowGrain, [&](std::size_t r0, std::size_t r1) {
       double acc[4] = {0, 0, 0, 0};
       for (std::size_t r = r0; r < r1; ++r) {
         const StencilRow<double> R = stencilRow(s, static_cast<const double*>(p), r);
@@ -722,6 +770,7 @@ MgpcgStats MgpcgSolver::solve(const Array3d& bIn, Array3d& xOut) {
       }
       return (acc[0] + acc[1]) + (acc[2] + acc[3]);
     });
+    const double pq = pqGrid + applyLowRank(m.lowRank, p, q);
     if (!std::isfinite(pq) || !std::isfinite(rho)) { st.finite = false; break; }
     if (pq <= 0.0) break;  // p = 0 in the A-norm: nothing left to reduce
     const double alpha = rho / pq;
@@ -742,6 +791,7 @@ MgpcgStats MgpcgSolver::solve(const Array3d& bIn, Array3d& xOut) {
     if (relRes <= m.opt.tolerance) {
       // Check the true residual (the recursive one drifts); continue from it if it is not yet small enough.
       applyPoisson(s, static_cast<const double*>(x), q);
+      applyLowRank(m.lowRank, x, q);
       parallelBlocks(n, kVectorBlock, [&](std::size_t a, std::size_t e) {
         for (std::size_t c = a; c < e; ++c) r[c] = (kind[c] == kFluid ? b[c] : 0.0) - q[c];
       });
@@ -771,6 +821,7 @@ MgpcgStats MgpcgSolver::solve(const Array3d& bIn, Array3d& xOut) {
   if (st.finite && !st.converged) {
     // Report the true residual also when the iteration limit stopped us.
     applyPoisson(s, static_cast<const double*>(x), q);
+    applyLowRank(m.lowRank, x, q);
     parallelBlocks(n, kVectorBlock, [&](std::size_t a, std::size_t e) {
       for (std::size_t c = a; c < e; ++c) r[c] = (kind[c] == kFluid ? b[c] : 0.0) - q[c];
     });

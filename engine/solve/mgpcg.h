@@ -29,9 +29,22 @@
 #include "engine/grid/grid.h"
 #include "engine/solve/poisson.h"
 
+#include <array>
+#include <cstdint>
 #include <memory>
+#include <vector>
 
 namespace mb {
+
+/// A symmetric positive semi-definite low-rank addition J^T C J to the Poisson operator: J is 6 x cells,
+/// given by its nonzero columns (`cells`, and 6 values per cell in `J`), C a symmetric 6 x 6 matrix
+/// (row-major). The variational rigid-body coupling (engine/fluid/coupling.h) adds one per body: the
+/// body's six velocities, eliminated, couple every cell around it.
+struct LowRankTerm {
+  std::vector<std::uint32_t> cells;
+  std::vector<std::array<double, 6>> J;
+  std::array<double, 36> C{};
+};
 
 /// Knobs of the MGPCG solve.
 struct MgpcgOptions {
@@ -84,6 +97,11 @@ class MgpcgSolver {
   /// first (so x solves the compatible problem and has mean zero there). x is resized and overwritten
   /// (starts from zero: no dependence on history). Throws std::logic_error if setup() has not been called.
   MgpcgStats solve(const Array3d& b, Array3d& x);
+
+  /// Low-rank terms added to the operator of the next solve() calls (until replaced; setup() clears them).
+  /// Columns at cells that are not unknowns (Fluid) are ignored. The V-cycle does not see them: CG takes
+  /// a few more iterations per term (at most its rank in exact arithmetic).
+  void setLowRank(std::vector<LowRankTerm> terms);
 
   /// Changes tolerance / iteration limit / smoothing without a new setup (coarsestMaxCells needs setup()).
   void setOptions(const MgpcgOptions& options);

@@ -730,3 +730,77 @@ TEST(MgpcgWeighted, BitIdenticalAtOneAndTwoThreads) {
 
 }  // namespace
 }  // namespace mb
+
+namespace mb {
+namespace {
+
+// The low-rank term of the variational rigid coupling: with J^T C J added (here two random dense-ish
+// 6-column blocks on a band of cells around the sphere, C symmetric positive definite), the solution
+// satisfies (A + sum J^T C J) x = b to the tolerance, checked independently, takes about a rank's worth
+// more iterations than A alone, and is not A's solution.
+TEST(Mgpcg, LowRankTermIsPartOfTheOperator) {
+  const int n = 32;
+  const Array3u8 kind = sphereKinds(n, n, n, n / 6.0);
+  const DomainBoundary bc = wallsOpenTop();
+  const Array3d b = randomRhs(kind, 11);
+  std::mt19937 gen(5);
+  std::uniform_real_distribution<double> d(-1.0, 1.0);
+  std::vector<LowRankTerm> terms(2);
+  for (LowRankTerm& t : terms) {
+    for (std::uint32_t c = 0; c < kind.size(); c += 7) {
+      t.cells.push_back(c);
+      std::array<double, 6> j;
+      for (double& v : j) v = d(gen);
+      t.J.push_back(j);
+    }
+    Eigen::Matrix<double, 6, 6> G = Eigen::Matrix<double, 6, 6>::Random();
+    const Eigen::Matrix<double, 6, 6> C = 0.01 * (G * G.transpose() + Eigen::Matrix<double, 6, 6>::Identity());
+    for (int r = 0; r < 6; ++r)
+      for (int c = 0; c < 6; ++c) t.C[std::size_t(6 * r + c)] = C(r, c);
+  }
+  MgpcgSolver plain, coupled;
+  plain.setup(kind, bc);
+  coupled.setup(kind, bc);
+  coupled.setLowRank(terms);
+  Array3d x0, x;
+  const MgpcgStats s0 = plain.solve(b, x0);
+  const MgpcgStats st = coupled.solve(b, x);
+  ASSERT_TRUE(s0.converged);
+  ASSERT_TRUE(st.converged);
+  // Independent residual: A x by applyPoisson, the terms by hand over Fluid cells.
+  Array3d ax;
+  ax.resize(n, n, n, 0.0);
+  applyPoisson(coupled.system(), x.ptr(), ax.ptr());
+  for (const LowRankTerm& t : terms) {
+    double a[6] = {0, 0, 0, 0, 0, 0};
+    for (std::size_t c = 0; c < t.cells.size(); ++c)
+      if (kind.data[t.cells[c]] == kF)
+        for (int k = 0; k < 6; ++k) a[k] += t.J[c][std::size_t(k)] * x.data[t.cells[c]];
+    for (std::size_t c = 0; c < t.cells.size(); ++c) {
+      if (kind.data[t.cells[c]] != kF) continue;
+      for (int r = 0; r < 6; ++r)
+        for (int k = 0; k < 6; ++k) ax.data[t.cells[c]] += t.J[c][std::size_t(r)] * t.C[std::size_t(6 * r + k)] * a[k];
+    }
+  }
+  double rr = 0, bb = 0;
+  for (std::size_t c = 0; c < b.size(); ++c) {
+    if (kind.data[c] != kF) continue;
+    rr += (b.data[c] - ax.data[c]) * (b.data[c] - ax.data[c]);
+    bb += b.data[c] * b.data[c];
+  }
+  std::printf("low-rank term: %d iterations (A alone %d), relative residual %.2e, solution differs from A's by %.2e\n",
+              st.iterations, s0.iterations, std::sqrt(rr / bb), relativeDifference(x, x0));
+  EXPECT_LT(std::sqrt(rr / bb), 1e-6);
+  // Measured 23 against 7: the V-cycle does not see the rank-12 addition, which CG resolves in about a
+  // rank's worth of extra iterations (a rigid body's term has rank 6, and its columns are far smoother).
+  EXPECT_LE(st.iterations, s0.iterations + 24);
+  EXPECT_GT(relativeDifference(x, x0), 1e-3);
+  // A new setup drops the terms.
+  coupled.setup(kind, bc);
+  Array3d x1;
+  coupled.solve(b, x1);
+  EXPECT_LT(relativeDifference(x1, x0), 1e-12);
+}
+
+}  // namespace
+}  // namespace mb
