@@ -49,6 +49,7 @@ MgpcgStats solveCouplingPressure(const CouplingSolveInput& in, const MgpcgOption
     }
   });
   ws.solver.setup(kind, bc, options, in.liquidPhi, kGhostFluidThetaMin, in.weights);
+  if (in.rigid && !in.rigid->empty()) ws.solver.setLowRank(*in.rigid);
   const MgpcgStats st = ws.solver.solve(ws.rhs, ws.x);
   if (!st.finite) throw std::runtime_error("coupling pressure: the solve produced a non-finite residual");
   if (pressure.size() != g.cellCount()) pressure.resize(nx, ny, nz);
@@ -56,6 +57,152 @@ MgpcgStats solveCouplingPressure(const CouplingSolveInput& in, const MgpcgOption
     for (std::size_t c = b; c < e; ++c) pressure.data[c] = kind.data[c] == kFluid ? float(ws.x.data[c]) : 0.0f;
   });
   return st;
+}
+
+void addRigidCouplingBodies(const GridShape& g, const DomainBoundary& boundary, double rhoRef,
+                            const std::vector<RigidCouplingBody>& bodies, Array3u8& kind, FaceWeights& weights,
+                            Array3f& u, Array3f& v, Array3f& w, std::vector<LowRankTerm>& terms) {
+  terms.assign(bodies.size(), LowRankTerm{});
+  if (bodies.empty()) return;
+  const int n[3] = {g.nx, g.ny, g.nz};
+  Array3f* vel[3] = {&u, &v, &w};
+  Array3f* wt[3] = {&weights.x, &weights.y, &weights.z};
+  for (int a = 0; a < 3; ++a) {
+    const int fd[3] = {n[0] + (a == 0), n[1] + (a == 1), n[2] + (a == 2)};
+    if (vel[a]->nx != fd[0] || vel[a]->ny != fd[1] || vel[a]->nz != fd[2] || wt[a]->size() != vel[a]->size())
+      throw std::invalid_argument("addRigidCouplingBodies: face arrays of the wrong shape");
+  }
+  auto cellIndex = [&](int i, int j, int k) { return std::size_t(i) + std::size_t(g.nx) * (std::size_t(j) + std::size_t(g.ny) * std::size_t(k)); };
+  // The faces each body reaches, with their fractions; a face two bodies reach goes to the larger s.
+  struct Hit {
+    std::uint8_t axis;
+    std::uint32_t face;
+    std::uint32_t body;
+    float s;
+  };
+  std::vector<Hit> hits;
+  for (std::size_t b = 0; b < bodies.size(); ++b) {
+    const RigidCouplingBody& B = bodies[b];
+    if (!B.distance || !(B.mass > 0)) throw std::invalid_argument("addRigidCouplingBodies: a body without a distance or a positive mass");
+    for (int a = 0; a < 3; ++a) {
+      int lo[3], hi[3];
+      for (int d = 0; d < 3; ++d) {
+        // Face centres along d sit at integer (d == a) or half-integer offsets; a face within dx of the body.
+        const double off = d == a ? 0.0 : 0.5;
+        lo[d] = std::max(d == a ? 1 : 0, int(std::floor((B.lo[d] - g.origin[d]) / g.dx - off)) - 1);
+        hi[d] = std::min(d == a ? n[d] - 1 : n[d] - 1, int(std::ceil((B.hi[d] - g.origin[d]) / g.dx - off)) + 1);
+      }
+      const int fx = vel[a]->nx, fy = vel[a]->ny;
+      for (int k = lo[2]; k <= hi[2]; ++k)
+        for (int j = lo[1]; j <= hi[1]; ++j)
+          for (int i = lo[0]; i <= hi[0]; ++i) {
+            Vec3d x = g.origin + g.dx * Vec3d(i + 0.5, j + 0.5, k + 0.5);
+            x[a] -= 0.5 * g.dx;
+            const double s = std::clamp(0.5 - B.distance(x) / g.dx, 0.0, 1.0);
+            if (!(s > 0.0)) continue;
+            // Domain sides are excluded by the ranges (1 .. n - 1 along the axis); a Solid cell on either side
+            // keeps the face a wall.
+            int idx[3] = {i, j, k};
+            const std::size_t cHigh = cellIndex(idx[0], idx[1], idx[2]);
+            idx[a] -= 1;
+            const std::size_t cLow = cellIndex(idx[0], idx[1], idx[2]);
+            if (kind.data[cHigh] == kSolid || kind.data[cLow] == kSolid) continue;
+            hits.push_back({std::uint8_t(a), std::uint32_t(std::size_t(i) + std::size_t(fx) * (std::size_t(j) + std::size_t(fy) * std::size_t(k))),
+                            std::uint32_t(b), float(s)});
+          }
+    }
+  }
+  std::sort(hits.begin(), hits.end(), [](const Hit& x, const Hit& y) {
+    return x.axis != y.axis ? x.axis < y.axis : x.face != y.face ? x.face < y.face : x.s != y.s ? x.s > y.s : x.body < y.body;
+  });
+  std::vector<std::pair<std::uint32_t, std::array<double, 6>>> cols;
+  std::vector<std::vector<std::pair<std::uint32_t, std::array<double, 6>>>> perBody(bodies.size());
+  std::vector<std::uint32_t> touched;
+  for (std::size_t h = 0; h < hits.size(); ++h) {
+    if (h > 0 && hits[h].axis == hits[h - 1].axis && hits[h].face == hits[h - 1].face) continue;  // the larger s won
+    const Hit& H = hits[h];
+    const int a = H.axis;
+    const RigidCouplingBody& B = bodies[H.body];
+    const int fx = vel[a]->nx, fy = vel[a]->ny;
+    const int i = int(H.face % std::uint32_t(fx)), j = int((H.face / std::uint32_t(fx)) % std::uint32_t(fy)),
+              k = int(H.face / (std::uint32_t(fx) * std::uint32_t(fy)));
+    Vec3d x = g.origin + g.dx * Vec3d(i + 0.5, j + 0.5, k + 0.5);
+    x[a] -= 0.5 * g.dx;
+    const Vec3d r = x - B.centre;
+    const double s = H.s;
+    const double ub = (B.velocity + B.omega.cross(r))[a];
+    float& uf = vel[a]->data[H.face];
+    uf = float((1.0 - s) * double(uf) + s * ub);
+    wt[a]->data[H.face] = float((1.0 - s) * double(wt[a]->data[H.face]));
+    Vec3d e = Vec3d::Zero();
+    e[a] = 1.0;
+    const Vec3d m = r.cross(e);
+    int idx[3] = {i, j, k};
+    const std::uint32_t cHigh = std::uint32_t(cellIndex(idx[0], idx[1], idx[2]));
+    idx[a] -= 1;
+    const std::uint32_t cLow = std::uint32_t(cellIndex(idx[0], idx[1], idx[2]));
+    // Outward from the low cell +e, from the high cell -e.
+    perBody[H.body].push_back({cLow, {s * e[0], s * e[1], s * e[2], s * m[0], s * m[1], s * m[2]}});
+    perBody[H.body].push_back({cHigh, {-s * e[0], -s * e[1], -s * e[2], -s * m[0], -s * m[1], -s * m[2]}});
+    touched.push_back(cLow);
+    touched.push_back(cHigh);
+  }
+  const double scale = rhoRef * g.dx * g.dx * g.dx;
+  for (std::size_t b = 0; b < bodies.size(); ++b) {
+    auto& list = perBody[b];
+    std::stable_sort(list.begin(), list.end(), [](const auto& x, const auto& y) { return x.first < y.first; });
+    LowRankTerm& t = terms[b];
+    for (const auto& [c, jv] : list) {
+      if (!t.cells.empty() && t.cells.back() == c) {
+        for (int d = 0; d < 6; ++d) t.J.back()[std::size_t(d)] += jv[std::size_t(d)];
+      } else {
+        t.cells.push_back(c);
+        t.J.push_back(jv);
+      }
+    }
+    const RigidCouplingBody& B = bodies[b];
+    const Eigen::Matrix3d Iinv = B.inertia.inverse();
+    t.C.fill(0.0);
+    for (int d = 0; d < 3; ++d) t.C[std::size_t(7 * d)] = scale / B.mass;
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 3; ++c) t.C[std::size_t(6 * (3 + r) + 3 + c)] = scale * 0.5 * (Iinv(r, c) + Iinv(c, r));
+  }
+  // Unknowns whose every face is now closed (a body's inside) leave the system.
+  std::sort(touched.begin(), touched.end());
+  touched.erase(std::unique(touched.begin(), touched.end()), touched.end());
+  for (const std::uint32_t c : touched) {
+    if (kind.data[c] != kFluid) continue;
+    const int i = int(c % std::uint32_t(g.nx)), j = int((c / std::uint32_t(g.nx)) % std::uint32_t(g.ny)),
+              k = int(c / (std::uint32_t(g.nx) * std::uint32_t(g.ny)));
+    const int idx[3] = {i, j, k};
+    bool open = false;
+    for (int a = 0; a < 3 && !open; ++a)
+      for (int side = 0; side < 2 && !open; ++side) {
+        int f[3] = {i, j, k};
+        f[a] += side;
+        if (f[a] == 0 || f[a] == n[a]) {
+          open = boundary[std::size_t(2 * a + side)] == BoundaryKind::Open;
+          continue;
+        }
+        int nb[3] = {idx[0], idx[1], idx[2]};
+        nb[a] += side ? 1 : -1;
+        open = (*wt[a])(f[0], f[1], f[2]) > 0.0f && kind.data[cellIndex(nb[0], nb[1], nb[2])] != kSolid;
+      }
+    if (!open) kind.data[c] = kSolid;
+  }
+}
+
+RigidWrench rigidCouplingWrench(const GridShape& g, const LowRankTerm& term, const Array3f& pressure) {
+  RigidWrench out;
+  for (std::size_t c = 0; c < term.cells.size(); ++c) {
+    const double p = pressure.data[term.cells[c]];
+    const auto& J = term.J[c];
+    out.force += p * Vec3d(J[0], J[1], J[2]);
+    out.torque += p * Vec3d(J[3], J[4], J[5]);
+  }
+  out.force *= g.dx * g.dx;
+  out.torque *= g.dx * g.dx;
+  return out;
 }
 
 void PressureSampler::build(const CouplingSolveInput& in, const Array3f& pressure, const Array3f* surfacePhi) {

@@ -19,6 +19,7 @@
 /// level set says air; in a static obstacle the mean of its unknown neighbours; in the moving bodies'
 /// cells the solve's own pressure (the paper's interpolation).
 #include <array>
+#include <functional>
 #include <vector>
 
 #include "engine/grid/array3.h"
@@ -44,7 +45,49 @@ struct CouplingSolveInput {
   const Array3f* divergenceSource = nullptr;
   double dt = 0.0;
   double density = 1.0;  ///< rho_ref: the fluid's density (weights are rho_ref / rho_f)
+  /// Rigid bodies eliminated into the solve (addRigidCouplingBodies), one term per body; optional.
+  const std::vector<LowRankTerm>* rigid = nullptr;
 };
+
+/// A rigid body in the coupling solve the variational way (Batty, Bertails, Bridson 2007, "A fast
+/// variational framework for accurate solid-fluid coupling"; beyond the paper, which solves the body as
+/// a fluid of its density). The body keeps its six velocities: each face near it is shared between the
+/// fluid, by the part of its control volume outside the body, and the body, by the part inside, and the
+/// body's velocity after the solve, U = U_old + dt M^-1 F(p) with F the pressure's force and torque on
+/// it, is eliminated into the pressure equation as the low-rank term rho_ref dx^3 J^T M^-1 J (the same J
+/// gives the flux the body's motion pushes through each cell and the force that cell's pressure puts on
+/// the body, so the operator stays symmetric). A body of the paper's kind is free to deform inside the
+/// solve: a light one at the surface spreads over the water beside it, and its force is 5-12% short of
+/// its weight at its draft; this one is rigid in the solve as it is in the dynamics.
+struct RigidCouplingBody {
+  Vec3d centre = Vec3d::Zero();  ///< world centre of mass: the torque's reference
+  double mass = 0.0;             ///< kg
+  Eigen::Matrix3d inertia = Eigen::Matrix3d::Identity();  ///< kg m^2, world axes, about the centre
+  Vec3d velocity = Vec3d::Zero(), omega = Vec3d::Zero();  ///< u_old: the motion without the fluid's pressure
+  Vec3d lo = Vec3d::Zero(), hi = Vec3d::Zero();            ///< world bounds of the body
+  std::function<double(const Vec3d&)> distance;           ///< signed distance at a world point, < 0 inside
+};
+
+/// Puts rigid bodies into a coupling solve's arrays (a body's cells stay the fluid's: liquid or air by
+/// the level set the caller gives them). Each face within dx of a body gets the fraction of its control
+/// volume inside it, s = clamp(1/2 - phi / dx, 0, 1) with phi the body's distance at the face centre
+/// (exact for a flat surface parallel to the face, and its sum over a column of faces is the body's
+/// exact extent); a face two bodies reach goes to the one with the larger s. The face's weight becomes
+/// (1 - s) w and its u_old (1 - s) u_old + s (v + omega x r) . e_axis. Faces on a wall side and faces
+/// next to a Solid cell keep theirs (the body moves no fluid through a wall). Fluid cells whose faces are
+/// then all closed leave the unknowns (Solid). `terms` gets one LowRankTerm per body: per cell the sum
+/// over its faces of s [n, r x n] (n the cell's outward normal, r from the centre of mass to the face),
+/// C = rho_ref dx^3 M^-1.
+void addRigidCouplingBodies(const GridShape& g, const DomainBoundary& boundary, double rhoRef,
+                            const std::vector<RigidCouplingBody>& bodies, Array3u8& kind, FaceWeights& weights,
+                            Array3f& u, Array3f& v, Array3f& w, std::vector<LowRankTerm>& terms);
+
+/// The coupling pressure's force (N) and torque about the centre of mass (N m) on a body of
+/// addRigidCouplingBodies: dx^2 sum over its cells of p J.
+struct RigidWrench {
+  Vec3d force = Vec3d::Zero(), torque = Vec3d::Zero();
+};
+RigidWrench rigidCouplingWrench(const GridShape& g, const LowRankTerm& term, const Array3f& pressure);
 
 /// Buffers of the coupling solve, reused across substeps.
 struct CouplingWorkspace {

@@ -148,5 +148,94 @@ TEST(CouplingPressure, FloatingBodyAtItsDraftFeelsNearlyItsWeight) {
   EXPECT_LT(std::abs(err32), 0.06);
 }
 
+// The same tank, the body [lo, hi] of density rhoBody eliminated into the solve as a rigid body
+// (addRigidCouplingBodies): the cells inside it are the liquid's or air's by the level set, u_old g dt
+// everywhere and in the body (at rest, gravity alone predicted). Returns the solve's force on the body
+// (its y component; x, z and the torque are checked to vanish) and the iterations.
+double rigidBuoyancy(int n, double level, const Vec3d& lo, const Vec3d& hi, double rhoBody, int* iterations = nullptr) {
+  GridShape g;
+  g.nx = g.ny = g.nz = n;
+  g.dx = 1.0 / n;
+  const double dt = 0.01, rho = 1000, gy = -9.81;
+  Array3u8 kind;
+  kind.resize(n, n, n, kF);
+  Array3f phi;
+  phi.resize(n, n, n);
+  for (int k = 0; k < n; ++k)
+    for (int j = 0; j < n; ++j)
+      for (int i = 0; i < n; ++i) {
+        const std::size_t idx = std::size_t(i) + std::size_t(n) * (j + std::size_t(n) * k);
+        phi.data[idx] = float(g.cellCenter(i, j, k).y() - level);
+        kind.data[idx] = phi.data[idx] < 0 ? kF : kA;
+      }
+  Array3f u, v, w;
+  FaceWeights fw;
+  u.resize(n + 1, n, n);
+  v.resize(n, n + 1, n, float(gy * dt));
+  w.resize(n, n, n + 1);
+  fw.x.resize(n + 1, n, n, 1.0f);
+  fw.y.resize(n, n + 1, n, 1.0f);
+  fw.z.resize(n, n, n + 1, 1.0f);
+  const Vec3d c = 0.5 * (lo + hi), h = 0.5 * (hi - lo);
+  RigidCouplingBody body;
+  body.centre = c;
+  body.mass = rhoBody * 8 * h.prod();
+  body.inertia = Eigen::Matrix3d::Zero();
+  for (int a = 0; a < 3; ++a) body.inertia(a, a) = body.mass / 3 * (h.squaredNorm() - h[a] * h[a]);
+  body.velocity = Vec3d(0, gy * dt, 0);
+  body.lo = lo;
+  body.hi = hi;
+  body.distance = [c, h](const Vec3d& x) {
+    const Vec3d q = (x - c).cwiseAbs() - h;
+    return q.cwiseMax(0.0).norm() + std::min(q.maxCoeff(), 0.0);
+  };
+  DomainBoundary bc;
+  bc.fill(BoundaryKind::Wall);
+  bc[int(Side::YMax)] = BoundaryKind::Open;
+  std::vector<LowRankTerm> terms;
+  addRigidCouplingBodies(g, bc, rho, {body}, kind, fw, u, v, w, terms);
+  CouplingSolveInput in;
+  in.grid = &g;
+  in.kind = &kind;
+  in.boundary = bc;
+  in.weights = &fw;
+  in.u = &u;
+  in.v = &v;
+  in.w = &w;
+  in.liquidPhi = &phi;
+  in.dt = dt;
+  in.density = rho;
+  in.rigid = &terms;
+  CouplingWorkspace ws;
+  Array3f p;
+  MgpcgOptions opt;
+  opt.tolerance = 1e-8;
+  opt.maxIterations = 200;
+  const MgpcgStats st = solveCouplingPressure(in, opt, ws, p);
+  EXPECT_TRUE(st.converged);
+  if (iterations) *iterations = st.iterations;
+  const RigidWrench f = rigidCouplingWrench(g, terms[0], p);
+  EXPECT_NEAR(f.force.x(), 0.0, 1e-6 * std::abs(f.force.y()) + 1e-9);
+  EXPECT_NEAR(f.force.z(), 0.0, 1e-6 * std::abs(f.force.y()) + 1e-9);
+  EXPECT_LT(f.torque.norm(), 1e-6 * std::abs(f.force.y()) + 1e-9);
+  return f.force.y();
+}
+
+TEST(CouplingPressure, RigidBodyInTheSolveFloatsAtItsDraftAndConverges) {
+  // The box of FloatingBodyAtItsDraftFeelsNearlyItsWeight, rigid in the solve: at its Archimedes draft the
+  // force is its weight, to the fraction's accuracy at the box's edges, at every resolution, and the
+  // solve's own body at rest stays at rest (U = U_old + dt F / m = 0).
+  for (const int n : {16, 32, 64}) {
+    int its = 0;
+    const double weight = 500 * 9.81 * 0.4 * 0.16 * 0.4;
+    const double F = rigidBuoyancy(n, 0.5, Vec3d(0.3, 0.42, 0.3), Vec3d(0.7, 0.58, 0.7), 500, &its);
+    std::printf("rigid box at its draft, %d cells: force %.3f N vs its weight %.3f (%+.3f%%), %d iterations\n", n, F,
+                weight, 100 * (F / weight - 1), its);
+    // Measured +1.08% / +0.31% / +0.18% at 16 / 32 / 64 cells (the paper's solve: -4.76% / -4.87% / -11.63%).
+    EXPECT_NEAR(F / weight, 1.0, n == 16 ? 0.02 : 0.005);
+    EXPECT_LE(its, 20);
+  }
+}
+
 }  // namespace
 }  // namespace mb
