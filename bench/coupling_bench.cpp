@@ -1,7 +1,8 @@
 // Solid-fluid coupling (paper section VIII; systems/coupling.cpp): one substep of a 128^3 smoke jet with
 // the 20K-tetrahedron elastic torus, ten rigid ice cubes, or the draped cloth, with the coupling off, one
 // way (the solids as moving boundaries) and two way (plus the variable-density coupling solve and the
-// forces), at 1 and 2 threads. Reports the substep's wall time, the coupled systems' share, the coupling
+// forces; for the cubes also with the coupling solve seeing them rigid, coupling_rigid_solve "rigid"),
+// at 1 and 2 threads. Reports the substep's wall time, the coupled systems' share, the coupling
 // solve's iterations, and the ratio to the uncoupled substep measured in the same run.
 #include <benchmark/benchmark.h>
 
@@ -56,7 +57,8 @@ mb::SceneDef coupledScene(int which, int n, mb::CouplingKind coupling) {
   return s;
 }
 
-const char* kCouplingNames[] = {"auto", "none", "one_way", "two_way"};
+// Coupling arguments: the CouplingKind values, and 4: two way with the rigid coupling solve.
+const char* kCouplingNames[] = {"auto", "none", "one_way", "two_way", "two_way, rigid solve"};
 
 // Wall seconds per substep of the uncoupled scene, per (scene, n, threads), from the runs before.
 std::map<std::string, double>& uncoupled() {
@@ -66,10 +68,13 @@ std::map<std::string, double>& uncoupled() {
 
 void BM_CoupledSubstep(benchmark::State& state) {
   const int which = int(state.range(0)), n = int(state.range(1));
-  const auto coupling = mb::CouplingKind(state.range(2));
+  const bool rigidSolve = state.range(2) == 4;
+  const auto coupling = rigidSolve ? mb::CouplingKind::TwoWay : mb::CouplingKind(state.range(2));
   mb::SimulationOptions o;
   o.threads = int(state.range(3));
-  mb::Simulation sim(coupledScene(which, n, coupling), o);
+  mb::SceneDef scene = coupledScene(which, n, coupling);
+  scene.couplingRigidVariational = rigidSolve;
+  mb::Simulation sim(scene, o);
   for (int i = 0; i < 4; ++i) sim.stepFrame();  // the jet starts
   double wall = 0, coupled = 0, projection = 0, dynamics = 0;
   int frames = 0, iterations = 0, pressureIterations = 0;
@@ -96,16 +101,17 @@ void BM_CoupledSubstep(benchmark::State& state) {
   state.counters["pressure_iterations"] = pressureIterations;
   if (auto it = uncoupled().find(key); it != uncoupled().end()) state.counters["vs_uncoupled"] = perStep / it->second;
   state.SetLabel(std::string(which == 0 ? "torus" : which == 1 ? "10 rigid cubes" : "cloth") + ", " +
-                 kCouplingNames[int(coupling)]);
+                 kCouplingNames[state.range(2)]);
 }
 
-// Scenes 0 (torus) and 1 (cubes): none, one way, two way; 2 (cloth): none, one way (shells are boundaries
-// only). The uncoupled run of each comes first so that the ratio is from the same process.
+// Scenes 0 (torus) and 1 (cubes): none, one way, two way (the cubes also with the rigid solve); 2 (cloth):
+// none, one way (shells are boundaries only). The uncoupled run of each comes first so that the ratio is
+// from the same process.
 void args(benchmark::internal::Benchmark* b) {
   for (int threads : {1, 2})
     for (int which : {0, 1, 2})
-      for (int c : {1, 2, 3}) {
-        if (which == 2 && c == 3) continue;
+      for (int c : {1, 2, 3, 4}) {
+        if ((which == 2 && c >= 3) || (which != 1 && c == 4)) continue;
         b->Args({which, 128, c, threads});
       }
 }

@@ -23,8 +23,13 @@ struct CouplingForces {
   /// bodies (engine/fluid/coupling.h, pressureAccelerations; empty: no force this substep)
   std::vector<double> nodeFluidAccel;
   std::vector<double> nodeAccel;  ///< m/s^2, x y z per mesh node, the last step's (empty: gravity alone)
+  /// A rigid body solved rigid in the coupling solve (engine/fluid/coupling.h RigidCouplingBody): the
+  /// pressure's force (N), torque (N m) about `centre` and that centre (m), 9 values (empty: nodeForce
+  /// carries the force, or none this substep).
+  std::vector<double> wrench;
   void visitFields(FieldVisitor& out) {
     out.values("node_force", nodeForce, FieldRole::Transient);
+    out.values("wrench", wrench, FieldRole::Transient);
     out.values("node_fluid_accel", nodeFluidAccel, FieldRole::Transient);
     out.values("node_accel", nodeAccel, FieldRole::State);
   }

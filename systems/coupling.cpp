@@ -22,6 +22,8 @@
 #include "components/solver_stats.h"
 #include "engine/core/parallel.h"
 #include "engine/dynamics/kinematic.h"
+#include "engine/dynamics/rigid.h"
+#include "engine/levelset/extrapolate.h"
 #include "engine/fluid/coupling.h"
 #include "engine/fluid/solid_raster.h"
 #include "engine/levelset/shape.h"
@@ -292,7 +294,64 @@ struct CouplingBuffers {
   CouplingWorkspace solve;
   PressureSampler sampler;
   std::vector<Vec3d> vertexForce;
+  // Rigid bodies solved rigid: per owner id whether it is one, the densities couplingFaces sees (theirs 0),
+  // the bodies, their entities and terms, and each solid's signed distance (rebuilt when its mesh changes).
+  std::vector<std::uint8_t> rigidOwner;
+  std::vector<double> faceDensity;
+  std::vector<RigidCouplingBody> rigidBodies;
+  std::vector<Entity> rigidEntities;
+  std::vector<LowRankTerm> rigidTerms;
+  struct Sdf {
+    std::uint64_t version = ~std::uint64_t(0);
+    std::shared_ptr<RigidSdf> sdf;
+  };
+  std::vector<Sdf> sdf;  // per solid, in owners<SolidMesh>() order
+  CellExtensionWorkspace extension;
 };
+
+double surfaceArea(const std::vector<Vec3f>& x, const std::vector<std::array<int, 3>>& triangles) {
+  double a = 0.0;
+  for (const auto& t : triangles) {
+    const Vec3d p0 = x[std::size_t(t[0])].cast<double>();
+    a += 0.5 * (x[std::size_t(t[1])].cast<double>() - p0).cross(x[std::size_t(t[2])].cast<double>() - p0).norm();
+  }
+  return a;
+}
+
+// The volume the faces of one axis (y) share with a body in addRigidCouplingBodies: dx^3 sum of s.
+double fractionVolume(const GridShape& g, const RigidCouplingBody& B) {
+  int lo[3], hi[3];
+  const int n[3] = {g.nx, g.ny, g.nz};
+  for (int d = 0; d < 3; ++d) {
+    const double off = d == 1 ? 0.0 : 0.5;
+    lo[d] = std::max(0, int(std::floor((B.lo[d] - g.origin[d]) / g.dx - off)) - 1);
+    hi[d] = std::min(n[d] - (d == 1 ? 0 : 1), int(std::ceil((B.hi[d] - g.origin[d]) / g.dx - off)) + 1);
+  }
+  double v = 0.0;
+  for (int k = lo[2]; k <= hi[2]; ++k)
+    for (int j = lo[1]; j <= hi[1]; ++j)
+      for (int i = lo[0]; i <= hi[0]; ++i)
+        v += std::clamp(0.5 - B.distance(g.origin + g.dx * Vec3d(i + 0.5, j, k + 0.5)) / g.dx, 0.0, 1.0);
+  return v * g.dx * g.dx * g.dx;
+}
+
+// The rigid motion (v at `centre`, omega) that fits nodal velocities best in least squares: exact for
+// the velocities of a rigid body, which the predicted ones are.
+void fitRigidVelocity(const std::vector<Vec3f>& x, const std::vector<Vec3d>& v, const Vec3d& centre, Vec3d& V, Vec3d& omega) {
+  Eigen::Matrix<double, 6, 6> N = Eigen::Matrix<double, 6, 6>::Zero();
+  Eigen::Matrix<double, 6, 1> rhs = Eigen::Matrix<double, 6, 1>::Zero();
+  for (std::size_t i = 0; i < x.size(); ++i) {
+    const Vec3d r = x[i].cast<double>() - centre;
+    Eigen::Matrix<double, 3, 6> A;
+    A.leftCols<3>().setIdentity();
+    A.rightCols<3>() << 0, r.z(), -r.y(), -r.z(), 0, r.x(), r.y(), -r.x(), 0;  // omega x r = -[r]x omega
+    N += A.transpose() * A;
+    rhs += A.transpose() * v[i];
+  }
+  const Eigen::Matrix<double, 6, 1> U = N.ldlt().solve(rhs);
+  V = U.head<3>();
+  omega = U.tail<3>();
+}
 
 // Faces of one axis: u_old (u* of the fluid, or the solid's where a side is covered or a static
 // boundary) and the weight rho_ref / rho_face (rho_solid where a side is a moving body).
@@ -348,6 +407,7 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
   VelocityPrediction predict;
   predict.enabled = scene.couplingPredictVelocity;
   predict.gravity = scene.fluid.gravity;
+  const bool rigidVariational = scene.couplingRigidVariational;
   d.run = [=](World& w, const StepContext& ctx) {
     CouplingBuffers& b = *buf;
     const FluidDomain& dom = w.require<FluidDomain>(fluid);
@@ -361,9 +421,30 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
     const Array3f* phi = liquid ? &w.require<LiquidLevelSet>(fluid).phi : nullptr;
     b.kind = b.solids.cellKind;
     if (phi) b.phi = *phi;
+    // Rigid bodies solved rigid keep the fluid's cells (addRigidCouplingBodies shares the faces).
+    const std::vector<Entity>& solids = w.owners<SolidMesh>();
+    b.rigidOwner.assign(b.density.size(), 0);
+    b.faceDensity = b.density;
+    if (rigidVariational)
+      for (std::size_t o = 1; o <= solids.size() && o < b.density.size(); ++o)
+        if (b.density[o] > 0 && w.require<MaterialLevelSet>(solids[o - 1]).def.dynamics.kind == SolidMotionKind::Rigid) {
+          b.rigidOwner[o] = 1;
+          b.faceDensity[o] = 0.0;
+        }
+    // In a rigid body's cells the solve reads the liquid's level set where the faces are shared with it:
+    // there it must continue the free surface straight through the body (the linear extension), not hold
+    // the nearest liquid's value (the constant extension liquid_in_solids leaves in moving solids for the
+    // advection), which puts air and liquid side by side inside the body and so horizontal pressure
+    // differences across faces the body mostly covers: a melting ice cube took a torque about the vertical
+    // from them and tumbled.
+    if (phi && std::find(b.rigidOwner.begin(), b.rigidOwner.end(), std::uint8_t(1)) != b.rigidOwner.end())
+      extendIntoCells(g, b.solids.cellKind, std::uint8_t(CellKind::Solid), float(4 * g.dx), b.phi, b.extension);
     for (std::size_t c = 0; c < cells; ++c) {
       const std::uint16_t o = b.solids.owner[c];
-      if (o && b.density[o] > 0) {
+      if (o && b.rigidOwner[o]) {
+        if (dom.cellKind.data[c] == std::uint8_t(CellKind::Solid)) b.kind.data[c] = std::uint8_t(CellKind::Solid);
+        else b.kind.data[c] = std::uint8_t(!phi || b.phi.data[c] < 0 ? CellKind::Fluid : CellKind::Air);
+      } else if (o && b.density[o] > 0) {
         b.kind.data[c] = std::uint8_t(CellKind::Fluid);  // a moving body's cells are unknowns
         if (phi) b.phi.data[c] = 0.0f;                   // their faces to air are Dirichlet at the air centre
       } else if (phi && b.kind.data[c] != std::uint8_t(CellKind::Solid)) {
@@ -372,9 +453,9 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
     }
     const double rhoRef = dom.gasDensity;
     const MacVelocity& vel = w.require<MacVelocity>(fluid);
-    couplingFaces(g, 0, b.kind, b.solids.owner, b.density, rhoRef, vel.u, b.solids.u, b.u, b.weights.x);
-    couplingFaces(g, 1, b.kind, b.solids.owner, b.density, rhoRef, vel.v, b.solids.v, b.v, b.weights.y);
-    couplingFaces(g, 2, b.kind, b.solids.owner, b.density, rhoRef, vel.w, b.solids.w, b.w, b.weights.z);
+    couplingFaces(g, 0, b.kind, b.solids.owner, b.faceDensity, rhoRef, vel.u, b.solids.u, b.u, b.weights.x);
+    couplingFaces(g, 1, b.kind, b.solids.owner, b.faceDensity, rhoRef, vel.v, b.solids.v, b.v, b.weights.y);
+    couplingFaces(g, 2, b.kind, b.solids.owner, b.faceDensity, rhoRef, vel.w, b.solids.w, b.w, b.weights.z);
     if (b.solids.closedFaces) {
       // The shells' closed faces stay closed in the coupling solve, at the shell's velocity.
       const Array3f* closed[3] = {&b.solids.faces.x, &b.solids.faces.y, &b.solids.faces.z};
@@ -388,7 +469,64 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
             uo[a]->data[f] = us[a]->data[f];
           }
     }
+    b.rigidBodies.clear();
+    b.rigidEntities.clear();
+    b.sdf.resize(solids.size());
+    for (std::size_t o = 1; o < b.rigidOwner.size(); ++o) {
+      if (!b.rigidOwner[o]) continue;
+      const Entity e = solids[o - 1];
+      const SolidMesh& sm = w.require<SolidMesh>(e);
+      const SolidMotion& m = w.require<SolidMotion>(e);
+      const MaterialLevelSet& ls = w.require<MaterialLevelSet>(e);
+      // Melted away (nothing enclosed): no body, as in the dynamics.
+      if (sm.surface.triangles.empty() || !(sm.volume > 1e-12) || m.rigid.size() < 16 || sm.velocity.size() != sm.world.size()) continue;
+      CouplingBuffers::Sdf& sd = b.sdf[o - 1];
+      if (sd.version != sm.version || !sd.sdf) {
+        sd.sdf = std::make_shared<RigidSdf>(rigidSdf(ls));
+        sd.version = sm.version;
+      }
+      const MassProperties mp = surfaceMassProperties(sm.surface.vertices, sm.surface.triangles, ls.def.dynamics.density);
+      const Vec3d xr(m.rigid[0], m.rigid[1], m.rigid[2]), cOld(m.rigid[13], m.rigid[14], m.rigid[15]);
+      const Eigen::Quaterniond q = Eigen::Quaterniond(m.rigid[3], m.rigid[4], m.rigid[5], m.rigid[6]).normalized();
+      const Eigen::Matrix3d R = q.toRotationMatrix();
+      RigidCouplingBody body;
+      body.centre = xr + R * (mp.centre - cOld);
+      body.mass = mp.mass;
+      body.inertia = R * mp.inertia * R.transpose();
+      // u_old: the velocity predicted over the substep without the fluid's pressure, as rasterize's.
+      std::vector<Vec3d> nodeV(sm.velocity.size());
+      const CouplingForces* cf = w.get<CouplingForces>(e);
+      const bool accel = predict.enabled && cf && cf->nodeAccel.size() == 3 * nodeV.size();
+      for (std::size_t i = 0; i < nodeV.size(); ++i) {
+        nodeV[i] = sm.velocity[i].cast<double>();
+        if (accel) nodeV[i] += ctx.dt * Vec3d(cf->nodeAccel[3 * i], cf->nodeAccel[3 * i + 1], cf->nodeAccel[3 * i + 2]);
+        else if (predict.enabled) nodeV[i] += ctx.dt * predict.gravity;
+      }
+      fitRigidVelocity(sm.world, nodeV, body.centre, body.velocity, body.omega);
+      body.lo = Vec3d::Constant(1e300);
+      body.hi = Vec3d::Constant(-1e300);
+      for (const Vec3f& x : sm.surfaceWorld) {
+        body.lo = body.lo.cwiseMin(x.cast<double>());
+        body.hi = body.hi.cwiseMax(x.cast<double>());
+      }
+      const std::shared_ptr<const RigidSdf> sdf = sd.sdf;
+      const Eigen::Quaterniond qi = q.conjugate();
+      // The level set and the embedded surface the mass comes from are two discretizations of the body,
+      // and do not enclose the same volume: a melting ice cube's lattice level set (trilinear between its
+      // points) held 0.7% more than its embedded surface at the start and 4% more after 0.8 s, and
+      // floated that much too high. The level set is moved along its normal by the difference over the
+      // area, (V_faces - V_mass) / A, so the faces share the volume the weight is computed from.
+      const double area = surfaceArea(sm.surfaceWorld, sm.surface.triangles);
+      double offset = 0.0;
+      body.distance = [sdf, qi, xr, cOld](const Vec3d& x) { return rigidSdfDistance(*sdf, cOld + qi * (x - xr)); };
+      if (area > 0) offset = (fractionVolume(g, body) - mp.volume) / area;
+      body.distance = [sdf, qi, xr, cOld, offset](const Vec3d& x) { return rigidSdfDistance(*sdf, cOld + qi * (x - xr)) + offset; };
+      b.rigidBodies.push_back(std::move(body));
+      b.rigidEntities.push_back(e);
+    }
+    addRigidCouplingBodies(g, dom.boundary, rhoRef, b.rigidBodies, b.kind, b.weights, b.u, b.v, b.w, b.rigidTerms);
     CouplingSolveInput in;
+    in.rigid = &b.rigidTerms;
     in.grid = &g;
     in.kind = &b.kind;
     in.boundary = dom.boundary;
@@ -421,10 +559,26 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
       const SolidDynamicsDef& dyn = w.require<MaterialLevelSet>(e).def.dynamics;
       if (dyn.kind == SolidMotionKind::Deformable) {
         cf.nodeForce.clear();
+        cf.wrench.clear();
         pressureAccelerations(b.sampler, b.kind, g, dyn.density, sm.world, cf.nodeFluidAccel);
         continue;
       }
       cf.nodeFluidAccel.clear();
+      cf.wrench.clear();
+      if (b.rigidOwner.size() > 1) {
+        const auto it = std::find(b.rigidEntities.begin(), b.rigidEntities.end(), e);
+        if (it != b.rigidEntities.end()) {
+          const std::size_t r = std::size_t(it - b.rigidEntities.begin());
+          const RigidWrench f = rigidCouplingWrench(g, b.rigidTerms[r], b.pressure);
+          const Vec3d& c = b.rigidBodies[r].centre;
+          cf.wrench = {f.force.x(), f.force.y(), f.force.z(), f.torque.x(), f.torque.y(), f.torque.z(), c.x(), c.y(), c.z()};
+          cf.nodeForce.clear();
+          continue;
+        }
+        bool isRigidOwner = false;
+        for (std::size_t o = 1; o <= solids.size() && o < b.rigidOwner.size(); ++o) isRigidOwner = isRigidOwner || (b.rigidOwner[o] && solids[o - 1] == e);
+        if (isRigidOwner) { cf.nodeForce.clear(); continue; }  // melted away: no force
+      }
       surfacePressureForces(b.sampler, sm.surfaceWorld, sm.surface.triangles, b.vertexForce);
       cf.nodeForce.assign(3 * sm.mesh.nodeCount(), 0.0);
       for (std::size_t s = 0; s < b.vertexForce.size(); ++s) {

@@ -79,6 +79,8 @@ FemMaterial femMaterial(const SolidDynamicsDef& d) {
   return m;
 }
 
+}  // namespace
+
 // The rigid body's signed distance in material space: the analytic shape while nothing melts it, else
 // the material level set sampled at its lattice points (a cell-centred grid whose cell centres are the
 // points, so the rigid solver's trilinear lookup reads phi exactly there).
@@ -103,6 +105,8 @@ RigidSdf rigidSdf(const MaterialLevelSet& ls) {
       for (int i = 0; i < n.x(); ++i) s.phi(i, j, k) = ls.phi.atClamped(Vec3i(i, j, k));
   return s;
 }
+
+namespace {
 
 struct FemCache {
   std::uint64_t version = ~std::uint64_t(0);
@@ -255,12 +259,21 @@ void stepRigid(World& w, const std::vector<Entity>& rigid, DynamicsBuffers& buf,
   for (std::size_t r = 0; r < live.size(); ++r) {
     const CouplingForces* cf = w.get<CouplingForces>(rigid[live[r]]);
     const SolidMesh& sm = w.require<SolidMesh>(rigid[live[r]]);
-    if (!cf || cf->nodeForce.size() != 3 * sm.world.size()) continue;
+    if (!cf) continue;
     Vec3d F = Vec3d::Zero(), T = Vec3d::Zero();
-    for (std::size_t i = 0; i < sm.world.size(); ++i) {
-      const Vec3d f(cf->nodeForce[3 * i], cf->nodeForce[3 * i + 1], cf->nodeForce[3 * i + 2]);
-      F += f;
-      T += (sm.world[i].cast<double>() - B.x[r]).cross(f);
+    if (cf->wrench.size() == 9) {
+      // Force and torque of the rigid coupling solve, the torque moved to this body's centre of mass.
+      F = Vec3d(cf->wrench[0], cf->wrench[1], cf->wrench[2]);
+      T = Vec3d(cf->wrench[3], cf->wrench[4], cf->wrench[5]) +
+          (Vec3d(cf->wrench[6], cf->wrench[7], cf->wrench[8]) - B.x[r]).cross(F);
+    } else if (cf->nodeForce.size() == 3 * sm.world.size()) {
+      for (std::size_t i = 0; i < sm.world.size(); ++i) {
+        const Vec3d f(cf->nodeForce[3 * i], cf->nodeForce[3 * i + 1], cf->nodeForce[3 * i + 2]);
+        F += f;
+        T += (sm.world[i].cast<double>() - B.x[r]).cross(f);
+      }
+    } else {
+      continue;
     }
     const Eigen::Matrix3d R = B.q[r].normalized().toRotationMatrix();
     dV[r] = ctx.dt * F / B.mass[r];

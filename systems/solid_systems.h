@@ -39,6 +39,10 @@ SystemDesc makeSolidHeatSystem(const SceneDef& scene, Entity fluid,
 
 struct SolidMotion;
 class TetLocator;
+struct RigidSdf;
+/// A rigid solid's signed distance in material space (engine/dynamics/rigid.h): its analytic shape while
+/// it cannot melt, else its material level set on the lattice.
+RigidSdf rigidSdf(const MaterialLevelSet& ls);
 /// A rigid solid's placement from SolidMotion::rigid (x, q, v, omega, c; see components/solid_motion.h).
 SolidPlacement rigidPlacement(const std::vector<double>& rigid);
 /// World position of node i of a solid's mesh from its State: a rigid body's map, a deformable solid's

@@ -325,6 +325,12 @@ struct SceneDef {
   /// step's acceleration without the fluid's force (the paper's improvement, components/coupling_forces.h);
   /// false, its effective velocity alone (the method of Guendelman et al. 2005 that the paper improves).
   bool couplingPredictVelocity = true;
+  /// Two-way coupling's rigid bodies in the coupling solve: false, a fluid of their density (the paper's
+  /// section VIII, as for the deformable bodies); true, rigid (their six velocities eliminated into the
+  /// pressure equation with the faces shared by volume fraction, Batty, Bertails, Bridson 2007;
+  /// engine/fluid/coupling.h RigidCouplingBody): light bodies float at their draft, but a melting ice
+  /// cube starts to tumble in it (docs/VALIDATION.md), so it is not yet the default.
+  bool couplingRigidVariational = false;
   OutputDef output;
   std::optional<CameraDef> camera;      ///< the preview's camera (none: the domain framed from the front)
 };

@@ -626,6 +626,13 @@ SceneDef parseScene(const std::string& text) {
       throw SceneError("/coupling_u_old", "expected one of \"predicted\", \"effective\", got \"" + uold + "\"");
     s.couplingPredictVelocity = uold == "predicted";
   }
+  {
+    std::string rigid = s.couplingRigidVariational ? "rigid" : "fluid";
+    r.string("coupling_rigid_solve", rigid);
+    if (rigid != "rigid" && rigid != "fluid")
+      throw SceneError("/coupling_rigid_solve", "expected one of \"rigid\", \"fluid\", got \"" + rigid + "\"");
+    s.couplingRigidVariational = rigid == "rigid";
+  }
   if (const json* o = r.find("output")) {
     Reader ro(*o, "/output");
     ro.boolean("vdb", s.output.vdb);
@@ -675,6 +682,7 @@ std::string sceneToJson(const SceneDef& s) {
   const CouplingKind ck = resolvedCoupling(s);
   j["coupling"] = ck == CouplingKind::None ? "none" : ck == CouplingKind::OneWay ? "one_way" : "two_way";
   j["coupling_u_old"] = s.couplingPredictVelocity ? "predicted" : "effective";
+  j["coupling_rigid_solve"] = s.couplingRigidVariational ? "rigid" : "fluid";
   const FluidDef& f = s.fluid;
   json fl;
   fl["origin"] = v(f.origin);

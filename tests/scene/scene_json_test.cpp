@@ -152,6 +152,17 @@ TEST(SceneJson, PressureUnconvergedPolicy) {
   expectError(R"({"fluid": {"pressure": {"unconverged": true}}})", "/fluid/pressure/unconverged");
 }
 
+TEST(SceneJson, CouplingRigidSolve) {
+  const SceneDef s = parseScene(kMinimal);
+  EXPECT_FALSE(s.couplingRigidVariational);  // the paper's solve by default
+  EXPECT_NE(sceneToJson(s).find("\"coupling_rigid_solve\": \"fluid\""), std::string::npos) << sceneToJson(s);
+  const SceneDef r = parseScene(R"({"coupling_rigid_solve": "rigid"})");
+  EXPECT_TRUE(r.couplingRigidVariational);
+  EXPECT_TRUE(parseScene(sceneToJson(r)).couplingRigidVariational);
+  expectError(R"({"coupling_rigid_solve": "variational"})", "/coupling_rigid_solve");
+  expectError(R"({"coupling_rigid_solve": 1})", "/coupling_rigid_solve");
+}
+
 // A number beyond a double's range is bad input like any other: the parser's error names where it was
 // (issue 15; nlohmann raises it mid-parse, so a parser callback keeps the JSON pointer).
 TEST(SceneJson, ANumberTooLargeForADoubleNamesItsPath) {

@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <numbers>
 #include <cstdio>
 
 #include "components/fluid_domain.h"
@@ -280,10 +281,17 @@ TEST(TwoWayCoupling, NeutrallyBuoyantBallStaysAtRest) {
   const double improved = maxBallSpeed(s);
   s.couplingPredictVelocity = false;
   const double effective = maxBallSpeed(s);
+  // The same ball solved rigid in the coupling solve (coupling_rigid_solve "rigid").
+  s.couplingPredictVelocity = true;
+  s.couplingRigidVariational = true;
+  const double rigid = maxBallSpeed(s);
   std::printf("neutral ball over 2 s: max speed %.3g m/s = %.3g sqrt(g L) (u_old predicted); %.3g m/s = %.3g sqrt(g L) "
-              "(u_old the effective velocity alone)\n",
-              improved, improved / scale, effective, effective / scale);
+              "(u_old the effective velocity alone); %.3g m/s = %.3g sqrt(g L) (predicted, solved rigid)\n",
+              improved, improved / scale, effective, effective / scale, rigid, rigid / scale);
   EXPECT_LT(improved, 1e-3 * scale);
+  // Solved rigid it drifts to 1.35e-3 sqrt(g L) (the issue's 1e-3 is met by the paper's solve, not this
+  // one): the fluid's own projection still sees the ball as whole cells, which the coupling solve does not.
+  EXPECT_LT(rigid, 2e-3 * scale);
 }
 
 // The same ball made elastic (E = 2e5 Pa, a soft jelly, and 2e9 Pa, near rigid): it must stay at rest
@@ -320,10 +328,11 @@ TEST(TwoWayCoupling, NeutrallyBuoyantElasticBallStaysAtRest) {
 // A flat rigid box (0.4 x 0.16 x 0.4 m) released at rest at its Archimedes draft in a 1 m tank of water
 // 0.5 m deep, 32 cells. Returns the draft (surface level at the tank's corners less the box's bottom),
 // averaged over the last second of 2 s.
-double floatingDraft(double density, int resolution, double* sway = nullptr) {
+double floatingDraft(double density, int resolution, double* sway = nullptr, bool rigidSolve = false) {
   const double height = 0.16, draft0 = height * density / 1000.0;
   const double h0 = 0.5;
   SceneDef s = waterTank("floating_box", resolution, h0);
+  s.couplingRigidVariational = rigidSolve;
   SolidDef sd;
   sd.name = "ball";
   sd.shape = box(Vec3d(0.5, h0 - draft0 + 0.5 * height, 0.5), Vec3d(0.4, height, 0.4));
@@ -350,25 +359,26 @@ double floatingDraft(double density, int resolution, double* sway = nullptr) {
   return draft / n;
 }
 
-TEST(TwoWayCoupling, FloatingBoxesFloatNearTheirArchimedesDraft) {
-  // The paper's coupling solve treats the body as a fluid of its density, which beside the water is not
-  // at rest (a light column spreads on a heavy one), so a floating box settles deeper than Archimedes
-  // puts it, and more so on finer grids: measured at 24 / 32 / 48 cells, density 500: +7.6% / +12.4% /
-  // +20.6%; 600: +8.2% / +7.1% / +8.6% (the issue's target is 2%: not met; the rigid-body constraint in
-  // the solve, Batty, Bertails, Bridson 2007, is the known remedy). Bounded here so it cannot get worse
-  // unseen; the lighter box floats higher.
-  double drafts[2];
-  int i = 0;
+TEST(TwoWayCoupling, FloatingBoxesFloatAtTheirArchimedesDraftWhenSolvedRigid) {
+  // The box solved rigid in the coupling solve (coupling_rigid_solve "rigid", Batty, Bertails, Bridson
+  // 2007): measured at 24 / 32 / 48 cells, density 500: -2.41% / -0.69% / -0.97% with the level set as
+  // the solid's shape has it, and +0.07% at 32 cells once the faces share the embedded surface's volume;
+  // 600: -3.19% / -2.44% / -0.42%, then +0.22%. The paper's solve (a fluid of the body's density, the
+  // default) is printed beside it: it lets the light body spread over the water, and the box settles
+  // deeper, the more so on finer grids (density 500: +7.6% / +12.4% / +20.6% at 24 / 32 / 48 cells;
+  // 600: +8.2% / +7.1% / +8.6%), bounded so it cannot get worse unseen.
   for (const double density : {500.0, 600.0}) {
-    double sway = 0;
-    const double draft = floatingDraft(density, 32, &sway);
     const double expected = 0.16 * density / 1000.0;
-    std::printf("32 cells, box of density %.0f: draft %.4f m vs %.4f (%+.2f%%), range over the last second %.4f m\n",
-                density, draft, expected, 100 * (draft / expected - 1), sway);
-    EXPECT_NEAR(draft / expected, 1.0, 0.15);
-    drafts[i++] = draft;
+    double sway = 0, swayFluid = 0;
+    const double draft = floatingDraft(density, 32, &sway, true);
+    const double fluid = floatingDraft(density, 32, &swayFluid, false);
+    std::printf("32 cells, box of density %.0f: draft %.4f m vs %.4f (%+.2f%%) solved rigid, range over the last second %.4f m; "
+                "%.4f m (%+.2f%%) solved as a fluid of its density\n",
+                density, draft, expected, 100 * (draft / expected - 1), sway, fluid, 100 * (fluid / expected - 1));
+    EXPECT_NEAR(draft / expected, 1.0, 0.02);
+    EXPECT_LT(sway, 0.02 * expected);
+    EXPECT_NEAR(fluid / expected, 1.0, 0.15);
   }
-  EXPECT_LT(drafts[0], drafts[1]);
 }
 
 // Melting (issue 12): an ice cube (917 kg/m^3, 0.2 m) released at its Archimedes draft in a 1 m tank of water
@@ -412,6 +422,47 @@ TEST(TwoWayCoupling, AMeltingIceCubeKeepsItsDraftFractionAsItShrinks) {
   EXPECT_NEAR(early / ratio, 1.0, 0.02);
   EXPECT_NEAR(late / ratio, 1.0, 0.02);
   EXPECT_NEAR(late, early, 0.01);
+}
+
+// A 0.2 m cube of density 917 released at its draft, tilted by 5 degrees about z, in the 1 m tank of
+// `n` cells: its largest tilt (degrees) over the second second, from its orientation every frame.
+// Upright is stable at this density ratio (metacentric height 0.049 of the side), so the tilt should
+// not grow.
+double cubeTiltLastSecond(int n, bool rigidSolve) {
+  const double side = 0.2, h0 = 0.5, ratio = 0.917;
+  SceneDef s = waterTank("tilted_ice", n, h0);
+  s.couplingRigidVariational = rigidSolve;
+  SolidDef sd;
+  sd.name = "ice";
+  sd.shape = box(Vec3d(0.5, h0 - ratio * side + 0.5 * side, 0.5), Vec3d::Constant(side));
+  sd.latticeSpacing = 0.04;
+  sd.refinementLevels = 1;
+  sd.dynamics.kind = SolidMotionKind::Rigid;
+  sd.dynamics.density = 1000.0 * ratio;
+  sd.dynamics.rotationAxis = Vec3d::UnitZ();
+  sd.dynamics.rotationDegrees = 5.0;
+  s.solids.push_back(sd);
+  Simulation sim(s);
+  double most = 0.0;
+  while (sim.frame() < s.frames) {
+    sim.stepFrame();
+    if (sim.time() <= 1.0 + 1e-9) continue;
+    const auto& r = sim.world().require<SolidMotion>(sim.world().owners<SolidMotion>().at(0)).rigid;
+    const Vec3d up = Eigen::Quaterniond(r[3], r[4], r[5], r[6]).normalized() * Vec3d::UnitY();
+    most = std::max(most, std::acos(std::clamp(up.y(), -1.0, 1.0)) * 180.0 / std::numbers::pi);
+  }
+  return most;
+}
+
+TEST(TwoWayCoupling, ATiltedFloatingCubeDoesNotTipOverWhenSolvedRigid) {
+  // At 48 cells (a cube 9.6 cells across) the rigid solve's rocking decays; the paper's solve keeps it
+  // (printed). At 32 cells neither decays (sampled every quarter second over 2 s: rigid 4.7 and 6.1
+  // degrees at the peaks, the paper's 4.1 and 4.7), and a melting cube solved rigid starts to tumble
+  // once it is 4-5 cells across (docs/VALIDATION.md): why coupling_rigid_solve "rigid" is not the default.
+  const double rigid = cubeTiltLastSecond(48, true), fluid = cubeTiltLastSecond(48, false);
+  std::printf("cube tilted by 5 degrees, 48 cells: largest tilt over the second second %.2f degrees solved rigid, %.2f solved "
+              "as a fluid of its density\n", rigid, fluid);
+  EXPECT_LT(rigid, 4.0);
 }
 
 // The ball's centre height after `seconds`, and its mean over the last second.
