@@ -3,6 +3,7 @@
 
 #include "engine/core/parallel.h"
 
+#include <Eigen/Eigenvalues>
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
@@ -258,6 +259,13 @@ struct MgpcgSolver::Impl {
   std::vector<std::size_t> coarseCells;  // unknown -> cell
   std::vector<double> coarseB, coarseX;
   std::vector<LowRankTerm> lowRank;  // J^T C J terms of the operator (Fluid columns only)
+  // Enclosed components the terms reach (a pocket a sheet or a body closes): their constants are no longer
+  // in the operator's null space, except the combinations u = sum n_c e_c with J u = 0 (G n = 0, G_cd =
+  // sum_t (J_t e_c)^T C_t (J_t e_d)). `coupled` lists the components, `coupledPinv` is G's pseudo-inverse
+  // (row-major), `coupledNull` an orthogonal (in the cell inner product) basis of the null combinations.
+  std::vector<int> coupled;
+  std::vector<double> coupledPinv;
+  std::vector<std::vector<double>> coupledNull;
   // CG vectors.
   Array3d r, p, q;
   std::vector<double> partials;
@@ -562,6 +570,9 @@ void MgpcgSolver::setup(const Array3u8& kind, const DomainBoundary& boundary, co
   Impl& m = *impl_;
   m.ready = false;
   m.lowRank.clear();
+  m.coupled.clear();
+  m.coupledPinv.clear();
+  m.coupledNull.clear();
   // Levels are rebuilt in place: for an unchanged grid shape their buffers keep their allocations (a new
   // cell-kind pattern, e.g. a moving solid, then costs no fresh pages).
   std::size_t count = 0;
@@ -668,6 +679,105 @@ void MgpcgSolver::setLowRank(std::vector<LowRankTerm> terms) {
     t.J.resize(k);
   }
   m.lowRank = std::move(terms);
+  setLowRankComponents();
+}
+
+namespace {
+
+// Sum of v over enclosed component c of s (deterministic: runs in order).
+template <class T>
+double componentSum(const PoissonSystem& s, int c, const T* v) {
+  double acc = 0.0;
+  for (std::size_t r = s.enclosedOffsets[std::size_t(c)]; r < s.enclosedOffsets[std::size_t(c) + 1]; ++r) {
+    const CellRun& run = s.enclosedRuns[r];
+    for (std::uint32_t i = 0; i < run.length; ++i) acc += double(v[run.begin + i]);
+  }
+  return acc;
+}
+
+template <class T>
+void componentAdd(const PoissonSystem& s, int c, T* v, double value) {
+  for (std::size_t r = s.enclosedOffsets[std::size_t(c)]; r < s.enclosedOffsets[std::size_t(c) + 1]; ++r) {
+    const CellRun& run = s.enclosedRuns[r];
+    for (std::uint32_t i = 0; i < run.length; ++i) v[run.begin + i] += T(value);
+  }
+}
+
+}  // namespace
+
+void MgpcgSolver::setLowRankComponents() {
+  Impl& m = *impl_;
+  m.coupled.clear();
+  m.coupledPinv.clear();
+  m.coupledNull.clear();
+  const PoissonSystem& s = m.levels[0].sys;
+  if (m.lowRank.empty() || s.enclosedComponentCount() == 0) return;
+  // a[t][c] = J_t e_c for the components each term reaches.
+  std::vector<std::vector<std::pair<int, std::array<double, 6>>>> a(m.lowRank.size());
+  std::vector<std::uint8_t> reached(std::size_t(s.enclosedComponentCount()), 0);
+  std::vector<int> enclosedOf(std::size_t(s.enclosedComponentCount()), -1);
+  // Each cell's enclosed component, from the components' runs.
+  std::vector<std::int32_t> cellEnclosed(s.cellCount(), -1);
+  for (int c = 0; c < s.enclosedComponentCount(); ++c)
+    for (std::size_t r = s.enclosedOffsets[std::size_t(c)]; r < s.enclosedOffsets[std::size_t(c) + 1]; ++r)
+      for (std::uint32_t i = 0; i < s.enclosedRuns[r].length; ++i) cellEnclosed[s.enclosedRuns[r].begin + i] = c;
+  for (std::size_t t = 0; t < m.lowRank.size(); ++t) {
+    const LowRankTerm& T = m.lowRank[t];
+    for (std::size_t k = 0; k < T.cells.size(); ++k) {
+      const int c = cellEnclosed[T.cells[k]];
+      if (c < 0) continue;
+      auto it = std::find_if(a[t].begin(), a[t].end(), [c](const auto& p) { return p.first == c; });
+      if (it == a[t].end()) {
+        a[t].push_back({c, {0, 0, 0, 0, 0, 0}});
+        it = a[t].end() - 1;
+      }
+      for (int d = 0; d < 6; ++d) it->second[std::size_t(d)] += T.J[k][std::size_t(d)];
+      reached[std::size_t(c)] = 1;
+    }
+  }
+  for (int c = 0; c < s.enclosedComponentCount(); ++c)
+    if (reached[std::size_t(c)]) {
+      enclosedOf[std::size_t(c)] = int(m.coupled.size());
+      m.coupled.push_back(c);
+    }
+  const int n = int(m.coupled.size());
+  if (n == 0) return;
+  Eigen::MatrixXd G = Eigen::MatrixXd::Zero(n, n);
+  for (std::size_t t = 0; t < m.lowRank.size(); ++t)
+    for (const auto& [c, ac] : a[t])
+      for (const auto& [d, ad] : a[t]) {
+        double v = 0.0;
+        for (int i = 0; i < 6; ++i)
+          for (int j = 0; j < 6; ++j) v += ac[std::size_t(i)] * m.lowRank[t].C[std::size_t(6 * i + j)] * ad[std::size_t(j)];
+        G(enclosedOf[std::size_t(c)], enclosedOf[std::size_t(d)]) += v;
+      }
+  const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(G);
+  const double top = std::max(eig.eigenvalues().cwiseAbs().maxCoeff(), 1e-300);
+  Eigen::MatrixXd pinv = Eigen::MatrixXd::Zero(n, n);
+  std::vector<Eigen::VectorXd> nulls;
+  for (int k = 0; k < n; ++k) {
+    const double lambda = eig.eigenvalues()[k];
+    const Eigen::VectorXd q = eig.eigenvectors().col(k);
+    if (lambda > 1e-10 * top) pinv += q * q.transpose() / lambda;
+    else nulls.push_back(q);
+  }
+  m.coupledPinv.assign(std::size_t(n) * std::size_t(n), 0.0);
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j) m.coupledPinv[std::size_t(i * n + j)] = pinv(i, j);
+  // Gram-Schmidt of the null combinations in the cell inner product (e_c . e_d = count_c delta_cd).
+  for (const Eigen::VectorXd& q : nulls) {
+    std::vector<double> u(q.data(), q.data() + n);
+    for (const std::vector<double>& b : m.coupledNull) {
+      double ub = 0, bb = 0;
+      for (int i = 0; i < n; ++i) {
+        const double w = double(s.enclosedCellCounts[std::size_t(m.coupled[std::size_t(i)])]);
+        ub += u[std::size_t(i)] * b[std::size_t(i)] * w;
+        bb += b[std::size_t(i)] * b[std::size_t(i)] * w;
+      }
+      for (int i = 0; i < n; ++i) u[std::size_t(i)] -= ub / bb * b[std::size_t(i)];
+    }
+    m.coupledNull.push_back(std::move(u));
+  }
 }
 
 namespace {
@@ -718,7 +828,27 @@ MgpcgStats MgpcgSolver::solve(const Array3d& bIn, Array3d& xOut) {
   parallelBlocks(n, kVectorBlock, [&](std::size_t a, std::size_t e) {
     for (std::size_t c = a; c < e; ++c) { r[c] = kind[c] == kFluid ? b[c] : 0.0; x[c] = 0.0; }
   });
-  removeEnclosedMeans(s, r);
+  // The range of the operator: zero mean on every enclosed component the low-rank terms do not reach; on
+  // those they reach, orthogonal to the combinations still in the null space.
+  const int nc = int(m.coupled.size());
+  std::vector<double> sums(static_cast<std::size_t>(nc), 0.0), pinvR(static_cast<std::size_t>(nc), 0.0);
+  auto compatible = [&](double* v) {
+    for (int i = 0; i < nc; ++i) sums[std::size_t(i)] = componentSum(s, m.coupled[std::size_t(i)], v);
+    removeEnclosedMeans(s, v);
+    for (int i = 0; i < nc; ++i) {
+      const int c = m.coupled[std::size_t(i)];
+      componentAdd(s, c, v, sums[std::size_t(i)] / double(s.enclosedCellCounts[std::size_t(c)]));
+    }
+    for (const std::vector<double>& u : m.coupledNull) {
+      double uv = 0, uu = 0;
+      for (int i = 0; i < nc; ++i) {
+        uv += u[std::size_t(i)] * componentSum(s, m.coupled[std::size_t(i)], v);
+        uu += u[std::size_t(i)] * u[std::size_t(i)] * double(s.enclosedCellCounts[std::size_t(m.coupled[std::size_t(i)])]);
+      }
+      for (int i = 0; i < nc; ++i) componentAdd(s, m.coupled[std::size_t(i)], v, -uv / uu * u[std::size_t(i)]);
+    }
+  };
+  compatible(r);
   auto dot = [&](const double* u, const double* v) {
     return m.blockSum(n, kVectorBlock, [&](std::size_t a, std::size_t e) {
       double s0 = 0, s1 = 0, s2 = 0, s3 = 0;
@@ -737,6 +867,17 @@ MgpcgStats MgpcgSolver::solve(const Array3d& bIn, Array3d& xOut) {
   auto applyM = [&]() {  // levels[0].b must hold float(r)
     m.precondition();
     z = L0.x.ptr();
+    // The V-cycle leaves the enclosed components' constants out; on those the terms reach, the exact
+    // inverse of the operator there: z += E G^+ E^T r (symmetric, so CG stays valid).
+    if (nc > 0) {
+      for (int i = 0; i < nc; ++i) sums[std::size_t(i)] = componentSum(s, m.coupled[std::size_t(i)], static_cast<const double*>(r));
+      for (int i = 0; i < nc; ++i) {
+        double acc = 0;
+        for (int j = 0; j < nc; ++j) acc += m.coupledPinv[std::size_t(i * nc + j)] * sums[std::size_t(j)];
+        pinvR[std::size_t(i)] = acc;
+      }
+      for (int i = 0; i < nc; ++i) componentAdd(s, m.coupled[std::size_t(i)], z, pinvR[std::size_t(i)]);
+    }
   };
   auto restart = [&]() -> double {
     float* lb = L0.b.ptr();
@@ -795,7 +936,7 @@ MgpcgStats MgpcgSolver::solve(const Array3d& bIn, Array3d& xOut) {
       parallelBlocks(n, kVectorBlock, [&](std::size_t a, std::size_t e) {
         for (std::size_t c = a; c < e; ++c) r[c] = (kind[c] == kFluid ? b[c] : 0.0) - q[c];
       });
-      removeEnclosedMeans(s, r);  // b's projection, applied to b - A x (A x has zero mean there)
+      compatible(r);  // b's projection, applied to b - A x (A x is in the range)
       relRes = std::sqrt(dot(r, r)) / bnorm;
       if (relRes <= m.opt.tolerance) { st.converged = true; break; }
       rho = restart();
@@ -825,7 +966,7 @@ MgpcgStats MgpcgSolver::solve(const Array3d& bIn, Array3d& xOut) {
     parallelBlocks(n, kVectorBlock, [&](std::size_t a, std::size_t e) {
       for (std::size_t c = a; c < e; ++c) r[c] = (kind[c] == kFluid ? b[c] : 0.0) - q[c];
     });
-    removeEnclosedMeans(s, r);
+    compatible(r);
     st.relativeResidual = std::sqrt(dot(r, r)) / bnorm;
     st.finite = std::isfinite(st.relativeResidual);
   }

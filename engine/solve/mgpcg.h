@@ -101,6 +101,10 @@ class MgpcgSolver {
   /// Low-rank terms added to the operator of the next solve() calls (until replaced; setup() clears them).
   /// Columns at cells that are not unknowns (Fluid) are ignored. The V-cycle does not see them: CG takes
   /// a few more iterations per term (at most its rank in exact arithmetic).
+  /// An enclosed component the terms reach is no longer singular (its constant moves what the terms stand
+  /// for: a sheet closing a pocket of air), except in combinations the terms do not see; the solve
+  /// makes b compatible with that range and the preconditioner adds the exact inverse on those
+  /// components' constants.
   void setLowRank(std::vector<LowRankTerm> terms);
 
   /// Changes tolerance / iteration limit / smoothing without a new setup (coarsestMaxCells needs setup()).
@@ -120,6 +124,7 @@ class MgpcgSolver {
   void applyPreconditioner(const Array3d& r, Array3d& z);
 
  private:
+  void setLowRankComponents();
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };

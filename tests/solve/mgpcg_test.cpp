@@ -804,3 +804,70 @@ TEST(Mgpcg, LowRankTermIsPartOfTheOperator) {
 
 }  // namespace
 }  // namespace mb
+
+namespace mb {
+namespace {
+
+// An enclosed component that a low-rank term reaches is no longer singular: a closed box (every side a
+// wall) split in two by a closed sheet of faces, each half one enclosed component, and one term whose
+// column sums differ on the two halves (a sheet that moves changes both volumes, one by as much as the
+// other: J e_top = -J e_bottom). The null space left is the constant over both halves; the solve must
+// reach the true residual of the compatible problem, and the two halves' means must differ as the term
+// says (with A alone each mean is zero).
+TEST(Mgpcg, LowRankTermCouplesEnclosedPockets) {
+  const int n = 16;
+  Array3u8 kind;
+  kind.resize(n, n, n, kF);
+  DomainBoundary bc;
+  bc.fill(BoundaryKind::Wall);
+  FaceWeights fw;
+  fw.x.resize(n + 1, n, n, 1.0f);
+  fw.y.resize(n, n + 1, n, 1.0f);
+  fw.z.resize(n, n, n + 1, 1.0f);
+  for (int k = 0; k < n; ++k)
+    for (int i = 0; i < n; ++i) fw.y(i, n / 2, k) = 0.0f;  // the sheet: closed faces at j = n / 2
+  LowRankTerm t;
+  for (int k = 0; k < n; ++k)
+    for (int i = 0; i < n; ++i) {
+      // A rigid piston: flux w out of the cell below each closed face, -w out of the one above.
+      t.cells.push_back(std::uint32_t(i + n * ((n / 2 - 1) + n * k)));
+      t.J.push_back({0, 1.0, 0, 0, 0, 0});
+      t.cells.push_back(std::uint32_t(i + n * ((n / 2) + n * k)));
+      t.J.push_back({0, -1.0, 0, 0, 0, 0});
+    }
+  t.C[7] = 1e-3;
+  const Array3d b = randomRhs(kind, 3);
+  MgpcgSolver mg;
+  mg.setup(kind, bc, {}, nullptr, kGhostFluidThetaMin, &fw);
+  ASSERT_EQ(mg.system().enclosedComponentCount(), 2);
+  mg.setLowRank({t});
+  Array3d x;
+  const MgpcgStats st = mg.solve(b, x);
+  // Independent residual of the compatible problem: b less its mean over the whole box (the null space).
+  Array3d ax;
+  ax.resize(n, n, n, 0.0);
+  applyPoisson(mg.system(), x.ptr(), ax.ptr());
+  double a = 0;
+  for (std::size_t c = 0; c < t.cells.size(); ++c) a += t.J[c][1] * x.data[t.cells[c]];
+  for (std::size_t c = 0; c < t.cells.size(); ++c) ax.data[t.cells[c]] += t.J[c][1] * t.C[7] * a;
+  double mean = 0;
+  for (std::size_t c = 0; c < b.size(); ++c) mean += b.data[c];
+  mean /= double(b.size());
+  double rr = 0, bb = 0, below = 0, above = 0;
+  for (int k = 0; k < n; ++k)
+    for (int j = 0; j < n; ++j)
+      for (int i = 0; i < n; ++i) {
+        const std::size_t c = std::size_t(i) + std::size_t(n) * (std::size_t(j) + std::size_t(n) * std::size_t(k));
+        rr += (b.data[c] - mean - ax.data[c]) * (b.data[c] - mean - ax.data[c]);
+        bb += (b.data[c] - mean) * (b.data[c] - mean);
+        (j < n / 2 ? below : above) += x.data[c];
+      }
+  std::printf("pockets coupled by a piston: %d iterations, residual %.2e, mean pressure below %.4g, above %.4g\n", st.iterations,
+              std::sqrt(rr / bb), below / (n * n * n / 2), above / (n * n * n / 2));
+  EXPECT_TRUE(st.converged);
+  EXPECT_LT(std::sqrt(rr / bb), 1e-6);
+  EXPECT_GT(std::abs(below - above), 1e-3 * std::abs(below + above) + 1e-9);
+}
+
+}  // namespace
+}  // namespace mb
