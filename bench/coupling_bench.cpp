@@ -104,14 +104,13 @@ void BM_CoupledSubstep(benchmark::State& state) {
                  kCouplingNames[state.range(2)]);
 }
 
-// Scenes 0 (torus) and 1 (cubes): none, one way, two way (the cubes also with the rigid solve); 2 (cloth):
-// none, one way (shells are boundaries only). The uncoupled run of each comes first so that the ratio is
-// from the same process.
+// Every scene: none, one way, two way (the cubes also with the rigid solve). The uncoupled run of each comes
+// first so that the ratio is from the same process.
 void args(benchmark::internal::Benchmark* b) {
   for (int threads : {1, 2})
     for (int which : {0, 1, 2})
       for (int c : {1, 2, 3, 4}) {
-        if ((which == 2 && c >= 3) || (which != 1 && c == 4)) continue;
+        if (which != 1 && c == 4) continue;
         b->Args({which, 128, c, threads});
       }
 }

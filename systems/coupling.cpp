@@ -3,7 +3,9 @@
 // solid's embedded surface and inside the kinematic objects become Solid for the projection, the faces
 // next to them take the solid's effective velocity (its motion over that substep), and the faces a shell
 // crosses are closed. coupling_pressure (two-way): the variable-density coupling solve at the start of
-// the substep and the forces it puts on the moving solids, which the dynamics then apply.
+// the substep and the forces it puts on the moving solids and cloth, which the dynamics then apply
+// (rigid bodies solved rigid and cloth nodes with their velocities eliminated into the solve,
+// engine/fluid/coupling.h).
 #include <algorithm>
 #include <cmath>
 #include <memory>
@@ -22,6 +24,7 @@
 #include "components/solver_stats.h"
 #include "engine/core/parallel.h"
 #include "engine/dynamics/kinematic.h"
+#include "engine/dynamics/cloth.h"
 #include "engine/dynamics/rigid.h"
 #include "engine/levelset/extrapolate.h"
 #include "engine/fluid/coupling.h"
@@ -307,6 +310,19 @@ struct CouplingBuffers {
   };
   std::vector<Sdf> sdf;  // per solid, in owners<SolidMesh>() order
   CellExtensionWorkspace extension;
+  // Moving sheets (cloth) in the solve: per shell its cloth body (masses, pins; rebuilt when its mesh
+  // changes), the terms of all sheets' nodes with their nodes, and each sheet's range of terms.
+  struct Cloth {
+    std::uint64_t version = ~std::uint64_t(0);
+    ClothBody body;
+  };
+  std::vector<Cloth> cloth;  // per shell, in owners<ShellMotion>() order
+  std::vector<ShellFaceHit> shellHits;
+  std::vector<FaceHit> faceHits;
+  std::vector<LineCrossing> crossings;
+  std::vector<LowRankTerm> shellTerms, solveTerms;
+  std::vector<std::uint32_t> shellTermNode;
+  std::vector<std::pair<Entity, std::array<std::size_t, 2>>> shellRanges;
 };
 
 double surfaceArea(const std::vector<Vec3f>& x, const std::vector<std::array<int, 3>>& triangles) {
@@ -394,7 +410,7 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
   SystemDesc d;
   d.name = "coupling_pressure";
   d.access.read<FluidDomain>().read<MacVelocity>().read<SolidMotion>().read<MaterialLevelSet>().read<DivergenceSource>();
-  d.access.write<SolidMesh>().read<SolidShell>().read<ShellMotion>();
+  d.access.write<SolidMesh>().read<SolidShell>().read<ShellMotion>().read<ShellLevelSet>();
   d.access.write<CouplingForces>().write<SolverStats>();
   const bool liquid = scene.liquid.has_value();
   if (liquid) d.access.read<LiquidLevelSet>();
@@ -416,7 +432,8 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
     // The solids where they are at the start of the substep (from their State: after a resume the meshes
     // stand where they were built), moving at their velocity predicted over it without the fluid's
     // pressure (u_old in the solid, paper section VIII).
-    for (const Entity e : w.owners<CouplingForces>()) placeSolidFromMotion(w, e);
+    for (const Entity e : w.owners<CouplingForces>())
+      if (w.get<SolidMesh>(e)) placeSolidFromMotion(w, e);
     rasterize(w, dom, objects, ctx.time, ctx.time, ctx.time + ctx.dt, predict, b.raster, b.solids, &b.density);
     const Array3f* phi = liquid ? &w.require<LiquidLevelSet>(fluid).phi : nullptr;
     b.kind = b.solids.cellKind;
@@ -525,8 +542,68 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
       b.rigidEntities.push_back(e);
     }
     addRigidCouplingBodies(g, dom.boundary, rhoRef, b.rigidBodies, b.kind, b.weights, b.u, b.v, b.w, b.rigidTerms);
+    // Cloth: its nodes' velocities in the solve too, through the faces it closes.
+    b.shellTerms.clear();
+    b.shellTermNode.clear();
+    b.shellRanges.clear();
+    const std::vector<Entity>& shells = w.owners<ShellMotion>();
+    b.cloth.resize(shells.size());
+    for (std::size_t s = 0; s < shells.size(); ++s) {
+      const Entity e = shells[s];
+      const CouplingForces* cf = w.get<CouplingForces>(e);
+      const ShellLevelSet& ls = w.require<ShellLevelSet>(e);
+      const SolidShell& sh = w.require<SolidShell>(e);
+      const ShellMotion& m = w.require<ShellMotion>(e);
+      const std::size_t nodes = sh.mesh.nodeCount();
+      if (!cf || !ls.def.cloth || sh.shell.triangles.empty() || m.x.size() != 3 * nodes || m.v.size() != m.x.size()) continue;
+      CouplingBuffers::Cloth& cc = b.cloth[s];
+      if (cc.version != sh.version) {
+        cc.body = makeClothFromShell(sh.mesh, ls.def.center, ls.def.uAxis, ls.def.vAxis, ls.def.cloth->density);
+        pinNodes(*ls.def.cloth, sh.mesh, cc.body.pinned);
+        cc.version = sh.version;
+      }
+      std::vector<double> mass(nodes);
+      std::vector<Vec3d> vpred(nodes);
+      std::vector<Vec3f> x(nodes);
+      const bool accel = predict.enabled && cf->nodeAccel.size() == 3 * nodes;
+      for (std::size_t i = 0; i < nodes; ++i) {
+        x[i] = Vec3f(float(m.x[3 * i]), float(m.x[3 * i + 1]), float(m.x[3 * i + 2]));
+        const bool held = cc.body.pinned[i] != 0;
+        mass[i] = held ? 0.0 : cc.body.mass[i];
+        vpred[i] = held ? Vec3d::Zero() : Vec3d(m.v[3 * i], m.v[3 * i + 1], m.v[3 * i + 2]);
+        if (held) continue;
+        if (accel) vpred[i] += ctx.dt * Vec3d(cf->nodeAccel[3 * i], cf->nodeAccel[3 * i + 1], cf->nodeAccel[3 * i + 2]);
+        else if (predict.enabled) vpred[i] += ctx.dt * predict.gravity;
+      }
+      const std::vector<Vec3f> positions = interpolateToShell(sh.shell, x);
+      b.shellHits.clear();
+      for (int a = 0; a < 3; ++a) {
+        crossedFaces(g, a, positions, sh.shell.triangles, b.faceHits, b.crossings);
+        for (const FaceHit& h : b.faceHits) {
+          ShellFaceHit sf;
+          sf.axis = a;
+          sf.face = h.face;
+          const auto& tri = sh.shell.triangles[h.triangle];
+          for (int k = 0; k < 3; ++k) {
+            const std::size_t vtx = std::size_t(tri[std::size_t(k)]);
+            const double t = sh.shell.vertexT[vtx];
+            const auto& edge = sh.shell.vertexEdge[vtx];
+            sf.node[std::size_t(sf.count)] = std::uint32_t(edge[0]);
+            sf.weight[std::size_t(sf.count++)] = double(h.bary[std::size_t(k)]) * (1.0 - t);
+            sf.node[std::size_t(sf.count)] = std::uint32_t(edge[1]);
+            sf.weight[std::size_t(sf.count++)] = double(h.bary[std::size_t(k)]) * t;
+          }
+          b.shellHits.push_back(sf);
+        }
+      }
+      const std::size_t first = b.shellTerms.size();
+      addShellCouplingNodes(g, b.kind, rhoRef, b.shellHits, mass, vpred, b.u, b.v, b.w, b.shellTerms, b.shellTermNode);
+      b.shellRanges.push_back({e, {first, b.shellTerms.size()}});
+    }
+    b.solveTerms = b.rigidTerms;
+    b.solveTerms.insert(b.solveTerms.end(), b.shellTerms.begin(), b.shellTerms.end());
     CouplingSolveInput in;
-    in.rigid = &b.rigidTerms;
+    in.rigid = &b.solveTerms;
     in.grid = &g;
     in.kind = &b.kind;
     in.boundary = dom.boundary;
@@ -553,7 +630,17 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
     // Each moving body's forces on its mesh nodes. Rigid bodies: the surface integral of the paper,
     // through the embedding weights (force and torque are all they take). Deformable bodies: the same
     // pressure as an acceleration of their material (pressureAccelerations says why).
+    // Each sheet's nodes: dx^2 sum p J, per mesh node.
+    for (const auto& [e, range] : b.shellRanges) {
+      CouplingForces& cf = w.require<CouplingForces>(e);
+      cf.nodeForce.assign(3 * w.require<SolidShell>(e).mesh.nodeCount(), 0.0);
+      for (std::size_t t = range[0]; t < range[1]; ++t) {
+        const RigidWrench f = rigidCouplingWrench(g, b.shellTerms[t], b.pressure);
+        for (int k = 0; k < 3; ++k) cf.nodeForce[3 * std::size_t(b.shellTermNode[t]) + std::size_t(k)] = f.force[k];
+      }
+    }
     for (const Entity e : w.owners<CouplingForces>()) {
+      if (!w.get<SolidMesh>(e)) continue;  // a sheet: above
       CouplingForces& cf = w.require<CouplingForces>(e);
       const SolidMesh& sm = w.require<SolidMesh>(e);
       const SolidDynamicsDef& dyn = w.require<MaterialLevelSet>(e).def.dynamics;
@@ -596,6 +683,7 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
 void createCouplingEntities(World& world, const SceneDef& scene) {
   if (resolvedCoupling(scene) != CouplingKind::TwoWay || !solidsBoundFluid(scene)) return;
   for (const Entity e : world.owners<SolidMotion>()) world.add(e, CouplingForces{});
+  for (const Entity e : world.owners<ShellMotion>()) world.add(e, CouplingForces{});
 }
 
 void registerCouplingSystems(Schedule& schedule, const SceneDef& scene, Entity fluid) {

@@ -313,6 +313,8 @@ struct ClothCache {
 };
 
 
+}  // namespace
+
 // Pins: the nodes within pinRadius of each pin's material point, or the nearest node to it, while the
 // sheet is there: a pin holds only if a node of the material (phi <= 0) lies within pinRadius, or two
 // finest lattice squares, of it. Once the material around a pin has burnt away it holds nothing and the
@@ -335,6 +337,8 @@ void pinNodes(const ClothDef& c, const TriMesh& mesh, std::vector<std::uint8_t>&
     pinned[nearest] = 1;
   }
 }
+
+namespace {
 
 ClothParams clothParams(const ClothDef& c, const Vec3d& gravity) {
   ClothParams p;
@@ -373,7 +377,28 @@ void stepShell(World& w, Entity e, ClothCache& c, const std::vector<KinematicObj
   else c.ws.dv.clear();
   std::vector<ShapeDef> obstacles;
   for (const KinematicObject& o : objects) obstacles.push_back(kinematicShapeAt(o, ctx.time + ctx.dt));
+  // Two-way: the coupling solve's force on each node as an impulse before the step (as for the rigid
+  // bodies); after it, each node's acceleration from everything else, the next solve's prediction.
+  CouplingForces* cf = w.get<CouplingForces>(e);
+  std::vector<Vec3d> v0, dvFluid;
+  if (cf) {
+    v0 = b.v;
+    dvFluid.assign(b.vertexCount(), Vec3d::Zero());
+    if (cf->nodeForce.size() == 3 * b.vertexCount())
+      for (std::size_t i = 0; i < b.vertexCount(); ++i) {
+        if (b.pinned[i] || !(b.mass[i] > 0)) continue;
+        dvFluid[i] = ctx.dt / b.mass[i] * Vec3d(cf->nodeForce[3 * i], cf->nodeForce[3 * i + 1], cf->nodeForce[3 * i + 2]);
+        b.v[i] += dvFluid[i];
+      }
+  }
   stepCloth(b, clothParams(def, gravity), obstacles, ctx.dt, c.ws);
+  if (cf) {
+    cf->nodeAccel.resize(3 * b.vertexCount());
+    for (std::size_t i = 0; i < b.vertexCount(); ++i) {
+      const Vec3d a = (b.v[i] - v0[i] - dvFluid[i]) / ctx.dt;
+      for (int k = 0; k < 3; ++k) cf->nodeAccel[3 * i + std::size_t(k)] = a[k];
+    }
+  }
   flatten(b.x, m.x);
   flatten(b.v, m.v);
   if (c.ws.dv.size() == b.vertexCount()) flatten(c.ws.dv, m.dv);
@@ -586,6 +611,7 @@ void registerDynamicsSystems(Schedule& schedule, const SceneDef& scene) {
     SystemDesc d;
     d.name = "cloth_dynamics";
     d.access.read<ShellLevelSet>().write<ShellMotion>().write<SolidShell>();
+    if (resolvedCoupling(scene) == CouplingKind::TwoWay) d.access.write<CouplingForces>();
     auto caches = std::make_shared<std::vector<std::unique_ptr<ClothCache>>>();
     d.run = [caches, objects, gravity](World& w, const StepContext& ctx) {
       const std::vector<Entity>& owners = w.owners<ShellMotion>();

@@ -39,6 +39,11 @@ SystemDesc makeSolidHeatSystem(const SceneDef& scene, Entity fluid,
 
 struct SolidMotion;
 class TetLocator;
+struct ClothDef;
+struct TriMesh;
+/// The nodes a cloth's pins hold (1 in `pinned`, sized to the mesh's nodes): those within pinRadius of
+/// each pin's material point, or the nearest one, while material (phi <= 0) is there to hold.
+void pinNodes(const ClothDef& c, const TriMesh& mesh, std::vector<std::uint8_t>& pinned);
 struct RigidSdf;
 /// A rigid solid's signed distance in material space (engine/dynamics/rigid.h): its analytic shape while
 /// it cannot melt, else its material level set on the lattice.

@@ -192,6 +192,58 @@ void addRigidCouplingBodies(const GridShape& g, const DomainBoundary& boundary, 
   }
 }
 
+void addShellCouplingNodes(const GridShape& g, const Array3u8& kind, double rhoRef, const std::vector<ShellFaceHit>& hits,
+                           const std::vector<double>& nodeMass, const std::vector<Vec3d>& nodeVelocity, Array3f& u,
+                           Array3f& v, Array3f& w, std::vector<LowRankTerm>& terms, std::vector<std::uint32_t>& termNode) {
+  Array3f* vel[3] = {&u, &v, &w};
+  auto cellIndex = [&](int i, int j, int k) { return std::size_t(i) + std::size_t(g.nx) * (std::size_t(j) + std::size_t(g.ny) * std::size_t(k)); };
+  // (node, cell, axis, +-w) entries, then one term per node with its cells merged.
+  struct Entry {
+    std::uint32_t node, cell;
+    int axis;
+    double value;
+  };
+  std::vector<Entry> entries;
+  for (const ShellFaceHit& h : hits) {
+    const int a = h.axis;
+    Array3f& U = *vel[a];
+    const int fx = U.nx, fy = U.ny;
+    const int i = int(h.face % std::size_t(fx)), j = int((h.face / std::size_t(fx)) % std::size_t(fy)),
+              k = int(h.face / (std::size_t(fx) * std::size_t(fy)));
+    int idx[3] = {i, j, k};
+    const std::uint32_t cHigh = std::uint32_t(cellIndex(idx[0], idx[1], idx[2]));
+    idx[a] -= 1;
+    const std::uint32_t cLow = std::uint32_t(cellIndex(idx[0], idx[1], idx[2]));
+    double uf = 0.0;
+    for (int n = 0; n < h.count; ++n) uf += h.weight[std::size_t(n)] * nodeVelocity[h.node[std::size_t(n)]][a];
+    U.data[h.face] = float(uf);
+    if (kind.data[cHigh] == kSolid || kind.data[cLow] == kSolid) continue;
+    for (int n = 0; n < h.count; ++n) {
+      const std::uint32_t node = h.node[std::size_t(n)];
+      if (!(nodeMass[node] > 0)) continue;
+      entries.push_back({node, cLow, a, h.weight[std::size_t(n)]});
+      entries.push_back({node, cHigh, a, -h.weight[std::size_t(n)]});
+    }
+  }
+  std::stable_sort(entries.begin(), entries.end(), [](const Entry& x, const Entry& y) {
+    return x.node != y.node ? x.node < y.node : x.cell < y.cell;
+  });
+  const double scale = rhoRef * g.dx * g.dx * g.dx;
+  for (std::size_t e = 0; e < entries.size(); ++e) {
+    if (e == 0 || entries[e].node != entries[e - 1].node) {
+      terms.emplace_back();
+      termNode.push_back(entries[e].node);
+      for (int d = 0; d < 3; ++d) terms.back().C[std::size_t(7 * d)] = scale / nodeMass[entries[e].node];
+    }
+    LowRankTerm& t = terms.back();
+    if (t.cells.empty() || t.cells.back() != entries[e].cell) {
+      t.cells.push_back(entries[e].cell);
+      t.J.push_back({0, 0, 0, 0, 0, 0});
+    }
+    t.J.back()[std::size_t(entries[e].axis)] += entries[e].value;
+  }
+}
+
 RigidWrench rigidCouplingWrench(const GridShape& g, const LowRankTerm& term, const Array3f& pressure) {
   RigidWrench out;
   for (std::size_t c = 0; c < term.cells.size(); ++c) {

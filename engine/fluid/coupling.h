@@ -89,6 +89,29 @@ struct RigidWrench {
 };
 RigidWrench rigidCouplingWrench(const GridShape& g, const LowRankTerm& term, const Array3f& pressure);
 
+/// A MAC face a moving sheet closes, and the sheet's nodes that carry the crossing point: each with its
+/// weight (the crossing's barycentric coordinate in the embedded triangle times the embedded vertex's
+/// interpolation along its mesh edge), `count` of them.
+struct ShellFaceHit {
+  int axis = 0;
+  std::size_t face = 0;  ///< linear index in the axis' face array
+  int count = 0;
+  std::array<std::uint32_t, 6> node{};
+  std::array<double, 6> weight{};
+};
+
+/// Puts a moving sheet into a coupling solve the way addRigidCouplingBodies puts a rigid body: its node
+/// velocities are eliminated into the pressure equation (two-way coupling of thin shells, Guendelman et
+/// al. 2005 couple cloth through the faces it crosses). Every closed face's u_old becomes the sheet's
+/// velocity at the crossing, sum w v_n . e_axis (v_n: `nodeVelocity`, u_old of the node); node n gets a
+/// LowRankTerm, J = sum over its faces of w e_axis at the face's low cell and -w e_axis at its high cell
+/// (the flux its motion pushes out of each), C = rho_ref dx^3 / m_n on its three velocities (the other
+/// three columns zero). Nodes of zero mass (pinned) get none; their share of u_old is their velocity.
+/// Faces next to a Solid cell are left out (a wall moves no air). `termNode[t]` is term t's node.
+void addShellCouplingNodes(const GridShape& g, const Array3u8& kind, double rhoRef, const std::vector<ShellFaceHit>& hits,
+                           const std::vector<double>& nodeMass, const std::vector<Vec3d>& nodeVelocity, Array3f& u,
+                           Array3f& v, Array3f& w, std::vector<LowRankTerm>& terms, std::vector<std::uint32_t>& termNode);
+
 /// Buffers of the coupling solve, reused across substeps.
 struct CouplingWorkspace {
   MgpcgSolver solver;

@@ -88,6 +88,8 @@ CouplingKind resolvedCoupling(const SceneDef& scene) {
   if (scene.coupling != CouplingKind::Auto) return scene.coupling;
   for (const SolidDef& d : scene.solids)
     if (d.dynamics.kind != SolidMotionKind::Kinematic) return CouplingKind::TwoWay;
+  for (const ShellDef& d : scene.shells)
+    if (d.cloth) return CouplingKind::TwoWay;  // cloth moves: the gas pushes it (coupling_pressure)
   return CouplingKind::OneWay;
 }
 

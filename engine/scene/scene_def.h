@@ -335,7 +335,8 @@ struct SceneDef {
   std::optional<CameraDef> camera;      ///< the preview's camera (none: the domain framed from the front)
 };
 
-/// scene.coupling, with Auto resolved: TwoWay when a solid of the scene is deformable or rigid, else OneWay.
+/// scene.coupling, with Auto resolved: TwoWay when a solid of the scene is deformable or rigid or a shell
+/// is cloth, else OneWay.
 CouplingKind resolvedCoupling(const SceneDef& scene);
 
 /// scene.liquid, or, when the scene has none and a solid melts into liquid, the liquid its melt becomes

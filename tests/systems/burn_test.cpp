@@ -247,8 +247,10 @@ TEST(Burn, ASheetPinnedAtItsCornersFallsOnceTheMaterialAtThePinsHasBurnt) {
   }
   std::printf("centre of mass dropped %.3f m unlit, %.3f m with the corners burnt (t = 0.75 s)\n", drop[0], drop[1]);
   EXPECT_LT(drop[0], 0.2) << "hangs from its pins";
-  // Free fall from t = 0.25 s to 0.75 s is 1.2 m; the air and the damping take some of it.
-  EXPECT_GT(drop[1], 0.6);
+  // Free fall from t = 0.25 s to 0.75 s is 1.2 m. The sheet falls flat, and the air under it (two-way, the
+  // default for cloth) holds it near its terminal speed, 1.2-1.6 m/s (TwoWayCoupling.AFallingSheetIsHeldUp
+  // ByTheAir): measured 0.52 m (more than 0.6 one way, where only the damping slowed it).
+  EXPECT_GT(drop[1], 0.4);
 }
 
 // A horizontal sheet across the whole 1 m box, 0.3 m above a fuel burner, with the given ignition

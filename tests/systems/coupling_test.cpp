@@ -594,6 +594,8 @@ TEST(TwoWayCoupling, CoupledSceneIsDeterministicAndResumes) {
   SceneDef s = ballInWater(600, CouplingKind::TwoWay);
   s.frames = 4;
   test::expectSameHashAtOneAndTwoThreadsAndAfterAResume(s, 2);
+  s.couplingRigidVariational = true;  // and with the ball solved rigid
+  test::expectSameHashAtOneAndTwoThreadsAndAfterAResume(s, 2);
 }
 
 
@@ -661,6 +663,72 @@ TEST(Coupling, ClosedSheetKeepsTheSmokeBelowIt) {
   EXPECT_GT(aboveNone, 0.5 * belowNone);
 }
 
+
+// A free square sheet of paper (0.1 kg/m^2, 0.5 m across, no pins) released flat and at rest at y = 0.75
+// in a 1 m box of still air (open top), 32 cells: the mean vertical velocity of its nodes after 0.25 s.
+double fallingSheetVelocity(CouplingKind coupling) {
+  SceneDef s;
+  s.name = "falling_sheet";
+  s.fps = 24;
+  s.frames = 6;
+  s.coupling = coupling;
+  s.fluid.size = Vec3d(1, 1, 1);
+  s.fluid.resolution = 32;
+  s.fluid.vorticity = 0;
+  s.fluid.boundary.fill(BoundaryKind::Wall);
+  s.fluid.boundary[int(Side::YMax)] = BoundaryKind::Open;
+  ShellDef sh;
+  sh.name = "sheet";
+  sh.width = sh.height = 0.5;
+  sh.center = Vec3d(0.5, 0.75, 0.5);
+  sh.uAxis = Vec3d::UnitX();
+  sh.vAxis = Vec3d::UnitZ();
+  sh.latticeSpacing = 0.05;
+  sh.refinementLevels = 0;
+  ClothDef& c = sh.cloth.emplace();
+  c.density = 0.1;
+  s.shells.push_back(sh);
+  Simulation sim(s);
+  while (sim.frame() < s.frames) sim.stepFrame();
+  const ShellMotion& m = sim.world().require<ShellMotion>(sim.world().owners<ShellMotion>().at(0));
+  double vy = 0;
+  for (std::size_t i = 0; i < m.v.size() / 3; ++i) vy += m.v[3 * i + 1];
+  return vy / double(m.v.size() / 3);
+}
+
+TEST(TwoWayCoupling, AFallingSheetIsHeldUpByTheAir) {
+  // Two-way, the air's pressure under the sheet (its nodes' velocities in the coupling solve) holds it up:
+  // a sheet this light reaches about its terminal speed, sqrt(2 m g / (rho C_d A)) ~ 1.2 m/s for C_d ~ 1.2,
+  // within the first tenth of a second. One way (the sheet a moving boundary the air cannot push) it falls
+  // freely, -g t = -2.45 m/s.
+  const double twoWay = fallingSheetVelocity(CouplingKind::TwoWay), oneWay = fallingSheetVelocity(CouplingKind::OneWay);
+  std::printf("falling sheet after 0.25 s: mean velocity %.3f m/s two-way, %.3f m/s one-way (free fall %.3f)\n", twoWay,
+              oneWay, -9.81 * 0.25);
+  EXPECT_NEAR(oneWay, -9.81 * 0.25, 0.05 * 9.81 * 0.25);
+  EXPECT_LT(twoWay, -0.2);                // it falls
+  EXPECT_GT(twoWay, -0.5 * 9.81 * 0.25);  // but at most half as fast as freely
+}
+
+TEST(TwoWayCoupling, AFallingSheetIsDeterministicAndResumes) {
+  SceneDef s;
+  s.name = "falling_sheet";
+  s.fps = 24;
+  s.frames = 4;
+  s.fluid.size = Vec3d(1, 1, 1);
+  s.fluid.resolution = 16;
+  ShellDef sh;
+  sh.name = "sheet";
+  sh.width = sh.height = 0.5;
+  sh.center = Vec3d(0.5, 0.75, 0.5);
+  sh.uAxis = Vec3d::UnitX();
+  sh.vAxis = Vec3d(0, 0.2, 1).normalized();  // tilted, so it slides and turns as it falls
+  sh.latticeSpacing = 0.1;
+  sh.refinementLevels = 0;
+  sh.cloth.emplace();
+  s.shells.push_back(sh);
+  ASSERT_EQ(resolvedCoupling(s), CouplingKind::TwoWay);  // cloth is two-way by default
+  test::expectSameHashAtOneAndTwoThreadsAndAfterAResume(s, 2);
+}
 
 TEST(TwoWayCoupling, LightBallInASmokeJetAcceleratesAlongIt) {
   // No gravity; a light rigid ball (density 5, air 1) over a source that sets the air in it moving up at
