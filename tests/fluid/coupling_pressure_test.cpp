@@ -44,68 +44,90 @@ Box boxSurface(const Vec3d& lo, const Vec3d& hi, int n) {
   return b;
 }
 
+// Water up to `level` in a 1 m box of n cells (walls, open top), at rest, one substep of gravity: the
+// liquid's level set, kinds by it, u_old = g dt on every face, unit weights.
+struct Tank {
+  GridShape g;
+  Array3u8 kind;
+  Array3f phi, u, v, w;
+  FaceWeights fw;
+  DomainBoundary bc;
+  static constexpr double dt = 0.01, rho = 1000, gy = -9.81;
+  Tank(int n, double level) {
+    g.nx = g.ny = g.nz = n;
+    g.dx = 1.0 / n;
+    kind.resize(n, n, n, kF);
+    phi.resize(n, n, n);
+    for (int k = 0; k < n; ++k)
+      for (int j = 0; j < n; ++j)
+        for (int i = 0; i < n; ++i) {
+          const std::size_t idx = std::size_t(i) + std::size_t(n) * (j + std::size_t(n) * k);
+          phi.data[idx] = float(g.cellCenter(i, j, k).y() - level);
+          kind.data[idx] = phi.data[idx] < 0 ? kF : kA;
+        }
+    u.resize(n + 1, n, n);
+    v.resize(n, n + 1, n, float(gy * dt));
+    w.resize(n, n, n + 1);
+    fw.x.resize(n + 1, n, n, 1.0f);
+    fw.y.resize(n, n + 1, n, 1.0f);
+    fw.z.resize(n, n, n + 1, 1.0f);
+    bc.fill(BoundaryKind::Wall);
+    bc[int(Side::YMax)] = BoundaryKind::Open;
+  }
+  CouplingSolveInput input() const {
+    CouplingSolveInput in;
+    in.grid = &g;
+    in.kind = &kind;
+    in.boundary = bc;
+    in.weights = &fw;
+    in.u = &u;
+    in.v = &v;
+    in.w = &w;
+    in.liquidPhi = &phi;
+    in.dt = dt;
+    in.density = rho;
+    return in;
+  }
+};
+
 // Water up to `level` in a 1 m box of n cells (walls, open top), a body [lo, hi] of density rhoBody at rest,
 // one substep of gravity: the buoyancy on the body's surface.
 double buoyancy(int n, double level, const Vec3d& lo, const Vec3d& hi, double rhoBody,
                 double* exact = nullptr) {
-  GridShape g;
-  g.nx = g.ny = g.nz = n;
-  g.dx = 1.0 / n;
-  const double dt = 0.01, rho = 1000, gy = -9.81;
-  Array3u8 kind;
-  kind.resize(n, n, n, kF);
-  Array3f phi;
-  phi.resize(n, n, n);
+  Tank t(n, level);
+  const GridShape& g = t.g;
+  const double rho = Tank::rho;
+  // The body's cells are unknowns (Fluid) with phi 0; the faces touching them weigh rho / rhoBody.
   std::vector<std::uint8_t> body(g.cellCount(), 0);
   for (int k = 0; k < n; ++k)
     for (int j = 0; j < n; ++j)
       for (int i = 0; i < n; ++i) {
         const Vec3d c = g.cellCenter(i, j, k);
         const std::size_t idx = std::size_t(i) + std::size_t(n) * (j + std::size_t(n) * k);
-        phi.data[idx] = float(c.y() - level);
         const bool in = (c.array() > lo.array()).all() && (c.array() < hi.array()).all();
         body[idx] = in;
-        if (in) phi.data[idx] = 0.0f;
-        else kind.data[idx] = phi.data[idx] < 0 ? kF : kA;
+        if (in) {
+          t.phi.data[idx] = 0.0f;
+          t.kind.data[idx] = kF;
+        }
       }
-  // u_old: g dt on every face, the body's too (at rest, gravity alone predicted); weights rho / rho_face.
-  Array3f u, v, w;
-  FaceWeights fw;
-  u.resize(n + 1, n, n);
-  v.resize(n, n + 1, n, float(gy * dt));
-  w.resize(n, n, n + 1);
-  fw.x.resize(n + 1, n, n, 1.0f);
-  fw.y.resize(n, n + 1, n, 1.0f);
-  fw.z.resize(n, n, n + 1, 1.0f);
   auto bodyAt = [&](int i, int j, int k) {
     return i >= 0 && j >= 0 && k >= 0 && i < n && j < n && k < n && body[std::size_t(i) + std::size_t(n) * (j + std::size_t(n) * k)];
   };
   const float wb = float(rho / rhoBody);
   for (int k = 0; k < n; ++k)
     for (int j = 0; j < n; ++j)
-      for (int i = 0; i <= n; ++i) {
-        if (bodyAt(i - 1, j, k) || bodyAt(i, j, k)) fw.x(i, j, k) = wb;
-      }
+      for (int i = 0; i <= n; ++i)
+        if (bodyAt(i - 1, j, k) || bodyAt(i, j, k)) t.fw.x(i, j, k) = wb;
   for (int k = 0; k < n; ++k)
     for (int j = 0; j <= n; ++j)
       for (int i = 0; i < n; ++i)
-        if (bodyAt(i, j - 1, k) || bodyAt(i, j, k)) fw.y(i, j, k) = wb;
+        if (bodyAt(i, j - 1, k) || bodyAt(i, j, k)) t.fw.y(i, j, k) = wb;
   for (int k = 0; k <= n; ++k)
     for (int j = 0; j < n; ++j)
       for (int i = 0; i < n; ++i)
-        if (bodyAt(i, j, k - 1) || bodyAt(i, j, k)) fw.z(i, j, k) = wb;
-  CouplingSolveInput in;
-  in.grid = &g;
-  in.kind = &kind;
-  in.boundary.fill(BoundaryKind::Wall);
-  in.boundary[int(Side::YMax)] = BoundaryKind::Open;
-  in.weights = &fw;
-  in.u = &u;
-  in.v = &v;
-  in.w = &w;
-  in.liquidPhi = &phi;
-  in.dt = dt;
-  in.density = rho;
+        if (bodyAt(i, j, k - 1) || bodyAt(i, j, k)) t.fw.z(i, j, k) = wb;
+  const CouplingSolveInput in = t.input();
   CouplingWorkspace ws;
   Array3f p;
   MgpcgOptions opt;
@@ -153,29 +175,9 @@ TEST(CouplingPressure, FloatingBodyAtItsDraftFeelsNearlyItsWeight) {
 // everywhere and in the body (at rest, gravity alone predicted). Returns the solve's force on the body
 // (its y component; x, z and the torque are checked to vanish) and the iterations.
 double rigidBuoyancy(int n, double level, const Vec3d& lo, const Vec3d& hi, double rhoBody, int* iterations = nullptr) {
-  GridShape g;
-  g.nx = g.ny = g.nz = n;
-  g.dx = 1.0 / n;
-  const double dt = 0.01, rho = 1000, gy = -9.81;
-  Array3u8 kind;
-  kind.resize(n, n, n, kF);
-  Array3f phi;
-  phi.resize(n, n, n);
-  for (int k = 0; k < n; ++k)
-    for (int j = 0; j < n; ++j)
-      for (int i = 0; i < n; ++i) {
-        const std::size_t idx = std::size_t(i) + std::size_t(n) * (j + std::size_t(n) * k);
-        phi.data[idx] = float(g.cellCenter(i, j, k).y() - level);
-        kind.data[idx] = phi.data[idx] < 0 ? kF : kA;
-      }
-  Array3f u, v, w;
-  FaceWeights fw;
-  u.resize(n + 1, n, n);
-  v.resize(n, n + 1, n, float(gy * dt));
-  w.resize(n, n, n + 1);
-  fw.x.resize(n + 1, n, n, 1.0f);
-  fw.y.resize(n, n + 1, n, 1.0f);
-  fw.z.resize(n, n, n + 1, 1.0f);
+  Tank t(n, level);
+  const GridShape& g = t.g;
+  const double rho = Tank::rho, dt = Tank::dt, gy = Tank::gy;
   const Vec3d c = 0.5 * (lo + hi), h = 0.5 * (hi - lo);
   RigidCouplingBody body;
   body.centre = c;
@@ -189,22 +191,9 @@ double rigidBuoyancy(int n, double level, const Vec3d& lo, const Vec3d& hi, doub
     const Vec3d q = (x - c).cwiseAbs() - h;
     return q.cwiseMax(0.0).norm() + std::min(q.maxCoeff(), 0.0);
   };
-  DomainBoundary bc;
-  bc.fill(BoundaryKind::Wall);
-  bc[int(Side::YMax)] = BoundaryKind::Open;
   std::vector<LowRankTerm> terms;
-  addRigidCouplingBodies(g, bc, rho, {body}, kind, fw, u, v, w, terms);
-  CouplingSolveInput in;
-  in.grid = &g;
-  in.kind = &kind;
-  in.boundary = bc;
-  in.weights = &fw;
-  in.u = &u;
-  in.v = &v;
-  in.w = &w;
-  in.liquidPhi = &phi;
-  in.dt = dt;
-  in.density = rho;
+  addRigidCouplingBodies(g, t.bc, rho, {body}, t.kind, t.fw, t.u, t.v, t.w, terms);
+  CouplingSolveInput in = t.input();
   in.rigid = &terms;
   CouplingWorkspace ws;
   Array3f p;

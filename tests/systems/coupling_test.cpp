@@ -664,16 +664,16 @@ TEST(Coupling, ClosedSheetKeepsTheSmokeBelowIt) {
 }
 
 
-// A free square sheet of paper (0.1 kg/m^2, 0.5 m across, no pins) released flat and at rest at y = 0.75
-// in a 1 m box of still air (open top), 32 cells: the mean vertical velocity of its nodes after 0.25 s.
-double fallingSheetVelocity(CouplingKind coupling) {
+// A free square sheet of paper (0.1 kg/m^2, 0.5 m across, no pins) released at rest at y = 0.75 in a 1 m
+// box of still air (open top), n cells, spanned by u = x and `vAxis`, on a lattice of `spacing`.
+SceneDef fallingSheet(CouplingKind coupling, int n, const Vec3d& vAxis, double spacing) {
   SceneDef s;
   s.name = "falling_sheet";
   s.fps = 24;
   s.frames = 6;
   s.coupling = coupling;
   s.fluid.size = Vec3d(1, 1, 1);
-  s.fluid.resolution = 32;
+  s.fluid.resolution = n;
   s.fluid.vorticity = 0;
   s.fluid.boundary.fill(BoundaryKind::Wall);
   s.fluid.boundary[int(Side::YMax)] = BoundaryKind::Open;
@@ -682,12 +682,17 @@ double fallingSheetVelocity(CouplingKind coupling) {
   sh.width = sh.height = 0.5;
   sh.center = Vec3d(0.5, 0.75, 0.5);
   sh.uAxis = Vec3d::UnitX();
-  sh.vAxis = Vec3d::UnitZ();
-  sh.latticeSpacing = 0.05;
+  sh.vAxis = vAxis;
+  sh.latticeSpacing = spacing;
   sh.refinementLevels = 0;
-  ClothDef& c = sh.cloth.emplace();
-  c.density = 0.1;
+  sh.cloth.emplace().density = 0.1;
   s.shells.push_back(sh);
+  return s;
+}
+
+// The flat sheet at 32 cells: the mean vertical velocity of its nodes after 0.25 s.
+double fallingSheetVelocity(CouplingKind coupling) {
+  SceneDef s = fallingSheet(coupling, 32, Vec3d::UnitZ(), 0.05);
   Simulation sim(s);
   while (sim.frame() < s.frames) sim.stepFrame();
   const ShellMotion& m = sim.world().require<ShellMotion>(sim.world().owners<ShellMotion>().at(0));
@@ -710,23 +715,10 @@ TEST(TwoWayCoupling, AFallingSheetIsHeldUpByTheAir) {
 }
 
 TEST(TwoWayCoupling, AFallingSheetIsDeterministicAndResumes) {
-  SceneDef s;
-  s.name = "falling_sheet";
-  s.fps = 24;
+  // Tilted, so it slides and turns as it falls; cloth is two-way by default.
+  SceneDef s = fallingSheet(CouplingKind::Auto, 16, Vec3d(0, 0.2, 1).normalized(), 0.1);
   s.frames = 4;
-  s.fluid.size = Vec3d(1, 1, 1);
-  s.fluid.resolution = 16;
-  ShellDef sh;
-  sh.name = "sheet";
-  sh.width = sh.height = 0.5;
-  sh.center = Vec3d(0.5, 0.75, 0.5);
-  sh.uAxis = Vec3d::UnitX();
-  sh.vAxis = Vec3d(0, 0.2, 1).normalized();  // tilted, so it slides and turns as it falls
-  sh.latticeSpacing = 0.1;
-  sh.refinementLevels = 0;
-  sh.cloth.emplace();
-  s.shells.push_back(sh);
-  ASSERT_EQ(resolvedCoupling(s), CouplingKind::TwoWay);  // cloth is two-way by default
+  ASSERT_EQ(resolvedCoupling(s), CouplingKind::TwoWay);
   test::expectSameHashAtOneAndTwoThreadsAndAfterAResume(s, 2);
 }
 
