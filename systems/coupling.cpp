@@ -334,23 +334,6 @@ double surfaceArea(const std::vector<Vec3f>& x, const std::vector<std::array<int
   return a;
 }
 
-// The volume the faces of one axis (y) share with a body in addRigidCouplingBodies: dx^3 sum of s.
-double fractionVolume(const GridShape& g, const RigidCouplingBody& B) {
-  int lo[3], hi[3];
-  const int n[3] = {g.nx, g.ny, g.nz};
-  for (int d = 0; d < 3; ++d) {
-    const double off = d == 1 ? 0.0 : 0.5;
-    lo[d] = std::max(0, int(std::floor((B.lo[d] - g.origin[d]) / g.dx - off)) - 1);
-    hi[d] = std::min(n[d] - (d == 1 ? 0 : 1), int(std::ceil((B.hi[d] - g.origin[d]) / g.dx - off)) + 1);
-  }
-  double v = 0.0;
-  for (int k = lo[2]; k <= hi[2]; ++k)
-    for (int j = lo[1]; j <= hi[1]; ++j)
-      for (int i = lo[0]; i <= hi[0]; ++i)
-        v += std::clamp(0.5 - B.distance(g.origin + g.dx * Vec3d(i + 0.5, j, k + 0.5)) / g.dx, 0.0, 1.0);
-  return v * g.dx * g.dx * g.dx;
-}
-
 // The rigid motion (v at `centre`, omega) that fits nodal velocities best in least squares: exact for
 // the velocities of a rigid body, which the predicted ones are.
 void fitRigidVelocity(const std::vector<Vec3f>& x, const std::vector<Vec3d>& v, const Vec3d& centre, Vec3d& V, Vec3d& omega) {
@@ -528,16 +511,10 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
       }
       const std::shared_ptr<const RigidSdf> sdf = sd.sdf;
       const Eigen::Quaterniond qi = q.conjugate();
-      // The level set and the embedded surface the mass comes from are two discretizations of the body,
-      // and do not enclose the same volume: a melting ice cube's lattice level set (trilinear between its
-      // points) held 0.7% more than its embedded surface at the start and 4% more after 0.8 s, and
-      // floated that much too high. The level set is moved along its normal by the difference over the
-      // area, (V_faces - V_mass) / A, so the faces share the volume the weight is computed from.
-      const double area = surfaceArea(sm.surfaceWorld, sm.surface.triangles);
-      double offset = 0.0;
       body.distance = [sdf, qi, xr, cOld](const Vec3d& x) { return rigidSdfDistance(*sdf, cOld + qi * (x - xr)); };
-      if (area > 0) offset = (fractionVolume(g, body) - mp.volume) / area;
-      body.distance = [sdf, qi, xr, cOld, offset](const Vec3d& x) { return rigidSdfDistance(*sdf, cOld + qi * (x - xr)) + offset; };
+      // The faces share the volume the weight is computed from (RigidCouplingBody::volume says why).
+      body.volume = mp.volume;
+      body.area = surfaceArea(sm.surfaceWorld, sm.surface.triangles);
       b.rigidBodies.push_back(std::move(body));
       b.rigidEntities.push_back(e);
     }
@@ -662,9 +639,13 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
           cf.nodeForce.clear();
           continue;
         }
-        bool isRigidOwner = false;
-        for (std::size_t o = 1; o <= solids.size() && o < b.rigidOwner.size(); ++o) isRigidOwner = isRigidOwner || (b.rigidOwner[o] && solids[o - 1] == e);
-        if (isRigidOwner) { cf.nodeForce.clear(); continue; }  // melted away: no force
+        // A rigid owner without a body has melted away: no force.
+        const auto owner = std::find(solids.begin(), solids.end(), e);
+        const std::size_t o = std::size_t(owner - solids.begin()) + 1;
+        if (owner != solids.end() && o < b.rigidOwner.size() && b.rigidOwner[o]) {
+          cf.nodeForce.clear();
+          continue;
+        }
       }
       surfacePressureForces(b.sampler, sm.surfaceWorld, sm.surface.triangles, b.vertexForce);
       cf.nodeForce.assign(3 * sm.mesh.nodeCount(), 0.0);

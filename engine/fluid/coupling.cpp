@@ -81,35 +81,52 @@ void addRigidCouplingBodies(const GridShape& g, const DomainBoundary& boundary, 
     float s;
   };
   std::vector<Hit> hits;
+  struct Candidate {
+    std::uint8_t axis;
+    int i, j, k;
+    double phi;
+  };
+  std::vector<Candidate> candidates;
   for (std::size_t b = 0; b < bodies.size(); ++b) {
     const RigidCouplingBody& B = bodies[b];
     if (!B.distance || !(B.mass > 0)) throw std::invalid_argument("addRigidCouplingBodies: a body without a distance or a positive mass");
+    // The body's distance at every face within a cell of its bounds (interior faces: the domain sides are
+    // walls or open), once.
+    candidates.clear();
+    double yShare = 0.0;  // dx^3 sum of s over the y faces: the volume the faces share with the body
     for (int a = 0; a < 3; ++a) {
       int lo[3], hi[3];
       for (int d = 0; d < 3; ++d) {
         // Face centres along d sit at integer (d == a) or half-integer offsets; a face within dx of the body.
         const double off = d == a ? 0.0 : 0.5;
         lo[d] = std::max(d == a ? 1 : 0, int(std::floor((B.lo[d] - g.origin[d]) / g.dx - off)) - 1);
-        hi[d] = std::min(d == a ? n[d] - 1 : n[d] - 1, int(std::ceil((B.hi[d] - g.origin[d]) / g.dx - off)) + 1);
+        hi[d] = std::min(n[d] - 1, int(std::ceil((B.hi[d] - g.origin[d]) / g.dx - off)) + 1);
       }
-      const int fx = vel[a]->nx, fy = vel[a]->ny;
       for (int k = lo[2]; k <= hi[2]; ++k)
         for (int j = lo[1]; j <= hi[1]; ++j)
           for (int i = lo[0]; i <= hi[0]; ++i) {
             Vec3d x = g.origin + g.dx * Vec3d(i + 0.5, j + 0.5, k + 0.5);
             x[a] -= 0.5 * g.dx;
-            const double s = std::clamp(0.5 - B.distance(x) / g.dx, 0.0, 1.0);
-            if (!(s > 0.0)) continue;
-            // Domain sides are excluded by the ranges (1 .. n - 1 along the axis); a Solid cell on either side
-            // keeps the face a wall.
-            int idx[3] = {i, j, k};
-            const std::size_t cHigh = cellIndex(idx[0], idx[1], idx[2]);
-            idx[a] -= 1;
-            const std::size_t cLow = cellIndex(idx[0], idx[1], idx[2]);
-            if (kind.data[cHigh] == kSolid || kind.data[cLow] == kSolid) continue;
-            hits.push_back({std::uint8_t(a), std::uint32_t(std::size_t(i) + std::size_t(fx) * (std::size_t(j) + std::size_t(fy) * std::size_t(k))),
-                            std::uint32_t(b), float(s)});
+            const double phi = B.distance(x);
+            candidates.push_back({std::uint8_t(a), i, j, k, phi});
+            if (a == 1) yShare += std::clamp(0.5 - phi / g.dx, 0.0, 1.0);
           }
+    }
+    yShare *= g.dx * g.dx * g.dx;
+    const double offset = B.volume > 0 && B.area > 0 ? (yShare - B.volume) / B.area : 0.0;
+    for (const Candidate& c : candidates) {
+      const int a = c.axis;
+      const double s = std::clamp(0.5 - (c.phi + offset) / g.dx, 0.0, 1.0);
+      if (!(s > 0.0)) continue;
+      // A Solid cell on either side keeps the face a wall.
+      int idx[3] = {c.i, c.j, c.k};
+      const std::size_t cHigh = cellIndex(idx[0], idx[1], idx[2]);
+      idx[a] -= 1;
+      const std::size_t cLow = cellIndex(idx[0], idx[1], idx[2]);
+      if (kind.data[cHigh] == kSolid || kind.data[cLow] == kSolid) continue;
+      const int fx = vel[a]->nx, fy = vel[a]->ny;
+      hits.push_back({std::uint8_t(a), std::uint32_t(std::size_t(c.i) + std::size_t(fx) * (std::size_t(c.j) + std::size_t(fy) * std::size_t(c.k))),
+                      std::uint32_t(b), float(s)});
     }
   }
   std::sort(hits.begin(), hits.end(), [](const Hit& x, const Hit& y) {

@@ -66,13 +66,20 @@ struct RigidCouplingBody {
   Vec3d velocity = Vec3d::Zero(), omega = Vec3d::Zero();  ///< u_old: the motion without the fluid's pressure
   Vec3d lo = Vec3d::Zero(), hi = Vec3d::Zero();            ///< world bounds of the body
   std::function<double(const Vec3d&)> distance;           ///< signed distance at a world point, < 0 inside
+  /// The volume (m^3) the faces are to share with the body, the one its mass comes from, and its surface
+  /// area (m^2); volume 0: as the distance has it. The distance and the surface the mass is computed from
+  /// are two discretizations of the body and do not enclose the same volume (a melting ice cube's lattice
+  /// level set held 0.7% more than its embedded surface at the start and 4% more after 0.8 s, and floated
+  /// that much too high), so the distance is moved along its normal by (V_faces - volume) / area.
+  double volume = 0.0, area = 0.0;
 };
 
 /// Puts rigid bodies into a coupling solve's arrays (a body's cells stay the fluid's: liquid or air by
 /// the level set the caller gives them). Each face within dx of a body gets the fraction of its control
 /// volume inside it, s = clamp(1/2 - phi / dx, 0, 1) with phi the body's distance at the face centre
 /// (exact for a flat surface parallel to the face, and its sum over a column of faces is the body's
-/// exact extent); a face two bodies reach goes to the one with the larger s. The face's weight becomes
+/// exact extent), after the volume matching of RigidCouplingBody::volume; a face two bodies reach goes to
+/// the one with the larger s. The face's weight becomes
 /// (1 - s) w and its u_old (1 - s) u_old + s (v + omega x r) . e_axis. Faces on a wall side and faces
 /// next to a Solid cell keep theirs (the body moves no fluid through a wall). Fluid cells whose faces are
 /// then all closed leave the unknowns (Solid). `terms` gets one LowRankTerm per body: per cell the sum

@@ -329,7 +329,7 @@ struct SceneDef {
   /// section VIII, as for the deformable bodies); true, rigid (their six velocities eliminated into the
   /// pressure equation with the faces shared by volume fraction, Batty, Bertails, Bridson 2007;
   /// engine/fluid/coupling.h RigidCouplingBody): light bodies float at their draft, but a melting ice
-  /// cube starts to tumble in it (docs/VALIDATION.md), so it is not yet the default.
+  /// cube starts to tumble in it (docs/VALIDATION.md), so it is not the default.
   bool couplingRigidVariational = false;
   OutputDef output;
   std::optional<CameraDef> camera;      ///< the preview's camera (none: the domain framed from the front)

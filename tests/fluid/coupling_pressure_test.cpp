@@ -174,7 +174,8 @@ TEST(CouplingPressure, FloatingBodyAtItsDraftFeelsNearlyItsWeight) {
 // (addRigidCouplingBodies): the cells inside it are the liquid's or air's by the level set, u_old g dt
 // everywhere and in the body (at rest, gravity alone predicted). Returns the solve's force on the body
 // (its y component; x, z and the torque are checked to vanish) and the iterations.
-double rigidBuoyancy(int n, double level, const Vec3d& lo, const Vec3d& hi, double rhoBody, int* iterations = nullptr) {
+double rigidBuoyancy(int n, double level, const Vec3d& lo, const Vec3d& hi, double rhoBody, int* iterations = nullptr,
+                     double volume = 0.0) {
   Tank t(n, level);
   const GridShape& g = t.g;
   const double rho = Tank::rho, dt = Tank::dt, gy = Tank::gy;
@@ -191,6 +192,8 @@ double rigidBuoyancy(int n, double level, const Vec3d& lo, const Vec3d& hi, doub
     const Vec3d q = (x - c).cwiseAbs() - h;
     return q.cwiseMax(0.0).norm() + std::min(q.maxCoeff(), 0.0);
   };
+  body.volume = volume;
+  body.area = 8 * (h.x() * h.y() + h.y() * h.z() + h.z() * h.x());
   std::vector<LowRankTerm> terms;
   addRigidCouplingBodies(g, t.bc, rho, {body}, t.kind, t.fw, t.u, t.v, t.w, terms);
   CouplingSolveInput in = t.input();
@@ -223,6 +226,25 @@ TEST(CouplingPressure, RigidBodyInTheSolveFloatsAtItsDraftAndConverges) {
     // Measured +1.08% / +0.31% / +0.18% at 16 / 32 / 64 cells (the paper's solve: -4.76% / -4.87% / -11.63%).
     EXPECT_NEAR(F / weight, 1.0, n == 16 ? 0.02 : 0.005);
     EXPECT_LE(its, 20);
+  }
+}
+
+TEST(CouplingPressure, RigidBodyInTheSolveSharesTheVolumeItIsGiven) {
+  // Under water a rigid body's buoyancy is rho g times the volume its faces share with it: as the distance
+  // has it (the box's edges and corners make that 0.5% more than the box at 32 cells), or the volume it is
+  // given (the mass's), the distance moved along its normal to match it. The body's density is the water's
+  // times that volume over the box's, so that it is neutral (a body that is not accelerates, and the
+  // solve's force then carries its added mass too): at rest its force is its weight, rho g V.
+  const Vec3d lo(0.3, 0.3, 0.3), hi(0.7, 0.46, 0.7);
+  const double box = 0.4 * 0.16 * 0.4, g = 9.81;
+  for (const double target : {0.0, box, 0.95 * box}) {
+    const double volume = target > 0 ? target : box;
+    const double F = rigidBuoyancy(32, 0.8, lo, hi, 1000 * volume / box, nullptr, target);
+    const double expected = 1000 * g * volume;
+    std::printf("submerged rigid box, volume %s: force %.3f N vs rho g V %.3f (%+.3f%%)\n",
+                target == 0 ? "as the distance has it" : target == box ? "the box's" : "95% of the box's", F, expected,
+                100 * (F / expected - 1));
+    EXPECT_NEAR(F / expected, 1.0, target > 0 ? 0.002 : 0.01);
   }
 }
 
