@@ -297,18 +297,21 @@ struct CouplingBuffers {
   CouplingWorkspace solve;
   PressureSampler sampler;
   std::vector<Vec3d> vertexForce;
-  // Rigid bodies solved rigid: per owner id whether it is one, the densities couplingFaces sees (theirs 0),
-  // the bodies, their entities and terms, and each solid's signed distance (rebuilt when its mesh changes).
+  // Rigid bodies solved rigid: per owner id whether it is one and its body (-1: none, melted away), the
+  // densities couplingFaces sees (theirs 0), the bodies and their terms, and each solid's signed distance,
+  // mass properties (material frame) and area, rebuilt when its mesh changes.
   std::vector<std::uint8_t> rigidOwner;
+  std::vector<int> rigidBodyOf;
   std::vector<double> faceDensity;
   std::vector<RigidCouplingBody> rigidBodies;
-  std::vector<Entity> rigidEntities;
   std::vector<LowRankTerm> rigidTerms;
-  struct Sdf {
+  struct RigidShape {
     std::uint64_t version = ~std::uint64_t(0);
     std::shared_ptr<RigidSdf> sdf;
+    MassProperties mass;
+    double area = 0.0;
   };
-  std::vector<Sdf> sdf;  // per solid, in owners<SolidMesh>() order
+  std::vector<RigidShape> shapes;  // per solid, in owners<SolidMesh>() order
   CellExtensionWorkspace extension;
   // Moving sheets (cloth) in the solve: per shell its cloth body (masses, pins; rebuilt when its mesh
   // changes), the terms of all sheets' nodes with their nodes, and each sheet's range of terms.
@@ -470,8 +473,8 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
           }
     }
     b.rigidBodies.clear();
-    b.rigidEntities.clear();
-    b.sdf.resize(solids.size());
+    b.rigidBodyOf.assign(b.rigidOwner.size(), -1);
+    b.shapes.resize(solids.size());
     for (std::size_t o = 1; o < b.rigidOwner.size(); ++o) {
       if (!b.rigidOwner[o]) continue;
       const Entity e = solids[o - 1];
@@ -480,12 +483,14 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
       const MaterialLevelSet& ls = w.require<MaterialLevelSet>(e);
       // Melted away (nothing enclosed): no body, as in the dynamics.
       if (sm.surface.triangles.empty() || !(sm.volume > 1e-12) || m.rigid.size() < 16 || sm.velocity.size() != sm.world.size()) continue;
-      CouplingBuffers::Sdf& sd = b.sdf[o - 1];
+      CouplingBuffers::RigidShape& sd = b.shapes[o - 1];
       if (sd.version != sm.version || !sd.sdf) {
         sd.sdf = std::make_shared<RigidSdf>(rigidSdf(ls));
+        sd.mass = surfaceMassProperties(sm.surface.vertices, sm.surface.triangles, ls.def.dynamics.density);
+        sd.area = surfaceArea(sm.surface.vertices, sm.surface.triangles);
         sd.version = sm.version;
       }
-      const MassProperties mp = surfaceMassProperties(sm.surface.vertices, sm.surface.triangles, ls.def.dynamics.density);
+      const MassProperties& mp = sd.mass;
       const Vec3d xr(m.rigid[0], m.rigid[1], m.rigid[2]), cOld(m.rigid[13], m.rigid[14], m.rigid[15]);
       const Eigen::Quaterniond q = Eigen::Quaterniond(m.rigid[3], m.rigid[4], m.rigid[5], m.rigid[6]).normalized();
       const Eigen::Matrix3d R = q.toRotationMatrix();
@@ -514,9 +519,9 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
       body.distance = [sdf, qi, xr, cOld](const Vec3d& x) { return rigidSdfDistance(*sdf, cOld + qi * (x - xr)); };
       // The faces share the volume the weight is computed from (RigidCouplingBody::volume says why).
       body.volume = mp.volume;
-      body.area = surfaceArea(sm.surfaceWorld, sm.surface.triangles);
+      body.area = sd.area;
+      b.rigidBodyOf[o] = int(b.rigidBodies.size());
       b.rigidBodies.push_back(std::move(body));
-      b.rigidEntities.push_back(e);
     }
     addRigidCouplingBodies(g, dom.boundary, rhoRef, b.rigidBodies, b.kind, b.weights, b.u, b.v, b.w, b.rigidTerms);
     // Cloth: its nodes' velocities in the solve too, through the faces it closes.
@@ -604,9 +609,6 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
     ss.couplingUnconverged = unconverged ? 1 : 0;
     ss.couplingUnconvergedResidual = unconverged ? st.relativeResidual : 0.0;
     b.sampler.build(in, b.pressure, phi);
-    // Each moving body's forces on its mesh nodes. Rigid bodies: the surface integral of the paper,
-    // through the embedding weights (force and torque are all they take). Deformable bodies: the same
-    // pressure as an acceleration of their material (pressureAccelerations says why).
     // Each sheet's nodes: dx^2 sum p J, per mesh node.
     for (const auto& [e, range] : b.shellRanges) {
       CouplingForces& cf = w.require<CouplingForces>(e);
@@ -616,36 +618,30 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
         for (int k = 0; k < 3; ++k) cf.nodeForce[3 * std::size_t(b.shellTermNode[t]) + std::size_t(k)] = f.force[k];
       }
     }
-    for (const Entity e : w.owners<CouplingForces>()) {
-      if (!w.get<SolidMesh>(e)) continue;  // a sheet: above
-      CouplingForces& cf = w.require<CouplingForces>(e);
+    // Each moving solid's forces. Solved rigid: the solve's own force and torque, dx^2 sum p J. Deformable:
+    // the pressure as an acceleration of their material (pressureAccelerations says why). Other rigid
+    // bodies: the surface integral of the paper, through the embedding weights to the mesh nodes.
+    for (std::size_t o = 1; o <= solids.size(); ++o) {
+      const Entity e = solids[o - 1];
+      CouplingForces* cfp = w.get<CouplingForces>(e);
+      if (!cfp) continue;
+      CouplingForces& cf = *cfp;
       const SolidMesh& sm = w.require<SolidMesh>(e);
       const SolidDynamicsDef& dyn = w.require<MaterialLevelSet>(e).def.dynamics;
+      cf.nodeForce.clear();
+      cf.nodeFluidAccel.clear();
+      cf.wrench.clear();
       if (dyn.kind == SolidMotionKind::Deformable) {
-        cf.nodeForce.clear();
-        cf.wrench.clear();
         pressureAccelerations(b.sampler, b.kind, g, dyn.density, sm.world, cf.nodeFluidAccel);
         continue;
       }
-      cf.nodeFluidAccel.clear();
-      cf.wrench.clear();
-      if (b.rigidOwner.size() > 1) {
-        const auto it = std::find(b.rigidEntities.begin(), b.rigidEntities.end(), e);
-        if (it != b.rigidEntities.end()) {
-          const std::size_t r = std::size_t(it - b.rigidEntities.begin());
-          const RigidWrench f = rigidCouplingWrench(g, b.rigidTerms[r], b.pressure);
-          const Vec3d& c = b.rigidBodies[r].centre;
-          cf.wrench = {f.force.x(), f.force.y(), f.force.z(), f.torque.x(), f.torque.y(), f.torque.z(), c.x(), c.y(), c.z()};
-          cf.nodeForce.clear();
-          continue;
-        }
-        // A rigid owner without a body has melted away: no force.
-        const auto owner = std::find(solids.begin(), solids.end(), e);
-        const std::size_t o = std::size_t(owner - solids.begin()) + 1;
-        if (owner != solids.end() && o < b.rigidOwner.size() && b.rigidOwner[o]) {
-          cf.nodeForce.clear();
-          continue;
-        }
+      if (o < b.rigidOwner.size() && b.rigidOwner[o]) {
+        const int r = b.rigidBodyOf[o];
+        if (r < 0) continue;  // melted away: no body, no force
+        const RigidWrench f = rigidCouplingWrench(g, b.rigidTerms[std::size_t(r)], b.pressure);
+        const Vec3d& c = b.rigidBodies[std::size_t(r)].centre;
+        cf.wrench = {f.force.x(), f.force.y(), f.force.z(), f.torque.x(), f.torque.y(), f.torque.z(), c.x(), c.y(), c.z()};
+        continue;
       }
       surfacePressureForces(b.sampler, sm.surfaceWorld, sm.surface.triangles, b.vertexForce);
       cf.nodeForce.assign(3 * sm.mesh.nodeCount(), 0.0);

@@ -266,6 +266,7 @@ struct MgpcgSolver::Impl {
   std::vector<int> coupled;
   std::vector<double> coupledPinv;
   std::vector<std::vector<double>> coupledNull;
+  std::vector<std::int32_t> cellEnclosed;  // scratch of setLowRankComponents: each cell's enclosed component
   // CG vectors.
   Array3d r, p, q;
   std::vector<double> partials;
@@ -716,8 +717,9 @@ void MgpcgSolver::setLowRankComponents() {
   std::vector<std::vector<std::pair<int, std::array<double, 6>>>> a(m.lowRank.size());
   std::vector<std::uint8_t> reached(std::size_t(s.enclosedComponentCount()), 0);
   std::vector<int> enclosedOf(std::size_t(s.enclosedComponentCount()), -1);
-  // Each cell's enclosed component, from the components' runs.
-  std::vector<std::int32_t> cellEnclosed(s.cellCount(), -1);
+  // Each cell's enclosed component, from the components' runs (a buffer kept between setups).
+  std::vector<std::int32_t>& cellEnclosed = m.cellEnclosed;
+  cellEnclosed.assign(s.cellCount(), -1);
   for (int c = 0; c < s.enclosedComponentCount(); ++c)
     for (std::size_t r = s.enclosedOffsets[std::size_t(c)]; r < s.enclosedOffsets[std::size_t(c) + 1]; ++r)
       for (std::uint32_t i = 0; i < s.enclosedRuns[r].length; ++i) cellEnclosed[s.enclosedRuns[r].begin + i] = c;
