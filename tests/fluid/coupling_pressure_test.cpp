@@ -90,6 +90,17 @@ struct Tank {
   }
 };
 
+// The coupling solve to 1e-8 (checked converged).
+MgpcgStats solveTight(const CouplingSolveInput& in, Array3f& p) {
+  CouplingWorkspace ws;
+  MgpcgOptions opt;
+  opt.tolerance = 1e-8;
+  opt.maxIterations = 200;
+  const MgpcgStats st = solveCouplingPressure(in, opt, ws, p);
+  EXPECT_TRUE(st.converged);
+  return st;
+}
+
 // Water up to `level` in a 1 m box of n cells (walls, open top), a body [lo, hi] of density rhoBody at rest,
 // one substep of gravity: the buoyancy on the body's surface.
 double buoyancy(int n, double level, const Vec3d& lo, const Vec3d& hi, double rhoBody,
@@ -128,13 +139,8 @@ double buoyancy(int n, double level, const Vec3d& lo, const Vec3d& hi, double rh
       for (int i = 0; i < n; ++i)
         if (bodyAt(i, j, k - 1) || bodyAt(i, j, k)) t.fw.z(i, j, k) = wb;
   const CouplingSolveInput in = t.input();
-  CouplingWorkspace ws;
   Array3f p;
-  MgpcgOptions opt;
-  opt.tolerance = 1e-8;
-  opt.maxIterations = 200;
-  const MgpcgStats st = solveCouplingPressure(in, opt, ws, p);
-  EXPECT_TRUE(st.converged);
+  const MgpcgStats st = solveTight(in, p);
   PressureSampler sampler;
   sampler.build(in, p);
   const Box b = boxSurface(lo, hi, 16);
@@ -198,13 +204,8 @@ double rigidBuoyancy(int n, double level, const Vec3d& lo, const Vec3d& hi, doub
   addRigidCouplingBodies(g, t.bc, rho, {body}, t.kind, t.fw, t.u, t.v, t.w, terms);
   CouplingSolveInput in = t.input();
   in.rigid = &terms;
-  CouplingWorkspace ws;
   Array3f p;
-  MgpcgOptions opt;
-  opt.tolerance = 1e-8;
-  opt.maxIterations = 200;
-  const MgpcgStats st = solveCouplingPressure(in, opt, ws, p);
-  EXPECT_TRUE(st.converged);
+  const MgpcgStats st = solveTight(in, p);
   if (iterations) *iterations = st.iterations;
   const RigidWrench f = rigidCouplingWrench(g, terms[0], p);
   EXPECT_NEAR(f.force.x(), 0.0, 1e-6 * std::abs(f.force.y()) + 1e-9);
