@@ -25,20 +25,22 @@ struct HeatBuffers {
   std::vector<float> rate, ambient;
 };
 
-// Outward unit normal of the material level set at lattice point l (central differences).
-Vec3d materialNormal(const MaterialGrid& g, const Vec3i& l) {
+}  // namespace
+
+Vec3d materialPointOneCellOut(const MaterialGrid& phi, const Vec3i& l, const Vec3d& X, double phiX, double dx) {
+  // The outward unit normal at lattice point l, by central differences.
   Vec3d n;
   for (int d = 0; d < 3; ++d) {
     Vec3i a = l, b = l;
     a[d] -= 1;
     b[d] += 1;
-    n[d] = g.atClamped(b) - g.atClamped(a);
+    n[d] = phi.atClamped(b) - phi.atClamped(a);
   }
   const double len = n.norm();
-  return len > 0 ? Vec3d(n / len) : Vec3d::Zero();
+  if (len > 0) n /= len;
+  else n.setZero();
+  return X + n * (dx - phiX);
 }
-
-}  // namespace
 
 SystemDesc makeSolidHeatSystem(const SceneDef& scene, Entity fluid,
                                std::function<void(const MaterialLevelSet&, SolidMesh&, std::size_t)> meshAfterLoad) {
@@ -79,8 +81,7 @@ SystemDesc makeSolidHeatSystem(const SceneDef& scene, Entity fluid,
           // changed, so its nodePhi can be the values it was built with, not the loaded ones.
           const double phi = ls.phi.atClamped(sm.mesh.nodeLattice[i]);
           if (phi < -g.dx) continue;
-          const Vec3d X = sm.mesh.nodeMaterial[i].cast<double>() +
-                          materialNormal(ls.phi, sm.mesh.nodeLattice[i]) * (g.dx - phi);
+          const Vec3d X = materialPointOneCellOut(ls.phi, sm.mesh.nodeLattice[i], sm.mesh.nodeMaterial[i].cast<double>(), phi, g.dx);
           Vec3d x, v;
           embeddedPointInWorld(sm, motion, b->locator[s], ls.lattice, X, x, v);
           b->rate[i] = static_cast<float>(def.heatTransferRate);

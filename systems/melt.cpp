@@ -1,13 +1,17 @@
 // Melting into liquid (paper section VI, Fig. 11): the particles a solid holds leave it as the material
 // level set passes them and join the liquid as removed particles, placed and moving as the embedded
 // points of the solid they were.
+#include <algorithm>
+#include <cmath>
 #include <memory>
 
+#include "components/fluid_domain.h"
 #include "components/liquid.h"
 #include "components/material_level_set.h"
 #include "components/melt_particles.h"
 #include "components/solid_mesh.h"
 #include "components/solid_motion.h"
+#include "components/temperature.h"
 #include "engine/mesh/tet_locator.h"
 #include "systems/liquid_systems.h"
 #include "systems/solid_systems.h"
@@ -27,6 +31,44 @@ struct MeltBuffers {
   std::vector<std::uint32_t> escaped;
   MeltScanWorkspace scan;
 };
+
+// Volumetric heat capacities (J/(m^3 K)) of the fluid's cells, for the latent heat.
+struct FluidHeat {
+  double liquid = 0, gas = 0;
+};
+
+// Latent heat of one released particle (beyond the paper; SolidDef::latentHeat): the energy L rho_s V_p
+// comes out of the fluid around the point one cell outside the surface where the particle left, the point
+// the solid's heat exchange reads (solid_heat), shared among the eight cells of that reading's trilinear
+// stencil by its weights, so the melt cools the water its nodes then see. A cell gives heat down to the
+// solid's melting temperature only: liquid beside ice does not cool below it without freezing. Returns
+// the energy the cells could not give.
+double takeLatentHeat(const GridShape& g, const FluidHeat& heat, const Array3f* liquidPhi, const Vec3d& x,
+                      double energy, double floorTemperature, Array3f& T) {
+  const int n[3] = {g.nx, g.ny, g.nz};
+  int lo[3], hi[3];
+  double t[3];
+  for (int a = 0; a < 3; ++a) {  // the stencil of sampleCells: cell centres, clamped to their box
+    const double f = std::clamp((x[a] - g.origin[a]) / g.dx - 0.5, 0.0, double(n[a] - 1));
+    lo[a] = int(std::floor(f));
+    hi[a] = std::min(lo[a] + 1, n[a] - 1);
+    t[a] = f - lo[a];
+  }
+  const double cell = g.dx * g.dx * g.dx;
+  double unmet = 0;
+  for (int c = 0; c < 8; ++c) {
+    const int i = c & 1 ? hi[0] : lo[0], j = c & 2 ? hi[1] : lo[1], k = c & 4 ? hi[2] : lo[2];
+    const double w = (c & 1 ? t[0] : 1 - t[0]) * (c & 2 ? t[1] : 1 - t[1]) * (c & 4 ? t[2] : 1 - t[2]);
+    if (w <= 0) continue;
+    const bool liquid = liquidPhi && (*liquidPhi)(i, j, k) < 0.0f;
+    const double capacity = (liquid ? heat.liquid : heat.gas) * cell;  // J/K
+    float& temp = T(i, j, k);
+    const double give = std::clamp(w * energy / capacity, 0.0, std::max(0.0, double(temp) - floorTemperature));
+    temp = float(double(temp) - give);
+    unmet += w * energy - give * capacity;
+  }
+  return std::max(0.0, unmet);
+}
 
 }  // namespace
 
@@ -76,14 +118,22 @@ void createMeltEntities(World& world, const SceneDef& scene) {
   }
 }
 
-SystemDesc makeMeltReleaseSystem(const SceneDef&, Entity fluid) {
+SystemDesc makeMeltReleaseSystem(const SceneDef& scene, Entity fluid) {
   SystemDesc d;
   d.name = "melt_release";
   // Between solid_level_set (the new phi) and remesh: the mesh and motion are still those the particles
   // were embedded in, so each leaves from where the solid carried it.
   d.access.read<MaterialLevelSet>().read<SolidMesh>().read<SolidMotion>().write<MeltParticles>().write<SprayParticles>();
+  const bool latent = std::any_of(scene.solids.begin(), scene.solids.end(), [](const SolidDef& so) { return so.latentHeat > 0; });
+  FluidHeat heat;
+  if (latent) {
+    d.access.read<FluidDomain>().read<LiquidLevelSet>().write<Temperature>();
+    const std::optional<LiquidDef> liquid = resolvedLiquid(scene);
+    heat.liquid = liquid ? liquid->density * liquid->specificHeat : 0.0;
+    heat.gas = scene.fluid.density * scene.fluid.specificHeat;
+  }
   auto b = std::make_shared<MeltBuffers>();
-  d.run = [b, fluid](World& w, const StepContext&) {
+  d.run = [b, fluid, heat](World& w, const StepContext&) {
     RemovedParticles& spray = w.require<SprayParticles>(fluid).set;
     auto& all = w.all<MeltParticles>();
     const auto& owners = w.owners<MeltParticles>();
@@ -108,11 +158,27 @@ SystemDesc makeMeltReleaseSystem(const SceneDef&, Entity fluid) {
         b->locators[s].build(sm.mesh, ls.lattice.unitsPerCell());
         b->version[s] = sm.version + 1;
       }
-      // Serial, in particle order: the spray's order is the same at any thread count.
+      const double latentPerParticle = ls.def.latentHeat * ls.def.dynamics.density * mp.particleVolume;  // J
+      Array3f* T = latentPerParticle > 0 ? &w.require<Temperature>(fluid).value : nullptr;
+      const GridShape* g = T ? &w.require<FluidDomain>(fluid).shape : nullptr;
+      const LiquidLevelSet* liquid = T ? w.get<LiquidLevelSet>(fluid) : nullptr;
+      // Serial, in particle order: the spray's order (and the latent heat's) is the same at any thread count.
       for (const std::uint32_t i : b->escaped) {
         Vec3d x, v;
-        embeddedPointInWorld(sm, motion, b->locators[s], ls.lattice, mp.set.position[i].cast<double>(), x, v);
+        const Vec3d X = mp.set.position[i].cast<double>();
+        embeddedPointInWorld(sm, motion, b->locators[s], ls.lattice, X, x, v);
         spray.push(x.cast<float>(), v.cast<float>(), mp.set.radius[i]);
+        if (T) {
+          // The particle left as phi passed its radius: phi there is about r.
+          const Vec3i l = ((X - ls.lattice.origin) / ls.lattice.unit()).array().round().cast<int>();
+          const Vec3d out = materialPointOneCellOut(ls.phi, l, X, mp.set.radius[i], g->dx);
+          Vec3d xo, vo;
+          embeddedPointInWorld(sm, motion, b->locators[s], ls.lattice, out, xo, vo);
+          const double unmet = takeLatentHeat(*g, heat, liquid ? &liquid->phi : nullptr, xo, latentPerParticle,
+                                              ls.def.meltTemperature, *T);
+          mp.latentHeat.at(0) += latentPerParticle - unmet;
+          mp.latentHeat.at(1) += unmet;
+        }
         mp.set.radius[i] = -1.0f;
       }
       mp.released.at(0) += std::int64_t(b->escaped.size());

@@ -37,6 +37,13 @@ struct MaterialLevelSet;
 SystemDesc makeSolidHeatSystem(const SceneDef& scene, Entity fluid,
                                std::function<void(const MaterialLevelSet&, SolidMesh&, std::size_t)> meshAfterLoad);
 
+struct MaterialGrid;
+/// The material point one fluid cell (dx) outside a solid's surface seen from material point X near lattice
+/// point l, where the level set is phiX: X moved along the level set's outward normal at l (central
+/// differences) by dx - phiX. Where a solid's node reads the fluid's temperature (solid_heat) and where its
+/// melt takes its latent heat (melt_release).
+Vec3d materialPointOneCellOut(const MaterialGrid& phi, const Vec3i& l, const Vec3d& X, double phiX, double dx);
+
 struct SolidMotion;
 class TetLocator;
 struct ClothDef;

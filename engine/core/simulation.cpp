@@ -9,6 +9,7 @@
 
 #include "components/fluid_domain.h"
 #include "components/mac_velocity.h"
+#include "components/material_level_set.h"
 #include "components/melt_particles.h"
 #include "components/solver_stats.h"
 #include "systems/liquid_systems.h"
@@ -289,6 +290,11 @@ FrameReport Simulation::stepFrame() {
       const MeltParticles* mp = world_.get<MeltParticles>(owners[i]);
       rep.solids.push_back({world_.name(owners[i]), meshes[i].volume, meshes[i].mesh.nodeCount(), meshes[i].mesh.tetCount(),
                             mp ? mp->meltedVolume() : -1.0});
+      const MaterialLevelSet* ls = world_.get<MaterialLevelSet>(owners[i]);
+      if (mp && ls && ls->def.latentHeat > 0) {
+        rep.solids.back().latentHeat = mp->latentHeat.at(0);
+        rep.solids.back().latentHeatUnmet = mp->latentHeat.at(1);
+      }
     }
     const auto& shellOwners = world_.owners<SolidShell>();
     const auto& shells = world_.all<SolidShell>();

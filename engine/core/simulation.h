@@ -56,6 +56,9 @@ struct FrameReport {
     /// A burning shell (paper section IX): m^2 of sheet its reaction has consumed and m^3 of gaseous fuel
     /// it has sourced so far; < 0 for anything else.
     double burntArea = -1, fuelReleased = -1;
+    /// A solid with latent heat (SolidDef::latentHeat > 0): J its melt has taken from the fluid so far, and J
+    /// it needed that the fluid could not give (cells at the melting temperature); < 0 for anything else.
+    double latentHeat = -1, latentHeatUnmet = -1;
   };
   std::vector<Solid> solids;
   std::uint64_t stateHash = 0;

@@ -111,7 +111,7 @@ std::string statsLine(const SceneDef& scene, const FrameReport& r, int threads) 
   }
   if (!r.solids.empty()) {
     json vol = json::object(), nodes = json::object(), elems = json::object(), melted = json::object();
-    json burnt = json::object(), released = json::object();
+    json burnt = json::object(), released = json::object(), latent = json::object(), unmet = json::object();
     for (const auto& s : r.solids) {
       vol[s.name] = s.volume;
       nodes[s.name] = s.nodes;
@@ -119,7 +119,11 @@ std::string statsLine(const SceneDef& scene, const FrameReport& r, int threads) 
       if (s.meltedVolume >= 0) melted[s.name] = s.meltedVolume;
       if (s.burntArea >= 0) burnt[s.name] = s.burntArea;
       if (s.fuelReleased >= 0) released[s.name] = s.fuelReleased;
+      if (s.latentHeat >= 0) latent[s.name] = s.latentHeat;
+      if (s.latentHeatUnmet >= 0) unmet[s.name] = s.latentHeatUnmet;
     }
+    if (!latent.empty()) j["latent_heat"] = latent;
+    if (!unmet.empty()) j["latent_heat_unmet"] = unmet;
     if (!melted.empty()) j["melted_volume"] = melted;
     if (!burnt.empty()) j["burnt_area"] = burnt;
     if (!released.empty()) j["fuel_released"] = released;

@@ -130,6 +130,7 @@ void validate(const SceneDef& s) {
     throw SceneError("/fluid/resolution", "gives cells of " + std::to_string(g.dx) + " m, under the " +
                                               std::to_string(kVdbMinVoxelSize) + " m the OpenVDB frames can hold");
   positive(f.density, "/fluid/density");
+  positive(f.specificHeat, "/fluid/specific_heat");
   positive(f.ambientTemperature, "/fluid/ambient_temperature");
   nonNegative(f.vorticity, "/fluid/vorticity");
   nonNegative(f.temperatureCooling, "/fluid/temperature_cooling");
@@ -176,6 +177,7 @@ void validate(const SceneDef& s) {
       if (!coversACellCentre(*l.shape, g)) throw SceneError("/liquid/shape", "lies outside the fluid domain (covers no cell centre)");
     }
     positive(l.density, "/liquid/density");
+    positive(l.specificHeat, "/liquid/specific_heat");
     positive(l.temperature, "/liquid/temperature");
     if (l.particlesPerCell < 1 || l.particlesPerCell > 512)
       throw SceneError("/liquid/particles_per_cell", "must be in 1..512");
@@ -213,6 +215,9 @@ void validate(const SceneDef& s) {
     nonNegative(so.meltCoefficient, p + "/melt_coefficient");
     nonNegative(so.heatTransferRate, p + "/heat_transfer_rate");
     nonNegative(so.thermalDiffusivity, p + "/thermal_diffusivity");
+    nonNegative(so.latentHeat, p + "/latent_heat");
+    if (so.latentHeat > 0 && !so.makesLiquid())
+      throw SceneError(p + "/latent_heat", "needs a solid that melts into liquid (a melt rate or melt coefficient, melt_into_liquid true)");
     if (so.keep) validateShape(*so.keep, p + "/keep");
     if (so.makesLiquid() && s.liquid && (!s.liquid->particles || s.liquid->velocity))
       throw SceneError(p + "/melt_into_liquid",

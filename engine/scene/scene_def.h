@@ -38,6 +38,7 @@ struct FluidDef {
   Vec3d gravity = Vec3d(0, -9.81, 0);   ///< m/s^2; its direction defines "up" for buoyancy
   double ambientTemperature = 293.15;   ///< K
   double density = 1.0;                 ///< kg/m^3 of the gas, scales the pressure only
+  double specificHeat = 1005.0;         ///< J/(kg K) of the gas: the heat an air cell gives a melting solid
   // Smoke (Fedkiw, Stam, Jensen 2001, eq. 8): f = (-alpha * rho_smoke + beta * (T - T_amb)) * up.
   double buoyancyDensity = 0.08;        ///< alpha, m^4/(kg s^2)
   double buoyancyTemperature = 0.015;   ///< beta, m/(s^2 K)
@@ -151,6 +152,11 @@ struct SolidDef {
   /// Conduction through the mesh, dT/dt = alpha lap T (m^2/s; 0: none; ice 1.2e-6, wax 1e-7): nodes far
   /// from the fluid follow their neighbours, so a large block warms from the outside in.
   double thermalDiffusivity = 0.0;
+  /// Latent heat of fusion, J/kg (0: off, the paper's model; ice 3.34e5). Beyond the paper (issue 12): each
+  /// particle of melt that leaves the solid takes latentHeat * dynamics.density * its volume from the fluid
+  /// cell one cell outside the surface where it leaves (the cell the node heat exchange reads), which cools
+  /// no further than meltTemperature; what it cannot give is counted (stats.jsonl latent_heat_unmet).
+  double latentHeat = 0.0;
   /// The node temperatures change during the run: exchange with the fluid, conduction, or a hot band
   /// (held at its temperature wherever the solid's nodes are below its height in the world).
   bool exchangesHeat() const {
@@ -277,6 +283,7 @@ struct LiquidDef {
   std::optional<ShapeDef> shape;       ///< the liquid at t = 0 (none: the scene starts dry)
   double density = 1000.0;             ///< kg/m^3
   double temperature = 293.15;         ///< K, of the liquid at t = 0 (advected with it)
+  double specificHeat = 4186.0;        ///< J/(kg K): the heat a liquid cell gives a melting solid (latent heat)
   bool particles = true;               ///< the particle level set; false: the plain level set
   int particlesPerCell = 64;           ///< per band cell (Enright: 64 in 3D)
   int reseedEvery = 1;                 ///< frames between reseedings

@@ -246,6 +246,7 @@ void readFluid(const json& j, FluidDef& f) {
   r.vec3("gravity", f.gravity);
   r.number("ambient_temperature", f.ambientTemperature);
   r.number("density", f.density);
+  r.number("specific_heat", f.specificHeat);
   r.number("buoyancy_density", f.buoyancyDensity);
   r.number("buoyancy_temperature", f.buoyancyTemperature);
   r.number("vorticity", f.vorticity);
@@ -307,6 +308,7 @@ void readLiquid(const json& j, LiquidDef& l) {
   if (const json* sh = r.find("shape")) l.shape = readShape(*sh, "/liquid/shape");
   r.number("density", l.density);
   r.number("temperature", l.temperature);
+  r.number("specific_heat", l.specificHeat);
   r.boolean("particles", l.particles);
   r.integer("particles_per_cell", l.particlesPerCell);
   r.integer("reseed_every", l.reseedEvery);
@@ -531,6 +533,7 @@ SceneDef parseScene(const std::string& text) {
       rs.boolean("melt_into_liquid", so.meltIntoLiquid);
       rs.number("heat_transfer_rate", so.heatTransferRate);
       rs.number("thermal_diffusivity", so.thermalDiffusivity);
+      rs.number("latent_heat", so.latentHeat);
       if (const json* k = rs.find("keep")) so.keep = readShape(*k, p + "/keep");
       if (const json* d = rs.find("dynamics")) readSolidDynamics(*d, p + "/dynamics", so.dynamics);
       if (const json* hb = rs.find("hot_band")) {
@@ -694,6 +697,7 @@ std::string sceneToJson(const SceneDef& s) {
   fl["gravity"] = v(f.gravity);
   fl["ambient_temperature"] = f.ambientTemperature;
   fl["density"] = f.density;
+  fl["specific_heat"] = f.specificHeat;
   fl["buoyancy_density"] = f.buoyancyDensity;
   fl["buoyancy_temperature"] = f.buoyancyTemperature;
   fl["vorticity"] = f.vorticity;
@@ -714,7 +718,8 @@ std::string sceneToJson(const SceneDef& s) {
   }
   if (s.liquid) {
     const LiquidDef& l = *s.liquid;
-    json jl = {{"density", l.density}, {"temperature", l.temperature}, {"particles", l.particles},
+    json jl = {{"density", l.density}, {"temperature", l.temperature}, {"specific_heat", l.specificHeat},
+               {"particles", l.particles},
                {"particles_per_cell", l.particlesPerCell}, {"reseed_every", l.reseedEvery}};
     jl["volume_control"] = {{"enabled", l.volumeControl.enabled},
                             {"proportional_gain", l.volumeControl.proportionalGain},
@@ -747,7 +752,8 @@ std::string sceneToJson(const SceneDef& s) {
                            {"refinement_levels", so.refinementLevels}, {"melt_rate", so.meltRate},
                            {"temperature", so.temperature}, {"melt_coefficient", so.meltCoefficient},
                            {"melt_temperature", so.meltTemperature}, {"melt_into_liquid", so.meltIntoLiquid},
-                           {"heat_transfer_rate", so.heatTransferRate}, {"thermal_diffusivity", so.thermalDiffusivity}});
+                           {"heat_transfer_rate", so.heatTransferRate}, {"thermal_diffusivity", so.thermalDiffusivity},
+                           {"latent_heat", so.latentHeat}});
   for (std::size_t i = 0; i < s.solids.size(); ++i)
     if (s.solids[i].keep) j["solids"][i]["keep"] = shapeToJson(*s.solids[i].keep);
   for (std::size_t i = 0; i < s.solids.size(); ++i) {

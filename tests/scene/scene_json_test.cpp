@@ -163,6 +163,29 @@ TEST(SceneJson, CouplingRigidSolve) {
   expectError(R"({"coupling_rigid_solve": 1})", "/coupling_rigid_solve");
 }
 
+// Latent heat (issue 12, beyond the paper): off by default, read and written back with the specific heats
+// of the liquid and the gas; a negative value, or latent heat on a solid whose melt is not liquid, is
+// refused naming the field.
+TEST(SceneJson, LatentHeatAndSpecificHeats) {
+  const SceneDef s = parseScene(kMinimal);
+  EXPECT_DOUBLE_EQ(s.fluid.specificHeat, 1005.0);
+  const std::string solid = R"({"name": "ice", "shape": {"type": "box", "center": [0.5, 0.5, 0.5], "size": [0.2, 0.2, 0.2]},
+                                "melt_coefficient": 1e-4)";
+  const SceneDef l = parseScene(R"({"fluid": {"specific_heat": 1000}, "liquid": {"specific_heat": 4000}, "solids": [)" +
+                                solid + R"(, "latent_heat": 3.34e5}]})");
+  ASSERT_EQ(l.solids.size(), 1u);
+  EXPECT_DOUBLE_EQ(l.solids[0].latentHeat, 3.34e5);
+  EXPECT_DOUBLE_EQ(l.liquid->specificHeat, 4000.0);
+  const SceneDef back = parseScene(sceneToJson(l));
+  EXPECT_DOUBLE_EQ(back.solids[0].latentHeat, 3.34e5);
+  EXPECT_DOUBLE_EQ(back.fluid.specificHeat, 1000.0);
+  EXPECT_DOUBLE_EQ(back.liquid->specificHeat, 4000.0);
+  EXPECT_DOUBLE_EQ(parseScene(R"({"solids": [)" + solid + "}]}").solids[0].latentHeat, 0.0);
+  expectError(R"({"solids": [)" + solid + R"(, "latent_heat": -1}]})", "/solids/0/latent_heat");
+  expectError(R"({"solids": [)" + solid + R"(, "latent_heat": 3.34e5, "melt_into_liquid": false}]})", "/solids/0/latent_heat");
+  expectError(R"({"fluid": {"specific_heat": 0}})", "/fluid/specific_heat");
+}
+
 // A number beyond a double's range is bad input like any other: the parser's error names where it was
 // (issue 15; nlohmann raises it mid-parse, so a parser callback keeps the JSON pointer).
 TEST(SceneJson, ANumberTooLargeForADoubleNamesItsPath) {

@@ -7,6 +7,7 @@
 #include <cmath>
 
 #include "components/solid_mesh.h"
+#include "components/temperature.h"
 #include "engine/core/simulation.h"
 #include "tests/support/determinism.h"
 
@@ -135,12 +136,113 @@ TEST(SolidHeat, ABlockHalfInHotWaterMeltsOnTheWetSideOnly) {
   EXPECT_LT(dryT / dry, 273.15);
 }
 
+// Latent heat (beyond the paper, off by default, SolidDef::latentHeat): a block melting in 40 C water takes
+// L rho_s V from the water for the volume V of melt it releases. The water's thermal energy, the sum of
+// rho c T dx^3 over the cells outside the block's starting box (the melt's own liquid appears inside it;
+// the faces recede less than the half cell that would move the cells the heat comes from inside), falls by
+// L rho_s V within 2%, the water never had to give more than it held above melting, and the block melts
+// less than without latent heat: the water at its faces cools, and its nodes follow that water.
+TEST(SolidHeat, WithLatentHeatTheWaterGivesTheHeatTheMeltTakes) {
+  const int frames = 6;  // 0.25 s
+  double recessions[2];
+  for (int latent = 0; latent < 2; ++latent) {
+    SceneDef s = iceInWater(313.15, 313.15, 0.2, 0.4);
+    SolidDef& ice = s.solids[0];
+    ice.dynamics.density = 917;
+    if (latent) ice.latentHeat = 3.34e5;  // J/kg, ice
+    Simulation sim(s);
+    const GridShape g = s.fluid.shape();
+    auto waterEnergy = [&] {
+      const Array3f& T = sim.world().all<Temperature>().at(0).value;
+      double e = 0;
+      for (int k = 0; k < g.nz; ++k)
+        for (int j = 0; j < g.ny; ++j)
+          for (int i = 0; i < g.nx; ++i) {
+            const Vec3d c = g.cellCenter(i, j, k) - ice.shape.center;
+            if (c.cwiseAbs().maxCoeff() < ice.shape.halfExtents.x()) continue;
+            e += s.liquid->density * s.liquid->specificHeat * T(i, j, k) * g.dx * g.dx * g.dx;
+          }
+      return e;
+    };
+    const SolidMesh& sm = sim.world().all<SolidMesh>().at(0);
+    auto width = [&] {
+      float lo = 1e9f, hi = -1e9f;
+      for (const Vec3f& p : sm.surfaceWorld) {
+        lo = std::min(lo, p.x());
+        hi = std::max(hi, p.x());
+      }
+      return double(hi - lo);
+    };
+    const double e0 = waterEnergy(), w0 = width();
+    FrameReport rep;
+    for (int f = 0; f < frames; ++f) rep = sim.stepFrame();
+    recessions[latent] = (w0 - width()) / 2;
+    const FrameReport::Solid& r = rep.solids.at(0);
+    if (!latent) {
+      EXPECT_LT(r.latentHeat, 0) << "no latent heat reported without it";
+      EXPECT_NEAR(waterEnergy(), e0, 1e-9 * e0) << "without latent heat the still water keeps its heat";
+      continue;
+    }
+    const double needed = ice.latentHeat * ice.dynamics.density * r.meltedVolume, given = e0 - waterEnergy();
+    std::printf("[heat] latent heat: melted %.3e m^3 needs %.1f J; the water gave %.1f J (%+.2f%%), reported %.1f J, "
+                "unmet %.3g J\n", r.meltedVolume, needed, given, 100 * (given / needed - 1), r.latentHeat, r.latentHeatUnmet);
+    EXPECT_GT(r.meltedVolume, 0);
+    EXPECT_NEAR(given / needed, 1.0, 0.02);
+    EXPECT_NEAR(r.latentHeat / needed, 1.0, 1e-6);
+    EXPECT_LT(r.latentHeatUnmet, 1e-9 * needed);
+  }
+  std::printf("[heat] faces receded %.4f m with latent heat, %.4f m without\n", recessions[1], recessions[0]);
+  EXPECT_LT(recessions[1], 0.01) << "the heat came from cells outside the block's box";
+}
+
+// In water 5 K above melting, the heat the melt takes (latent heat on) brings the water at the block's faces
+// to the melting point: the block melts less than without latent heat, and the heat it would have needed
+// beyond that is counted as unmet.
+TEST(SolidHeat, WithLatentHeatABlockInWaterJustAboveMeltingMeltsLess) {
+  const int frames = 32;  // 1.33 s
+  double recession[2], melted[2];
+  for (int latent = 0; latent < 2; ++latent) {
+    SceneDef s = iceInWater(278.15, 278.15, 0.2, 0.4);
+    s.frames = frames;
+    SolidDef& ice = s.solids[0];
+    ice.dynamics.density = 917;
+    ice.meltCoefficient = 4e-4;  // m/(s K): 2 mm/s at 5 K above melting
+    if (latent) ice.latentHeat = 3.34e5;
+    Simulation sim(s);
+    const SolidMesh& sm = sim.world().all<SolidMesh>().at(0);
+    auto width = [&] {
+      float lo = 1e9f, hi = -1e9f;
+      for (const Vec3f& p : sm.surfaceWorld) {
+        lo = std::min(lo, p.x());
+        hi = std::max(hi, p.x());
+      }
+      return double(hi - lo);
+    };
+    const double w0 = width();
+    FrameReport rep;
+    for (int f = 0; f < frames; ++f) {
+      rep = sim.stepFrame();
+      if (f % 8 == 7)
+        std::printf("[heat] latent %d t %.2f: receded %.4f m, melted %.3e m^3, latent %.1f J, unmet %.1f J\n", latent,
+                    rep.time, (w0 - width()) / 2, rep.solids[0].meltedVolume, rep.solids[0].latentHeat,
+                    rep.solids[0].latentHeatUnmet);
+    }
+    recession[latent] = (w0 - width()) / 2;
+    melted[latent] = rep.solids[0].meltedVolume;
+  }
+  std::printf("[heat] 5 K above melting, 1.33 s: receded %.4f m with latent heat, %.4f m without; melted %.3e / %.3e m^3\n",
+              recession[1], recession[0], melted[1], melted[0]);
+  EXPECT_LT(recession[1], 0.9 * recession[0]);
+  EXPECT_LT(melted[1], 0.9 * melted[0]);
+}
+
 // Heat and melting resume: the same hash at 1 and 2 threads and after a resume mid-melt. The heat runs
 // first in a substep, before anything rebuilds the mesh from the loaded level set: it reads phi from the
 // level set (a mesh whose nodes did not change keeps the nodePhi it was built with) and rebuilds a mesh
-// whose nodes did.
+// whose nodes did. Latent heat is on, so the heat the melt takes from the water is part of it.
 TEST(SolidHeat, AWarmedBlockIsDeterministicAndResumes) {
   SceneDef s = iceInWater(333.15, 333.15, 0.2, 0.4);
+  s.solids[0].latentHeat = 3.34e5;
   s.fluid.resolution = 12;
   s.frames = 4;
   test::expectSameHashAtOneAndTwoThreadsAndAfterAResume(s, 2);
