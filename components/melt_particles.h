@@ -18,8 +18,8 @@ struct MeltParticles {
   /// [0] particles that have left the solid so far (State): times particleVolume, the liquid it made.
   std::vector<std::int64_t> released{0};
   double particleVolume = 0;  ///< m^3 one particle stands for: dx^3 / particles_per_cell of the liquid
-  /// Latent heat (SolidDef::latentHeat > 0; State): [0] J the melt took from the fluid so far, [1] J it
-  /// needed and the fluid could not give (the cells it reads were at the melting temperature).
+  /// Latent heat (SolidDef::latentHeat > 0; State): [0] J the melting front took from the fluid so far, [1]
+  /// J it needed and the fluid could not give (the cells beside it were at the melting temperature).
   std::vector<double> latentHeat{0.0, 0.0};
   MeltParticleIndex index;    ///< derived: rebuilt after a load
   std::size_t holes = 0;      ///< derived: particles with radius < 0 (recounted after a load)

@@ -37,12 +37,12 @@ struct FluidHeat {
   double liquid = 0, gas = 0;
 };
 
-// Latent heat of one released particle (beyond the paper; SolidDef::latentHeat): the energy L rho_s V_p
-// comes out of the fluid around the point one cell outside the surface where the particle left, the point
-// the solid's heat exchange reads (solid_heat), shared among the eight cells of that reading's trilinear
-// stencil by its weights, so the melt cools the water its nodes then see. A cell gives heat down to the
-// solid's melting temperature only: liquid beside ice does not cool below it without freezing. Returns
-// the energy the cells could not give.
+// Latent heat (beyond the paper; SolidDef::latentHeat) of what melted at one point of the front: `energy`
+// (L rho_s times the volume the point lost) comes out of the fluid around `x`, the world point one cell
+// outside the surface there (the point the solid's heat exchange reads, solid_heat), shared among the
+// eight cells of that reading's trilinear stencil by its weights, so the melt cools the water its nodes
+// then see. A cell gives heat down to the solid's melting temperature only: liquid beside ice does not
+// cool below it without freezing. Returns the energy the cells could not give.
 double takeLatentHeat(const GridShape& g, const FluidHeat& heat, const Array3f* liquidPhi, const Vec3d& x,
                       double energy, double floorTemperature, Array3f& T) {
   const int n[3] = {g.nx, g.ny, g.nz};
@@ -63,11 +63,13 @@ double takeLatentHeat(const GridShape& g, const FluidHeat& heat, const Array3f* 
     const bool liquid = liquidPhi && (*liquidPhi)(i, j, k) < 0.0f;
     const double capacity = (liquid ? heat.liquid : heat.gas) * cell;  // J/K
     float& temp = T(i, j, k);
-    const double give = std::clamp(w * energy / capacity, 0.0, std::max(0.0, double(temp) - floorTemperature));
+    // Heat comes out down to the floor only; where the front came back (energy < 0) it goes in.
+    double give = w * energy / capacity;
+    if (give > 0) give = std::min(give, std::max(0.0, double(temp) - floorTemperature));
     temp = float(double(temp) - give);
     unmet += w * energy - give * capacity;
   }
-  return std::max(0.0, unmet);
+  return unmet;
 }
 
 }  // namespace
@@ -118,7 +120,7 @@ void createMeltEntities(World& world, const SceneDef& scene) {
   }
 }
 
-SystemDesc makeMeltReleaseSystem(const SceneDef& scene, Entity fluid) {
+SystemDesc makeMeltReleaseSystem(const SceneDef& scene, Entity fluid, std::shared_ptr<std::vector<MeltedPoints>> melted) {
   SystemDesc d;
   d.name = "melt_release";
   // Between solid_level_set (the new phi) and remesh: the mesh and motion are still those the particles
@@ -133,59 +135,63 @@ SystemDesc makeMeltReleaseSystem(const SceneDef& scene, Entity fluid) {
     heat.gas = scene.fluid.density * scene.fluid.specificHeat;
   }
   auto b = std::make_shared<MeltBuffers>();
-  d.run = [b, fluid, heat](World& w, const StepContext&) {
+  d.run = [b, fluid, heat, melted](World& w, const StepContext&) {
     RemovedParticles& spray = w.require<SprayParticles>(fluid).set;
-    auto& all = w.all<MeltParticles>();
-    const auto& owners = w.owners<MeltParticles>();
-    if (b->locators.size() < all.size()) {
-      b->locators.resize(all.size());
-      b->version.resize(all.size(), 0);
+    auto& sets = w.all<MaterialLevelSet>();
+    const auto& owners = w.owners<MaterialLevelSet>();
+    if (b->locators.size() < sets.size()) {
+      b->locators.resize(sets.size());
+      b->version.resize(sets.size(), 0);
     }
-    for (std::size_t s = 0; s < all.size(); ++s) {
-      MeltParticles& mp = all[s];
-      const MaterialLevelSet& ls = w.require<MaterialLevelSet>(owners[s]);
-      if (!mp.index.valid || mp.index.indexedSize != mp.set.size()) {
-        indexMeltParticles(ls.phi, ls.lattice, mp.set, mp.index);
-        mp.holes = 0;
-        for (float r : mp.set.radius) mp.holes += r < 0;
+    for (std::size_t s = 0; s < sets.size(); ++s) {
+      MeltParticles* mp = w.get<MeltParticles>(owners[s]);
+      if (!mp) continue;
+      const MaterialLevelSet& ls = sets[s];
+      if (!mp->index.valid || mp->index.indexedSize != mp->set.size()) {
+        indexMeltParticles(ls.phi, ls.lattice, mp->set, mp->index);
+        mp->holes = 0;
+        for (float r : mp->set.radius) mp->holes += r < 0;
       }
       b->escaped.clear();
-      findEscapedMeltParticles(ls.phi, ls.lattice, mp.set, mp.index, b->scan, b->escaped);
-      if (b->escaped.empty()) continue;
+      findEscapedMeltParticles(ls.phi, ls.lattice, mp->set, mp->index, b->scan, b->escaped);
+      const MeltedPoints* front = s < melted->size() && !(*melted)[s].point.empty() ? &(*melted)[s] : nullptr;
+      if (b->escaped.empty() && !front) continue;
       const SolidMesh& sm = w.require<SolidMesh>(owners[s]);
       const SolidMotion* motion = w.get<SolidMotion>(owners[s]);
       if (b->version[s] != sm.version + 1 || b->locators[s].mesh() != &sm.mesh) {
         b->locators[s].build(sm.mesh, ls.lattice.unitsPerCell());
         b->version[s] = sm.version + 1;
       }
-      const double latentPerParticle = ls.def.latentHeat * ls.def.dynamics.density * mp.particleVolume;  // J
-      Array3f* T = latentPerParticle > 0 ? &w.require<Temperature>(fluid).value : nullptr;
-      const GridShape* g = T ? &w.require<FluidDomain>(fluid).shape : nullptr;
-      const LiquidLevelSet* liquid = T ? w.get<LiquidLevelSet>(fluid) : nullptr;
-      // Serial, in particle order: the spray's order (and the latent heat's) is the same at any thread count.
+      // Serial, in particle order: the spray's order is the same at any thread count.
       for (const std::uint32_t i : b->escaped) {
         Vec3d x, v;
-        const Vec3d X = mp.set.position[i].cast<double>();
-        embeddedPointInWorld(sm, motion, b->locators[s], ls.lattice, X, x, v);
-        spray.push(x.cast<float>(), v.cast<float>(), mp.set.radius[i]);
-        if (T) {
-          // The particle left as phi passed its radius: phi there is about r.
-          const Vec3i l = ((X - ls.lattice.origin) / ls.lattice.unit()).array().round().cast<int>();
-          const Vec3d out = materialPointOneCellOut(ls.phi, l, X, mp.set.radius[i], g->dx);
-          Vec3d xo, vo;
-          embeddedPointInWorld(sm, motion, b->locators[s], ls.lattice, out, xo, vo);
-          const double unmet = takeLatentHeat(*g, heat, liquid ? &liquid->phi : nullptr, xo, latentPerParticle,
-                                              ls.def.meltTemperature, *T);
-          mp.latentHeat.at(0) += latentPerParticle - unmet;
-          mp.latentHeat.at(1) += unmet;
-        }
-        mp.set.radius[i] = -1.0f;
+        embeddedPointInWorld(sm, motion, b->locators[s], ls.lattice, mp->set.position[i].cast<double>(), x, v);
+        spray.push(x.cast<float>(), v.cast<float>(), mp->set.radius[i]);
+        mp->set.radius[i] = -1.0f;
       }
-      mp.released.at(0) += std::int64_t(b->escaped.size());
-      mp.holes += b->escaped.size();
-      if (mp.holes >= kMinHolesToCompact && 4 * mp.holes >= mp.set.size()) {
-        compactMeltParticles(ls.phi, ls.lattice, mp.set, mp.index);
-        mp.holes = 0;
+      mp->released.at(0) += std::int64_t(b->escaped.size());
+      mp->holes += b->escaped.size();
+      if (mp->holes >= kMinHolesToCompact && 4 * mp->holes >= mp->set.size()) {
+        compactMeltParticles(ls.phi, ls.lattice, mp->set, mp->index);
+        mp->holes = 0;
+      }
+      // Latent heat where the front passed (solid_level_set's points, in point order: the same at any
+      // thread count): L rho_s times the volume each point lost, from the fluid one cell outside it.
+      if (front && heat.liquid + heat.gas > 0) {
+        const GridShape& g = w.require<FluidDomain>(fluid).shape;
+        Array3f& T = w.require<Temperature>(fluid).value;
+        const LiquidLevelSet* liquid = w.get<LiquidLevelSet>(fluid);
+        const double perVolume = ls.def.latentHeat * ls.def.dynamics.density;  // J/m^3
+        for (std::size_t n = 0; n < front->point.size(); ++n) {
+          const Vec3i& l = front->point[n];
+          const Vec3d out = materialPointOneCellOut(ls.phi, l, ls.lattice.position(l), front->phi[n], g.dx);
+          Vec3d x, v;
+          embeddedPointInWorld(sm, motion, b->locators[s], ls.lattice, out, x, v);
+          const double energy = perVolume * front->volume[n];
+          const double unmet = takeLatentHeat(g, heat, liquid ? &liquid->phi : nullptr, x, energy, ls.def.meltTemperature, T);
+          mp->latentHeat.at(0) += energy - unmet;
+          mp->latentHeat.at(1) += unmet;
+        }
       }
     }
   };

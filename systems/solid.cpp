@@ -45,7 +45,35 @@ inline double meltSpeed(const SolidDef& d, double T) {
 struct EvolveBuffers {
   MaterialGridWorkspace ws;
   std::vector<float> temperature, speed, old;
+  MaterialGrid before;  // phi at the start of the substep (latent heat)
 };
+
+// The lattice points whose solid fraction f = clamp(1/2 - phi/unit, 0, 1) changed between `before` and
+// ls.phi, with the volume each lost, (f_before - f_now) unit^3: the level set's own measure of what melted
+// there this substep. The band's tiles can change with a step (a point without a tile is at the
+// background, beyond the clamp), so points are matched by lattice coordinate: those of the new tiles, then
+// those of old tiles that are gone; each list in point order.
+void meltedPoints(const MaterialLevelSet& ls, const MaterialGrid& before, MeltedPoints& out) {
+  const MaterialGrid& g = ls.phi;
+  const double unit = ls.lattice.unit(), cell = unit * unit * unit;
+  auto fraction = [unit](float phi) { return std::clamp(0.5 - double(phi) / unit, 0.0, 1.0); };
+  auto add = [&](const Vec3i& l, float was, float now) {
+    if (was == now) return;
+    const double dv = (fraction(was) - fraction(now)) * cell;
+    if (dv == 0) return;
+    out.point.push_back(l);
+    out.phi.push_back(now);
+    out.volume.push_back(dv);
+  };
+  for (std::size_t i = 0; i < g.values.size(); ++i) {
+    const Vec3i l = g.pointCoord(i);
+    if (g.inBox(l)) add(l, before.at(l), g.values[i]);
+  }
+  for (std::size_t i = 0; i < before.values.size(); ++i) {
+    const Vec3i l = before.pointCoord(i);
+    if (before.inBox(l) && g.find(l) < 0) add(l, before.values[i], g.at(l));
+  }
+}
 
 // CSG union with the region that does not melt: phi = min(phi, max(phi0, keep)), phi0 the solid at t = 0,
 // on the band points (outside the band both are beyond the clamp, where the union keeps the sign).
@@ -193,6 +221,8 @@ void registerSolidSystems(Schedule& schedule, const SceneDef& scene, Entity flui
   // whether the level set changed this substep: a solid that does not melt keeps its mesh.
   auto meshers = std::make_shared<std::vector<TetMesher>>(scene.solids.size());
   auto dirty = std::make_shared<std::vector<std::uint8_t>>(scene.solids.size(), 0);
+  // Where each solid's front passed this substep, for its latent heat (melt_release takes it from the fluid).
+  auto melted = std::make_shared<std::vector<MeltedPoints>>(scene.solids.size());
   bool heat = false;
   for (const SolidDef& s : scene.solids) heat = heat || s.exchangesHeat();
   if (heat)
@@ -212,7 +242,7 @@ void registerSolidSystems(Schedule& schedule, const SceneDef& scene, Entity flui
     // normal (phi_t = S |grad phi|, WENO5 Godunov), followed by reinitialisation. Either way phi never
     // decreases: the solid only loses material.
     auto buffers = std::make_shared<std::vector<EvolveBuffers>>(scene.solids.size());
-    d.run = [buffers, meshers, dirty](World& w, const StepContext& ctx) {
+    d.run = [buffers, meshers, dirty, melted](World& w, const StepContext& ctx) {
       auto& sets = w.all<MaterialLevelSet>();
       const auto& owners = w.owners<MaterialLevelSet>();
       for (std::size_t s = 0; s < sets.size(); ++s) {
@@ -222,6 +252,8 @@ void registerSolidSystems(Schedule& schedule, const SceneDef& scene, Entity flui
         const SolidDef& def = ls.def;
         EvolveBuffers& b = (*buffers)[s];
         const double unit = ls.lattice.unit();
+        (*melted)[s].clear();
+        if (def.latentHeat > 0) b.before = ls.phi;
         if (def.meltCoefficient == 0) {
           const float add = static_cast<float>(def.meltRate * ctx.dt);
           if (add <= 0) continue;
@@ -233,6 +265,7 @@ void registerSolidSystems(Schedule& schedule, const SceneDef& scene, Entity flui
             ls.shift[0] = 0;
           }
           keepFixedRegion(ls);
+          if (def.latentHeat > 0) meltedPoints(ls, b.before, (*melted)[s]);
           continue;
         }
         // Extrapolation beyond the mesh only matters within the WENO5 stencils of the front (3 points)
@@ -250,13 +283,14 @@ void registerSolidSystems(Schedule& schedule, const SceneDef& scene, Entity flui
         reinitializeBand(ls.phi, unit, b.ws, 0.0f, kSweepRounds);
         ls.shift.at(0) = 0;
         keepFixedRegion(ls);
+        if (def.latentHeat > 0) meltedPoints(ls, b.before, (*melted)[s]);
       }
     };
     schedule.add(std::move(d));
   }
   bool melt = false;
   for (const SolidDef& s : scene.solids) melt = melt || s.makesLiquid();
-  if (melt && scene.liquid && scene.liquid->particles) schedule.add(makeMeltReleaseSystem(scene, fluid));
+  if (melt && scene.liquid && scene.liquid->particles) schedule.add(makeMeltReleaseSystem(scene, fluid, melted));
   {
     SystemDesc d;
     d.name = "remesh";

@@ -4,6 +4,7 @@
 /// systems, the material-space level-set evolution and the remesh (paper sections III-IV).
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <vector>
 
 #include "engine/core/schedule.h"
@@ -25,9 +26,20 @@ void registerSolidSystems(Schedule& schedule, const SceneDef& scene, Entity flui
 /// Adds MeltParticles, seeded inside the solid (paper section VI), to every solid that melts into liquid
 /// when the scene's liquid has particles. Call after createSolidEntities.
 void createMeltEntities(World& world, const SceneDef& scene);
+/// Where a solid's melting front passed in the last solid_level_set, for its latent heat (SolidDef::latentHeat
+/// > 0): every lattice point whose solid fraction clamp(1/2 - phi/unit, 0, 1) changed, its new phi and the
+/// volume it lost, (f_old - f_new) unit^3 (m^3; negative where the front came back by a reinitialisation).
+struct MeltedPoints {
+  std::vector<Vec3i> point;
+  std::vector<float> phi;
+  std::vector<double> volume;
+  void clear() { point.clear(); phi.clear(); volume.clear(); }
+};
 /// melt_release: the melt particles the material level set has passed leave their solid and join the
-/// liquid's spray (SprayParticles on `fluid`) at the world position and velocity of their embedded point.
-SystemDesc makeMeltReleaseSystem(const SceneDef& scene, Entity fluid);
+/// liquid's spray (SprayParticles on `fluid`) at the world position and velocity of their embedded point;
+/// and the solids with latent heat take it from the fluid where their front passed (`melted`, per solid,
+/// filled by solid_level_set).
+SystemDesc makeMeltReleaseSystem(const SceneDef& scene, Entity fluid, std::shared_ptr<std::vector<MeltedPoints>> melted);
 /// solid_heat: every solid with heat_transfer_rate or thermal_diffusivity > 0 warms from the fluid's
 /// Temperature around it and by conduction through its mesh (engine/mesh/tet_heat.h).
 /// `meshAfterLoad(ls, sm, s)` brings solid s's mesh up to its loaded level set (after a checkpoint load): the heat

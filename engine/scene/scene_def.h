@@ -153,9 +153,10 @@ struct SolidDef {
   /// from the fluid follow their neighbours, so a large block warms from the outside in.
   double thermalDiffusivity = 0.0;
   /// Latent heat of fusion, J/kg (0: off, the paper's model; ice 3.34e5). Beyond the paper (issue 12): each
-  /// particle of melt that leaves the solid takes latentHeat * dynamics.density * its volume from the fluid
-  /// cell one cell outside the surface where it leaves (the cell the node heat exchange reads), which cools
-  /// no further than meltTemperature; what it cannot give is counted (stats.jsonl latent_heat_unmet).
+  /// substep the volume the material level set lost at each point of the front (its solid fraction
+  /// clamp(1/2 - phi/unit, 0, 1) times unit^3) takes latentHeat * dynamics.density per m^3 from the fluid one
+  /// cell outside the surface there (where the node heat exchange reads), which cools no further than
+  /// meltTemperature; what it cannot give is counted (stats.jsonl latent_heat_unmet).
   double latentHeat = 0.0;
   /// The node temperatures change during the run: exchange with the fluid, conduction, or a hot band
   /// (held at its temperature wherever the solid's nodes are below its height in the world).

@@ -137,11 +137,11 @@ TEST(SolidHeat, ABlockHalfInHotWaterMeltsOnTheWetSideOnly) {
 }
 
 // Latent heat (beyond the paper, off by default, SolidDef::latentHeat): a block melting in 40 C water takes
-// L rho_s V from the water for the volume V of melt it releases. The water's thermal energy, the sum of
-// rho c T dx^3 over the cells outside the block's starting box (the melt's own liquid appears inside it;
-// the faces recede less than the half cell that would move the cells the heat comes from inside), falls by
-// L rho_s V within 2%, the water never had to give more than it held above melting, and the block melts
-// less than without latent heat: the water at its faces cools, and its nodes follow that water.
+// L rho_s V from the water for the volume V it loses. The water's thermal energy, the sum of rho c T dx^3
+// over the cells outside the block's starting box (the melt's own liquid appears inside it; the faces
+// recede less than the half cell that would move the cells the heat comes from inside), falls by what the
+// stats report taken, and that is L rho_s times the block's loss of embedded volume within 2% (the heat
+// follows the level set's own measure of what melted at each point of the front); nothing was unmet.
 TEST(SolidHeat, WithLatentHeatTheWaterGivesTheHeatTheMeltTakes) {
   const int frames = 6;  // 0.25 s
   double recessions[2];
@@ -173,7 +173,7 @@ TEST(SolidHeat, WithLatentHeatTheWaterGivesTheHeatTheMeltTakes) {
       }
       return double(hi - lo);
     };
-    const double e0 = waterEnergy(), w0 = width();
+    const double e0 = waterEnergy(), w0 = width(), v0 = sm.volume;
     FrameReport rep;
     for (int f = 0; f < frames; ++f) rep = sim.stepFrame();
     recessions[latent] = (w0 - width()) / 2;
@@ -183,12 +183,13 @@ TEST(SolidHeat, WithLatentHeatTheWaterGivesTheHeatTheMeltTakes) {
       EXPECT_NEAR(waterEnergy(), e0, 1e-9 * e0) << "without latent heat the still water keeps its heat";
       continue;
     }
-    const double needed = ice.latentHeat * ice.dynamics.density * r.meltedVolume, given = e0 - waterEnergy();
-    std::printf("[heat] latent heat: melted %.3e m^3 needs %.1f J; the water gave %.1f J (%+.2f%%), reported %.1f J, "
-                "unmet %.3g J\n", r.meltedVolume, needed, given, 100 * (given / needed - 1), r.latentHeat, r.latentHeatUnmet);
-    EXPECT_GT(r.meltedVolume, 0);
-    EXPECT_NEAR(given / needed, 1.0, 0.02);
-    EXPECT_NEAR(r.latentHeat / needed, 1.0, 1e-6);
+    const double lost = v0 - sm.volume, needed = ice.latentHeat * ice.dynamics.density * lost, given = e0 - waterEnergy();
+    std::printf("[heat] latent heat: the block lost %.4e m^3 (embedded), which needs %.1f J; the water gave %.1f J "
+                "(%+.2f%%), the stats %.1f J, unmet %.3g J; melt released %.3e m^3\n", lost, needed, given,
+                100 * (given / needed - 1), r.latentHeat, r.latentHeatUnmet, r.meltedVolume);
+    EXPECT_GT(lost, 0);
+    EXPECT_NEAR(given / r.latentHeat, 1.0, 1e-4) << "the water gave what the stats say";
+    EXPECT_NEAR(given / needed, 1.0, 0.02) << "and that is what the block's lost volume needs";
     EXPECT_LT(r.latentHeatUnmet, 1e-9 * needed);
   }
   std::printf("[heat] faces receded %.4f m with latent heat, %.4f m without\n", recessions[1], recessions[0]);
@@ -196,11 +197,11 @@ TEST(SolidHeat, WithLatentHeatTheWaterGivesTheHeatTheMeltTakes) {
 }
 
 // In water 5 K above melting, the heat the melt takes (latent heat on) brings the water at the block's faces
-// to the melting point: the block melts less than without latent heat, and the heat it would have needed
-// beyond that is counted as unmet.
+// to the melting point (the still water has no conduction and no flow to bring more): the block melts less
+// than without latent heat, and the heat its front still needed there is counted as unmet.
 TEST(SolidHeat, WithLatentHeatABlockInWaterJustAboveMeltingMeltsLess) {
   const int frames = 32;  // 1.33 s
-  double recession[2], melted[2];
+  double recession[2], melted[2], unmet = 0;
   for (int latent = 0; latent < 2; ++latent) {
     SceneDef s = iceInWater(278.15, 278.15, 0.2, 0.4);
     s.frames = frames;
@@ -229,11 +230,13 @@ TEST(SolidHeat, WithLatentHeatABlockInWaterJustAboveMeltingMeltsLess) {
     }
     recession[latent] = (w0 - width()) / 2;
     melted[latent] = rep.solids[0].meltedVolume;
+    if (latent) unmet = rep.solids[0].latentHeatUnmet;
   }
   std::printf("[heat] 5 K above melting, 1.33 s: receded %.4f m with latent heat, %.4f m without; melted %.3e / %.3e m^3\n",
               recession[1], recession[0], melted[1], melted[0]);
   EXPECT_LT(recession[1], 0.9 * recession[0]);
   EXPECT_LT(melted[1], 0.9 * melted[0]);
+  EXPECT_GT(unmet, 0.0) << "the water at the faces reached the melting point";
 }
 
 // Heat and melting resume: the same hash at 1 and 2 threads and after a resume mid-melt. The heat runs
