@@ -196,12 +196,13 @@ TEST(SolidHeat, WithLatentHeatTheWaterGivesTheHeatTheMeltTakes) {
   EXPECT_LT(recessions[1], 0.01) << "the heat came from cells outside the block's box";
 }
 
-// In water 5 K above melting, the heat the melt takes (latent heat on) brings the water at the block's faces
-// to the melting point (the still water has no conduction and no flow to bring more): the block melts less
-// than without latent heat, and the heat its front still needed there is counted as unmet.
+// In water 5 K above melting, the heat the melt takes (latent heat on) cools the water at the block's faces
+// toward the melting point (the still water has no conduction and no flow to bring more): the block melts
+// less than without latent heat. Its nodes follow that water, so the front slows as the water nears the
+// melting point and never asks for heat the water does not hold (unmet below 1% of what it took).
 TEST(SolidHeat, WithLatentHeatABlockInWaterJustAboveMeltingMeltsLess) {
   const int frames = 32;  // 1.33 s
-  double recession[2], melted[2], unmet = 0;
+  double recession[2], melted[2], unmet = 0, taken = 0;
   for (int latent = 0; latent < 2; ++latent) {
     SceneDef s = iceInWater(278.15, 278.15, 0.2, 0.4);
     s.frames = frames;
@@ -230,13 +231,17 @@ TEST(SolidHeat, WithLatentHeatABlockInWaterJustAboveMeltingMeltsLess) {
     }
     recession[latent] = (w0 - width()) / 2;
     melted[latent] = rep.solids[0].meltedVolume;
-    if (latent) unmet = rep.solids[0].latentHeatUnmet;
+    if (latent) {
+      unmet = rep.solids[0].latentHeatUnmet;
+      taken = rep.solids[0].latentHeat;
+    }
   }
   std::printf("[heat] 5 K above melting, 1.33 s: receded %.4f m with latent heat, %.4f m without; melted %.3e / %.3e m^3\n",
               recession[1], recession[0], melted[1], melted[0]);
   EXPECT_LT(recession[1], 0.9 * recession[0]);
   EXPECT_LT(melted[1], 0.9 * melted[0]);
-  EXPECT_GT(unmet, 0.0) << "the water at the faces reached the melting point";
+  EXPECT_GT(taken, 0.0);
+  EXPECT_LT(unmet, 0.01 * taken);
 }
 
 // Heat and melting resume: the same hash at 1 and 2 threads and after a resume mid-melt. The heat runs

@@ -2,6 +2,7 @@
 // evolved in material space on the lattice points and its boundary extracted by marching tetrahedra.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <map>
 #include <set>
@@ -252,6 +253,49 @@ TEST(Melting, NodalTemperatureGradientMovesTheFrontAtTheLocalSpeed) {
 }
 
 // Surviving nodes keep their identity through the remeshes of a melting run; new nodes take fresh ids.
+// A 10 cm cube (10 lattice units across) at -10 C warmed by 20 C air melts only as far as its front speed
+// says: c (T - T_melt), the surface nodes relaxing toward the air by backward Euler (as solid_heat does). The
+// reinitialisation after each step keeps the points within a unit of the front: re-estimated from per-axis
+// crossings they rounded the cube's edges and corners at its first step (-9.5% of its volume in the first
+// frame, where the front moved 0.001 units), which the melt then counted as melted.
+TEST(Melting, AWarmedCubeLosesOnlyWhatItsFrontSpeedMelts) {
+  SceneDef s;
+  s.name = "cube";
+  s.fps = 24;
+  s.fluid.size = Vec3d(0.5, 0.5, 0.5);
+  s.fluid.resolution = 20;
+  s.fluid.gravity = Vec3d::Zero();
+  s.fluid.ambientTemperature = 293.15;
+  SolidDef c;
+  c.name = "cube";
+  c.shape.kind = ShapeKind::Box;
+  c.shape.center = Vec3d(0.25, 0.25, 0.25);
+  c.shape.halfExtents = Vec3d::Constant(0.05);
+  c.latticeSpacing = 0.04;
+  c.refinementLevels = 1;
+  c.temperature = 263.15;
+  c.meltCoefficient = 1e-4;
+  c.heatTransferRate = 40;
+  c.meltIntoLiquid = false;
+  s.solids.push_back(c);
+  Simulation sim(s);
+  const SolidMesh& sm = sim.world().all<SolidMesh>().at(0);
+  const double v0 = sm.volume, a = 0.1;
+  double T = c.temperature, r = 0;
+  for (int f = 1; f <= 4; ++f) {
+    const FrameReport rep = sim.stepFrame();
+    const double dt = 1.0 / s.fps / rep.substeps;
+    for (int n = 0; n < rep.substeps; ++n) {
+      T = (T + c.heatTransferRate * dt * s.fluid.ambientTemperature) / (1 + c.heatTransferRate * dt);
+      r += c.meltCoefficient * std::max(0.0, T - c.meltTemperature) * dt;
+    }
+    const double model = a * a * a - (a - 2 * r) * (a - 2 * r) * (a - 2 * r), lost = v0 - sm.volume;
+    std::printf("[melting] frame %d: the cube lost %.3e m^3 (%.2f%%), the front speed's model %.3e\n", f, lost,
+                100 * lost / v0, model);
+    EXPECT_NEAR(lost / model, 1.0, 0.3) << "frame " << f;
+  }
+}
+
 TEST(Melting, NodeIdsPersistAcrossRemeshes) {
   SceneDef s = loadScene(std::string(MELTBURN_SOURCE_DIR) + "/scenes/melting_torus.json");
   s.fps = 10;
