@@ -47,19 +47,21 @@ SceneDef iceInWater(double water, double air, double blockCentreY, double waterL
   return s;
 }
 
+// The extent of a solid's embedded surface along `axis`.
+double surfaceWidth(const SolidMesh& sm, int axis) {
+  float lo = 1e9f, hi = -1e9f;
+  for (const Vec3f& p : sm.surfaceWorld) {
+    lo = std::min(lo, p[axis]);
+    hi = std::max(hi, p[axis]);
+  }
+  return double(hi - lo);
+}
+
 // How far the faces of the block have receded after `frames` frames (mean over the three axes, from the
 // embedded surface's extent), and the substep length the run used.
 double recession(const SceneDef& s, int frames, double& dt) {
   Simulation sim(s);
-  auto width = [&](int axis) {
-    const SolidMesh& sm = sim.world().all<SolidMesh>().at(0);
-    float lo = 1e9f, hi = -1e9f;
-    for (const Vec3f& p : sm.surfaceWorld) {
-      lo = std::min(lo, p[axis]);
-      hi = std::max(hi, p[axis]);
-    }
-    return double(hi - lo);
-  };
+  auto width = [&](int axis) { return surfaceWidth(sim.world().all<SolidMesh>().at(0), axis); };
   double w0[3];
   for (int a = 0; a < 3; ++a) w0[a] = width(a);
   int substeps = 0;
@@ -165,14 +167,7 @@ TEST(SolidHeat, WithLatentHeatTheWaterGivesTheHeatTheMeltTakes) {
       return e;
     };
     const SolidMesh& sm = sim.world().all<SolidMesh>().at(0);
-    auto width = [&] {
-      float lo = 1e9f, hi = -1e9f;
-      for (const Vec3f& p : sm.surfaceWorld) {
-        lo = std::min(lo, p.x());
-        hi = std::max(hi, p.x());
-      }
-      return double(hi - lo);
-    };
+    auto width = [&] { return surfaceWidth(sm, 0); };
     const double e0 = waterEnergy(), w0 = width(), v0 = sm.volume;
     FrameReport rep;
     for (int f = 0; f < frames; ++f) rep = sim.stepFrame();
@@ -212,14 +207,7 @@ TEST(SolidHeat, WithLatentHeatABlockInWaterJustAboveMeltingMeltsLess) {
     if (latent) ice.latentHeat = 3.34e5;
     Simulation sim(s);
     const SolidMesh& sm = sim.world().all<SolidMesh>().at(0);
-    auto width = [&] {
-      float lo = 1e9f, hi = -1e9f;
-      for (const Vec3f& p : sm.surfaceWorld) {
-        lo = std::min(lo, p.x());
-        hi = std::max(hi, p.x());
-      }
-      return double(hi - lo);
-    };
+    auto width = [&] { return surfaceWidth(sm, 0); };
     const double w0 = width();
     FrameReport rep;
     for (int f = 0; f < frames; ++f) {
