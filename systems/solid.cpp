@@ -280,11 +280,12 @@ void registerSolidSystems(Schedule& schedule, const SceneDef& scene, Entity flui
         b.old = ls.phi.values;
         evolveBandNormalSpeed(ls.phi, b.speed, unit, ctx.dt, b.ws);
         for (std::size_t i = 0; i < b.old.size(); ++i) ls.phi.values[i] = std::max(ls.phi.values[i], b.old[i]);
-        // The points within a unit of the front keep their values (the motion just gave them): re-estimating
+        // The points within 1.5 units of the front keep their values (the motion just gave them): re-estimating
         // them from per-axis crossings (keepBelow 0) rounds a cube's edges and corners by about a unit at the
         // first step, which the melt then counts as melted (a 10-unit cube lost 5.7% in its first substep at
-        // 0.6 mm/s, where the front moved 0.001 units).
-        reinitializeBand(ls.phi, unit, b.ws, static_cast<float>(unit), kSweepRounds);
+        // 0.6 mm/s, where the front moved 0.001 units). 1.5 rather than 1: a face on the lattice has points
+        // exactly a unit away, which re-swept moved the first mesh's surface (-2.5% at refinement 1).
+        reinitializeBand(ls.phi, unit, b.ws, static_cast<float>(1.5 * unit), kSweepRounds);
         ls.shift.at(0) = 0;
         keepFixedRegion(ls);
         if (def.latentHeat > 0) meltedPoints(ls, b.before, (*melted)[s]);

@@ -258,14 +258,14 @@ TEST(Melting, NodalTemperatureGradientMovesTheFrontAtTheLocalSpeed) {
 // reinitialisation after each step keeps the points within a unit of the front: re-estimated from per-axis
 // crossings they rounded the cube's edges and corners at its first step (-9.5% of its volume in the first
 // frame, where the front moved 0.001 units), which the melt then counted as melted.
-TEST(Melting, AWarmedCubeLosesOnlyWhatItsFrontSpeedMelts) {
+// The cube in `air` K (the scene builder of the two tests below).
+SceneDef warmedCube(double air) {
   SceneDef s;
   s.name = "cube";
   s.fps = 24;
   s.fluid.size = Vec3d(0.5, 0.5, 0.5);
   s.fluid.resolution = 20;
   s.fluid.gravity = Vec3d::Zero();
-  s.fluid.ambientTemperature = 293.15;
   SolidDef c;
   c.name = "cube";
   c.shape.kind = ShapeKind::Box;
@@ -278,6 +278,13 @@ TEST(Melting, AWarmedCubeLosesOnlyWhatItsFrontSpeedMelts) {
   c.heatTransferRate = 40;
   c.meltIntoLiquid = false;
   s.solids.push_back(c);
+  s.fluid.ambientTemperature = air;
+  return s;
+}
+
+TEST(Melting, AWarmedCubeLosesOnlyWhatItsFrontSpeedMelts) {
+  const SceneDef s = warmedCube(293.15);
+  const SolidDef& c = s.solids[0];
   Simulation sim(s);
   const SolidMesh& sm = sim.world().all<SolidMesh>().at(0);
   const double v0 = sm.volume, a = 0.1;
@@ -294,6 +301,18 @@ TEST(Melting, AWarmedCubeLosesOnlyWhatItsFrontSpeedMelts) {
                 100 * lost / v0, model);
     EXPECT_NEAR(lost / model, 1.0, 0.3) << "frame " << f;
   }
+}
+
+// In air below its melting point the same cube does not melt: its mesh keeps its volume exactly through its
+// steps. The points a unit from a face on the lattice are kept by the reinitialisation too (within 1.5
+// units): re-swept, they moved the first remesh's surface by 2.5% of the volume.
+TEST(Melting, ACubeInColdAirKeepsItsVolume) {
+  Simulation sim(warmedCube(263.15));
+  const SolidMesh& sm = sim.world().all<SolidMesh>().at(0);
+  const double v0 = sm.volume;
+  for (int f = 0; f < 3; ++f) sim.stepFrame();
+  std::printf("[melting] in cold air: %.6e m^3 after 3 frames, %.6e at the start\n", sm.volume, v0);
+  EXPECT_NEAR(sm.volume / v0, 1.0, 1e-6);
 }
 
 TEST(Melting, NodeIdsPersistAcrossRemeshes) {
