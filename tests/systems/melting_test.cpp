@@ -252,13 +252,8 @@ TEST(Melting, NodalTemperatureGradientMovesTheFrontAtTheLocalSpeed) {
   }
 }
 
-// Surviving nodes keep their identity through the remeshes of a melting run; new nodes take fresh ids.
-// A 10 cm cube (10 lattice units across) at -10 C warmed by 20 C air melts only as far as its front speed
-// says: c (T - T_melt), the surface nodes relaxing toward the air by backward Euler (as solid_heat does). The
-// reinitialisation after each step keeps the points within a unit of the front: re-estimated from per-axis
-// crossings they rounded the cube's edges and corners at its first step (-9.5% of its volume in the first
-// frame, where the front moved 0.001 units), which the melt then counted as melted.
-// The cube in `air` K (the scene builder of the two tests below).
+// A 10 cm cube (10 lattice units across) at -10 C in air at `air` K, melting at c (T - T_melt) once its
+// surface nodes, relaxing toward the air, pass its melting point (the scene of the two tests below).
 SceneDef warmedCube(double air) {
   SceneDef s;
   s.name = "cube";
@@ -282,6 +277,11 @@ SceneDef warmedCube(double air) {
   return s;
 }
 
+// Warmed by 20 C air the cube melts only as far as its front speed says, the surface nodes relaxing toward
+// the air by backward Euler (as solid_heat does). The reinitialisation after each step keeps the points
+// within 1.5 units of the front: re-estimated from per-axis crossings they rounded the cube's edges and
+// corners at its first step (-9.5% of its volume in the first frame, where the front moved 0.001 units),
+// which the melt then counted as melted.
 TEST(Melting, AWarmedCubeLosesOnlyWhatItsFrontSpeedMelts) {
   const SceneDef s = warmedCube(293.15);
   const SolidDef& c = s.solids[0];
@@ -315,6 +315,7 @@ TEST(Melting, ACubeInColdAirKeepsItsVolume) {
   EXPECT_NEAR(sm.volume / v0, 1.0, 1e-6);
 }
 
+// Surviving nodes keep their identity through the remeshes of a melting run; new nodes take fresh ids.
 TEST(Melting, NodeIdsPersistAcrossRemeshes) {
   SceneDef s = loadScene(std::string(MELTBURN_SOURCE_DIR) + "/scenes/melting_torus.json");
   s.fps = 10;
