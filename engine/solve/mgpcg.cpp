@@ -241,6 +241,14 @@ struct MgpcgSolver::Impl {
     Array3f x, b, t;           // iterate, right-hand side, scratch (residual / Jacobi back buffer)
     Prolong1D px, py, pz;      // transfer to the next coarser level (unused on the coarsest)
     Restrict1D rx, ry, rz;
+    struct BandCell {
+      std::uint32_t c;          // linear index
+      std::uint16_t i, j, k;    // its coordinates (no divisions in the sweeps)
+      std::uint16_t pad;
+    };
+    std::vector<BandCell> band[2];  // boundary-smoothing cells by colour (i + j + k) & 1, in index order
+    bool hasBand() const { return !band[0].empty() || !band[1].empty(); }
+    std::vector<std::uint8_t> bandMask;  // buildBand's scratch, kept between setups
   };
   MgpcgOptions opt;
   std::vector<Level> levels;
@@ -299,6 +307,8 @@ struct MgpcgSolver::Impl {
   void updateCoarseSolver();  // buildCoarseSolver() unless the coarsest matrix is the factored one
   void coarseSolve(Level& L);
   void smooth(Level& L, int sweeps, bool fromZero);
+  void buildBand(Level& L, int radius);
+  void bandSmooth(Level& L, int sweeps, bool forward);
   void residual(Level& L);
   void restrictTo(Level& fine, Level& coarseL);
   void prolongAdd(Level& coarseL, Level& fine);
@@ -423,6 +433,96 @@ void MgpcgSolver::Impl::smooth(Level& L, int sweeps, bool fromZero) {
   }
 }
 
+void MgpcgSolver::Impl::buildBand(Level& L, int radius) {
+  L.band[0].clear();
+  L.band[1].clear();
+  const PoissonSystem& s = L.sys;
+  if (!s.weighted || radius < 0 || std::max({s.nx, s.ny, s.nz}) > 65535) return;  // (16-bit coordinates)
+  const int nx = s.nx, ny = s.ny, nz = s.nz;
+  const std::size_t sy = std::size_t(nx), sz = std::size_t(nx) * std::size_t(ny);
+  std::vector<std::uint8_t>& mask = L.bandMask;
+  mask.assign(s.cellCount(), 0);
+  const std::uint8_t* kind = s.kind.ptr();
+  const float* wx = s.weights.x.ptr();
+  const float* wy = s.weights.y.ptr();
+  const float* wz = s.weights.z.ptr();
+  // 1. Cells with a face of weight != 1 to another Fluid cell (each cell looks at its own faces: no races).
+  parallelBlocks(std::size_t(ny) * nz, poissonRowGrain(nx), [&](std::size_t r0, std::size_t r1) {
+    for (std::size_t r = r0; r < r1; ++r) {
+      const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
+      const float* fx = wx + r * (sy + 1);
+      const float* fy = wy + sy * (std::size_t(j) + std::size_t(ny + 1) * std::size_t(k));
+      for (int i = 0; i < nx; ++i) {
+        const std::size_t c = r * sy + std::size_t(i);
+        if (kind[c] != kFluid) continue;
+        const bool irregular = (i > 0 && kind[c - 1] == kFluid && fx[i] != 1.0f) ||
+                               (i < nx - 1 && kind[c + 1] == kFluid && fx[i + 1] != 1.0f) ||
+                               (j > 0 && kind[c - sy] == kFluid && fy[i] != 1.0f) ||
+                               (j < ny - 1 && kind[c + sy] == kFluid && fy[sy + std::size_t(i)] != 1.0f) ||
+                               (k > 0 && kind[c - sz] == kFluid && wz[c] != 1.0f) ||
+                               (k < nz - 1 && kind[c + sz] == kFluid && wz[c + sz] != 1.0f);
+        if (irregular) mask[c] = 1;
+      }
+    }
+  });
+  // 2. Grow by `radius` (box distance): the boxes are marked 2, so only the cells of step 1 seed them.
+  const std::size_t n = s.cellCount();
+  for (std::size_t c = 0; c < n; ++c) {
+    if (mask[c] != 1) continue;
+    const int i = int(c % sy), j = int((c / sy) % std::size_t(ny)), k = int(c / sz);
+    for (int c2 = std::max(0, k - radius); c2 <= std::min(nz - 1, k + radius); ++c2)
+      for (int b = std::max(0, j - radius); b <= std::min(ny - 1, j + radius); ++b) {
+        std::uint8_t* row = mask.data() + std::size_t(b) * sy + std::size_t(c2) * sz;
+        for (int a = std::max(0, i - radius); a <= std::min(nx - 1, i + radius); ++a)
+          if (row[a] == 0) row[a] = 2;
+      }
+  }
+  for (std::size_t c = 0; c < n; ++c)
+    if (mask[c] != 0 && kind[c] == kFluid) {
+      const int i = int(c % sy), j = int((c / sy) % std::size_t(ny)), k = int(c / sz);
+      L.band[(i + j + k) & 1].push_back({std::uint32_t(c), std::uint16_t(i), std::uint16_t(j), std::uint16_t(k), 0});
+    }
+}
+
+void MgpcgSolver::Impl::bandSmooth(Level& L, int sweeps, bool forward) {
+  // Red-black Gauss-Seidel in place on the band: forward red then black, backward black then red (the
+  // A-adjoint: a colour's cells do not touch each other, so each colour's update is A-self-adjoint). Within a
+  // colour the updates are independent, so the sweep is parallel and the same at any thread count.
+  const PoissonSystem& s = L.sys;
+  const int nx = s.nx, ny = s.ny, nz = s.nz;
+  const std::size_t sy = std::size_t(nx), sz = std::size_t(nx) * std::size_t(ny);
+  const float* wx = s.weights.x.ptr();
+  const float* wy = s.weights.y.ptr();
+  const float* wz = s.weights.z.ptr();
+  const float* id = s.invDiag.ptr();
+  const float* b = L.b.ptr();
+  float* x = L.x.ptr();
+  auto update = [&](const Level::BandCell& e) {
+    const std::size_t c = e.c;
+    const int i = e.i, j = e.j, k = e.k;
+    const float* fx = wx + c + (std::size_t(j) + std::size_t(ny) * std::size_t(k));  // x-face (0, j, k) + i
+    const std::size_t fy = c + sy * std::size_t(k);  // y-face (i, j, k) sits at i + nx (j + (ny + 1) k)
+    // Non-Fluid entries of x are 0, so every in-domain neighbour can be read without a test of its kind.
+    float nb = 0.0f;
+    if (i > 0) nb += fx[0] * x[c - 1];
+    if (i < nx - 1) nb += fx[1] * x[c + 1];
+    if (j > 0) nb += wy[fy] * x[c - sy];
+    if (j < ny - 1) nb += wy[fy + sy] * x[c + sy];
+    if (k > 0) nb += wz[c] * x[c - sz];
+    if (k < nz - 1) nb += wz[c + sz] * x[c + sz];
+    x[c] = id[c] * (b[c] + nb);
+  };
+  auto colour = [&](const std::vector<Level::BandCell>& cells) {
+    parallelBlocks(cells.size(), 4096, [&](std::size_t a, std::size_t e) {
+      for (std::size_t q = a; q < e; ++q) update(cells[q]);
+    });
+  };
+  for (int sweep = 0; sweep < sweeps; ++sweep) {
+    colour(L.band[forward ? 0 : 1]);
+    colour(L.band[forward ? 1 : 0]);
+  }
+}
+
 void MgpcgSolver::Impl::residual(Level& L) {
   const PoissonSystem& s = L.sys;
   const float* b = L.b.ptr();
@@ -532,11 +632,15 @@ void MgpcgSolver::Impl::prolongAdd(Level& cl, Level& fine) {
 void MgpcgSolver::Impl::vcycle(std::size_t l) {
   Level& L = levels[l];
   if (l + 1 == levels.size()) { coarseSolve(L); return; }
+  // Pre-smoothing S = G_band J^s and post-smoothing its A-adjoint J^s G_band^T (backward Gauss-Seidel is the
+  // adjoint of forward), so the V-cycle stays symmetric.
   smooth(L, opt.smoothingSweeps, true);
+  if (L.hasBand()) bandSmooth(L, opt.bandSweeps, true);
   residual(L);
   restrictTo(L, levels[l + 1]);
   vcycle(l + 1);
   prolongAdd(levels[l + 1], L);
+  if (L.hasBand()) bandSmooth(L, opt.bandSweeps, false);
   smooth(L, opt.smoothingSweeps, false);
 }
 
@@ -550,6 +654,8 @@ MgpcgSolver::~MgpcgSolver() = default;
 
 void MgpcgSolver::setOptions(const MgpcgOptions& o) {
   if (o.smoothingSweeps < 1) throw std::invalid_argument("MgpcgOptions: smoothingSweeps must be >= 1");
+  if (o.bandSweeps < 0 || o.bandRadius < 0)
+    throw std::invalid_argument("MgpcgOptions: bandSweeps and bandRadius must be >= 0");
   impl_->opt = o;
 }
 const MgpcgOptions& MgpcgSolver::options() const { return impl_->opt; }
@@ -632,6 +738,11 @@ void MgpcgSolver::setup(const Array3u8& kind, const DomainBoundary& boundary, co
     buildPoissonSystem(ck, boundary, next.sys, float(1.0 / (0.5 + 0.5 / ratio)), weighted ? &next.sys.weights : nullptr);
   }
   m.levels.resize(count);
+  for (std::size_t l = 0; l < m.levels.size(); ++l) {
+    Impl::Level& L = m.levels[l];
+    if (l + 1 < m.levels.size() && m.opt.bandSweeps > 0) m.buildBand(L, m.opt.bandRadius);
+    else { L.band[0].clear(); L.band[1].clear(); }
+  }
   // Level vectors and the CG vectors: every kernel writes them in full before reading them (the V-cycle
   // starts each level from x = w D^-1 b, b comes from restriction or from r, r / p / q are set at the start
   // of solve()), so for an unchanged shape they are kept as they are instead of being refilled.

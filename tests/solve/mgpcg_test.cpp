@@ -620,12 +620,13 @@ TEST(MgpcgWeighted, DensityRatiosConvergeInFewIterations) {
   // Variable-density Poisson of solid-fluid coupling: all cells carry unknowns, face weights rho_ref / rho_f.
   // A sphere (radius n/5) of density 1000 in air of density 1, and ice (917) in water (1000). Walls, Open top.
   struct Case { const char* name; double rhoIn, rhoOut; int n; int bound; };
-  // Measured: 11 / 12 / 15 (1000 in 1), 14 / 16 / 19 (1 in 1000), 7 / 7 (917 in 1000) at 32^3 / 64^3 /
-  // 128^3; with coarse weights from the even fine faces alone (no full weighting) 26 / 24 / 32 and 28 / 37.
-  const Case cases[] = {{"1000 in 1", 1000.0, 1.0, 32, 16},     {"1000 in 1", 1000.0, 1.0, 64, 16},
-                        {"1000 in 1", 1000.0, 1.0, 128, 20},    {"1 in 1000", 1.0, 1000.0, 32, 18},
-                        {"1 in 1000", 1.0, 1000.0, 64, 20},     {"1 in 1000", 1.0, 1000.0, 128, 22},
-                        {"917 in 1000", 917.0, 1000.0, 32, 10}, {"917 in 1000", 917.0, 1000.0, 64, 10}};
+  // Measured: 5 / 7 / 8 (1000 in 1), 9 / 10 / 11 (1 in 1000), 6 / 7 (917 in 1000) at 32^3 / 64^3 / 128^3;
+  // without the band smoothing around the jump 11 / 12 / 15, 14 / 16 / 19 and 7 / 7; with coarse weights
+  // from the even fine faces alone (no full weighting, no band) 26 / 24 / 32 and 28 / 37.
+  const Case cases[] = {{"1000 in 1", 1000.0, 1.0, 32, 9},     {"1000 in 1", 1000.0, 1.0, 64, 10},
+                        {"1000 in 1", 1000.0, 1.0, 128, 12},   {"1 in 1000", 1.0, 1000.0, 32, 12},
+                        {"1 in 1000", 1.0, 1000.0, 64, 13},    {"1 in 1000", 1.0, 1000.0, 128, 15},
+                        {"917 in 1000", 917.0, 1000.0, 32, 9}, {"917 in 1000", 917.0, 1000.0, 64, 9}};
   for (const Case& c : cases) {
     Array3u8 kind;
     kind.resize(c.n, c.n, c.n, kF);
@@ -700,11 +701,58 @@ TEST(MgpcgWeighted, ClosedSheetSplitsTheBoxAndIsolatesASource) {
     std::printf("[mgpcg] closed sheet at x-face %d: %d iterations, max |x| left %.3e right %.3e\n", cut, st.iterations,
                 left, right);
     EXPECT_TRUE(st.converged) << cut;
-    EXPECT_LE(st.iterations, 40) << cut;
+    EXPECT_LE(st.iterations, 24) << cut;  // measured 12 and 18 (23 and 29 without the band smoothing)
     EXPECT_LT(trueRelativeResidual(mg.system(), b, x), 1e-10) << cut;
     EXPECT_GT(left, 0.1);
     EXPECT_LT(right, 1e-8 * left) << cut;
   }
+}
+
+TEST(MgpcgWeighted, ASheetsEdgeConvergesWithBoundarySmoothing) {
+  // A square of closed z-faces (a cloth sheet: Fig. 1's, scaled down) in a box open on five sides, on an odd
+  // face (inside a coarse cell). The pressure jump across the sheet falls to 0 at its edge like sqrt(r): the
+  // Jacobi smoother and the coarse levels both miss that error, and the band of Gauss-Seidel sweeps around
+  // the closed faces (MgpcgOptions::bandSweeps) is what recovers a smoke's iteration count. Measured at
+  // 121 x 193 x 121 with a 73 x 72 sheet (Fig. 1's grid): 38 iterations without the band, 20 with, 14 with no
+  // sheet at all.
+  const int nx = 49, ny = 65, nz = 49;
+  Array3u8 kind;
+  kind.resize(nx, ny, nz, kF);
+  const DomainBoundary bc{BoundaryKind::Open, BoundaryKind::Open, BoundaryKind::Wall,
+                          BoundaryKind::Open, BoundaryKind::Open, BoundaryKind::Open};
+  FaceWeights w = constantWeights(nx, ny, nz, 1.0f);
+  for (int j = 20; j < 45; ++j)
+    for (int i = 12; i < 37; ++i) w.z(i, j, 25) = 0.0f;
+  const Array3d b = randomRhs(kind, 77);
+  int its[2] = {0, 0};
+  for (const int sweeps : {0, 4}) {
+    MgpcgOptions o;
+    o.bandSweeps = sweeps;
+    MgpcgSolver mg;
+    mg.setup(kind, bc, o, nullptr, kGhostFluidThetaMin, &w);
+    Array3d x;
+    const MgpcgStats st = mg.solve(b, x);
+    std::printf("[mgpcg] open sheet, band sweeps %d: %d iterations, residual %.2e\n", sweeps, st.iterations,
+                st.relativeResidual);
+    EXPECT_TRUE(st.converged) << sweeps;
+    EXPECT_LT(trueRelativeResidual(mg.system(), b, x), 1e-6) << sweeps;
+    its[sweeps ? 1 : 0] = st.iterations;
+    if (sweeps) {
+      // Still a symmetric preconditioner (forward sweeps before the coarse correction, backward after).
+      const Array3d a = randomRhs(kind, 78), c = randomRhs(kind, 79);
+      Array3d ma, mc;
+      mg.applyPreconditioner(a, ma);
+      mg.applyPreconditioner(c, mc);
+      double d1 = 0, d2 = 0, n1 = 0, n2 = 0;
+      for (std::size_t i = 0; i < a.size(); ++i) {
+        d1 += ma.data[i] * c.data[i]; d2 += a.data[i] * mc.data[i];
+        n1 += ma.data[i] * a.data[i]; n2 += mc.data[i] * c.data[i];
+      }
+      EXPECT_NEAR(d1, d2, 1e-5 * std::sqrt(n1 * n2));
+    }
+  }
+  EXPECT_LE(its[1], 16);
+  EXPECT_LE(double(its[1]), 0.75 * its[0]);
 }
 
 TEST(MgpcgWeighted, BitIdenticalAtOneAndTwoThreads) {
