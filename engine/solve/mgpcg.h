@@ -58,7 +58,7 @@ struct MgpcgOptions {
   int smoothingSweeps = 2;  ///< Jacobi sweeps before and after the coarse correction (V(s,s))
   float jacobiWeight = 6.0f / 7.0f;  ///< optimal damping of Jacobi as a 3D 7-point smoother (2d / (2d+1))
   int coarsestMaxCells = 512;  ///< stop coarsening once a level has at most this many cells
-  /// Boundary smoothing (McAdams et al. 2010, section 4): Gauss-Seidel sweeps, forward after the pre-smoothing
+  /// Boundary smoothing (McAdams et al. 2010 smooth their boundary cells more): Gauss-Seidel sweeps, forward after the pre-smoothing
   /// and backward before the post-smoothing, on the Fluid cells within `bandRadius` cells (box distance) of a
   /// face between two Fluid cells whose weight is not 1 (a closed shell face, a density jump). 0 turns it off.
   int bandSweeps = 4;
