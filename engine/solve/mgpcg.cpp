@@ -416,6 +416,7 @@ void MgpcgSolver::Impl::smooth(Level& L, int sweeps, bool fromZero) {
         for (std::size_t r = r0; r < r1; ++r) {
           const StencilRow<float> R = stencilRow(s, x, r);
           const std::size_t o = R.base;
+          if (s.rowUnit[r]) { jacobiRow(s.nx, w, d + o, id + o, b + o, R.c, R.ym, R.yp, R.zm, R.zp, t + o); continue; }
           const FaceRowWeights W = faceRowWeights(s, r);
           jacobiRowWeighted(s.nx, w, d + o, id + o, b + o, W.x, W.ylo, W.yhi, W.zlo, W.zhi, R.c, R.ym, R.yp, R.zm, R.zp,
                             t + o);
@@ -535,6 +536,7 @@ void MgpcgSolver::Impl::residual(Level& L) {
       for (std::size_t r = r0; r < r1; ++r) {
         const StencilRow<float> R = stencilRow(s, x, r);
         const std::size_t o = R.base;
+        if (s.rowUnit[r]) { residualRow(s.nx, d + o, b + o, R.c, R.ym, R.yp, R.zm, R.zp, t + o); continue; }
         const FaceRowWeights W = faceRowWeights(s, r);
         residualRowWeighted(s.nx, d + o, b + o, W.x, W.ylo, W.yhi, W.zlo, W.zhi, R.c, R.ym, R.yp, R.zm, R.zp, t + o);
       }

@@ -101,7 +101,8 @@ void buildPoissonSystem(const Array3u8& kind, const DomainBoundary& boundary, Po
   ws.rowRunStart.resize(rows + 1);
   std::size_t* rowRuns = ws.rowRunStart.data();
   const FaceWeights& fw = s.weights;
-  if (weighted) ws.rowFacesOpen.resize(rows);
+  if (weighted) { ws.rowFacesOpen.resize(rows); s.rowUnit.resize(rows); }
+  else s.rowUnit.clear();
   // Unit and weighted variants of the row pass (the unit one is the original, untouched).
   auto pass1 = [&](auto weightedTag) {
     constexpr bool W = decltype(weightedTag)::value;
@@ -116,6 +117,12 @@ void buildPoissonSystem(const Array3u8& kind, const DomainBoundary& boundary, Po
         const float* wz = fw.z.ptr() + r * sy;
         for (int i = 0; i < nx; ++i) { yOpen = yOpen && wy[i] > 0.0f; zOpen = zOpen && wz[i] > 0.0f; }
         ws.rowFacesOpen[r] = std::uint8_t((yOpen ? 1 : 0) | (zOpen ? 2 : 0));
+        bool unit = true;
+        const float* wxr = fw.x.ptr() + r * (sy + 1);
+        for (int i = 0; i < nx; ++i)
+          unit = unit && wxr[i] == 1.0f && wy[i] == 1.0f && wy[sy + std::size_t(i)] == 1.0f && wz[i] == 1.0f &&
+                 wz[sz + std::size_t(i)] == 1.0f;
+        s.rowUnit[r] = std::uint8_t(unit && wxr[nx] == 1.0f);
         std::size_t runs = 0;
         bool prevFluid = false;
         for (int i = 0; i < nx; ++i) {

@@ -87,6 +87,10 @@ struct PoissonSystem {
   bool ghostFluid = false;       ///< true once applyGhostFluid() has set sub-cell Air weights
   bool weighted = false;         ///< true: the off-diagonals are -weights (else -1, and weights is empty)
   FaceWeights weights;           ///< the face weights when weighted
+  /// Per row (j + ny k) of a weighted system: 1 when every face of the row's cells has weight 1. Those rows
+  /// run the unit kernels (the same bits, as the weighted kernels do the same operations with unit weights),
+  /// which read no weights: a sheet or a body touches a few rows of a large grid.
+  std::vector<std::uint8_t> rowUnit;
   PoissonSetupWorkspace setupWork;  ///< buildPoissonSystem's scratch (reused for a new pattern)
 
   std::size_t cellCount() const { return std::size_t(nx) * ny * nz; }
@@ -257,7 +261,7 @@ inline void poissonApplyRowWeighted(int nx, const float* __restrict d, const Fac
 /// y = A x on row r of s, through the unit or the weighted kernel.
 template <class T>
 inline void poissonApplyRowOf(const PoissonSystem& s, const StencilRow<T>& R, std::size_t r, T* y) {
-  if (s.weighted)
+  if (s.weighted && !s.rowUnit[r])
     poissonApplyRowWeighted(s.nx, s.diag.ptr() + R.base, faceRowWeights(s, r), R.c, R.ym, R.yp, R.zm, R.zp,
                             y + R.base);
   else
