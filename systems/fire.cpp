@@ -28,6 +28,7 @@ struct FuelBuffers {
   ReinitWorkspace reinit;
   FaceWeights shellFaces;  // the faces the shells close now
   std::vector<std::uint32_t> nearShells;
+  std::vector<std::uint8_t> nearScratch;  // cellsNearClosedFaces' masks
 };
 
 // Reinitialising every few substeps keeps phi a distance function near the front (the normal speed
@@ -46,7 +47,6 @@ SystemDesc makeFuelAdvectionSystem(const SceneDef& scene, Entity fluid) {
   // The blue core does not cross an unburnt sheet (the visibility of advect_scalars, for the fuel).
   const bool shells = !scene.shells.empty() && solidsBoundFluid(scene);
   if (shells) d.access.read<SolidShell>().read<ShellMotion>();
-  const int reach = int(std::ceil(scene.cfl)) + 2;
   auto b = std::make_shared<FuelBuffers>();
   d.run = [=](World& w, const StepContext& ctx) {
     const GridShape& g = w.require<FluidDomain>(fluid).shape;
@@ -58,7 +58,8 @@ SystemDesc makeFuelAdvectionSystem(const SceneDef& scene, Entity fluid) {
     }
     std::function<void(const Array3f&, Array3f&)> visible;
     if (shells && closeShellFaces(w, g, b->shellFaces) > 0) {
-      cellsNearClosedFaces(g, b->shellFaces, reach, b->nearShells);
+      cellsNearClosedFaces(g, b->shellFaces, visibilityReach(vel.u, vel.v, vel.w, ctx.dt, g.dx), b->nearShells,
+                           b->nearScratch);
       visible = [&](const Array3f& phi, Array3f& advected) {
         const CellScalarField f{&phi, &advected, nullptr, float(params.bandWidth * g.dx)};
         advectCellScalarsVisible(g, vel.u, vel.v, vel.w, ctx.dt, b->shellFaces, b->nearShells,

@@ -29,6 +29,7 @@ struct ScalarBuffers {
   DeparturePoints departure;
   FaceWeights shellFaces;             // the faces the shells close now
   std::vector<std::uint32_t> nearShells;
+  std::vector<std::uint8_t> nearScratch;  // cellsNearClosedFaces' masks
 };
 
 // q <- a + (q - a) * factor, the exact solution of a linear relaxation toward a over dt.
@@ -53,8 +54,6 @@ SystemDesc makeScalarAdvectionSystem(const SceneDef& scene, Entity fluid) {
   // Shells that bound the fluid: nothing is interpolated across them (advectCellScalarsVisible).
   const bool shells = !scene.shells.empty() && solidsBoundFluid(scene);
   if (shells) d.access.read<SolidShell>().read<ShellMotion>();
-  // A backtrace moves at most cfl cells; its stencil one more.
-  const int reach = int(std::ceil(scene.cfl)) + 2;
   auto b = std::make_shared<ScalarBuffers>();
   d.run = [=](World& w, const StepContext& ctx) {
     const FluidDomain& dom = w.require<FluidDomain>(fluid);
@@ -71,7 +70,8 @@ SystemDesc makeScalarAdvectionSystem(const SceneDef& scene, Entity fluid) {
     const std::span<const CellScalarField> span(fields.data(), std::size_t(n));
     advectCellScalars(dom.shape, vel.u, vel.v, vel.w, ctx.dt, scheme, span, b->departure);
     if (shells && closeShellFaces(w, dom.shape, b->shellFaces) > 0) {
-      cellsNearClosedFaces(dom.shape, b->shellFaces, reach, b->nearShells);
+      cellsNearClosedFaces(dom.shape, b->shellFaces, visibilityReach(vel.u, vel.v, vel.w, ctx.dt, dom.shape.dx),
+                           b->nearShells, b->nearScratch);
       advectCellScalarsVisible(dom.shape, vel.u, vel.v, vel.w, ctx.dt, b->shellFaces, b->nearShells, span);
     }
     // Copied back rather than swapped: a component's grid keeps its allocation for the whole run, so a

@@ -7,6 +7,7 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstddef>
 #include <utility>
 #include <vector>
@@ -133,6 +134,18 @@ T deterministicReduce(std::size_t n, std::size_t block, T identity, const BlockF
 template <class BlockFn>
 double deterministicSum(std::size_t n, std::size_t block, const BlockFn& blockFn) {
   return deterministicReduce<double>(n, block, 0.0, blockFn, [](double a, double b) { return a + b; });
+}
+
+/// Largest |value| of a float array (max is order independent; the fixed blocks keep it cheap to reason about).
+inline double maxAbs(const std::vector<float>& a) {
+  return deterministicReduce<double>(
+      a.size(), std::size_t(1) << 15, 0.0,
+      [&](std::size_t lo, std::size_t hi) {
+        float m = 0;
+        for (std::size_t i = lo; i < hi; ++i) m = std::max(m, std::abs(a[i]));
+        return double(m);
+      },
+      [](double x, double y) { return std::max(x, y); });
 }
 
 }  // namespace mb

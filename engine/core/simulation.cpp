@@ -25,18 +25,6 @@ namespace {
 
 constexpr std::size_t kScanBlock = 1 << 15;
 
-// Largest |value| of an array, deterministic (max is order independent, but keep the fixed blocks).
-double maxAbs(const std::vector<float>& a) {
-  return deterministicReduce<double>(
-      a.size(), kScanBlock, 0.0,
-      [&](std::size_t lo, std::size_t hi) {
-        float m = 0;
-        for (std::size_t i = lo; i < hi; ++i) m = std::max(m, std::abs(a[i]));
-        return double(m);
-      },
-      [](double x, double y) { return std::max(x, y); });
-}
-
 // Index of the first non-finite value, or npos.
 template <class T>
 std::size_t firstNonFinite(const T* a, std::size_t n) {

@@ -755,30 +755,74 @@ bool reachesAnyOrder(const GridShape& g, const FaceWeights& f, const int a[3], c
 
 }  // namespace
 
-void cellsNearClosedFaces(const GridShape& g, const FaceWeights& closed, int reach, std::vector<std::uint32_t>& cells) {
-  std::vector<std::uint8_t> mark(g.cellCount(), 0);
-  const int n[3] = {g.nx, g.ny, g.nz};
-  const Array3f* fa[3] = {&closed.x, &closed.y, &closed.z};
-  for (int axis = 0; axis < 3; ++axis) {
-    const Array3f& f = *fa[axis];
-    for (int k = 0; k < f.nz; ++k)
-      for (int j = 0; j < f.ny; ++j)
-        for (int i = 0; i < f.nx; ++i) {
-          if (f(i, j, k) != 0.0f) continue;
-          int lo[3] = {i - reach, j - reach, k - reach}, hi[3] = {i + reach, j + reach, k + reach};
-          lo[axis] -= 1;  // the face sits between cells idx - 1 and idx
-          for (int d = 0; d < 3; ++d) {
-            lo[d] = std::max(lo[d], 0);
-            hi[d] = std::min(hi[d], n[d] - 1);
-          }
-          for (int c = lo[2]; c <= hi[2]; ++c)
-            for (int b = lo[1]; b <= hi[1]; ++b)
-              for (int a = lo[0]; a <= hi[0]; ++a) mark[std::size_t(a) + std::size_t(g.nx) * (std::size_t(b) + std::size_t(g.ny) * std::size_t(c))] = 1;
+void cellsNearClosedFaces(const GridShape& g, const FaceWeights& closed, int reach, std::vector<std::uint32_t>& cells,
+                          std::vector<std::uint8_t>& scratch) {
+  const int nx = g.nx, ny = g.ny, nz = g.nz;
+  const std::size_t n = g.cellCount(), sy = std::size_t(nx), sz = std::size_t(nx) * std::size_t(ny);
+  const std::size_t rows = std::size_t(ny) * std::size_t(nz);
+  if (scratch.size() != 2 * n) scratch.assign(2 * n, 0);
+  std::uint8_t* a = scratch.data();
+  std::uint8_t* b = scratch.data() + n;
+  const float* fx = closed.x.ptr();
+  const float* fy = closed.y.ptr();
+  const float* fz = closed.z.ptr();
+  const int r = std::max(reach, 0);
+  // 1. a = the cells with a closed face (domain-side faces included). The box of a face (its two cells
+  //    grown by reach) is then exactly the union of the boxes of these cells.
+  parallelBlocks(rows, 64, [&](std::size_t r0, std::size_t r1) {
+    for (std::size_t row = r0; row < r1; ++row) {
+      const std::size_t j = row % std::size_t(ny), k = row / std::size_t(ny);
+      const float* x = fx + row * (sy + 1);
+      const float* y = fy + sy * (j + std::size_t(ny + 1) * k);
+      const float* z = fz + row * sy;
+      std::uint8_t* out = a + row * sy;
+      for (int i = 0; i < nx; ++i)
+        out[i] = std::uint8_t((x[i] == 0.0f) | (x[i + 1] == 0.0f) | (y[i] == 0.0f) | (y[sy + std::size_t(i)] == 0.0f) |
+                              (z[i] == 0.0f) | (z[sz + std::size_t(i)] == 0.0f));
+    }
+  });
+  // 2. Box dilation by r, one axis at a time: a -> b along x, b -> a along y, a -> b along z.
+  parallelBlocks(rows, 64, [&](std::size_t r0, std::size_t r1) {
+    for (std::size_t row = r0; row < r1; ++row) {
+      const std::uint8_t* in = a + row * sy;
+      std::uint8_t* out = b + row * sy;
+      int last = -1 - r;  // the last marked cell at or left of i
+      for (int i = 0; i < nx; ++i) {
+        if (in[i]) last = i;
+        out[i] = std::uint8_t(i - last <= r);
+      }
+      last = nx + r;  // and at or right of i
+      for (int i = nx - 1; i >= 0; --i) {
+        if (in[i]) last = i;
+        out[i] = std::uint8_t(out[i] | (last - i <= r));
+      }
+    }
+  });
+  auto dilateRows = [&](const std::uint8_t* in, std::uint8_t* out, int count, std::size_t stride, bool alongY) {
+    parallelBlocks(rows, 64, [&](std::size_t r0, std::size_t r1) {
+      for (std::size_t row = r0; row < r1; ++row) {
+        const int j = int(row % std::size_t(ny)), k = int(row / std::size_t(ny));
+        const int at = alongY ? j : k;
+        std::uint8_t* o = out + row * sy;
+        std::fill(o, o + nx, std::uint8_t(0));
+        for (int d = std::max(0, at - r); d <= std::min(count - 1, at + r); ++d) {
+          const std::uint8_t* src = in + row * sy + (std::ptrdiff_t(d) - at) * std::ptrdiff_t(stride);
+          for (int i = 0; i < nx; ++i) o[i] |= src[i];
         }
-  }
+      }
+    });
+  };
+  dilateRows(b, a, ny, sy, true);
+  dilateRows(a, b, nz, sz, false);
+  // 3. The marked cells, in increasing order.
   cells.clear();
-  for (std::size_t c = 0; c < mark.size(); ++c)
-    if (mark[c]) cells.push_back(std::uint32_t(c));
+  for (std::size_t c = 0; c < n; ++c)
+    if (b[c]) cells.push_back(std::uint32_t(c));
+}
+
+int visibilityReach(const Array3f& u, const Array3f& v, const Array3f& w, double dt, double dx) {
+  const double speed = std::max({maxAbs(u.data), maxAbs(v.data), maxAbs(w.data)});
+  return int(std::ceil(speed * dt / dx)) + 2;
 }
 
 void advectCellScalarsVisible(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,

@@ -80,9 +80,18 @@ void advectCellScalars(const GridShape& g, const Array3f& u, const Array3f& v, c
 /// Thin shells in the advection (the visibility tests of Guendelman, Selle, Losasso, Fedkiw 2005): the
 /// projection closes the faces a shell crosses, but an interpolation stencil still reaches across it, and
 /// over many steps smoke leaks through an unbroken sheet (5% above a closed sheet in 2 s, measured). The
-/// cells within `reach` cells of a closed face (weight 0 in `closed`, the projection's FaceWeights layout)
-/// are collected here, in increasing order, so that advectCellScalarsVisible() can redo them.
-void cellsNearClosedFaces(const GridShape& g, const FaceWeights& closed, int reach, std::vector<std::uint32_t>& cells);
+/// cells within `reach` cells (box distance) of a cell with a closed face (weight 0 in `closed`, the
+/// projection's FaceWeights layout) are collected here, in increasing order, so that
+/// advectCellScalarsVisible() can redo them. Parallel passes over the grid (the cells beside a closed face,
+/// then a box dilation one axis at a time); `scratch` holds two cell masks and keeps its allocation.
+void cellsNearClosedFaces(const GridShape& g, const FaceWeights& closed, int reach, std::vector<std::uint32_t>& cells,
+                          std::vector<std::uint8_t>& scratch);
+
+/// The `reach` of cellsNearClosedFaces for one advection through (u, v, w) over dt: a backtrace moves at
+/// most max |velocity component| dt / dx cells along each axis, and its trilinear stencil and MacCormack's
+/// forward trace one more each. From the velocity itself, not from the scene's CFL number, which only
+/// bounds it from above when the CFL condition sets dt (a max_dt, a flame speed or a fixed step give less).
+int visibilityReach(const Array3f& u, const Array3f& v, const Array3f& w, double dt, double dx);
 
 /// Semi-Lagrangian advection with visibility at the given cells, over the already advected `out` of each
 /// field: the RK2 departure point X of each cell; when X lies in a cell that the cell cannot reach through

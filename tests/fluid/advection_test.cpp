@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstring>
+#include <random>
 
 #include "engine/grid/interpolate.h"
 
@@ -313,7 +314,10 @@ TEST(Advection, NothingIsInterpolatedAcrossAClosedSheet) {
       for (int j = 0; j < 16; ++j)
         for (int i = 0; i < 16; ++i) leakedBefore = std::max(leakedBefore, out(i, j, k));
     std::vector<std::uint32_t> cells;
-    cellsNearClosedFaces(g, closed, 4, cells);
+    std::vector<std::uint8_t> maskScratch;
+    // 0.7 m/s over 1.5 / 16 s is 1.05 cells: a backtrace 2 cells long at most, and 2 for the stencils.
+    EXPECT_EQ(visibilityReach(u, v, w, dt, g.dx), 4);
+    cellsNearClosedFaces(g, closed, 4, cells, maskScratch);
     EXPECT_EQ(cells.size(), std::size_t(16 * 16 * 10));  // k = 3 .. 12: 4 cells each side of cells 7 and 8
     advectCellScalarsVisible(g, u, v, w, dt, closed, cells, fields);
     float leaked = 0, lowest = 1;
@@ -328,6 +332,52 @@ TEST(Advection, NothingIsInterpolatedAcrossAClosedSheet) {
     EXPECT_GT(leakedBefore, 0.1f);
     EXPECT_EQ(leaked, 0.0f);
     EXPECT_EQ(lowest, 1.0f);
+  }
+}
+
+TEST(Advection, CellsNearClosedFacesAreTheUnionOfTheFacesBoxes) {
+  // Against the definition: every closed face marks the box of its two cells grown by `reach`, clipped to
+  // the grid. Random faces of all three axes, domain sides included, on an uneven grid.
+  GridShape g;
+  g.nx = 23; g.ny = 17; g.nz = 12;
+  g.dx = 0.1;
+  FaceWeights closed;
+  closed.x.resize(24, 17, 12, 1.0f);
+  closed.y.resize(23, 18, 12, 1.0f);
+  closed.z.resize(23, 17, 13, 1.0f);
+  std::mt19937 rng(5);
+  Array3f* faces[3] = {&closed.x, &closed.y, &closed.z};
+  for (int t = 0; t < 40; ++t) {
+    Array3f& f = *faces[t % 3];
+    f.data[std::uniform_int_distribution<std::size_t>(0, f.size() - 1)(rng)] = 0.0f;
+  }
+  closed.x(0, 3, 4) = 0.0f;    // on the x- side
+  closed.z(5, 6, 12) = 0.0f;   // on the z+ side
+  std::vector<std::uint32_t> cells;
+  std::vector<std::uint8_t> scratch;
+  for (const int reach : {0, 1, 3}) {
+    std::vector<std::uint8_t> want(g.cellCount(), 0);
+    const int n[3] = {g.nx, g.ny, g.nz};
+    for (int axis = 0; axis < 3; ++axis) {
+      const Array3f& f = *faces[axis];
+      for (int k = 0; k < f.nz; ++k)
+        for (int j = 0; j < f.ny; ++j)
+          for (int i = 0; i < f.nx; ++i) {
+            if (f(i, j, k) != 0.0f) continue;
+            int lo[3] = {i - reach, j - reach, k - reach}, hi[3] = {i + reach, j + reach, k + reach};
+            lo[axis] -= 1;
+            for (int d = 0; d < 3; ++d) { lo[d] = std::max(lo[d], 0); hi[d] = std::min(hi[d], n[d] - 1); }
+            for (int c = lo[2]; c <= hi[2]; ++c)
+              for (int b = lo[1]; b <= hi[1]; ++b)
+                for (int a = lo[0]; a <= hi[0]; ++a) want[std::size_t(a) + std::size_t(g.nx) * (std::size_t(b) + std::size_t(g.ny) * std::size_t(c))] = 1;
+          }
+    }
+    std::vector<std::uint32_t> expected;
+    for (std::size_t c = 0; c < want.size(); ++c)
+      if (want[c]) expected.push_back(std::uint32_t(c));
+    cellsNearClosedFaces(g, closed, reach, cells, scratch);
+    EXPECT_EQ(cells, expected) << "reach " << reach;
+    EXPECT_GT(cells.size(), 0u);
   }
 }
 
