@@ -28,7 +28,7 @@ struct FuelBuffers {
   ReinitWorkspace reinit;
   FaceWeights shellFaces;  // the faces the shells close now
   std::vector<std::uint32_t> nearShells;
-  std::vector<std::uint8_t> nearScratch;  // cellsNearClosedFaces' masks
+  std::vector<std::uint8_t> nearMask, nearScratch;  // cellsNearClosedFaces' masks
 };
 
 // Reinitialising every few substeps keeps phi a distance function near the front (the normal speed
@@ -59,7 +59,7 @@ SystemDesc makeFuelAdvectionSystem(const SceneDef& scene, Entity fluid) {
     std::function<void(const Array3f&, Array3f&)> visible;
     if (shells && closeShellFaces(w, g, b->shellFaces) > 0) {
       cellsNearClosedFaces(g, b->shellFaces, visibilityReach(vel.u, vel.v, vel.w, ctx.dt, g.dx), b->nearShells,
-                           b->nearScratch);
+                           b->nearMask, b->nearScratch);
       visible = [&](const Array3f& phi, Array3f& advected) {
         const CellScalarField f{&phi, &advected, nullptr, float(params.bandWidth * g.dx)};
         advectCellScalarsVisible(g, vel.u, vel.v, vel.w, ctx.dt, b->shellFaces, b->nearShells,

@@ -29,7 +29,7 @@ struct ScalarBuffers {
   DeparturePoints departure;
   FaceWeights shellFaces;             // the faces the shells close now
   std::vector<std::uint32_t> nearShells;
-  std::vector<std::uint8_t> nearScratch;  // cellsNearClosedFaces' masks
+  std::vector<std::uint8_t> nearMask, nearScratch;  // cellsNearClosedFaces' masks
 };
 
 // q <- a + (q - a) * factor, the exact solution of a linear relaxation toward a over dt.
@@ -71,7 +71,7 @@ SystemDesc makeScalarAdvectionSystem(const SceneDef& scene, Entity fluid) {
     advectCellScalars(dom.shape, vel.u, vel.v, vel.w, ctx.dt, scheme, span, b->departure);
     if (shells && closeShellFaces(w, dom.shape, b->shellFaces) > 0) {
       cellsNearClosedFaces(dom.shape, b->shellFaces, visibilityReach(vel.u, vel.v, vel.w, ctx.dt, dom.shape.dx),
-                           b->nearShells, b->nearScratch);
+                           b->nearShells, b->nearMask, b->nearScratch);
       advectCellScalarsVisible(dom.shape, vel.u, vel.v, vel.w, ctx.dt, b->shellFaces, b->nearShells, span);
     }
     // Copied back rather than swapped: a component's grid keeps its allocation for the whole run, so a

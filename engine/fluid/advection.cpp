@@ -10,6 +10,7 @@
 #endif
 
 #include "engine/core/parallel.h"
+#include "engine/grid/mask.h"
 #include "engine/grid/interpolate.h"
 
 namespace mb {
@@ -756,19 +757,17 @@ bool reachesAnyOrder(const GridShape& g, const FaceWeights& f, const int a[3], c
 }  // namespace
 
 void cellsNearClosedFaces(const GridShape& g, const FaceWeights& closed, int reach, std::vector<std::uint32_t>& cells,
-                          std::vector<std::uint8_t>& scratch) {
+                          std::vector<std::uint8_t>& mask, std::vector<std::uint8_t>& scratch) {
   const int nx = g.nx, ny = g.ny, nz = g.nz;
   const std::size_t n = g.cellCount(), sy = std::size_t(nx), sz = std::size_t(nx) * std::size_t(ny);
   const std::size_t rows = std::size_t(ny) * std::size_t(nz);
-  if (scratch.size() != 2 * n) scratch.assign(2 * n, 0);
-  std::uint8_t* a = scratch.data();
-  std::uint8_t* b = scratch.data() + n;
+  if (mask.size() != n) mask.assign(n, 0);
   const float* fx = closed.x.ptr();
   const float* fy = closed.y.ptr();
   const float* fz = closed.z.ptr();
-  const int r = std::max(reach, 0);
-  // 1. a = the cells with a closed face (domain-side faces included). The box of a face (its two cells
-  //    grown by reach) is then exactly the union of the boxes of these cells.
+  // The cells with a closed face (domain-side faces included): the box of a face (its two cells grown by
+  // reach) is the union of the boxes of these cells, so growing them by reach gives the same set.
+  std::uint8_t* a = mask.data();
   parallelBlocks(rows, 64, [&](std::size_t r0, std::size_t r1) {
     for (std::size_t row = r0; row < r1; ++row) {
       const std::size_t j = row % std::size_t(ny), k = row / std::size_t(ny);
@@ -781,43 +780,11 @@ void cellsNearClosedFaces(const GridShape& g, const FaceWeights& closed, int rea
                               (z[i] == 0.0f) | (z[sz + std::size_t(i)] == 0.0f));
     }
   });
-  // 2. Box dilation by r, one axis at a time: a -> b along x, b -> a along y, a -> b along z.
-  parallelBlocks(rows, 64, [&](std::size_t r0, std::size_t r1) {
-    for (std::size_t row = r0; row < r1; ++row) {
-      const std::uint8_t* in = a + row * sy;
-      std::uint8_t* out = b + row * sy;
-      int last = -1 - r;  // the last marked cell at or left of i
-      for (int i = 0; i < nx; ++i) {
-        if (in[i]) last = i;
-        out[i] = std::uint8_t(i - last <= r);
-      }
-      last = nx + r;  // and at or right of i
-      for (int i = nx - 1; i >= 0; --i) {
-        if (in[i]) last = i;
-        out[i] = std::uint8_t(out[i] | (last - i <= r));
-      }
-    }
-  });
-  auto dilateRows = [&](const std::uint8_t* in, std::uint8_t* out, int count, std::size_t stride, bool alongY) {
-    parallelBlocks(rows, 64, [&](std::size_t r0, std::size_t r1) {
-      for (std::size_t row = r0; row < r1; ++row) {
-        const int j = int(row % std::size_t(ny)), k = int(row / std::size_t(ny));
-        const int at = alongY ? j : k;
-        std::uint8_t* o = out + row * sy;
-        std::fill(o, o + nx, std::uint8_t(0));
-        for (int d = std::max(0, at - r); d <= std::min(count - 1, at + r); ++d) {
-          const std::uint8_t* src = in + row * sy + (std::ptrdiff_t(d) - at) * std::ptrdiff_t(stride);
-          for (int i = 0; i < nx; ++i) o[i] |= src[i];
-        }
-      }
-    });
-  };
-  dilateRows(b, a, ny, sy, true);
-  dilateRows(a, b, nz, sz, false);
-  // 3. The marked cells, in increasing order.
+  dilateMaskBox(mask, scratch, nx, ny, nz, reach);
   cells.clear();
+  const std::uint8_t* m = mask.data();
   for (std::size_t c = 0; c < n; ++c)
-    if (b[c]) cells.push_back(std::uint32_t(c));
+    if (m[c]) cells.push_back(std::uint32_t(c));
 }
 
 int visibilityReach(const Array3f& u, const Array3f& v, const Array3f& w, double dt, double dx) {

@@ -83,9 +83,9 @@ void advectCellScalars(const GridShape& g, const Array3f& u, const Array3f& v, c
 /// cells within `reach` cells (box distance) of a cell with a closed face (weight 0 in `closed`, the
 /// projection's FaceWeights layout) are collected here, in increasing order, so that
 /// advectCellScalarsVisible() can redo them. Parallel passes over the grid (the cells beside a closed face,
-/// then a box dilation one axis at a time); `scratch` holds two cell masks and keeps its allocation.
+/// then dilateMaskBox); `mask` and `scratch` are cell masks the caller keeps between calls.
 void cellsNearClosedFaces(const GridShape& g, const FaceWeights& closed, int reach, std::vector<std::uint32_t>& cells,
-                          std::vector<std::uint8_t>& scratch);
+                          std::vector<std::uint8_t>& mask, std::vector<std::uint8_t>& scratch);
 
 /// The `reach` of cellsNearClosedFaces for one advection through (u, v, w) over dt: a backtrace moves at
 /// most max |velocity component| dt / dx cells along each axis, and its trilinear stencil and MacCormack's

@@ -2,6 +2,7 @@
 #include "engine/solve/cholmod_solver.h"
 
 #include "engine/core/parallel.h"
+#include "engine/grid/mask.h"
 
 #include <Eigen/Eigenvalues>
 #include <tbb/parallel_for.h>
@@ -241,14 +242,15 @@ struct MgpcgSolver::Impl {
     Array3f x, b, t;           // iterate, right-hand side, scratch (residual / Jacobi back buffer)
     Prolong1D px, py, pz;      // transfer to the next coarser level (unused on the coarsest)
     Restrict1D rx, ry, rz;
-    struct BandCell {
-      std::uint32_t c;          // linear index
-      std::uint16_t i, j, k;    // its coordinates (no divisions in the sweeps)
-      std::uint16_t pad;
+    // Boundary-smoothing band: x-runs of Fluid cells [i0, i0 + len) of row (j, k), in index order.
+    struct BandRun {
+      std::uint32_t c0;       // linear index of the run's first cell
+      std::uint16_t i0, len;  // first x and length
+      std::uint16_t j, k;
     };
-    std::vector<BandCell> band[2];  // boundary-smoothing cells by colour (i + j + k) & 1, in index order
-    bool hasBand() const { return !band[0].empty() || !band[1].empty(); }
-    std::vector<std::uint8_t> bandMask;  // buildBand's scratch, kept between setups
+    std::vector<BandRun> band;
+    bool hasBand() const { return !band.empty(); }
+    std::vector<std::uint8_t> bandMask, bandScratch;  // buildBand's masks, kept between setups
   };
   MgpcgOptions opt;
   std::vector<Level> levels;
@@ -435,92 +437,128 @@ void MgpcgSolver::Impl::smooth(Level& L, int sweeps, bool fromZero) {
 }
 
 void MgpcgSolver::Impl::buildBand(Level& L, int radius) {
-  L.band[0].clear();
-  L.band[1].clear();
+  L.band.clear();
   const PoissonSystem& s = L.sys;
-  if (!s.weighted || radius < 0 || std::max({s.nx, s.ny, s.nz}) > 65535) return;  // (16-bit coordinates)
+  if (radius < 0 || std::max({s.nx, s.ny, s.nz}) > 65535) return;  // (16-bit coordinates)
   const int nx = s.nx, ny = s.ny, nz = s.nz;
-  const std::size_t sy = std::size_t(nx), sz = std::size_t(nx) * std::size_t(ny);
+  const std::size_t sy = std::size_t(nx), sz = std::size_t(nx) * std::size_t(ny), rows = std::size_t(ny) * nz;
   std::vector<std::uint8_t>& mask = L.bandMask;
-  mask.assign(s.cellCount(), 0);
+  if (mask.size() != s.cellCount()) mask.assign(s.cellCount(), 0);
   const std::uint8_t* kind = s.kind.ptr();
-  const float* wx = s.weights.x.ptr();
-  const float* wy = s.weights.y.ptr();
-  const float* wz = s.weights.z.ptr();
-  // 1. Cells with a face of weight != 1 to another Fluid cell (each cell looks at its own faces: no races).
-  parallelBlocks(std::size_t(ny) * nz, poissonRowGrain(nx), [&](std::size_t r0, std::size_t r1) {
+  const bool weighted = s.weighted;
+  // 1. The seeds: Fluid cells with a face to a Solid cell (a Neumann wall inside the grid, which the coarse
+  //    levels see only where a whole block is Solid), or with a face of weight != 1 to another Fluid cell.
+  //    Each cell looks at its own faces: no races.
+  const std::size_t seeds = deterministicReduce<std::size_t>(rows, poissonRowGrain(nx), 0, [&](std::size_t r0, std::size_t r1) {
+    std::size_t count = 0;
     for (std::size_t r = r0; r < r1; ++r) {
       const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
-      const float* fx = wx + r * (sy + 1);
-      const float* fy = wy + sy * (std::size_t(j) + std::size_t(ny + 1) * std::size_t(k));
+      std::uint8_t* out = mask.data() + r * sy;
+      const bool unitRow = !weighted || s.rowUnit[r];
+      const float* fx = weighted ? s.weights.x.ptr() + r * (sy + 1) : nullptr;
+      const float* fy = weighted ? s.weights.y.ptr() + sy * (std::size_t(j) + std::size_t(ny + 1) * std::size_t(k)) : nullptr;
+      const float* wz = weighted ? s.weights.z.ptr() : nullptr;
       for (int i = 0; i < nx; ++i) {
         const std::size_t c = r * sy + std::size_t(i);
+        out[i] = 0;
         if (kind[c] != kFluid) continue;
-        const bool irregular = (i > 0 && kind[c - 1] == kFluid && fx[i] != 1.0f) ||
-                               (i < nx - 1 && kind[c + 1] == kFluid && fx[i + 1] != 1.0f) ||
-                               (j > 0 && kind[c - sy] == kFluid && fy[i] != 1.0f) ||
-                               (j < ny - 1 && kind[c + sy] == kFluid && fy[sy + std::size_t(i)] != 1.0f) ||
-                               (k > 0 && kind[c - sz] == kFluid && wz[c] != 1.0f) ||
-                               (k < nz - 1 && kind[c + sz] == kFluid && wz[c + sz] != 1.0f);
-        if (irregular) mask[c] = 1;
+        auto neighbour = [&](std::uint8_t want) {
+          return (i > 0 && kind[c - 1] == want) || (i < nx - 1 && kind[c + 1] == want) ||
+                 (j > 0 && kind[c - sy] == want) || (j < ny - 1 && kind[c + sy] == want) ||
+                 (k > 0 && kind[c - sz] == want) || (k < nz - 1 && kind[c + sz] == want);
+        };
+        bool seed = neighbour(kSolid);
+        if (!seed && !unitRow)
+          seed = (i > 0 && kind[c - 1] == kFluid && fx[i] != 1.0f) ||
+                 (i < nx - 1 && kind[c + 1] == kFluid && fx[i + 1] != 1.0f) ||
+                 (j > 0 && kind[c - sy] == kFluid && fy[i] != 1.0f) ||
+                 (j < ny - 1 && kind[c + sy] == kFluid && fy[sy + std::size_t(i)] != 1.0f) ||
+                 (k > 0 && kind[c - sz] == kFluid && wz[c] != 1.0f) ||
+                 (k < nz - 1 && kind[c + sz] == kFluid && wz[c + sz] != 1.0f);
+        out[i] = std::uint8_t(seed);
+        count += seed ? 1 : 0;
       }
     }
-  });
-  // 2. Grow by `radius` (box distance): the boxes are marked 2, so only the cells of step 1 seed them.
-  const std::size_t n = s.cellCount();
-  for (std::size_t c = 0; c < n; ++c) {
-    if (mask[c] != 1) continue;
-    const int i = int(c % sy), j = int((c / sy) % std::size_t(ny)), k = int(c / sz);
-    for (int c2 = std::max(0, k - radius); c2 <= std::min(nz - 1, k + radius); ++c2)
-      for (int b = std::max(0, j - radius); b <= std::min(ny - 1, j + radius); ++b) {
-        std::uint8_t* row = mask.data() + std::size_t(b) * sy + std::size_t(c2) * sz;
-        for (int a = std::max(0, i - radius); a <= std::min(nx - 1, i + radius); ++a)
-          if (row[a] == 0) row[a] = 2;
-      }
+    return count;
+  }, [](std::size_t a, std::size_t b) { return a + b; });
+  if (seeds == 0) return;
+  // 2. Grown by `radius` (box distance), then the Fluid cells of it as x-runs.
+  dilateMaskBox(mask, L.bandScratch, nx, ny, nz, radius);
+  for (std::size_t r = 0; r < rows; ++r) {
+    const std::uint8_t* m = mask.data() + r * sy;
+    const std::uint8_t* kr = kind + r * sy;
+    const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
+    for (int i = 0; i < nx;) {
+      if (!(m[i] && kr[i] == kFluid)) { ++i; continue; }
+      int e = i;
+      while (e < nx && m[e] && kr[e] == kFluid) ++e;
+      L.band.push_back({std::uint32_t(r * sy + std::size_t(i)), std::uint16_t(i), std::uint16_t(e - i), std::uint16_t(j),
+                        std::uint16_t(k)});
+      i = e;
+    }
   }
-  for (std::size_t c = 0; c < n; ++c)
-    if (mask[c] != 0 && kind[c] == kFluid) {
-      const int i = int(c % sy), j = int((c / sy) % std::size_t(ny)), k = int(c / sz);
-      L.band[(i + j + k) & 1].push_back({std::uint32_t(c), std::uint16_t(i), std::uint16_t(j), std::uint16_t(k), 0});
-    }
 }
+
+namespace {
+
+/// One colour of the band's red-black Gauss-Seidel on one run: the cells with (i + j + k) & 1 == colour.
+/// Weighted: face weights W; else unit weights. Neighbours of the other colour are read, never written.
+template <bool Weighted>
+inline void bandRunColour(const PoissonSystem& s, int i0, int len, int j, int k, std::size_t c0, int colour,
+                          const float* __restrict id, const float* __restrict b, float* __restrict x) {
+  const int nx = s.nx, ny = s.ny, nz = s.nz;
+  const std::size_t sy = std::size_t(nx), sz = std::size_t(nx) * std::size_t(ny);
+  const bool hasYm = j > 0, hasYp = j < ny - 1, hasZm = k > 0, hasZp = k < nz - 1;
+  const std::size_t r = std::size_t(j) + std::size_t(ny) * std::size_t(k);
+  const float* wx = Weighted ? s.weights.x.ptr() + r * (sy + 1) : nullptr;                          // x-face (0, j, k)
+  const float* wy = Weighted ? s.weights.y.ptr() + sy * (std::size_t(j) + std::size_t(ny + 1) * std::size_t(k)) : nullptr;
+  const float* wz = Weighted ? s.weights.z.ptr() + r * sy : nullptr;
+  const int first = i0 + (((i0 + j + k) & 1) != colour ? 1 : 0);
+  // Non-Fluid entries of x are 0, so every in-domain neighbour is read without a test of its kind.
+  for (int i = first; i < i0 + len; i += 2) {
+    const std::size_t c = c0 + std::size_t(i - i0);
+    float nb = 0.0f;
+    if constexpr (Weighted) {
+      if (i > 0) nb += wx[i] * x[c - 1];
+      if (i < nx - 1) nb += wx[i + 1] * x[c + 1];
+      if (hasYm) nb += wy[i] * x[c - sy];
+      if (hasYp) nb += wy[sy + std::size_t(i)] * x[c + sy];
+      if (hasZm) nb += wz[i] * x[c - sz];
+      if (hasZp) nb += wz[sz + std::size_t(i)] * x[c + sz];
+    } else {
+      if (i > 0) nb += x[c - 1];
+      if (i < nx - 1) nb += x[c + 1];
+      if (hasYm) nb += x[c - sy];
+      if (hasYp) nb += x[c + sy];
+      if (hasZm) nb += x[c - sz];
+      if (hasZp) nb += x[c + sz];
+    }
+    x[c] = id[c] * (b[c] + nb);
+  }
+}
+
+}  // namespace
 
 void MgpcgSolver::Impl::bandSmooth(Level& L, int sweeps, bool forward) {
   // Red-black Gauss-Seidel in place on the band: forward red then black, backward black then red (the
   // A-adjoint: a colour's cells do not touch each other, so each colour's update is A-self-adjoint). Within a
   // colour the updates are independent, so the sweep is parallel and the same at any thread count.
   const PoissonSystem& s = L.sys;
-  const int nx = s.nx, ny = s.ny, nz = s.nz;
-  const std::size_t sy = std::size_t(nx), sz = std::size_t(nx) * std::size_t(ny);
-  const float* wx = s.weights.x.ptr();
-  const float* wy = s.weights.y.ptr();
-  const float* wz = s.weights.z.ptr();
   const float* id = s.invDiag.ptr();
   const float* b = L.b.ptr();
   float* x = L.x.ptr();
-  auto update = [&](const Level::BandCell& e) {
-    const std::size_t c = e.c;
-    const int i = e.i, j = e.j, k = e.k;
-    const float* fx = wx + c + (std::size_t(j) + std::size_t(ny) * std::size_t(k));  // x-face (0, j, k) + i
-    const std::size_t fy = c + sy * std::size_t(k);  // y-face (i, j, k) sits at i + nx (j + (ny + 1) k)
-    // Non-Fluid entries of x are 0, so every in-domain neighbour can be read without a test of its kind.
-    float nb = 0.0f;
-    if (i > 0) nb += fx[0] * x[c - 1];
-    if (i < nx - 1) nb += fx[1] * x[c + 1];
-    if (j > 0) nb += wy[fy] * x[c - sy];
-    if (j < ny - 1) nb += wy[fy + sy] * x[c + sy];
-    if (k > 0) nb += wz[c] * x[c - sz];
-    if (k < nz - 1) nb += wz[c + sz] * x[c + sz];
-    x[c] = id[c] * (b[c] + nb);
-  };
-  auto colour = [&](const std::vector<Level::BandCell>& cells) {
-    parallelBlocks(cells.size(), 4096, [&](std::size_t a, std::size_t e) {
-      for (std::size_t q = a; q < e; ++q) update(cells[q]);
+  auto colour = [&](int col) {
+    parallelBlocks(L.band.size(), 256, [&](std::size_t a, std::size_t e) {
+      for (std::size_t q = a; q < e; ++q) {
+        const Level::BandRun& R = L.band[q];
+        if (s.weighted) bandRunColour<true>(s, R.i0, R.len, R.j, R.k, R.c0, col, id, b, x);
+        else bandRunColour<false>(s, R.i0, R.len, R.j, R.k, R.c0, col, id, b, x);
+      }
     });
   };
   for (int sweep = 0; sweep < sweeps; ++sweep) {
-    colour(L.band[forward ? 0 : 1]);
-    colour(L.band[forward ? 1 : 0]);
+    colour(forward ? 0 : 1);
+    colour(forward ? 1 : 0);
   }
 }
 
@@ -743,7 +781,7 @@ void MgpcgSolver::setup(const Array3u8& kind, const DomainBoundary& boundary, co
   for (std::size_t l = 0; l < m.levels.size(); ++l) {
     Impl::Level& L = m.levels[l];
     if (l + 1 < m.levels.size() && m.opt.bandSweeps > 0) m.buildBand(L, m.opt.bandRadius);
-    else { L.band[0].clear(); L.band[1].clear(); }
+    else L.band.clear();
   }
   // Level vectors and the CG vectors: every kernel writes them in full before reading them (the V-cycle
   // starts each level from x = w D^-1 b, b comes from restriction or from r, r / p / q are set at the start

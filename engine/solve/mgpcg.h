@@ -9,12 +9,16 @@
 ///    (variable density, closed shell faces) a coarse face's weight is the mean of the 2 x 2 fine faces it
 ///    covers, each full-weighted with its two neighbours along the axis (mgpcg.cpp coarsenFaceWeights);
 ///  - smoothing: damped Jacobi, the same number of sweeps before and after the coarse correction, so the
-///    V-cycle is a symmetric operator and CG stays valid; with face weights, extra Gauss-Seidel sweeps on a
-///    band around the faces whose weight is not 1 (McAdams et al.'s boundary smoothing), forward after the
-///    pre-smoothing and backward before the post-smoothing, which keeps the V-cycle symmetric. A sheet's
-///    closed faces end in an edge where the pressure jump across the sheet falls to zero like sqrt(r) (a
-///    crack tip): Jacobi smooths that error slowly and the coarse levels cannot represent it, so without the
-///    band a 0.6 m sheet in a 121 x 193 x 121 smoke takes 35-38 iterations against 12-14 without it;
+///    V-cycle is a symmetric operator and CG stays valid; then red-black Gauss-Seidel sweeps on a band
+///    around the irregular cells (McAdams et al. smooth their boundary region more), forward after the
+///    pre-smoothing and backward before the post-smoothing, which keeps the V-cycle symmetric. Irregular: a
+///    face to a Solid cell (a Neumann wall the coarse levels see only where a whole block is Solid) or a
+///    face of weight != 1 (a density jump, a closed shell face). A sheet's closed faces end in an edge where
+///    the pressure jump across the sheet falls to zero like sqrt(r) (a crack tip): Jacobi smooths that error
+///    slowly and the coarse levels cannot represent it, so without the band a 0.6 m sheet in a
+///    121 x 193 x 121 smoke takes 35-38 iterations against 12-14 without the sheet. The free surface is not
+///    in the band: there it saved 1-2 of 8-9 iterations and cost more than they did (a liquid's surface is
+///    a large part of its cells);
 ///  - transfers: cell-centred trilinear prolongation P (weights 3/4, 1/4 per axis, clamped at the domain
 ///    sides), restriction R = P^T / 2 (the /8 of the transpose times the 4 between unit-spacing operators);
 ///  - free surface (ghost fluid, poisson.h): only the finest level carries the sub-cell 1/theta diagonal
@@ -58,9 +62,10 @@ struct MgpcgOptions {
   int smoothingSweeps = 2;  ///< Jacobi sweeps before and after the coarse correction (V(s,s))
   float jacobiWeight = 6.0f / 7.0f;  ///< optimal damping of Jacobi as a 3D 7-point smoother (2d / (2d+1))
   int coarsestMaxCells = 512;  ///< stop coarsening once a level has at most this many cells
-  /// Boundary smoothing (McAdams et al. 2010 smooth their boundary cells more): Gauss-Seidel sweeps, forward after the pre-smoothing
-  /// and backward before the post-smoothing, on the Fluid cells within `bandRadius` cells (box distance) of a
-  /// face between two Fluid cells whose weight is not 1 (a closed shell face, a density jump). 0 turns it off.
+  /// Boundary smoothing (McAdams et al. 2010 smooth their boundary cells more): red-black Gauss-Seidel
+  /// sweeps, forward after the pre-smoothing and backward before the post-smoothing, on the Fluid cells
+  /// within `bandRadius` cells (box distance) of a Fluid cell with a face to a Solid cell or a face of weight
+  /// != 1 to another Fluid cell (a closed shell face, a density jump). 0 turns it off.
   int bandSweeps = 4;
   int bandRadius = 2;  ///< needs setup() to change
 };

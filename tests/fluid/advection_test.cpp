@@ -314,10 +314,10 @@ TEST(Advection, NothingIsInterpolatedAcrossAClosedSheet) {
       for (int j = 0; j < 16; ++j)
         for (int i = 0; i < 16; ++i) leakedBefore = std::max(leakedBefore, out(i, j, k));
     std::vector<std::uint32_t> cells;
-    std::vector<std::uint8_t> maskScratch;
+    std::vector<std::uint8_t> mask, maskScratch;
     // 0.7 m/s over 1.5 / 16 s is 1.05 cells: a backtrace 2 cells long at most, and 2 for the stencils.
     EXPECT_EQ(visibilityReach(u, v, w, dt, g.dx), 4);
-    cellsNearClosedFaces(g, closed, 4, cells, maskScratch);
+    cellsNearClosedFaces(g, closed, 4, cells, mask, maskScratch);
     EXPECT_EQ(cells.size(), std::size_t(16 * 16 * 10));  // k = 3 .. 12: 4 cells each side of cells 7 and 8
     advectCellScalarsVisible(g, u, v, w, dt, closed, cells, fields);
     float leaked = 0, lowest = 1;
@@ -354,7 +354,7 @@ TEST(Advection, CellsNearClosedFacesAreTheUnionOfTheFacesBoxes) {
   closed.x(0, 3, 4) = 0.0f;    // on the x- side
   closed.z(5, 6, 12) = 0.0f;   // on the z+ side
   std::vector<std::uint32_t> cells;
-  std::vector<std::uint8_t> scratch;
+  std::vector<std::uint8_t> mask, scratch;
   for (const int reach : {0, 1, 3}) {
     std::vector<std::uint8_t> want(g.cellCount(), 0);
     const int n[3] = {g.nx, g.ny, g.nz};
@@ -375,7 +375,7 @@ TEST(Advection, CellsNearClosedFacesAreTheUnionOfTheFacesBoxes) {
     std::vector<std::uint32_t> expected;
     for (std::size_t c = 0; c < want.size(); ++c)
       if (want[c]) expected.push_back(std::uint32_t(c));
-    cellsNearClosedFaces(g, closed, reach, cells, scratch);
+    cellsNearClosedFaces(g, closed, reach, cells, mask, scratch);
     EXPECT_EQ(cells, expected) << "reach " << reach;
     EXPECT_GT(cells.size(), 0u);
   }

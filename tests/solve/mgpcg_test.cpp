@@ -116,6 +116,38 @@ TEST(Mgpcg, IterationsStayFlatAndResidualIsTrue) {
   EXPECT_LE(its[1], its[0] + 2);
 }
 
+TEST(Mgpcg, BoundarySmoothingAroundSolidCellsSavesIterations) {
+  // Solid spheres (obstacles, Neumann) at an odd offset, so the coarse levels see them only where a whole
+  // block is Solid: the Gauss-Seidel band around their cells (MgpcgOptions::bandSweeps) takes what Jacobi
+  // and the coarse correction leave there. Measured at 96^3: 9 iterations without the band, 7 with; the
+  // benchmark's 256^3 smoke around a sphere 9 -> 6 (1.15 -> 0.84 s on 2 threads).
+  const int n = 96;
+  Array3u8 kind;
+  kind.resize(n, n, n, kF);
+  for (int z = 0; z < n; ++z)
+    for (int y = 0; y < n; ++y)
+      for (int x = 0; x < n; ++x)
+        for (const double cx : {29.3, 61.7}) {
+          const double dx = x + 0.5 - cx, dy = y + 0.5 - 47.3, dz = z + 0.5 - 45.1;
+          if (dx * dx + dy * dy + dz * dz < 13.2 * 13.2) kind(x, y, z) = kS;
+        }
+  const Array3d b = randomRhs(kind, 41);
+  int its[2] = {0, 0};
+  for (const int sweeps : {0, 4}) {
+    MgpcgOptions o;
+    o.bandSweeps = sweeps;
+    MgpcgSolver mg;
+    mg.setup(kind, wallsOpenTop(), o);
+    Array3d x;
+    const MgpcgStats st = mg.solve(b, x);
+    std::printf("[mgpcg] two solid spheres at 96^3, band sweeps %d: %d iterations\n", sweeps, st.iterations);
+    EXPECT_TRUE(st.converged);
+    EXPECT_LT(trueRelativeResidual(mg.system(), b, x), 1e-6);
+    its[sweeps ? 1 : 0] = st.iterations;
+  }
+  EXPECT_LT(its[1], its[0]);
+}
+
 TEST(Mgpcg, SmoothRightHandSideReachesTrueTolerance) {
   // Smooth b is where float CG loses its accuracy; the double CG vectors must still give a true 1e-6.
   const int n = 64;
