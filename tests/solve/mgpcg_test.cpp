@@ -64,6 +64,22 @@ double trueRelativeResidual(const PoissonSystem& s, const Array3d& b, const Arra
   return std::sqrt(rr / bb);
 }
 
+// M symmetric and positive: (M a) . c = a . (M c) to float rounding (the V-cycle runs in float), a . M a > 0.
+void expectSymmetricPositivePreconditioner(MgpcgSolver& mg, const Array3u8& kind, unsigned seedA, unsigned seedC) {
+  const Array3d a = randomRhs(kind, seedA), c = randomRhs(kind, seedC);
+  Array3d ma, mc;
+  mg.applyPreconditioner(a, ma);
+  mg.applyPreconditioner(c, mc);
+  double d1 = 0, d2 = 0, n1 = 0, n2 = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    d1 += ma.data[i] * c.data[i]; d2 += a.data[i] * mc.data[i];
+    n1 += ma.data[i] * a.data[i]; n2 += mc.data[i] * c.data[i];
+  }
+  EXPECT_GT(n1, 0.0);
+  EXPECT_GT(n2, 0.0);
+  EXPECT_NEAR(d1, d2, 1e-5 * std::sqrt(n1 * n2));
+}
+
 double relativeDifference(const Array3d& a, const Array3d& b) {
   double dd = 0, bb = 0;
   for (std::size_t c = 0; c < a.size(); ++c) { dd += (a.data[c] - b.data[c]) * (a.data[c] - b.data[c]); bb += b.data[c] * b.data[c]; }
@@ -141,6 +157,7 @@ TEST(Mgpcg, BoundarySmoothingAroundSolidCellsSavesIterations) {
     Array3d x;
     const MgpcgStats st = mg.solve(b, x);
     std::printf("[mgpcg] two solid spheres at 96^3, band sweeps %d: %d iterations\n", sweeps, st.iterations);
+    if (sweeps) expectSymmetricPositivePreconditioner(mg, kind, 42, 43);
     EXPECT_TRUE(st.converged);
     EXPECT_LT(trueRelativeResidual(mg.system(), b, x), 1e-6);
     its[sweeps ? 1 : 0] = st.iterations;
@@ -276,14 +293,7 @@ TEST(Mgpcg, PreconditionerIsSymmetric) {
   const Array3u8 kind = sphereKinds(30, 26, 22, 5.0);
   MgpcgSolver mg;
   mg.setup(kind, wallsOpenTop());
-  const Array3d a = randomRhs(kind, 21), c = randomRhs(kind, 22);
-  Array3d ma, mc;
-  mg.applyPreconditioner(a, ma);
-  mg.applyPreconditioner(c, mc);
-  double d1 = 0, d2 = 0, n1 = 0;
-  for (std::size_t i = 0; i < a.size(); ++i) { d1 += ma.data[i] * c.data[i]; d2 += a.data[i] * mc.data[i]; n1 += ma.data[i] * a.data[i]; }
-  EXPECT_GT(n1, 0.0);  // positive definite direction
-  EXPECT_NEAR(d1, d2, 1e-5 * std::fabs(n1));
+  expectSymmetricPositivePreconditioner(mg, kind, 21, 22);
 }
 
 TEST(Mgpcg, NonFiniteInputStopsAtOnce) {
@@ -450,18 +460,7 @@ TEST(MgpcgFreeSurface, PreconditionerIsSymmetricWithGhostFluid) {
   const Array3u8 kind = kindsFromPhi(phi);
   MgpcgSolver mg;
   mg.setup(kind, closedTank(), {}, &phi);
-  const Array3d a = randomRhs(kind, 61), c = randomRhs(kind, 62);
-  Array3d ma, mc;
-  mg.applyPreconditioner(a, ma);
-  mg.applyPreconditioner(c, mc);
-  double d1 = 0, d2 = 0, n1 = 0, n2 = 0;
-  for (std::size_t i = 0; i < a.size(); ++i) {
-    d1 += ma.data[i] * c.data[i]; d2 += a.data[i] * mc.data[i];
-    n1 += ma.data[i] * a.data[i]; n2 += mc.data[i] * c.data[i];
-  }
-  EXPECT_GT(n1, 0.0);
-  EXPECT_GT(n2, 0.0);
-  EXPECT_NEAR(d1, d2, 1e-5 * std::sqrt(n1 * n2));
+  expectSymmetricPositivePreconditioner(mg, kind, 61, 62);
 }
 
 TEST(MgpcgFreeSurface, UpdatingPhiMatchesAFreshSetup) {
@@ -633,19 +632,7 @@ TEST(MgpcgWeighted, PreconditionerIsSymmetricWithWeights) {
   const MixedCase m = mixedCase();
   MgpcgSolver mg;
   mg.setup(m.kind, m.bc, {}, nullptr, kGhostFluidThetaMin, &m.w);
-  const Array3d a = randomRhs(m.kind, 91), c = randomRhs(m.kind, 92);
-  Array3d ma, mc;
-  mg.applyPreconditioner(a, ma);
-  mg.applyPreconditioner(c, mc);
-  double d1 = 0, d2 = 0, n1 = 0, n2 = 0;
-  for (std::size_t i = 0; i < a.size(); ++i) {
-    d1 += ma.data[i] * c.data[i]; d2 += a.data[i] * mc.data[i];
-    n1 += ma.data[i] * a.data[i]; n2 += mc.data[i] * c.data[i];
-  }
-  EXPECT_GT(n1, 0.0);
-  EXPECT_GT(n2, 0.0);
-  // The V-cycle runs in float: symmetric to float rounding.
-  EXPECT_NEAR(d1, d2, 1e-5 * std::sqrt(n1 * n2));
+  expectSymmetricPositivePreconditioner(mg, m.kind, 91, 92);
 }
 
 TEST(MgpcgWeighted, DensityRatiosConvergeInFewIterations) {
@@ -769,19 +756,8 @@ TEST(MgpcgWeighted, ASheetsEdgeConvergesWithBoundarySmoothing) {
     EXPECT_TRUE(st.converged) << sweeps;
     EXPECT_LT(trueRelativeResidual(mg.system(), b, x), 1e-6) << sweeps;
     its[sweeps ? 1 : 0] = st.iterations;
-    if (sweeps) {
-      // Still a symmetric preconditioner (forward sweeps before the coarse correction, backward after).
-      const Array3d a = randomRhs(kind, 78), c = randomRhs(kind, 79);
-      Array3d ma, mc;
-      mg.applyPreconditioner(a, ma);
-      mg.applyPreconditioner(c, mc);
-      double d1 = 0, d2 = 0, n1 = 0, n2 = 0;
-      for (std::size_t i = 0; i < a.size(); ++i) {
-        d1 += ma.data[i] * c.data[i]; d2 += a.data[i] * mc.data[i];
-        n1 += ma.data[i] * a.data[i]; n2 += mc.data[i] * c.data[i];
-      }
-      EXPECT_NEAR(d1, d2, 1e-5 * std::sqrt(n1 * n2));
-    }
+    // Still a symmetric preconditioner (forward sweeps before the coarse correction, backward after).
+    if (sweeps) expectSymmetricPositivePreconditioner(mg, kind, 78, 79);
   }
   EXPECT_LE(its[1], 16);
   EXPECT_LE(double(its[1]), 0.75 * its[0]);
