@@ -35,6 +35,12 @@ mb::SceneDef coupledScene(int which, int n, mb::CouplingKind coupling) {
     }
   } else {
     s = load("cloth_drape");
+    // The scene's 1 m sheet in its 1.4 m box, scaled with the box to 1 m: 0.71 m. At 1 m it spanned this
+    // box wall to wall and cut it in two halves joined at its edges (20 projection iterations against 7).
+    for (mb::ShellDef& sh : s.shells) {
+      sh.width /= 1.4;
+      sh.height /= 1.4;
+    }
   }
   s.fluid.size = mb::Vec3d(1, 1, 1);
   s.fluid.origin = mb::Vec3d(-0.5, 0.0, -0.5);
