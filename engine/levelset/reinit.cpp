@@ -24,10 +24,14 @@ int reinitialize(const GridShape& g, Array3f& phi, int bandCells, ReinitWorkspac
   double* d = ws.dist.ptr();
   std::uint8_t* fx = ws.fixed.ptr();
   const std::size_t sy = std::size_t(nx), sz = std::size_t(nx) * std::size_t(ny);
+  // Per z-slab: x range, y range of its interface cells (empty: lo > hi).
+  ws.slabBox.assign(4 * std::size_t(nz), 0);
 
   // 1. Interface cells: distance from the linear zero crossings per axis (parallel, independent cells).
   parallelBlocks(std::size_t(nz), 1, [&](std::size_t k0, std::size_t k1) {
-    for (int k = int(k0); k < int(k1); ++k)
+    for (int k = int(k0); k < int(k1); ++k) {
+      int* box = &ws.slabBox[4 * std::size_t(k)];
+      box[0] = nx; box[1] = -1; box[2] = ny; box[3] = -1;
       for (int j = 0; j < ny; ++j) {
         std::size_t idx = phi.index(0, j, k);
         for (int i = 0; i < nx; ++i, ++idx) {
@@ -53,6 +57,8 @@ int reinitialize(const GridShape& g, Array3f& phi, int bandCells, ReinitWorkspac
           axis(k, nz, sz);
           fx[idx] = iface ? 1 : 0;
           if (!iface) { d[idx] = cap; continue; }
+          box[0] = std::min(box[0], i); box[1] = std::max(box[1], i);
+          box[2] = std::min(box[2], j); box[3] = std::max(box[3], j);
           // The per-axis estimate is exact for a plane only when it crosses all three axes within a cell,
           // and overestimates otherwise; |phi| / |grad phi| (central differences) is exact for any linear
           // phi and first-order insensitive to a smooth rescaling of phi. Take the smaller: the per-axis
@@ -63,21 +69,35 @@ int reinitialize(const GridShape& g, Array3f& phi, int bandCells, ReinitWorkspac
           d[idx] = std::min(cap, dist);
         }
       }
+    }
   });
+
+  // The sweeps' box: the interface cells' bounding box grown by the reach of the cap.
+  const int grow = int(std::ceil(std::sqrt(3.0) * std::max(bandCells, 1))) + 1;
+  int lo[3] = {nx, ny, nz}, hi[3] = {-1, -1, -1};
+  for (int k = 0; k < nz; ++k) {
+    const int* box = &ws.slabBox[4 * std::size_t(k)];
+    if (box[1] < box[0]) continue;
+    lo[0] = std::min(lo[0], box[0]); hi[0] = std::max(hi[0], box[1]);
+    lo[1] = std::min(lo[1], box[2]); hi[1] = std::max(hi[1], box[3]);
+    lo[2] = std::min(lo[2], k); hi[2] = k;
+  }
+  const int n[3] = {nx, ny, nz};
+  for (int a = 0; a < 3; ++a) { lo[a] = std::max(0, lo[a] - grow); hi[a] = std::min(n[a] - 1, hi[a] + grow); }
 
   // 2. Fast sweeping over the 8 orderings (serial Gauss-Seidel), repeated until a round changes nothing.
   int rounds = 0;
-  for (; rounds < maxRounds;) {
+  for (; rounds < maxRounds && hi[0] >= lo[0];) {
     ++rounds;
     bool changed = false;
     for (int dir = 0; dir < 8; ++dir) {
       const int di = (dir & 1) ? -1 : 1, dj = (dir & 2) ? -1 : 1, dk = (dir & 4) ? -1 : 1;
-      for (int kk = 0; kk < nz; ++kk) {
-        const int k = dk > 0 ? kk : nz - 1 - kk;
-        for (int jj = 0; jj < ny; ++jj) {
-          const int j = dj > 0 ? jj : ny - 1 - jj;
-          for (int ii = 0; ii < nx; ++ii) {
-            const int i = di > 0 ? ii : nx - 1 - ii;
+      for (int kk = lo[2]; kk <= hi[2]; ++kk) {
+        const int k = dk > 0 ? kk : lo[2] + hi[2] - kk;
+        for (int jj = lo[1]; jj <= hi[1]; ++jj) {
+          const int j = dj > 0 ? jj : lo[1] + hi[1] - jj;
+          for (int ii = lo[0]; ii <= hi[0]; ++ii) {
+            const int i = di > 0 ? ii : lo[0] + hi[0] - ii;
             const std::size_t idx = std::size_t(i) + sy * j + sz * k;
             if (fx[idx]) continue;
             const double a = std::min(i > 0 ? d[idx - 1] : cap, i < nx - 1 ? d[idx + 1] : cap);

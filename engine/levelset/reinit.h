@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <vector>
 
 #include "engine/grid/array3.h"
 #include "engine/grid/grid.h"
@@ -18,6 +19,7 @@ namespace mb {
 struct ReinitWorkspace {
   Array3d dist;    ///< unsigned distance being swept (double: the sweeps compare values for convergence)
   Array3u8 fixed;  ///< 1 for the interface cells, whose distance is kept
+  std::vector<int> slabBox;  ///< per z-slab, the x and y range of its interface cells (the sweeps' box)
 };
 
 /// Godunov update of |grad d| = 1 with neighbour minima a, b, c per axis (Zhao 2005 eq. 2.4): the
@@ -43,7 +45,10 @@ inline double eikonalUpdate(double a, double b, double c, double h) {
 /// isocontour does not move to first order. Other cells: first-order Godunov fast sweeping (8 orderings
 /// per round, rounds repeated until nothing changes, at most maxRounds). Values beyond bandCells * dx are
 /// clamped to +-bandCells * dx. The interface init is parallel; the sweeps are serial (Gauss-Seidel
-/// order matters), about 8 * rounds cell visits, ~0.1 s per round at 128^3 on one core. Deterministic.
+/// order matters), about 8 * rounds visits of each cell in the box around the interface cells grown by
+/// ceil(sqrt(3) bandCells) + 1 (a cell that many cells away cannot come under the cap: each update adds
+/// at least dx / sqrt(3)), ~0.1 s per round at 128^3 on one core when the interface spans the grid; the
+/// cells outside the box are the cap, and the result is the same as sweeping the whole grid. Deterministic.
 /// Returns the number of sweep rounds done.
 int reinitialize(const GridShape& g, Array3f& phi, int bandCells, ReinitWorkspace& ws, int maxRounds = 3);
 

@@ -102,5 +102,36 @@ TEST(Reinit, BitIdenticalAtOneAndTwoThreads) {
   EXPECT_EQ(0, std::memcmp(out[0].ptr(), out[1].ptr(), out[0].size() * sizeof(float)));
 }
 
+// The sweeps run in the box around the interface cells grown by ceil(sqrt(3) band) + 1 cells only. A small
+// distorted sphere near one corner of a 96^3 grid: every cell within the band of the sphere must come
+// under the cap with its distance (a box too tight leaves the cap beyond the interface cells' box), and
+// every cell beyond it is the cap exactly.
+TEST(Reinit, TheBandReachesItsWidthAroundASmallInterfaceInALargeGrid) {
+  const int band = 5, n = 96;
+  const double dx = 0.05, R = 0.4;
+  const GridShape g = cube(n, dx);
+  const Vec3d c = g.origin + Vec3d(22.0, 21.6, 22.3) * dx;
+  auto sd = [&](const Vec3d& p) { return (p - c).norm() - R; };
+  Array3f phi;
+  fill(g, phi, [&](const Vec3d& p) { return sd(p) * (1 + 0.5 * std::tanh((p.x() - c.x()) / (R + band * dx))); });
+  ReinitWorkspace ws;
+  reinitialize(g, phi, band, ws);
+  double bandErr = 0;
+  int inBand = 0;
+  for (int k = 0; k < n; ++k)
+    for (int j = 0; j < n; ++j)
+      for (int i = 0; i < n; ++i) {
+        const double exact = sd(g.cellCenter(i, j, k));
+        if (std::abs(exact) < (band - 1) * dx) {
+          bandErr = std::max(bandErr, std::abs(phi(i, j, k) - exact));
+          ++inBand;
+        }
+        if (std::abs(exact) > (band + 1) * dx) { ASSERT_EQ(std::abs(phi(i, j, k)), float(band * dx)); }
+      }
+  std::printf("%d cells within band - 1 of the sphere, max error %.3f dx\n", inBand, bandErr / dx);
+  EXPECT_GT(inBand, 2000);
+  EXPECT_LT(bandErr, 0.5 * dx);
+}
+
 }  // namespace
 }  // namespace mb
