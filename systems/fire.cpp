@@ -3,16 +3,11 @@
 // temperature, soot and the expansion across the front as a divergence source.
 #include <algorithm>
 #include <cmath>
-#include <functional>
 #include <memory>
-#include <span>
 
 #include "components/divergence_source.h"
 #include "components/fluid_domain.h"
 #include "components/fuel.h"
-#include "components/mac_velocity.h"
-#include "components/shell.h"
-#include "components/solid_motion.h"
 #include "components/smoke_density.h"
 #include "components/temperature.h"
 #include "engine/levelset/reinit.h"
@@ -24,11 +19,8 @@ namespace mb {
 namespace {
 
 struct FuelBuffers {
-  Array3f phiOut, scratch;
+  Array3f phiOut;
   ReinitWorkspace reinit;
-  FaceWeights shellFaces;  // the faces the shells close now
-  std::vector<std::uint32_t> nearShells;
-  std::vector<std::uint8_t> nearMask, nearScratch;  // cellsNearClosedFaces' masks
 };
 
 // Reinitialising every few substeps keeps phi a distance function near the front (the normal speed
@@ -38,40 +30,23 @@ constexpr int kBandCells = 5;
 
 }  // namespace
 
-SystemDesc makeFuelAdvectionSystem(const SceneDef& scene, Entity fluid) {
+SystemDesc makeFuelBurningSystem(const SceneDef& scene, Entity fluid) {
   SystemDesc d;
-  d.name = "advect_fuel";
-  d.access.read<FluidDomain>().read<MacVelocity>().write<Fuel>();
-  const AdvectionScheme scheme = advectionScheme(scene.fluid);
+  // The blue core's front burns into the fuel at the flame speed (Nguyen et al. 2002 eq. 1-2). Its motion
+  // with the gas is advect_scalars', which runs before it: the fuel level set shares the other cell
+  // scalars' backtraces and their visibility pass at the shells (the blue core does not cross an unburnt
+  // sheet).
+  d.name = "blue_core";
+  d.access.read<FluidDomain>().write<Fuel>();
   const FireParams params = fireParams(scene);
-  // The blue core does not cross an unburnt sheet (the visibility of advect_scalars, for the fuel).
-  const bool shells = !scene.shells.empty() && solidsBoundFluid(scene);
-  if (shells) d.access.read<SolidShell>().read<ShellMotion>();
   auto b = std::make_shared<FuelBuffers>();
   d.run = [=](World& w, const StepContext& ctx) {
     const GridShape& g = w.require<FluidDomain>(fluid).shape;
-    const MacVelocity& vel = w.require<MacVelocity>(fluid);
     Fuel& fuel = w.require<Fuel>(fluid);
-    if (!b->phiOut.sameShape(fuel.phi)) {
-      b->phiOut.resize(g.nx, g.ny, g.nz);
-      b->scratch.resize(g.nx, g.ny, g.nz);
-    }
-    std::function<void(const Array3f&, Array3f&)> visible;
-    if (shells && closeShellFaces(w, g, b->shellFaces) > 0) {
-      cellsNearClosedFaces(g, b->shellFaces, visibilityReach(vel.u, vel.v, vel.w, ctx.dt, g.dx), b->nearShells,
-                           b->nearMask, b->nearScratch);
-      visible = [&](const Array3f& phi, Array3f& advected) {
-        const CellScalarField f{&phi, &advected, nullptr, float(params.bandWidth * g.dx)};
-        advectCellScalarsVisible(g, vel.u, vel.v, vel.w, ctx.dt, b->shellFaces, b->nearShells,
-                                 std::span<const CellScalarField>(&f, 1));
-      };
-    }
-    advectFuel(g, vel.u, vel.v, vel.w, ctx.dt, scheme, params, fuel.phi, b->phiOut, b->scratch, visible);
+    burnFuelFront(g, ctx.dt, params, fuel.phi, b->phiOut);
     // Copied back, not swapped, so the component's grid keeps its allocation (see advect_scalars).
     std::copy(b->phiOut.data.begin(), b->phiOut.data.end(), fuel.phi.data.begin());
     if (ctx.step % kReinitEvery == kReinitEvery - 1) reinitialize(g, fuel.phi, kBandCells, b->reinit, 2);
-    // The products' reaction coordinate Y is advected with the other cell scalars (advect_scalars, which
-    // shares one backtrace among them).
   };
   return d;
 }

@@ -148,7 +148,7 @@ void registerFluidSystems(Schedule& s, const SceneDef& scene, Entity fluid) {
     s.add(makeParticleLevelSetSystem(scene, fluid, buffers));
   }
   if (scene.fire) {
-    s.add(makeFuelAdvectionSystem(scene, fluid));
+    s.add(makeFuelBurningSystem(scene, fluid));
     s.add(makeCombustionSystem(scene, fluid));
   }
   if (!prescribed) s.add(makeVelocitySystem(scene, fluid));

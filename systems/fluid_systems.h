@@ -52,7 +52,7 @@ SystemDesc makeEmissionSystem(const SceneDef& scene, Entity fluid);
 SystemDesc makeShellFuelSystem(const SceneDef& scene, Entity fluid);
 SystemDesc makeScalarAdvectionSystem(const SceneDef& scene, Entity fluid);
 SystemDesc makeCoolingSystem(const SceneDef& scene, Entity fluid);
-SystemDesc makeFuelAdvectionSystem(const SceneDef& scene, Entity fluid);
+SystemDesc makeFuelBurningSystem(const SceneDef& scene, Entity fluid);
 SystemDesc makeCombustionSystem(const SceneDef& scene, Entity fluid);
 SystemDesc makeVelocitySystem(const SceneDef& scene, Entity fluid);
 SystemDesc makeProjectionSystem(const SceneDef& scene, Entity fluid);

@@ -1,5 +1,5 @@
 // Advection of the fluid's cell-centred scalars through the MAC velocity: smoke density, temperature and,
-// in fire scenes, the products' reaction coordinate, in ONE system. They move through the same velocity
+// in fire scenes, the products' reaction coordinate and the blue core's level set, in ONE system. They move through the same velocity
 // over the same dt, so one RK2 backtrace (and for MacCormack one forward trace) per cell serves all of them
 // (advectCellScalars); the traces' MAC velocity samples cost several times a scalar sample, which is why
 // this beats one system per field running side by side. Newtonian cooling stays its own small system.
@@ -25,7 +25,7 @@ namespace {
 
 // Buffers of the advected fields, allocated on first use and reused (out is swapped with the field).
 struct ScalarBuffers {
-  std::array<Array3f, 3> out, scratch;
+  std::array<Array3f, 4> out, scratch;
   DeparturePoints departure;
   FaceWeights shellFaces;             // the faces the shells close now
   std::vector<std::uint32_t> nearShells;
@@ -46,9 +46,11 @@ SystemDesc makeScalarAdvectionSystem(const SceneDef& scene, Entity fluid) {
   d.name = "advect_scalars";
   const bool fire = scene.fire.has_value();
   d.access.read<FluidDomain>().read<MacVelocity>().write<SmokeDensity>().write<Temperature>();
-  // The reaction coordinate Y travels with the gas (Nguyen et al. 2002, section 4); the fuel level set has
-  // its own system (advect_fuel: advection plus burning at the flame speed).
+  // The reaction coordinate Y travels with the gas (Nguyen et al. 2002, section 4), and so does the fuel
+  // level set (its burning at the flame speed is blue_core's, systems/fire.cpp).
   if (fire) d.access.write<Fuel>();
+  // Outside the domain there is no fuel: phi = +band (advectFuel's boundary, engine/fluid/combustion.h).
+  const double fuelBand = fire ? fireParams(scene).bandWidth : 0.0;
   const AdvectionScheme scheme = advectionScheme(scene.fluid);
   const double decay = scene.fluid.densityDecay;
   // Shells that bound the fluid: nothing is interpolated across them (advectCellScalarsVisible).
@@ -58,14 +60,16 @@ SystemDesc makeScalarAdvectionSystem(const SceneDef& scene, Entity fluid) {
   d.run = [=](World& w, const StepContext& ctx) {
     const FluidDomain& dom = w.require<FluidDomain>(fluid);
     const MacVelocity& vel = w.require<MacVelocity>(fluid);
-    // Smoke density (absent in liquid scenes), temperature, and the reaction coordinate in fire scenes.
+    // Smoke density (absent in liquid scenes), temperature, and in fire scenes the reaction coordinate
+    // and the fuel level set.
     SmokeDensity* smoke = w.get<SmokeDensity>(fluid);
-    Array3f* q[3] = {&w.require<Temperature>(fluid).value, smoke ? &smoke->value : nullptr,
-                     fire ? &w.require<Fuel>(fluid).reaction : nullptr};
-    const float outside[3] = {static_cast<float>(dom.ambientTemperature), 0.0f, 0.0f};
-    std::array<CellScalarField, 3> fields;
+    Fuel* fuel = fire ? &w.require<Fuel>(fluid) : nullptr;
+    Array3f* q[4] = {&w.require<Temperature>(fluid).value, smoke ? &smoke->value : nullptr,
+                     fuel ? &fuel->reaction : nullptr, fuel ? &fuel->phi : nullptr};
+    const float outside[4] = {static_cast<float>(dom.ambientTemperature), 0.0f, 0.0f, float(fuelBand * dom.shape.dx)};
+    std::array<CellScalarField, 4> fields;
     int n = 0;
-    for (int f = 0; f < 3; ++f)
+    for (int f = 0; f < 4; ++f)
       if (q[f]) fields[n++] = CellScalarField{q[f], &b->out[f], &b->scratch[f], outside[f]};
     const std::span<const CellScalarField> span(fields.data(), std::size_t(n));
     advectCellScalars(dom.shape, vel.u, vel.v, vel.w, ctx.dt, scheme, span, b->departure);
@@ -77,7 +81,7 @@ SystemDesc makeScalarAdvectionSystem(const SceneDef& scene, Entity fluid) {
     // Copied back rather than swapped: a component's grid keeps its allocation for the whole run, so a
     // host's view of it (the Python module's numpy arrays) keeps showing the live values. One copy per
     // field per substep, small beside the advection.
-    for (int f = 0; f < 3; ++f)
+    for (int f = 0; f < 4; ++f)
       if (q[f]) std::copy(b->out[f].data.begin(), b->out[f].data.end(), q[f]->data.begin());
     if (decay > 0 && smoke) relax(smoke->value, 0.0f, static_cast<float>(std::exp(-decay * ctx.dt)));
   };

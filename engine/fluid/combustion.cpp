@@ -29,24 +29,27 @@ inline double minmod(double a, double b) {
 }  // namespace
 
 void advectFuel(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
-                AdvectionScheme scheme, const FireParams& p, const Array3f& phi, Array3f& phiOut, Array3f& scratch,
-                const std::function<void(const Array3f&, Array3f&)>& beforeBurning) {
+                AdvectionScheme scheme, const FireParams& p, const Array3f& phi, Array3f& phiOut, Array3f& scratch) {
   // Motion with the gas. Outside the domain there is no fuel: phi = +band.
   advectScalar(g, u, v, w, dt, scheme, phi, scratch, phiOut, float(p.bandWidth * g.dx));
-  if (beforeBurning) beforeBurning(phi, scratch);
+  burnFuelFront(g, dt, p, scratch, phiOut);
+}
+
+void burnFuelFront(const GridShape& g, double dt, const FireParams& p, const Array3f& advected, Array3f& phiOut) {
+  const Array3f& phi = advected;
   if (!phiOut.sameShape(phi)) phiOut.resize(phi.nx, phi.ny, phi.nz);
   // Normal burning: phi_t = S |grad phi|, Godunov upwind for phi_t + F |grad phi| = 0 with F = -S < 0:
   // |grad phi|^2 = sum over axes of min(D-, 0)^2 + max(D+, 0)^2 (Osher & Fedkiw 2003 eq. 6.4).
   const int nx = phi.nx, ny = phi.ny, nz = phi.nz;
   const double invDx = 1.0 / g.dx;
   const double sdt = p.flameSpeed * dt;
-  const float* q = scratch.ptr();
+  const float* q = advected.ptr();
   float* o = phiOut.ptr();
   const std::size_t sy = std::size_t(nx), sz = std::size_t(nx) * std::size_t(ny);
   parallelBlocks(std::size_t(nz), kSlabGrain, [&](std::size_t k0, std::size_t k1) {
     for (int k = int(k0); k < int(k1); ++k)
       for (int j = 0; j < ny; ++j) {
-        std::size_t idx = scratch.index(0, j, k);
+        std::size_t idx = advected.index(0, j, k);
         for (int i = 0; i < nx; ++i, ++idx) {
           const double c = q[idx];
           // Second-order ENO one-sided differences (Osher & Fedkiw 2003 section 3.3): the first-order

@@ -11,7 +11,6 @@
 /// where the front has just passed and measures the time since burning. Temperature follows Nguyen's
 /// curve of Y: in products with Y >= coolingStartY it rises linearly from T_ignition (Y = 1) to T_max
 /// (Y = coolingStartY); below that the gas cools radiatively, T_t = -c_T ((T - T_amb)/(T_max - T_amb))^4.
-#include <functional>
 
 #include "engine/fluid/advection.h"
 #include "engine/grid/array3.h"
@@ -34,15 +33,18 @@ struct FireParams {
 /// Moves the fuel level set with the flow and burns it: phi_t + u.grad phi = S |grad phi| (the front
 /// moves with w = u - S n, n = grad phi/|grad phi|, Nguyen et al. 2002 eq. 1-2). Split in two passes:
 /// phi is advected by u into `scratch` (the given scheme, boundary: outside the domain -> +bandWidth cells,
-/// i.e. no fuel), then phiOut = scratch + dt S |grad scratch| with Godunov upwinding of second-order ENO
-/// one-sided differences (Osher & Fedkiw 2003 eq. 6.3-6.4 and section 3.3; the front advances into phi < 0).
-/// In quiescent gas a fuel sphere keeps r(t) = r0 - S t to ~0.05 dx down to r ~ 2 dx. advectScalar's
-/// MacCormack scratch is phiOut itself before being overwritten. Needs dt S <= dx for the explicit
-/// normal-speed step. phi must not alias phiOut or scratch. `beforeBurning(phi, advected)`, when given,
-/// may correct the advected field before the front burns (the shells' visibility, systems/fire.cpp).
+/// i.e. no fuel), then burnFuelFront(scratch -> phiOut). advectScalar's MacCormack scratch is phiOut itself
+/// before being overwritten. phi must not alias phiOut or scratch. The fire of a scene does the two passes
+/// in two systems: the advection rides in advect_scalars with the other cell scalars (one backtrace for
+/// all, one visibility pass at the shells), the burning in blue_core (systems/fire.cpp).
 void advectFuel(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
-                AdvectionScheme scheme, const FireParams& p, const Array3f& phi, Array3f& phiOut, Array3f& scratch,
-                const std::function<void(const Array3f&, Array3f&)>& beforeBurning = {});
+                AdvectionScheme scheme, const FireParams& p, const Array3f& phi, Array3f& phiOut, Array3f& scratch);
+
+/// The burning half of advectFuel: phiOut = advected + dt S |grad advected| with Godunov upwinding of
+/// second-order ENO one-sided differences (Osher & Fedkiw 2003 eq. 6.3-6.4 and section 3.3; the front
+/// advances into phi < 0). In quiescent gas a fuel sphere keeps r(t) = r0 - S t to ~0.05 dx down to
+/// r ~ 2 dx. Needs dt S <= dx for the explicit normal-speed step. advected must not alias phiOut.
+void burnFuelFront(const GridShape& g, double dt, const FireParams& p, const Array3f& advected, Array3f& phiOut);
 
 /// One substep of the reaction (see the file comment for the rules), cell by cell:
 /// Y = 1 in fuel (phi <= 0); in products Y -= k dt (>= 0), soot += sootYield * (Y consumed),
