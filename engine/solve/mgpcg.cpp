@@ -202,7 +202,11 @@ void coarsenFaceWeights(const FaceWeights& f, int fnx, int fny, int fnz, int cnx
                 }
                 part[normal == 2 ? cj : ck] += v;  // the outer transverse axis picks the partial sum
               }
-          out[I] = 0.25f * (part[0] + part[1]);
+          // The mean over the fine faces present: a coarse cell on the far side of an odd axis covers one
+          // fine cell, so its faces cover 2 or 1 fine faces, not 4 (a fixed 1/4 halved their weights and put
+          // a density jump on the whole far boundary layer of the coarse levels).
+          const int count = n[0] * n[1] * n[2];
+          out[I] = count == 4 ? 0.25f * (part[0] + part[1]) : (part[0] + part[1]) / float(count);
         }
       }
     });
@@ -758,6 +762,13 @@ void MgpcgSolver::setup(const Array3u8& kind, const DomainBoundary& boundary, co
               mask[I] |= std::uint8_t((1u << row[2 * I]) | (1u << row[2 * I + 1]));
             if (fnx & 1) mask[cx - 1] |= std::uint8_t(1u << row[fnx - 1]);
           }
+        // A coarse cell on the far side of an odd axis covers one fine cell; beyond an Open side its
+        // missing half is the Dirichlet air, so it is Air, as a cell half in air is (and as padding the
+        // grid with air cells beyond the side would make it).
+        const bool partialRow = (boundary[3] == BoundaryKind::Open && 2 * J + 1 == fny) ||
+                                (boundary[5] == BoundaryKind::Open && 2 * K + 1 == fnz);
+        if (partialRow) std::fill(mask, mask + cx, std::uint8_t(1u << kAir));
+        else if ((fnx & 1) && boundary[1] == BoundaryKind::Open) mask[cx - 1] |= std::uint8_t(1u << kAir);
         std::uint8_t* out = ckp + r * std::size_t(cx);
         for (int I = 0; I < cx; ++I)
           out[I] = (mask[I] & (1u << kAir)) ? kAir : ((mask[I] & (1u << kFluid)) ? kFluid : kSolid);

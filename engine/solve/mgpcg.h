@@ -4,10 +4,16 @@
 /// McAdams, Sifakis, Teran 2010, "A parallel multigrid Poisson solver for fluids simulation on large grids"
 /// (SCA 2010). The preconditioner is one V-cycle:
 ///  - levels coarsen by 2 per axis (ceil, so any size works); a coarse cell is Air (Dirichlet) if any child
-///    is Air, else Fluid if any child is Fluid, else Solid (their section 3); domain sides keep their kind;
+///    is Air, else Fluid if any child is Fluid, else Solid (their section 3); domain sides keep their kind.
+///    On the far side of an odd axis a coarse cell covers one fine cell: beyond an Open side its missing
+///    half is air, so it is Air, exactly as if the grid were padded with Air cells there (a Wall's missing
+///    half is Solid, which changes nothing). Left Fluid, those layers put the coarse levels' Dirichlet side
+///    half a cell beyond the fine one and the odd grids converged slowly: 12 iterations at 81 x 121 x 81
+///    against 7 at 80 x 120 x 80 (5 open sides), now 8; Fig. 1's 121 x 193 x 121 with its sheet 13 -> 10;
 ///    each level is rediscretized with the same 7-point operator (unit spacing); with per-face weights
 ///    (variable density, closed shell faces) a coarse face's weight is the mean of the 2 x 2 fine faces it
-///    covers, each full-weighted with its two neighbours along the axis (mgpcg.cpp coarsenFaceWeights);
+///    covers (2 or 1 on the far side of an odd axis), each full-weighted with its two neighbours along the
+///    axis (mgpcg.cpp coarsenFaceWeights), so unit weights coarsen to unit weights on any size;
 ///  - smoothing: damped Jacobi, the same number of sweeps before and after the coarse correction, so the
 ///    V-cycle is a symmetric operator and CG stays valid; then red-black Gauss-Seidel sweeps on a band
 ///    around the irregular cells (McAdams et al. smooth their boundary region more), forward after the
@@ -16,7 +22,7 @@
 ///    face of weight != 1 (a density jump, a closed shell face). A sheet's closed faces end in an edge where
 ///    the pressure jump across the sheet falls to zero like sqrt(r) (a crack tip): Jacobi smooths that error
 ///    slowly and the coarse levels cannot represent it, so without the band a 0.6 m sheet in a
-///    121 x 193 x 121 smoke takes 35-38 iterations against 12-14 without the sheet. The free surface is not
+///    121 x 193 x 121 smoke takes 28-39 iterations against 8-14 without the sheet. The free surface is not
 ///    in the band: there it saved 1-2 of 8-9 iterations and cost more than they did (a liquid's surface is
 ///    a large part of its cells);
 ///  - transfers: cell-centred trilinear prolongation P (weights 3/4, 1/4 per axis, clamped at the domain

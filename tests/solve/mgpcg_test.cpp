@@ -6,6 +6,8 @@
 
 #include <Eigen/SparseCholesky>
 #include <gtest/gtest.h>
+
+#include <array>
 #include <tbb/global_control.h>
 #include <tbb/task_arena.h>
 
@@ -163,6 +165,52 @@ TEST(Mgpcg, BoundarySmoothingAroundSolidCellsSavesIterations) {
     its[sweeps ? 1 : 0] = st.iterations;
   }
   EXPECT_LT(its[1], its[0]);
+}
+
+TEST(Mgpcg, OddGridWithOpenSidesSolvesAsIfPaddedWithAir) {
+  // On the far side of an odd axis a coarse cell covers one fine cell, and beyond an Open side its missing
+  // half is air: the hierarchy must be the one of the grid padded with Air cells to even sizes (the same
+  // iterations and solution), and converge about as fast as an even grid. Before, those cells stayed Fluid
+  // and the odd grid took 12 iterations against the even grid's 7.
+  DomainBoundary open{};
+  open.fill(BoundaryKind::Open);
+  open[2] = BoundaryKind::Wall;
+  const int n[3] = {81, 121, 81}, pad[3] = {88, 128, 88};
+  Array3u8 kind, padded;
+  kind.resize(n[0], n[1], n[2], kF);
+  padded.resize(pad[0], pad[1], pad[2], std::uint8_t(CellKind::Air));
+  const Array3d b = randomRhs(kind, 51);
+  Array3d bp;
+  bp.resize(pad[0], pad[1], pad[2], 0.0);
+  for (int k = 0; k < n[2]; ++k)
+    for (int j = 0; j < n[1]; ++j)
+      for (int i = 0; i < n[0]; ++i) {
+        padded(i, j, k) = kF;
+        bp(i, j, k) = b(i, j, k);
+      }
+  MgpcgSolver odd, even, pd;
+  odd.setup(kind, open);
+  pd.setup(padded, open);
+  Array3u8 evenKind;
+  evenKind.resize(n[0] - 1, n[1] - 1, n[2] - 1, kF);
+  even.setup(evenKind, open);
+  Array3d x, xp, xe;
+  const MgpcgStats so = odd.solve(b, x), sp = pd.solve(bp, xp), se = even.solve(randomRhs(evenKind, 51), xe);
+  std::printf("[mgpcg] open smoke 81 x 121 x 81: %d iterations; padded with air to 88 x 128 x 88: %d; 80 x 120 x 80: %d\n",
+              so.iterations, sp.iterations, se.iterations);
+  EXPECT_TRUE(so.converged);
+  EXPECT_LT(trueRelativeResidual(odd.system(), b, x), 1e-6);
+  EXPECT_EQ(so.iterations, sp.iterations);
+  double diff = 0, norm = 0;
+  for (int k = 0; k < n[2]; ++k)
+    for (int j = 0; j < n[1]; ++j)
+      for (int i = 0; i < n[0]; ++i) {
+        diff = std::max(diff, std::abs(x(i, j, k) - xp(i, j, k)));
+        norm = std::max(norm, std::abs(x(i, j, k)));
+      }
+  EXPECT_LT(diff, 1e-6 * norm);
+  EXPECT_LE(so.iterations, se.iterations + 1);
+  expectSymmetricPositivePreconditioner(odd, kind, 52, 53);
 }
 
 TEST(Mgpcg, SmoothRightHandSideReachesTrueTolerance) {
@@ -664,21 +712,26 @@ TEST(MgpcgWeighted, DensityRatiosConvergeInFewIterations) {
 }
 
 TEST(MgpcgWeighted, UnitWeightsAreBitIdenticalToTheUnitPath) {
-  // Even sizes (coarse faces cover 2 x 2 fine faces everywhere): unit weights coarsen to unit weights, and
-  // the weighted kernels do the unit kernels' operations in the same order.
-  const Array3u8 kind = sphereKinds(40, 32, 24, 6.0);
-  const FaceWeights w = constantWeights(40, 32, 24, 1.0f);
-  const Array3d b = randomRhs(kind, 17);
+  // Unit weights coarsen to unit weights, and the weighted kernels do the unit kernels' operations in the
+  // same order. Even sizes, and odd ones, where a coarse face on the far side covers 2 or 1 fine faces (a
+  // fixed 1/4 there once halved them, which made the far layer of every coarse level a density jump).
+  for (const std::array<int, 3> n : {std::array<int, 3>{40, 32, 24}, std::array<int, 3>{41, 33, 25}}) {
+    const Array3u8 kind = sphereKinds(n[0], n[1], n[2], 6.0);
+    const FaceWeights w = constantWeights(n[0], n[1], n[2], 1.0f);
+    const Array3d b = randomRhs(kind, 17);
+    MgpcgSolver unit, weighted;
+    unit.setup(kind, wallsOpenTop());
+    weighted.setup(kind, wallsOpenTop(), {}, nullptr, kGhostFluidThetaMin, &w);
+    ASSERT_TRUE(weighted.system().weighted);
+    ASSERT_EQ(unit.levelCount(), weighted.levelCount());
+    Array3d xu, xw;
+    const MgpcgStats su = unit.solve(b, xu), sw = weighted.solve(b, xw);
+    EXPECT_EQ(su.iterations, sw.iterations) << n[0];
+    EXPECT_EQ(su.relativeResidual, sw.relativeResidual) << n[0];
+    EXPECT_EQ(std::memcmp(xu.ptr(), xw.ptr(), xu.size() * sizeof(double)), 0) << n[0];
+  }
   MgpcgSolver unit, weighted;
-  unit.setup(kind, wallsOpenTop());
-  weighted.setup(kind, wallsOpenTop(), {}, nullptr, kGhostFluidThetaMin, &w);
-  ASSERT_TRUE(weighted.system().weighted);
-  ASSERT_EQ(unit.levelCount(), weighted.levelCount());
   Array3d xu, xw;
-  const MgpcgStats su = unit.solve(b, xu), sw = weighted.solve(b, xw);
-  EXPECT_EQ(su.iterations, sw.iterations);
-  EXPECT_EQ(su.relativeResidual, sw.relativeResidual);
-  EXPECT_EQ(std::memcmp(xu.ptr(), xw.ptr(), xu.size() * sizeof(double)), 0);
   // Also with the ghost-fluid diagonal on the finest level.
   const Array3f phi = damBreakPhi(32);
   const Array3u8 lk = kindsFromPhi(phi);
