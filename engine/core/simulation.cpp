@@ -3,9 +3,11 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <limits>
 #include <sstream>
+#include <type_traits>
 
 #include "components/fluid_domain.h"
 #include "components/mac_velocity.h"
@@ -32,8 +34,23 @@ std::size_t firstNonFinite(const T* a, std::size_t n) {
   return deterministicReduce<std::size_t>(
       n, kScanBlock, npos,
       [&](std::size_t lo, std::size_t hi) {
-        for (std::size_t i = lo; i < hi; ++i)
-          if (!std::isfinite(a[i])) return i;
+        // The exponent bits all set (Inf, NaN), tested branch-free over chunks so the scan vectorizes; the
+        // index is looked for only in a chunk that has one.
+        using Bits = std::conditional_t<sizeof(T) == 4, std::uint32_t, std::uint64_t>;
+        constexpr Bits kExp = sizeof(T) == 4 ? Bits(0x7f800000u) : Bits(0x7ff0000000000000ull);
+        constexpr std::size_t kChunk = 256;
+        for (std::size_t c = lo; c < hi; c += kChunk) {
+          const std::size_t e = std::min(hi, c + kChunk);
+          Bits any = 0;
+          for (std::size_t i = c; i < e; ++i) {
+            Bits b;
+            std::memcpy(&b, a + i, sizeof(T));
+            any |= Bits((b & kExp) == kExp);
+          }
+          if (any)
+            for (std::size_t i = c; i < e; ++i)
+              if (!std::isfinite(a[i])) return i;
+        }
         return npos;
       },
       [](std::size_t x, std::size_t y) { return std::min(x, y); });

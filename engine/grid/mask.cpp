@@ -20,6 +20,10 @@ void dilateMaskBox(std::vector<std::uint8_t>& mask, std::vector<std::uint8_t>& s
     for (std::size_t row = r0; row < r1; ++row) {
       const std::uint8_t* in = a + row * sy;
       std::uint8_t* out = b + row * sy;
+      // Most rows of a band's or a sheet's mask are empty: a vectorized test first, the sweeps only if needed.
+      std::uint8_t any = 0;
+      for (int i = 0; i < nx; ++i) any |= in[i];
+      if (!any) { std::fill(out, out + nx, std::uint8_t(0)); continue; }
       int last = -1 - r;
       for (int i = 0; i < nx; ++i) {
         if (in[i]) last = i;
