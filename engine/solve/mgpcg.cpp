@@ -255,6 +255,7 @@ struct MgpcgSolver::Impl {
     std::vector<BandRun> band;
     bool hasBand() const { return !band.empty(); }
     std::vector<std::uint8_t> bandMask, bandScratch;  // buildBand's masks, kept between setups
+    std::vector<std::uint8_t> bandRowSolid;           // per row: holds a Solid cell (buildBand)
   };
   MgpcgOptions opt;
   std::vector<Level> levels;
@@ -450,6 +451,18 @@ void MgpcgSolver::Impl::buildBand(Level& L, int radius) {
   if (mask.size() != s.cellCount()) mask.assign(s.cellCount(), 0);
   const std::uint8_t* kind = s.kind.ptr();
   const bool weighted = s.weighted;
+  // Which rows hold a Solid cell: a row whose faces all weigh 1 and that neither holds nor touches one has
+  // no seed (most rows of a smoke), which the seed pass then skips without looking at its cells.
+  std::vector<std::uint8_t>& rowSolid = L.bandRowSolid;
+  rowSolid.resize(rows);
+  parallelBlocks(rows, 256, [&](std::size_t r0, std::size_t r1) {
+    for (std::size_t r = r0; r < r1; ++r) {
+      const std::uint8_t* kr = kind + r * sy;
+      std::uint8_t any = 0;
+      for (int i = 0; i < nx; ++i) any |= std::uint8_t(kr[i] == kSolid);
+      rowSolid[r] = any;
+    }
+  });
   // 1. The seeds: Fluid cells with a face to a Solid cell (a Neumann wall inside the grid, which the coarse
   //    levels see only where a whole block is Solid), or with a face of weight != 1 to another Fluid cell.
   //    Each cell looks at its own faces: no races.
@@ -459,6 +472,9 @@ void MgpcgSolver::Impl::buildBand(Level& L, int radius) {
       const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
       std::uint8_t* out = mask.data() + r * sy;
       const bool unitRow = !weighted || s.rowUnit[r];
+      const bool solidNear = rowSolid[r] || (j > 0 && rowSolid[r - 1]) || (j < ny - 1 && rowSolid[r + 1]) ||
+                             (k > 0 && rowSolid[r - std::size_t(ny)]) || (k < nz - 1 && rowSolid[r + std::size_t(ny)]);
+      if (unitRow && !solidNear) { std::fill(out, out + nx, std::uint8_t(0)); continue; }
       const float* fx = weighted ? s.weights.x.ptr() + r * (sy + 1) : nullptr;
       const float* fy = weighted ? s.weights.y.ptr() + sy * (std::size_t(j) + std::size_t(ny + 1) * std::size_t(k)) : nullptr;
       const float* wz = weighted ? s.weights.z.ptr() : nullptr;
@@ -490,6 +506,9 @@ void MgpcgSolver::Impl::buildBand(Level& L, int radius) {
   dilateMaskBox(mask, L.bandScratch, nx, ny, nz, radius);
   for (std::size_t r = 0; r < rows; ++r) {
     const std::uint8_t* m = mask.data() + r * sy;
+    std::uint8_t any = 0;
+    for (int i = 0; i < nx; ++i) any |= m[i];
+    if (!any) continue;
     const std::uint8_t* kr = kind + r * sy;
     const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
     for (int i = 0; i < nx;) {

@@ -2,7 +2,9 @@
 
 #include "engine/core/parallel.h"
 
+#include <algorithm>
 #include <cmath>
+#include <limits>
 #include <sstream>
 #include <stdexcept>
 #include <type_traits>
@@ -40,8 +42,16 @@ void validateFaceWeights(const FaceWeights& w, int nx, int ny, int nz, const cha
     const std::size_t bad = deterministicReduce<std::size_t>(
         a.size(), std::size_t(1) << 16, none,
         [&](std::size_t b, std::size_t e) {
-          for (std::size_t c = b; c < e; ++c)
-            if (!(p[c] >= 0.0f) || !std::isfinite(p[c])) return c;
+          // Branch-free over chunks (vectorizes); the index is looked for only in a chunk with a bad weight.
+          constexpr std::size_t kChunk = 256;
+          for (std::size_t c0 = b; c0 < e; c0 += kChunk) {
+            const std::size_t c1 = std::min(e, c0 + kChunk);
+            bool any = false;
+            for (std::size_t c = c0; c < c1; ++c) any |= !(p[c] >= 0.0f) | (p[c] > std::numeric_limits<float>::max());
+            if (any)
+              for (std::size_t c = c0; c < c1; ++c)
+                if (!(p[c] >= 0.0f) || !std::isfinite(p[c])) return c;
+          }
           return none;
         },
         [](std::size_t x, std::size_t y) { return std::min(x, y); });
