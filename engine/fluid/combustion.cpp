@@ -92,6 +92,12 @@ void combust(const GridShape& g, double dt, const FireParams& p, const Array3f& 
           double T = temperature(i, j, k);
           if (ph <= 0) {
             Y = 1.f;  // unburnt fuel
+          } else if (Y <= 0.f && T <= Ta) {
+            // Spent products at ambient (most of the grid): what the branch below gives them (Y = 0, no
+            // soot, T = Ta), without its cube root.
+            soot(i, j, k) += 0.0f;
+            Y = 0.f;
+            T = Ta;
           } else {
             const double y0 = std::clamp(double(Y), 0.0, 1.0);
             const double y1 = std::max(0.0, y0 - p.reactionRate * dt);
