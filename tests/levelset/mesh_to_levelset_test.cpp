@@ -27,6 +27,15 @@ fs::path tempDir() {
   return d;
 }
 
+// The process's mesh files go when it ends (ctest runs one process per test).
+struct RemoveTempFiles : ::testing::Environment {
+  void TearDown() override {
+    std::error_code ec;
+    fs::remove_all(fs::temp_directory_path() / ("meltburn_mesh_ls_" + std::to_string(::getpid())), ec);
+  }
+};
+[[maybe_unused]] ::testing::Environment* const kRemoveTempFiles = ::testing::AddGlobalTestEnvironment(new RemoveTempFiles);
+
 void writeText(const fs::path& p, const std::string& s) {
   std::ofstream f(p, std::ios::binary);
   f << s;

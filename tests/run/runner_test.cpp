@@ -31,8 +31,25 @@ struct Result {
   std::string err;
 };
 
+fs::path processTempDir() {
+  return fs::temp_directory_path() / ("meltburn_runner_test_" + std::to_string(::getpid()));
+}
+
+// The process's scenes, bakes and stderr captures go when it ends (ctest runs one process per test; left
+// behind they came to a gigabyte of /tmp over a few hundred runs).
+struct RemoveTempFiles : ::testing::Environment {
+  void TearDown() override {
+    std::error_code ec;
+    fs::remove_all(processTempDir(), ec);
+    const std::string pid = std::to_string(::getpid());
+    for (const char* suffix : {".err", ".limited.err"})
+      fs::remove(fs::temp_directory_path() / ("meltburn_cli_" + pid + suffix), ec);
+  }
+};
+[[maybe_unused]] ::testing::Environment* const kRemoveTempFiles = ::testing::AddGlobalTestEnvironment(new RemoveTempFiles);
+
 fs::path tempDir(const std::string& name) {
-  const fs::path p = fs::temp_directory_path() / ("meltburn_runner_test_" + std::to_string(::getpid())) / name;
+  const fs::path p = processTempDir() / name;
   fs::remove_all(p);
   fs::create_directories(p.parent_path());
   return p;
