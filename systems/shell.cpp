@@ -173,24 +173,10 @@ void registerShellSystems(Schedule& schedule, const SceneDef& scene, Entity flui
   if (scene.shells.empty()) return;
   bool burns = false;
   for (const ShellDef& d : scene.shells) burns = burns || bool(d.combustion);
-  SystemDesc evolve;
-  evolve.name = "shell_level_set";
-  evolve.access.write<ShellLevelSet>();
-  if (burns) evolve.access.read<ShellBurning>();
-  // phi from the reaction (section IX) or the procedural disc, evaluated at the end of the substep.
-  evolve.run = [](World& w, const StepContext& ctx) {
-    auto& sets = w.all<ShellLevelSet>();
-    const auto& owners = w.owners<ShellLevelSet>();
-    for (std::size_t i = 0; i < sets.size(); ++i) fillPhi(sets[i], ctx.time + ctx.dt, w.get<ShellBurning>(owners[i]));
-  };
-  schedule.add(std::move(evolve));
-  SystemDesc remesh;
-  remesh.name = "shell_remesh";
-  remesh.access.read<ShellLevelSet>().write<SolidShell>().write<ShellMotion>();
   // The mesh is a function of phi: it is rebuilt only when phi differs from the phi it was built from
   // (the sheet burnt further, or a checkpoint was loaded). A sheet that does not burn keeps its mesh.
   auto built = std::make_shared<std::vector<std::vector<float>>>(scene.shells.size());
-  remesh.run = [built](World& w, const StepContext&) {
+  auto remeshChanged = [built](World& w) {
     auto& sets = w.all<ShellLevelSet>();
     const auto& owners = w.owners<ShellLevelSet>();
     for (std::size_t i = 0; i < sets.size(); ++i) {
@@ -201,6 +187,24 @@ void registerShellSystems(Schedule& schedule, const SceneDef& scene, Entity flui
       from = sets[i].phi.data;
     }
   };
+  SystemDesc evolve;
+  evolve.name = "shell_level_set";
+  evolve.access.write<ShellLevelSet>().write<SolidShell>().write<ShellMotion>();
+  if (burns) evolve.access.read<ShellBurning>();
+  // phi from the reaction (section IX) or the procedural disc, evaluated at the end of the substep.
+  // A loaded checkpoint's motion belongs to the mesh of the loaded phi, so that mesh is built before phi
+  // moves on (at the first substep of a run it is the mesh in hand, and nothing changes).
+  evolve.run = [remeshChanged](World& w, const StepContext& ctx) {
+    remeshChanged(w);
+    auto& sets = w.all<ShellLevelSet>();
+    const auto& owners = w.owners<ShellLevelSet>();
+    for (std::size_t i = 0; i < sets.size(); ++i) fillPhi(sets[i], ctx.time + ctx.dt, w.get<ShellBurning>(owners[i]));
+  };
+  schedule.add(std::move(evolve));
+  SystemDesc remesh;
+  remesh.name = "shell_remesh";
+  remesh.access.read<ShellLevelSet>().write<SolidShell>().write<ShellMotion>();
+  remesh.run = [remeshChanged](World& w, const StepContext&) { remeshChanged(w); };
   schedule.add(std::move(remesh));
   // The reaction steps on the mesh of the current phi (its lattice points' world positions come from
   // that mesh's nodes, after a checkpoint load too), so phi takes each step's Y one substep later.

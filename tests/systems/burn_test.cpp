@@ -5,7 +5,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
+#include <vector>
 
 #include "components/divergence_source.h"
 #include "components/fluid_domain.h"
@@ -199,41 +201,48 @@ TEST(Burn, TheNonFlammableRegionKeepsItsAreaAndSourcesNoFuel) {
     }
 }
 
+// Fig. 1 at the smallest size: a cloth sheet of 0.8 m pinned at its four corners over an 8-cell box,
+// lit at its corners when `lit`.
+SceneDef pinnedSheet(bool lit) {
+  SceneDef s;
+  s.name = "pinned";
+  s.fps = 24;
+  s.frames = 18;
+  s.maxDt = 1.0 / 120.0;
+  s.fluid.size = Vec3d(1.2, 1.2, 1.2);
+  s.fluid.origin = Vec3d(-0.6, 0.0, -0.6);
+  s.fluid.resolution = 8;
+  s.output.vdb = false;
+  ShellDef sh;
+  sh.name = "sheet";
+  sh.width = sh.height = 0.8;
+  sh.center = Vec3d(0, 1.0, 0);
+  sh.uAxis = Vec3d::UnitX();
+  sh.vAxis = Vec3d::UnitZ();
+  sh.latticeSpacing = 0.05;
+  sh.refinementLevels = 1;
+  ClothDef cl;
+  cl.density = 0.1;
+  cl.stretchStiffness = 500;
+  cl.massDamping = 1.0;
+  cl.pins = {{-0.4, -0.4, 0}, {0.4, -0.4, 0}, {-0.4, 0.4, 0}, {0.4, 0.4, 0}};
+  sh.cloth = cl;
+  ShellCombustionDef c;
+  c.ignitionTemperature = 1e4;  // only the lit corners burn
+  c.burnRate = 4.0;             // complete after 0.25 s
+  if (lit)
+    for (const Vec3d& p : cl.pins) c.ignite.push_back({p, 0.0, 0.12});
+  sh.combustion = c;
+  s.shells.push_back(sh);
+  return s;
+}
+
 // Fig. 1: a cloth sheet pinned at its four corners, lit at the corners. Once the material at the pins
 // has burnt the pins hold nothing and the sheet falls; the same sheet unlit hangs where it was.
 TEST(Burn, ASheetPinnedAtItsCornersFallsOnceTheMaterialAtThePinsHasBurnt) {
   double drop[2];
   for (int lit = 0; lit < 2; ++lit) {
-    SceneDef s;
-    s.name = "pinned";
-    s.fps = 24;
-    s.frames = 18;
-    s.maxDt = 1.0 / 120.0;
-    s.fluid.size = Vec3d(1.2, 1.2, 1.2);
-    s.fluid.origin = Vec3d(-0.6, 0.0, -0.6);
-    s.fluid.resolution = 8;
-    s.output.vdb = false;
-    ShellDef sh;
-    sh.name = "sheet";
-    sh.width = sh.height = 0.8;
-    sh.center = Vec3d(0, 1.0, 0);
-    sh.uAxis = Vec3d::UnitX();
-    sh.vAxis = Vec3d::UnitZ();
-    sh.latticeSpacing = 0.05;
-    sh.refinementLevels = 1;
-    ClothDef cl;
-    cl.density = 0.1;
-    cl.stretchStiffness = 500;
-    cl.massDamping = 1.0;
-    cl.pins = {{-0.4, -0.4, 0}, {0.4, -0.4, 0}, {-0.4, 0.4, 0}, {0.4, 0.4, 0}};
-    sh.cloth = cl;
-    ShellCombustionDef c;
-    c.ignitionTemperature = 1e4;  // only the lit corners burn
-    c.burnRate = 4.0;             // complete after 0.25 s
-    if (lit)
-      for (const Vec3d& p : cl.pins) c.ignite.push_back({p, 0.0, 0.12});
-    sh.combustion = c;
-    s.shells.push_back(sh);
+    const SceneDef s = pinnedSheet(lit != 0);
     Simulation sim(s);
     auto centreHeight = [&] {
       const ShellMotion& m = sim.world().all<ShellMotion>().at(0);
@@ -251,6 +260,33 @@ TEST(Burn, ASheetPinnedAtItsCornersFallsOnceTheMaterialAtThePinsHasBurnt) {
   // default for cloth) holds it near its terminal speed, 1.2-1.6 m/s (TwoWayCoupling.AFallingSheetIsHeldUp
   // ByTheAir): measured 0.52 m (more than 0.6 one way, where only the damping slowed it).
   EXPECT_GT(drop[1], 0.4);
+}
+
+// A bake of a burning cloth resumes from whichever frame it stopped at. The first substep after a load
+// evolves the loaded phi before the remesh, so a load right before the sheet loses nodes found the
+// motion of the loaded mesh beside a mesh of fewer nodes and stopped the run (Fig. 1 at the paper's size
+// from its frame-41 checkpoint). Each frame's checkpoint, loaded into a fresh simulation and stepped one
+// frame, reaches the straight run's hash of the next frame.
+TEST(Burn, ABurningClothResumesFromEveryFrame) {
+  SceneDef s = pinnedSheet(true);
+  s.frames = 9;  // the corners burn away in frames 5-7 (burn rate 4: Y reaches Ymax at 0.25 s)
+  Simulation a(s);
+  std::vector<StateArchive> saved;
+  std::vector<std::uint64_t> hash;
+  std::vector<std::size_t> nodes;
+  for (int f = 0; f < s.frames; ++f) {
+    saved.push_back(a.saveState());
+    hash.push_back(a.stepFrame().stateHash);
+    nodes.push_back(a.world().all<SolidShell>().at(0).mesh.nodeCount());
+  }
+  ASSERT_LT(nodes.back(), nodes.front()) << "the sheet lost nodes within the run";
+  for (int f = 1; f < s.frames; ++f) {
+    Simulation b(s);
+    b.loadState(saved[f]);
+    std::uint64_t h = 0;
+    EXPECT_NO_THROW(h = b.stepFrame().stateHash) << "resumed after frame " << f;
+    EXPECT_EQ(h, hash[f]) << "resumed after frame " << f << " (" << nodes[f - 1] << " -> " << nodes[f] << " nodes)";
+  }
 }
 
 // A horizontal sheet across the whole 1 m box, 0.3 m above a fuel burner, with the given ignition
