@@ -312,7 +312,8 @@ void PressureSampler::build(const CouplingSolveInput& in, const Array3f& pressur
           const std::size_t n = cell(a, b, c);
           if (kind.data[n] != kFluid) continue;
           if (kc == kAir && phi) {
-            const double pl = phi->data[n], pa = phi->data[cell(i, j, k)];
+            const double pl = ghostFluidCellPhi(phi->ptr(), kind.ptr(), nx, ny, nz, n, kGhostFluidThetaMin);
+            const double pa = phi->data[cell(i, j, k)];
             if (!(pl < 0) || !(pa >= 0)) continue;
             const double theta = std::clamp(pl / (pl - pa), double(kGhostFluidThetaMin), 1.0);
             sum += pressure.data[n] * (theta - 1.0) / theta;

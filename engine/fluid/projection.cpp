@@ -403,6 +403,7 @@ ProjectionStats PressureProjector::projectImpl(const GridShape& shape, const Arr
                            weighted_ ? weights_.z.ptr() : nullptr};
   if (ghost) {
     const float* lphi = liquidPhi->ptr();
+    const std::uint8_t* lkind = cellKind.ptr();
     const float thetaMin = options_.thetaMin;
     for (int axis = 0; axis < 3; ++axis) {
       const float* f = vel[axis]->ptr();
@@ -412,7 +413,8 @@ ProjectionStats PressureProjector::projectImpl(const GridShape& shape, const Arr
         for (std::size_t n = a; n < e; ++n) {
           const FreeSurfaceFace& sf = faces[n];
           // The operator's face term: 1/theta, times the face weight (in float, as in applyGhostFluid).
-          const float g = ghostFluidWeight(lphi[sf.fluidCell], lphi[sf.airCell], thetaMin);
+          const float pc = ghostFluidCellPhi(lphi, lkind, shape.nx, shape.ny, shape.nz, sf.fluidCell, thetaMin);
+          const float g = ghostFluidWeight(pc, lphi[sf.airCell], thetaMin);
           const double wgt = double(faceW[axis] ? faceW[axis][sf.face] * g : g);
           out[n] = float(double(f[sf.face]) + double(sf.sign) * wgt * phi[sf.fluidCell]);
         }

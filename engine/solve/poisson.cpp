@@ -360,6 +360,7 @@ void applyGhostFluid(PoissonSystem& s, const Array3f& liquidPhi, float thetaMin)
         const std::size_t c = r * sy + std::size_t(i);
         if (kind[c] != kFluid) continue;
         // The same neighbour order as buildPoissonSystem; an Air neighbour weighs 1/theta.
+        const float pc = ghostFluidCellPhi(phi, kind, nx, ny, nz, c, thetaMin);
         float count = 0.0f;
         bool air = false;
         if (s.weighted) {
@@ -371,7 +372,7 @@ void applyGhostFluid(PoissonSystem& s, const Array3f& liquidPhi, float thetaMin)
             if (inside) {
               const std::uint8_t kn = kind[n];
               if (kn == kSolid) return;
-              if (kn == kAir) { count += wf * ghostFluidWeight(phi[c], phi[n], thetaMin); air = true; }
+              if (kn == kAir) { count += wf * ghostFluidWeight(pc, phi[n], thetaMin); air = true; }
               else count += wf;
             } else if (sideOpen) {
               count += wf * ghost;
@@ -388,7 +389,7 @@ void applyGhostFluid(PoissonSystem& s, const Array3f& liquidPhi, float thetaMin)
             if (inside) {
               const std::uint8_t kn = kind[n];
               if (kn == kSolid) return;
-              if (kn == kAir) { count += ghostFluidWeight(phi[c], phi[n], thetaMin); air = true; }
+              if (kn == kAir) { count += ghostFluidWeight(pc, phi[n], thetaMin); air = true; }
               else ++count;
             } else if (sideOpen) {
               count += ghost;

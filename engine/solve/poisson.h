@@ -118,13 +118,17 @@ void buildPoissonSystem(const Array3u8& kind, const DomainBoundary& boundary, Po
 /// finite and >= 0; the message starts with `who` and names the axis and the first bad face in linear order.
 void validateFaceWeights(const FaceWeights& w, int nx, int ny, int nz, const char* who);
 
-/// Smallest theta the ghost fluid uses. Clamping moves the Dirichlet point by at most 1e-3 dx (a pressure
-/// error of ~1e-3 of one cell's hydrostatic step), while an unclamped 1/theta grows without bound as the
-/// interface reaches a Fluid centre (phi_c -> 0), and with it the diagonal and the condition number; the V-cycle
-/// runs in float, so a diagonal of ~1e3 beside unit off-diagonals is as far as we let it go. Measured
-/// (tests/solve/mgpcg_test.cpp): a surface 1e-4 dx above a row of centres (clamped, diagonal 1005) takes 9
-/// MGPCG iterations to 1e-6, one more than at 1e-2 dx (diagonal 105).
-constexpr float kGhostFluidThetaMin = 1e-3f;
+/// Smallest theta the ghost fluid uses (per cell: ghostFluidCellPhi). Clamping lifts a cell's surface by at
+/// most 1e-4 dx (a pressure error of ~1e-4 of one cell's hydrostatic step), while an unclamped 1/theta grows
+/// without bound as the interface reaches a Fluid centre (phi_c -> 0), and with it the diagonal and the
+/// condition number; the V-cycle runs in float. The lifted cell is a bump of thetaMin dx beside its
+/// neighbours, which moves a pool whose surface lies on a row of centres by ~5 thetaMin g dt per substep:
+/// 2.2e-3 m/s (16 cells, dt 1/48) at 1e-3, 2.5e-4 m/s at 1e-4 (Liquid.AStillPoolWhoseSurfaceLiesOnARowOf
+/// CellCentresStaysStill; the target is 1e-3 sqrt(g h)). The price (tests/solve/mgpcg_test.cpp): a surface
+/// 1e-6 or 1e-4 dx above a row of centres (diagonal 1e4) takes 14 MGPCG iterations to 1e-6 where 1e-2 dx
+/// (diagonal 105) takes 8 (9 at 1e-3's diagonal 1005); dam_break.json averages 11.4 iterations per frame
+/// instead of 11.0 (2026-12-24).
+constexpr float kGhostFluidThetaMin = 1e-4f;
 
 /// The ghost-fluid weight 1/theta of the face between a Fluid cell (level-set value phiFluid < 0) and an Air
 /// neighbour (phiAir >= 0): theta = phiFluid / (phiFluid - phiAir), clamped to [thetaMin, 1]. A pair whose
@@ -137,8 +141,38 @@ inline float ghostFluidWeight(float phiFluid, float phiAir, float thetaMin = kGh
   return float(1.0 / std::clamp(theta, double(thetaMin), 1.0));
 }
 
+/// The value of phi the ghost fluid reads at Fluid cell c (linear index into an nx x ny x nz grid of kinds
+/// and phi): phi_c itself, unless one of its Air neighbours would need theta < thetaMin; then the depth
+/// that gives that face theta = thetaMin exactly, -thetaMin / (1 - thetaMin) * phi_max (phi_max the largest
+/// phi of its Air neighbours), so that every Air face of the cell sees the same lifted surface. Clamping
+/// each face's theta alone gave a cell whose centre lies on the surface (phi_c ~ -1e-9 dx) the weight
+/// 1/thetaMin on the face to the Air cell above (phi dx) and also on the faces to Air cells beside it at
+/// phi ~ 1e-5 dx, where the unclamped ratio is 1e5 : 1; the hydrostatic pressure of a still pool whose
+/// surface lies on a row of centres then missed by 1/5 and its surface rows fell at a fifth of gravity
+/// (0.16 m/s at 16 cells; 2026-12-24). Callers pass the same kinds and phi as the operator's.
+inline float ghostFluidCellPhi(const float* phi, const std::uint8_t* kind, int nx, int ny, int nz, std::size_t c,
+                               float thetaMin) {
+  const float pc = phi[c];
+  if (!(pc < 0.0f)) return pc;
+  const std::size_t sy = std::size_t(nx), sz = std::size_t(nx) * std::size_t(ny);
+  const int i = int(c % sy), j = int((c / sy) % std::size_t(ny)), k = int(c / sz);
+  constexpr std::uint8_t air = std::uint8_t(CellKind::Air);
+  float maxAir = 0.0f;
+  auto visit = [&](bool inside, std::size_t n) {
+    if (inside && kind[n] == air && phi[n] > maxAir) maxAir = phi[n];
+  };
+  visit(i > 0, c - 1);
+  visit(i < nx - 1, c + 1);
+  visit(j > 0, c - sy);
+  visit(j < ny - 1, c + sy);
+  visit(k > 0, c - sz);
+  visit(k < nz - 1, c + sz);
+  const double floorDepth = double(thetaMin) / (1.0 - double(thetaMin)) * double(maxAir);
+  return double(pc) > -floorDepth ? float(-floorDepth) : pc;
+}
+
 /// Rewrites diag and invDiag of every Fluid cell of s that has an Air neighbour: each Air face weighs
-/// ghostFluidWeight(phi_c, phi_air) instead of 1, times the face weight when s is weighted (the other
+/// ghostFluidWeight(ghostFluidCellPhi(c), phi_air) instead of 1, times the face weight when s is weighted (the other
 /// neighbours as in buildPoissonSystem). Idempotent
 /// (the row is recomputed, not updated), so it can follow a new phi without rebuilding the pattern; cells
 /// without Air neighbours keep their values bit for bit. liquidPhi has the grid's shape (invalid_argument

@@ -476,10 +476,10 @@ TEST(MgpcgFreeSurface, DamBreakAndFallingBlobConvergeIn15Iterations) {
 }
 
 TEST(MgpcgFreeSurface, SurfaceVeryNearCellCentresStillConverges) {
-  // The surface 1e-4 dx above a row of cell centres: theta = 1e-4 is clamped to kGhostFluidThetaMin, the
-  // diagonal there is ~1e3. Another 1e-2 dx above: unclamped, diagonal ~100.
+  // The surface 1e-6 dx above a row of cell centres: theta = 1e-6 is clamped to kGhostFluidThetaMin (1e-4),
+  // the diagonal there is ~1e4. 1e-4 dx: at the clamp. 1e-2 dx above: unclamped, diagonal ~100.
   const int n = 48;
-  for (const double eps : {1e-4, 1e-2}) {
+  for (const double eps : {1e-6, 1e-4, 1e-2}) {
     const double h = (20 + 0.5 + eps) / n;
     const Array3f phi = liquidPhi(n, [&](double x, double y, double z) {
       return std::min(y - h, std::sqrt((x - 0.5) * (x - 0.5) + (y - 0.75) * (y - 0.75) + (z - 0.5) * (z - 0.5)) - 0.1);
@@ -489,7 +489,7 @@ TEST(MgpcgFreeSurface, SurfaceVeryNearCellCentresStillConverges) {
     mg.setup(kind, closedTank(), {}, &phi);
     float maxDiag = 0;
     for (float d : mg.system().diag.data) maxDiag = std::max(maxDiag, d);
-    EXPECT_GT(maxDiag, eps < 1e-3 ? 900.0f : 90.0f);
+    EXPECT_GT(maxDiag, eps < 1e-3 ? 0.9f / kGhostFluidThetaMin : 90.0f);
     EXPECT_LE(maxDiag, 5.0f + 1.0f / kGhostFluidThetaMin);
     const Array3d b = randomRhs(kind, 50);
     Array3d x;

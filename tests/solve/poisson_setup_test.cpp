@@ -553,6 +553,42 @@ TEST(PoissonWeights, GhostFluidTermIsFaceWeightOverTheta) {
   EXPECT_FLOAT_EQ(ghostFluidWeight(-0.25f, 0.75f), 4.0f);
 }
 
+// A Fluid cell whose centre lies on the surface (phi -1e-9) with Air above it (phi 1) and beside it (phi
+// 1e-5): the per-face clamp gave both faces 1/thetaMin; the per-cell one lifts the cell to the depth at
+// which the face above takes theta = thetaMin, so the faces beside it weigh about 1 (the surface there is
+// at the Air cells' centres). A cell deeper than that keeps its phi.
+TEST(PoissonGhostFluid, TheClampLiftsTheWholeCellNotEachFace) {
+  const int n = 3;
+  Array3u8 kind;
+  kind.resize(n, n, n, kA);
+  Array3f phi;
+  phi.resize(n, n, n, 1e-5f);
+  const std::size_t c = 1 + 3 * 1 + 9 * 1, above = c + 3, below = c - 3;
+  kind.data[c] = kind.data[below] = kF;
+  phi.data[c] = -1e-9f;
+  phi.data[below] = -1.0f;
+  phi.data[above] = 1.0f;
+  const float t = kGhostFluidThetaMin;
+  const float pc = ghostFluidCellPhi(phi.ptr(), kind.ptr(), n, n, n, c, t);
+  EXPECT_FLOAT_EQ(pc, -t / (1 - t));
+  EXPECT_NEAR(ghostFluidWeight(pc, phi.data[above], t), 1.0f / t, 1e-3f / t);
+  EXPECT_NEAR(ghostFluidWeight(pc, 1e-5f, t), 1.0f, 0.1f);
+  EXPECT_FLOAT_EQ(ghostFluidWeight(phi.data[c], 1e-5f, t), 1.0f / t) << "the per-face clamp alone";
+  phi.data[c] = -0.25f;
+  EXPECT_EQ(ghostFluidCellPhi(phi.ptr(), kind.ptr(), n, n, n, c, t), -0.25f);
+  // The operator reads the lifted value.
+  PoissonSystem s;
+  DomainBoundary bc;
+  bc.fill(BoundaryKind::Wall);
+  phi.data[c] = -1e-9f;
+  buildPoissonSystem(kind, bc, s);
+  applyGhostFluid(s, phi);
+  float expect = 1.0f;  // the Fluid cell below
+  for (const std::size_t nb : {c - 1, c + 1, c - 9, c + 9, above}) expect += ghostFluidWeight(pc, phi.data[nb], t);
+  EXPECT_FLOAT_EQ(s.diag.data[c], expect);
+  EXPECT_LT(s.diag.data[c], 1.0f / t + 6.0f);
+}
+
 TEST(PoissonWeights, InvalidWeightsAreRejectedNamingTheFace) {
   const int n = 5;
   Array3u8 kind;

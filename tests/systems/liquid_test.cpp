@@ -32,8 +32,8 @@ double maxFaceSpeed(World& w, Entity fluid) {
   return m;
 }
 
-// A closed tank with a pool whose surface lies inside a cell (0.3 of the way up from a cell centre).
-SceneDef stillPool(bool particles) {
+// A closed tank with a pool `depth` cells deep (default: its surface 0.3 of the way up from a cell centre).
+SceneDef stillPool(bool particles, double depth = 6.5 + 0.3) {
   SceneDef s;
   s.name = "pool";
   s.fps = 48;
@@ -45,7 +45,7 @@ SceneDef stillPool(bool particles) {
   LiquidDef& l = s.liquid.emplace();
   ShapeDef box;
   box.kind = ShapeKind::Box;
-  const double h = (6.5 + 0.3) / 16.0;
+  const double h = depth / 16.0;
   box.center = Vec3d(0.5, h - 1.0, 0.5);
   box.halfExtents = Vec3d(1.0, 1.0, 1.0);  // from below the tank up to height h, wider than the tank
   l.shape = box;
@@ -65,6 +65,28 @@ TEST(Liquid, StillPoolStaysStill) {
   std::printf("still pool: max |u| over 100 steps %.3g m/s = %.3g sqrt(g h); volume %+.3g%%\n", vmax, vmax / scale,
               100 * (sim.stepFrame().liquidVolume / v0 - 1));
   EXPECT_LT(vmax, 1e-3 * scale);
+}
+
+// A pool whose surface lies on a row of cell centres (phi = 0 there, then +-1e-9 dx after the first
+// substep, so that row's cells are liquid and air in a random pattern). With theta clamped face by face a
+// liquid cell of that row put 1/thetaMin on its face to the air above and on its faces to the air cells
+// beside it alike, its pressure missed the hydrostatic value by a fifth, and the row fell at a fifth of
+// gravity each substep: 0.156 m/s 6.5 cells deep, 0.152 m/s 2.5 cells deep (0.078 and 0.12 sqrt(g h)). The
+// clamp per cell (ghostFluidCellPhi) lifts the whole cell's surface instead: 2.2e-3 m/s with thetaMin
+// 1e-3 (1.1e-3 / 1.8e-3 sqrt(g h)), 2.5e-4 with 1e-4.
+TEST(Liquid, AStillPoolWhoseSurfaceLiesOnARowOfCellCentresStaysStill) {
+  for (const double depth : {6.5, 2.5}) {
+    SceneDef s = stillPool(true, depth);
+    const double h = depth / 16.0;
+    Simulation sim(s);
+    const double v0 = sim.stepFrame().liquidVolume;
+    double vmax = 0;
+    for (int f = 1; f < s.frames; ++f) vmax = std::max(vmax, sim.stepFrame().maxVelocity);
+    const double scale = std::sqrt(9.81 * h);
+    std::printf("surface on the centres, %.1f cells deep: max |u| over 100 steps %.3g m/s = %.3g sqrt(g h); volume %+.3g%%\n",
+                depth, vmax, vmax / scale, 100 * (sim.stepFrame().liquidVolume / v0 - 1));
+    EXPECT_LT(vmax, 1e-3 * scale) << depth << " cells deep";
+  }
 }
 
 // A column of water standing on a pool and reaching up through the tank's open top falls into the pool:
