@@ -269,6 +269,9 @@ struct MgpcgSolver::Impl {
   FaceWeights factoredWeights;  // the coarsest level's weights at the last factorization (<= ~512 cells)
   bool factorValid = false;
   int factorizations = 0;
+  // The finest level's diagonal before the ghost fluid (Air faces at weight 1), for ghostFluidSmoothing.
+  Array3f plainDiag;
+  void ghostFluidSmoothing();
   // Coarsest level: reduced SPD matrix (one pinned cell per enclosed component), factored at setup.
   CholmodSolver coarse;  // the coarsest level's exact solve (SuiteSparse), factored once at setup
   std::vector<std::size_t> coarseCells;  // unknown -> cell
@@ -727,10 +730,30 @@ int MgpcgSolver::levelCount() const { return int(impl_->levels.size()); }
 int MgpcgSolver::coarseFactorizations() const { return impl_->factorizations; }
 bool MgpcgSolver::isSetUp() const { return impl_->ready; }
 
+// A ghost-fluid cell's diagonal d exceeds its plain one d0 by the 1/theta of its Air faces, up to 1/thetaMin:
+// it is nearly a Dirichlet cell, its value fixed by its own row. Damped Jacobi at the weight w of interior
+// cells removes only 1 - w of its error per sweep, and that error times d is the residual the V-cycle
+// leaves there. Its weight is raised to omega = 1 - (1 - w) d0 / d (w where d = d0, 1 where d >> d0): the
+// smoother stays one diagonal scaling, the same before and after the coarse correction, so the V-cycle stays
+// symmetric, and omega <= 1 keeps 2 D / omega - A diagonally dominant. Cells without Air faces keep 1/d.
+void MgpcgSolver::Impl::ghostFluidSmoothing() {
+  PoissonSystem& s = levels[0].sys;
+  if (plainDiag.size() != s.diag.size()) return;
+  const float w = opt.jacobiWeight;
+  const float* d0 = plainDiag.ptr();
+  const float* d = s.diag.ptr();
+  float* inv = s.invDiag.ptr();
+  parallelBlocks(s.diag.size(), kVectorBlock, [&](std::size_t a, std::size_t e) {
+    for (std::size_t c = a; c < e; ++c)
+      if (d[c] != d0[c] && d[c] > 0.0f) inv[c] = (1.0f - (1.0f - w) * d0[c] / d[c]) / (w * d[c]);
+  });
+}
+
 void MgpcgSolver::updateGhostFluid(const Array3f& liquidPhi, float thetaMin) {
   Impl& m = *impl_;
   if (!m.ready) throw std::logic_error("MgpcgSolver::updateGhostFluid before setup");
   applyGhostFluid(m.levels[0].sys, liquidPhi, thetaMin);
+  m.ghostFluidSmoothing();
   if (m.levels.size() == 1) { m.factorValid = false; m.buildCoarseSolver(); }
 }
 
@@ -752,7 +775,14 @@ void MgpcgSolver::setup(const Array3u8& kind, const DomainBoundary& boundary, co
   };
   buildPoissonSystem(kind, boundary, nextLevel().sys, 1.0f, weights);
   const bool weighted = m.levels[0].sys.weighted;
-  if (liquidPhi) applyGhostFluid(m.levels[0].sys, *liquidPhi, thetaMin);
+  if (liquidPhi) {
+    m.plainDiag = m.levels[0].sys.diag;
+    applyGhostFluid(m.levels[0].sys, *liquidPhi, thetaMin);
+    m.ghostFluidSmoothing();
+  } else {
+    m.plainDiag.data.clear();
+    m.plainDiag.nx = m.plainDiag.ny = m.plainDiag.nz = 0;
+  }
   // Coarsen while the level is large and every axis can halve (McAdams et al. 2010, section 3).
   while (true) {
     const PoissonSystem& f = m.levels[count - 1].sys;

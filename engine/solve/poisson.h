@@ -124,10 +124,10 @@ void validateFaceWeights(const FaceWeights& w, int nx, int ny, int nz, const cha
 /// condition number; the V-cycle runs in float. The lifted cell is a bump of thetaMin dx beside its
 /// neighbours, which moves a pool whose surface lies on a row of centres by ~5 thetaMin g dt per substep:
 /// 2.2e-3 m/s (16 cells, dt 1/48) at 1e-3, 2.5e-4 m/s at 1e-4 (Liquid.AStillPoolWhoseSurfaceLiesOnARowOf
-/// CellCentresStaysStill; the target is 1e-3 sqrt(g h)). The price (tests/solve/mgpcg_test.cpp): a surface
-/// 1e-6 or 1e-4 dx above a row of centres (diagonal 1e4) takes 14 MGPCG iterations to 1e-6 where 1e-2 dx
-/// (diagonal 105) takes 8 (9 at 1e-3's diagonal 1005); dam_break.json averages 11.4 iterations per frame
-/// instead of 11.0 (2026-12-24).
+/// CellCentresStaysStill; the target is 1e-3 sqrt(g h)). A diagonal of 1e4 would cost MGPCG iterations
+/// (14 instead of 8 for a surface 1e-6 dx above a row of centres) if those cells were damped like interior
+/// ones; the V-cycle relaxes them nearly exactly instead (MgpcgSolver, ghostFluidSmoothing): 7 iterations
+/// there (tests/solve/mgpcg_test.cpp), and dam_break.json's mean falls from 11.0 to 10.5 (2026-12-24).
 constexpr float kGhostFluidThetaMin = 1e-4f;
 
 /// The ghost-fluid weight 1/theta of the face between a Fluid cell (level-set value phiFluid < 0) and an Air

@@ -497,7 +497,9 @@ TEST(MgpcgFreeSurface, SurfaceVeryNearCellCentresStillConverges) {
     std::printf("[mgpcg] surface %.0e dx above cell centres: %d iterations (max diagonal %.0f)\n", eps,
                 st.iterations, maxDiag);
     EXPECT_TRUE(st.converged);
-    EXPECT_LE(st.iterations, 20);
+    // 7 iterations at all three (2026-12-24); with every cell damped at the interior weight, 14 at the
+    // diagonal of 1e4 and 8 at 105 (Impl::ghostFluidSmoothing).
+    EXPECT_LE(st.iterations, 10);
     EXPECT_LT(trueRelativeResidual(mg.system(), b, x), 1e-6);
   }
 }
