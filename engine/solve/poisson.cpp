@@ -360,9 +360,16 @@ void applyGhostFluid(PoissonSystem& s, const Array3f& liquidPhi, float thetaMin)
         const std::size_t c = r * sy + std::size_t(i);
         if (kind[c] != kFluid) continue;
         // The same neighbour order as buildPoissonSystem; an Air neighbour weighs 1/theta.
-        const float pc = ghostFluidCellPhi(phi, kind, nx, ny, nz, c, thetaMin);
+        // The lifted phi of the cell (ghostFluidCellPhi), computed at its first Air face: most Fluid cells
+        // have none.
+        float pc = 0.0f;
         float count = 0.0f;
         bool air = false;
+        auto airWeight = [&](std::size_t n) {
+          if (!air) pc = ghostFluidCellPhi(phi, kind, nx, ny, nz, c, thetaMin);
+          air = true;
+          return ghostFluidWeight(pc, phi[n], thetaMin);
+        };
         if (s.weighted) {
           // The face weight times 1/theta on Air faces; closed faces (weight 0) count nothing.
           float w6[6];
@@ -372,7 +379,7 @@ void applyGhostFluid(PoissonSystem& s, const Array3f& liquidPhi, float thetaMin)
             if (inside) {
               const std::uint8_t kn = kind[n];
               if (kn == kSolid) return;
-              if (kn == kAir) { count += wf * ghostFluidWeight(pc, phi[n], thetaMin); air = true; }
+              if (kn == kAir) count += wf * airWeight(n);
               else count += wf;
             } else if (sideOpen) {
               count += wf * ghost;
@@ -389,7 +396,7 @@ void applyGhostFluid(PoissonSystem& s, const Array3f& liquidPhi, float thetaMin)
             if (inside) {
               const std::uint8_t kn = kind[n];
               if (kn == kSolid) return;
-              if (kn == kAir) { count += ghostFluidWeight(pc, phi[n], thetaMin); air = true; }
+              if (kn == kAir) count += airWeight(n);
               else ++count;
             } else if (sideOpen) {
               count += ghost;
