@@ -68,6 +68,10 @@ PdeReinitOptions reinitOptions() {
   // cells the particles and the next advection read (within 3.5 cells) hardly notice; 14 cells iterate
   // instead of 18.
   o.bandDilation = 1;
+  // A film thinner than half a cell on a wall (the tap's floor, a sheet running down a tank's side) has
+  // its surface between the wall and the first cell centres: the linear continuation beyond the domain
+  // lets the sub-cell fix hold it (evolve.h).
+  o.linearGhosts = true;
   return o;
 }
 
@@ -121,7 +125,7 @@ void createLiquidEntities(World& world, const SceneDef& scene, Entity fluid) {
     LiquidVolumeControl vc;
     vc.state.assign(3 + scene.sources.size(), 0.0);  // one "has started" flag per source (Emitter order)
     // Moving solids are not on the grid yet, so a liquid shape that overlaps one counts its cells here.
-    vc.target() = vc.measured() = levelSetVolume(g, ls.phi, world.require<FluidDomain>(fluid).cellKind, kSolidKind);
+    vc.target() = vc.measured() = cellFractionVolume(g, ls.phi, world.require<FluidDomain>(fluid).cellKind, kSolidKind);
     world.add(fluid, std::move(vc));
   }
   world.add(fluid, std::move(ls));
@@ -325,7 +329,7 @@ SystemDesc makePrescribedVelocitySystem(const SceneDef& scene, Entity fluid) {
 double liquidVolume(World& world, Entity fluid) {
   const LiquidLevelSet* ls = world.get<LiquidLevelSet>(fluid);
   if (!ls) return -1.0;
-  return levelSetVolume(world.require<FluidDomain>(fluid).shape, ls->phi, solidCellKinds(world, fluid), kSolidKind);
+  return cellFractionVolume(world.require<FluidDomain>(fluid).shape, ls->phi, solidCellKinds(world, fluid), kSolidKind);
 }
 
 double sprayVolume(World& world, Entity fluid, int particlesPerCell) {

@@ -395,6 +395,7 @@ int reinitializePde(const GridShape& g, Array3f& phi, LevelSetWorkspace& ws, con
   float* tgt = ws.target.ptr();
   std::uint8_t* iface = ws.interfaceCell.ptr();
   const std::size_t sy = std::size_t(nx), sz = std::size_t(nx) * std::size_t(ny);
+  const bool linear = opt.linearGhosts;
 
   // Russo-Smereka: interface cells get D = dx phi0 / Dphi0 from phi0 alone (their eq. for D_ij, with the
   // max over the central and one-sided undivided differences so a kink of phi0 cannot inflate D).
@@ -406,25 +407,39 @@ int reinitializePde(const GridShape& g, Array3f& phi, LevelSetWorkspace& ws, con
           const double c = p0[idx];
           const bool pos = c >= 0;
           bool cross = false;
-          double central2 = 0, oneSided = 0;
+          double central2 = 0, oneSided = 0, wallStep = 0;
           auto axis = [&](int a, int n, std::size_t s) {
             if (n <= 1) return;
-            const double lo = a > 0 ? double(p0[idx - s]) : c;
-            const double hi = a < n - 1 ? double(p0[idx + s]) : c;
-            if (a > 0 && ((lo >= 0) != pos)) cross = true;
-            if (a < n - 1 && ((hi >= 0) != pos)) cross = true;
+            // Beyond the domain: the linear continuation (linearGhosts), or the cell's own value. The
+            // continuation crosses zero inside the domain (between the wall and the cell centre) only where
+            // it is larger than phi_0 in magnitude.
+            const double lo = a > 0 ? double(p0[idx - s]) : linear ? 2 * c - double(p0[idx + s]) : c;
+            const double hi = a < n - 1 ? double(p0[idx + s]) : linear ? 2 * c - double(p0[idx - s]) : c;
+            if ((lo >= 0) != pos) {
+              if (a > 0) cross = true;
+              else if (linear && std::abs(lo) > std::abs(c)) wallStep = std::max(wallStep, std::abs(c - lo));
+            }
+            if ((hi >= 0) != pos) {
+              if (a < n - 1) cross = true;
+              else if (linear && std::abs(hi) > std::abs(c)) wallStep = std::max(wallStep, std::abs(hi - c));
+            }
             // One-sided central difference on the boundary (the missing side mirrors the present one).
-            const double cd = (a > 0 && a < n - 1) ? 0.5 * (hi - lo) : (hi - lo);
+            const double cd = (a > 0 && a < n - 1) || linear ? 0.5 * (hi - lo) : (hi - lo);
             central2 += cd * cd;
             oneSided = std::max({oneSided, std::abs(hi - c), std::abs(c - lo)});
           };
           axis(i, nx, 1);
           axis(j, ny, sy);
           axis(k, nz, sz);
-          iface[idx] = cross ? 1 : 0;
+          iface[idx] = cross || wallStep > 0 ? 1 : 0;
           if (cross) {
             const double den = std::max({std::sqrt(central2), oneSided, 1e-30});
             tgt[idx] = float(h * c / den);
+          } else if (wallStep > 0) {
+            // The surface crosses only toward a wall: it stays where the continuation puts it along the wall's
+            // normal, so the cell keeps its liquid fraction 1/2 - phi/dx (the full gradient's norm, larger
+            // at a film's edge, would thicken the edge cell by a fraction of its phi every call).
+            tgt[idx] = float(h * c / wallStep);
           } else {
             tgt[idx] = 0.f;
           }

@@ -115,4 +115,19 @@ double levelSetVolume(const GridShape& g, const Array3f& phi, const Array3u8& ki
 
 double levelSetVolume(const GridShape& g, const Array3f& phi) { return levelSetVolume(g, phi, Array3u8{}, 0); }
 
+double cellFractionVolume(const GridShape& g, const Array3f& phi, const Array3u8& kinds, std::uint8_t excluded) {
+  const double inv = 1.0 / g.dx;
+  const float* p = phi.ptr();
+  const std::uint8_t* kind = kinds.size() == phi.size() ? kinds.ptr() : nullptr;
+  const double s = deterministicSum(phi.size(), std::size_t(1) << 15, [&](std::size_t b, std::size_t e) {
+    double acc = 0;
+    for (std::size_t q = b; q < e; ++q) {
+      if (kind && kind[q] == excluded) continue;
+      acc += std::clamp(0.5 - double(p[q]) * inv, 0.0, 1.0);
+    }
+    return acc;
+  });
+  return s * g.dx * g.dx * g.dx;
+}
+
 }  // namespace mb

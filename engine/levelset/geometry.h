@@ -32,4 +32,12 @@ double levelSetVolume(const GridShape& g, const Array3f& phi);
 /// cells hold an extension of it); kinds of another shape exclude nothing.
 double levelSetVolume(const GridShape& g, const Array3f& phi, const Array3u8& kinds, std::uint8_t excluded);
 
+/// Volume inside a cell-centred level set counted cell by cell from its sub-cell crossing: each cell holds
+/// clamp(1/2 - phi/dx, 0, 1) of liquid, the fraction a plane parallel to a cell face at distance phi from
+/// its centre cuts off. Exact for films along a domain wall, which the smeared Heaviside overcounts (it
+/// counts up to 0.18 of a cell beside a dry wall whose cells have phi just above 0, the half of its width
+/// beyond the wall missing), and unbiased for interior surfaces. Skips `excluded` cells as above. The
+/// liquid's volume (liquid_volume in stats.jsonl).
+double cellFractionVolume(const GridShape& g, const Array3f& phi, const Array3u8& kinds, std::uint8_t excluded);
+
 }  // namespace mb

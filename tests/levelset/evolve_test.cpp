@@ -399,6 +399,117 @@ TEST(LevelSetPdeReinit, AFilmTwoCellsThickOnTheFloorKeepsItsVolume) {
   }
 }
 
+// A film thinner than half a cell along a wall (the tap's floor): its surface lies between the wall and
+// the first cell centres, so no two cells differ in sign. With linearGhosts the continuation beyond the wall
+// makes the wall cells interface cells and the sub-cell fix holds them; the zero-gradient extension sees no
+// surface and reinitializes the film away (printed). On the floor, on the side wall x = 0 and under the
+// ceiling, in the narrow band the liquid uses.
+TEST(LevelSetPdeReinit, AFilmThinnerThanHalfACellOnAWallStaysWithLinearGhosts) {
+  GridShape g;
+  g.nx = 16; g.ny = 20; g.nz = 8; g.dx = 1.0 / 16;
+  const double H = g.ny * g.dx;
+  for (int wall = 0; wall < 3; ++wall)
+    for (const double t : {0.1, 0.25, 0.4}) {
+      auto film = [&](const Vec3d& p) {
+        return wall == 0 ? p.y() - t * g.dx : wall == 1 ? p.x() - t * g.dx : (H - p.y()) - t * g.dx;
+      };
+      double kept[2] = {0, 0};
+      for (const bool linear : {false, true}) {
+        Array3f phi;
+        fill(g, phi, film);
+        const double v0 = cellFractionVolume(g, phi, Array3u8{}, 0);
+        LevelSetWorkspace ws;
+        PdeReinitOptions ro;
+        ro.bandCells = 6;
+        ro.iterations = 8;
+        ro.narrowBand = true;
+        ro.bandDilation = 1;
+        ro.linearGhosts = linear;
+        for (int it = 0; it < 20; ++it) reinitializePde(g, phi, ws, ro);
+        kept[linear] = cellFractionVolume(g, phi, Array3u8{}, 0) / v0;
+        if (linear) {
+          double worst = 0;  // the film's own cells and the distances above them
+          for (int k = 0; k < g.nz; ++k)
+            for (int j = 0; j < g.ny; ++j)
+              for (int i = 0; i < g.nx; ++i) {
+                const double d = film(g.cellCenter(i, j, k));
+                if (d < 4 * g.dx) worst = std::max(worst, std::abs(double(phi(i, j, k)) - d));
+              }
+          EXPECT_LT(worst, 1e-4 * g.dx) << "wall " << wall << ", t " << t;
+        }
+      }
+      std::printf("[thin film reinit] wall %d, %.2f dx thick: volume kept %.4f zero-gradient, %.6f linear\n", wall, t,
+                  kept[0], kept[1]);
+      EXPECT_NEAR(kept[1], 1.0, 1e-4);
+      EXPECT_LT(kept[0], 0.5);  // what the zero-gradient extension does to it
+    }
+}
+
+// The continuation changes nothing where the surface is away from the walls: a sphere in the middle and one
+// touching the floor at a right angle (a column standing on it) reinitialize alike either way, and no liquid
+// appears in a wall cell the surface does not reach (phi0 > dx / 2); a film on half the floor does not creep
+// over the other half.
+TEST(LevelSetPdeReinit, LinearGhostsLeaveSurfacesAwayFromOrAcrossWallsAlone) {
+  GridShape g;
+  g.nx = g.ny = g.nz = 24; g.dx = 1.0 / 24;
+  const Vec3d c(0.5, 0.5, 0.5);
+  for (const int shape : {0, 1}) {
+    auto f = [&](const Vec3d& p) {
+      if (shape == 0) return 1.3 * ((p - c).norm() - 0.25);  // not a distance: the reinitialization has work
+      return 1.3 * (std::hypot(p.x() - 0.5, p.z() - 0.5) - 0.2);  // a cylinder standing on the floor
+    };
+    Array3f a, b;
+    fill(g, a, f);
+    fill(g, b, f);
+    LevelSetWorkspace wa, wb;
+    PdeReinitOptions ro;
+    ro.bandCells = 6;
+    reinitializePde(g, a, wa, ro);
+    ro.linearGhosts = true;
+    reinitializePde(g, b, wb, ro);
+    double diffNearSurface = 0, dryWallLiquid = 0;
+    for (int k = 0; k < g.nz; ++k)
+      for (int j = 0; j < g.ny; ++j)
+        for (int i = 0; i < g.nx; ++i) {
+          if (std::abs(a(i, j, k)) < 2 * g.dx) diffNearSurface = std::max(diffNearSurface, double(std::abs(a(i, j, k) - b(i, j, k))));
+          const bool wallCell = i == 0 || j == 0 || k == 0 || i == g.nx - 1 || j == g.ny - 1 || k == g.nz - 1;
+          if (wallCell && f(g.cellCenter(i, j, k)) > 0.5 * g.dx) dryWallLiquid += std::clamp(0.5 - b(i, j, k) / g.dx, 0.0, 1.0);
+        }
+    std::printf("[linear ghosts] shape %d: max |difference| within 2 dx of the surface %.2e dx, liquid on dry wall cells %.2e cells\n",
+                shape, diffNearSurface / g.dx, dryWallLiquid);
+    EXPECT_LT(diffNearSurface, 1e-3 * g.dx);
+    EXPECT_EQ(dryWallLiquid, 0.0);
+  }
+  // A film 0.3 dx thick on the floor's left half, the right half dry: 100 narrow-band reinitializations
+  // leave the dry half dry (no creep along the wall) and the film where it was.
+  Array3f phi;
+  auto film = [&](const Vec3d& p) {
+    const double t = 0.3 * g.dx, edge = 0.5;
+    return p.x() < edge ? p.y() - t : std::hypot(p.x() - edge, std::max(0.0, p.y() - t));
+  };
+  fill(g, phi, film);
+  LevelSetWorkspace ws;
+  PdeReinitOptions ro;
+  ro.bandCells = 6;
+  ro.iterations = 8;
+  ro.narrowBand = true;
+  ro.bandDilation = 1;
+  ro.linearGhosts = true;
+  double before = 0, after = 0, dryAfter = 0;
+  for (float p : phi.data) before += std::clamp(0.5 - p / g.dx, 0.0, 1.0);
+  for (int it = 0; it < 100; ++it) reinitializePde(g, phi, ws, ro);
+  for (int k = 0; k < g.nz; ++k)
+    for (int j = 0; j < g.ny; ++j)
+      for (int i = 0; i < g.nx; ++i) {
+        const double f = std::clamp(0.5 - phi(i, j, k) / g.dx, 0.0, 1.0);
+        after += f;
+        if (g.cellCenter(i, j, k).x() > 0.5 + g.dx) dryAfter += f;
+      }
+  std::printf("[linear ghosts] half-floor film: %.3f -> %.3f cells of liquid, %.2e on the dry half\n", before, after, dryAfter);
+  EXPECT_NEAR(after / before, 1.0, 1e-4);
+  EXPECT_EQ(dryAfter, 0.0);
+}
+
 TEST(LevelSetAdvectionBand, BitIdenticalAtOneAndTwoThreads) {
   const BandCase bc;
   auto run = [&](int threads) {

@@ -1,5 +1,6 @@
 // Checks of level-set normals and curvature: kappa = 2/R on a sphere of radius 10 dx (and 1/R on a
-// cylinder) within a few percent, zero on planes up to the domain boundary, unit normals along the radius.
+// cylinder) within a few percent, zero on planes up to the domain boundary, unit normals along the radius;
+// the sub-cell crossing volume exact for a film on a wall.
 #include "engine/levelset/geometry.h"
 
 #include <gtest/gtest.h>
@@ -106,6 +107,37 @@ TEST(LevelSetGeometry, PlaneHasZeroCurvatureUpToTheBoundary) {
   fill(g, vee, [&](const Vec3d& p) { return std::abs(p.x() - 2.25) - 0.1; });
   computeCurvature(vee, g.dx, kappa);
   for (float kv : kappa.data) EXPECT_LE(std::abs(kv), 1.0 / g.dx + 1e-6);
+}
+
+// The two volume measures: the smeared Heaviside (levelSetVolume) and the sub-cell crossing
+// (cellFractionVolume, the liquid's). A film on the floor, from a twentieth of a cell to two cells: the
+// crossing is exact, the Heaviside counts the half of its width that lies beyond the wall (printed). A
+// sphere of 8 cells' radius in the middle, at 7 sub-cell offsets: the crossing within 0.5% of 4/3 pi R^3
+// (the smeared Heaviside, printed, overcounts it by 1.4%: its width over the curved surface).
+TEST(LevelSetGeometry, CellFractionVolumeIsExactForAFilmOnAWall) {
+  GridShape g;
+  g.nx = 12; g.ny = 12; g.nz = 12; g.dx = 1.0 / 12;
+  const double floorArea = g.nx * g.nz * g.dx * g.dx;
+  for (const double t : {0.05, 0.3, 0.5, 0.8, 2.0}) {
+    Array3f phi;
+    fill(g, phi, [&](const Vec3d& p) { return p.y() - t * g.dx; });
+    const double exact = floorArea * t * g.dx;
+    const double crossing = cellFractionVolume(g, phi, Array3u8{}, 0), smeared = levelSetVolume(g, phi);
+    std::printf("[volume measures] film %.2f dx: crossing %+.2e, smeared Heaviside %+.3f of the film\n", t,
+                crossing / exact - 1, smeared / exact - 1);
+    EXPECT_NEAR(crossing / exact, 1.0, 1e-5);
+  }
+  GridShape s;
+  s.nx = s.ny = s.nz = 24; s.dx = 1.0 / 24;
+  const double R = 8 * s.dx, V = 4.0 / 3.0 * 3.14159265358979 * R * R * R;
+  for (int o = 0; o < 7; ++o) {
+    const Vec3d c = Vec3d(0.5, 0.5, 0.5) + Vec3d(0.13, 0.29, 0.41) * (o * s.dx / 7);
+    Array3f phi;
+    fill(s, phi, [&](const Vec3d& p) { return (p - c).norm() - R; });
+    const double crossing = cellFractionVolume(s, phi, Array3u8{}, 0) / V - 1, smeared = levelSetVolume(s, phi) / V - 1;
+    if (o == 0 || o == 6) std::printf("[volume measures] sphere of 8 cells, offset %d/7: crossing %+.4f, smeared %+.4f\n", o, crossing, smeared);
+    EXPECT_NEAR(crossing, 0.0, 5e-3) << o;
+  }
 }
 
 }  // namespace

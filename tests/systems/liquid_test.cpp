@@ -405,8 +405,8 @@ TEST(Liquid, ASourceFillsAtItsInflowRateAndASinkDrains) {
   // The first substep starts from rest, so nothing flows into the sink during it: what it removes is the
   // liquid inside the sink's region, the half of the ball that lies in the tank (the pool covers it). On
   // the grid that is the volume of max(phi, -d_sink) less the pool's, d_sink the ball's distance at the
-  // cell centres; the grid's figure and the half ball's differ by the smeared Heaviside's resolution of a
-  // ball 4 cells across.
+  // cell centres, by the liquid's own measure (cellFractionVolume); the grid's figure and the half ball's
+  // differ by the grid's resolution of a ball 4 cells across.
   const double v0 = liquidVolume(drain.world(), drain.fluid());
   const GridShape g = d.fluid.shape();
   Array3f carved = drain.world().require<LiquidLevelSet>(drain.fluid()).phi;
@@ -414,7 +414,7 @@ TEST(Liquid, ASourceFillsAtItsInflowRateAndASinkDrains) {
     for (int j = 0; j < g.ny; ++j)
       for (int i = 0; i < g.nx; ++i)
         carved(i, j, k) = std::max(carved(i, j, k), float(-signedDistance(sink.shape, g.cellCenter(i, j, k))));
-  const double onGrid = v0 - levelSetVolume(g, carved);
+  const double onGrid = v0 - cellFractionVolume(g, carved, Array3u8{}, 0);
   double afterFirst = -1;
   drain.onSubstep([&](const SubstepInfo& info) {
     if (info.frame == 1 && info.substep == 1) afterFirst = liquidVolume(drain.world(), drain.fluid());
