@@ -97,37 +97,39 @@ void computeCurvature(const Array3f& phi, double dx, Array3f& kappa, double maxC
   });
 }
 
-double levelSetVolume(const GridShape& g, const Array3f& phi, const Array3u8& kinds, std::uint8_t excluded) {
-  const double eps = 1.5 * g.dx;
+namespace {
+
+/// dx^3 times the sum of fraction(phi) over the cells whose kind is not `excluded` (kinds of another shape
+/// exclude nothing), in fixed blocks so the sum is deterministic.
+template <class Fraction>
+double cellVolumeSum(const GridShape& g, const Array3f& phi, const Array3u8& kinds, std::uint8_t excluded,
+                     const Fraction& fraction) {
   const float* p = phi.ptr();
   const std::uint8_t* kind = kinds.size() == phi.size() ? kinds.ptr() : nullptr;
   const double s = deterministicSum(phi.size(), std::size_t(1) << 15, [&](std::size_t b, std::size_t e) {
     double acc = 0;
-    for (std::size_t q = b; q < e; ++q) {
-      if (kind && kind[q] == excluded) continue;
-      const double x = -double(p[q]);
-      acc += x <= -eps ? 0.0 : x >= eps ? 1.0 : 0.5 + x / (2.0 * eps) + std::sin(std::numbers::pi * x / eps) / (2.0 * std::numbers::pi);
-    }
+    for (std::size_t q = b; q < e; ++q)
+      if (!(kind && kind[q] == excluded)) acc += fraction(double(p[q]));
     return acc;
   });
   return s * g.dx * g.dx * g.dx;
+}
+
+}  // namespace
+
+double levelSetVolume(const GridShape& g, const Array3f& phi, const Array3u8& kinds, std::uint8_t excluded) {
+  const double eps = 1.5 * g.dx;
+  return cellVolumeSum(g, phi, kinds, excluded, [eps](double phiC) {
+    const double x = -phiC;
+    return x <= -eps ? 0.0 : x >= eps ? 1.0 : 0.5 + x / (2.0 * eps) + std::sin(std::numbers::pi * x / eps) / (2.0 * std::numbers::pi);
+  });
 }
 
 double levelSetVolume(const GridShape& g, const Array3f& phi) { return levelSetVolume(g, phi, Array3u8{}, 0); }
 
 double cellFractionVolume(const GridShape& g, const Array3f& phi, const Array3u8& kinds, std::uint8_t excluded) {
   const double inv = 1.0 / g.dx;
-  const float* p = phi.ptr();
-  const std::uint8_t* kind = kinds.size() == phi.size() ? kinds.ptr() : nullptr;
-  const double s = deterministicSum(phi.size(), std::size_t(1) << 15, [&](std::size_t b, std::size_t e) {
-    double acc = 0;
-    for (std::size_t q = b; q < e; ++q) {
-      if (kind && kind[q] == excluded) continue;
-      acc += std::clamp(0.5 - double(p[q]) * inv, 0.0, 1.0);
-    }
-    return acc;
-  });
-  return s * g.dx * g.dx * g.dx;
+  return cellVolumeSum(g, phi, kinds, excluded, [inv](double phiC) { return std::clamp(0.5 - phiC * inv, 0.0, 1.0); });
 }
 
 }  // namespace mb

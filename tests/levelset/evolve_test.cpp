@@ -369,6 +369,18 @@ TEST(LevelSetAdvectionBand, NarrowBandReinitAgreesWithDenseInsideTheBand) {
   EXPECT_LT(maxBare, 2e-3 * g.dx);
 }
 
+/// The liquid's reinitialization (systems/liquid.cpp): a 6-cell narrow band, 8 iterations, one cell of
+/// dilation; `linear` its linearGhosts.
+PdeReinitOptions liquidReinit(bool linear) {
+  PdeReinitOptions ro;
+  ro.bandCells = 6;
+  ro.iterations = 8;
+  ro.narrowBand = true;
+  ro.bandDilation = 1;
+  ro.linearGhosts = linear;
+  return ro;
+}
+
 // A liquid film two cells thick on the floor (the dam break's film): the walls' zero-gradient stencils
 // mirror phi there, which is right for a liquid touching a wall; 100 narrow-band reinitializations leave
 // its surface and volume where they were.
@@ -380,11 +392,7 @@ TEST(LevelSetPdeReinit, AFilmTwoCellsThickOnTheFloorKeepsItsVolume) {
     fill(g, phi, [&](const Vec3d& p) { return p.y() - h * g.dx; });
     const double v0 = levelSetVolume(g, phi);
     LevelSetWorkspace ws;
-    PdeReinitOptions ro;
-    ro.bandCells = 6;
-    ro.iterations = 8;
-    ro.narrowBand = true;
-    ro.bandDilation = 1;
+    const PdeReinitOptions ro = liquidReinit(false);
     for (int it = 0; it < 100; ++it) reinitializePde(g, phi, ws, ro);
     double surfaceMove = 0;
     for (int k = 0; k < g.nz; ++k)
@@ -419,12 +427,7 @@ TEST(LevelSetPdeReinit, AFilmThinnerThanHalfACellOnAWallStaysWithLinearGhosts) {
         fill(g, phi, film);
         const double v0 = cellFractionVolume(g, phi, Array3u8{}, 0);
         LevelSetWorkspace ws;
-        PdeReinitOptions ro;
-        ro.bandCells = 6;
-        ro.iterations = 8;
-        ro.narrowBand = true;
-        ro.bandDilation = 1;
-        ro.linearGhosts = linear;
+        const PdeReinitOptions ro = liquidReinit(linear);
         for (int it = 0; it < 20; ++it) reinitializePde(g, phi, ws, ro);
         kept[linear] = cellFractionVolume(g, phi, Array3u8{}, 0) / v0;
         if (linear) {
@@ -489,14 +492,9 @@ TEST(LevelSetPdeReinit, LinearGhostsLeaveSurfacesAwayFromOrAcrossWallsAlone) {
   };
   fill(g, phi, film);
   LevelSetWorkspace ws;
-  PdeReinitOptions ro;
-  ro.bandCells = 6;
-  ro.iterations = 8;
-  ro.narrowBand = true;
-  ro.bandDilation = 1;
-  ro.linearGhosts = true;
-  double before = 0, after = 0, dryAfter = 0;
-  for (float p : phi.data) before += std::clamp(0.5 - p / g.dx, 0.0, 1.0);
+  const PdeReinitOptions ro = liquidReinit(true);
+  const double before = cellFractionVolume(g, phi, Array3u8{}, 0) / (g.dx * g.dx * g.dx);
+  double after = 0, dryAfter = 0;
   for (int it = 0; it < 100; ++it) reinitializePde(g, phi, ws, ro);
   for (int k = 0; k < g.nz; ++k)
     for (int j = 0; j < g.ny; ++j)
