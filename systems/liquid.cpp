@@ -15,6 +15,7 @@
 #include "components/solid_motion.h"
 #include "engine/core/parallel.h"
 #include "engine/fluid/prescribed_velocity.h"
+#include "engine/grid/interpolate.h"
 #include "engine/levelset/evolve.h"
 #include "engine/levelset/extrapolate.h"
 #include "engine/levelset/geometry.h"
@@ -197,6 +198,11 @@ SystemDesc makeParticleLevelSetSystem(const SceneDef& scene, Entity fluid, std::
   sprayOpt.gravity = scene.fluid.gravity;
   sprayOpt.boundary = scene.fluid.boundary;
   const std::vector<ObstacleDef> obstacles = scene.obstacles;
+  // A prescribed flow (Zalesak, the single vortex, Enright) is a test of passive transport: every piece of
+  // the liquid moves with the flow, so the droplets that leave the level set do too, as Enright et al.
+  // 2002 keep their escaped particles in the flow, instead of falling ballistically under gravity onto the
+  // floor, where they would make liquid the exact flow never brings there.
+  const bool prescribedFlow = scene.liquid->velocity.has_value();
   const bool solidContact = l.particles && !scene.solids.empty() && scene.coupling != CouplingKind::None;
   if (solidContact) d.access.read<MaterialLevelSet>().read<SolidMotion>().read<SolidMesh>();
   d.run = [=](World& w, const StepContext& ctx) {
@@ -220,6 +226,15 @@ SystemDesc makeParticleLevelSetSystem(const SceneDef& scene, Entity fluid, std::
     // drivers delete positive particles in local-maximum cells every step, we delete those in enclosed
     // one-cell pockets (transferRemovedParticles drops removed positive particles).
     markParticlesInLocalMaxima(g, phi, +1, ps);
+    if (prescribedFlow) {
+      // Before the transfer, so a droplet leaving in this substep is not moved twice (the level-set
+      // particles were advected already).
+      advectPositions(g, vel.u, vel.v, vel.w, ctx.dt, spray.position.data(), spray.size());
+      parallelBlocks(spray.size(), 4096, [&](std::size_t lo, std::size_t hi) {
+        for (std::size_t p = lo; p < hi; ++p)
+          spray.velocity[p] = sampleMacVelocity(g, vel.u, vel.v, vel.w, spray.position[p].cast<double>()).cast<float>();
+      });
+    }
     // Paper section VI: negative particles that escaped too far leave as spray with the liquid's velocity,
     // fly ballistically, and fall back into the liquid or make liquid where they land (Fig. 11); that new
     // liquid carries their momentum.
@@ -236,7 +251,7 @@ SystemDesc makeParticleLevelSetSystem(const SceneDef& scene, Entity fluid, std::
           }
       });
     }
-    advanceRemovedParticles(g, sprayOpt, obstacles.empty() ? nullptr : &b->obstaclePhi, ctx.dt, spray);
+    if (!prescribedFlow) advanceRemovedParticles(g, sprayOpt, obstacles.empty() ? nullptr : &b->obstaclePhi, ctx.dt, spray);
     // The spray lands on the solids instead of passing through them: a rigid or kinematic one maps the
     // world to its material through its placement, a deformable one through the element of its mesh
     // (from its State, so a resumed run collides with the same mesh).

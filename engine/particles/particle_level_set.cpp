@@ -225,12 +225,16 @@ std::size_t seedParticles(const GridShape& g, const Array3f& phi, const Particle
 
 void advectParticles(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
                      ParticleSet& ps) {
+  advectPositions(g, u, v, w, dt, ps.position.data(), ps.size());
+}
+
+void advectPositions(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
+                     Vec3f* pos, std::size_t n) {
   const MacBatchSampler mac(u, v, w);
   const float ox = float(g.origin.x()), oy = float(g.origin.y()), oz = float(g.origin.z());
   const float invDx = float(1.0 / g.dx), dx = float(g.dx), c = float(dt / g.dx);
-  Vec3f* pos = ps.position.data();
   static_assert(kParticleGrain % kBatch == 0, "blocks hold whole batches");
-  parallelBlocks(ps.size(), kParticleGrain, [&](std::size_t lo, std::size_t hi) {
+  parallelBlocks(n, kParticleGrain, [&](std::size_t lo, std::size_t hi) {
     float X[kBatch], Y[kBatch], Z[kBatch], X1[kBatch], Y1[kBatch], Z1[kBatch], X2[kBatch], Y2[kBatch], Z2[kBatch];
     float a[kBatch], b[kBatch], d[kBatch];
     for (std::size_t p0 = lo; p0 < hi; p0 += kBatch) {

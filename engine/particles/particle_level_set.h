@@ -88,6 +88,11 @@ std::size_t seedParticles(const GridShape& g, const Array3f& phi, const Particle
 void advectParticles(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
                      ParticleSet& ps);
 
+/// The same RK3 step for any n points (advectParticles moves ps.position through it): the spray of a
+/// prescribed-flow scene, where every piece of material moves with the flow.
+void advectPositions(const GridShape& g, const Array3f& u, const Array3f& v, const Array3f& w, double dt,
+                     Vec3f* position, std::size_t n);
+
 /// Enright's error correction (section 3.3): every non-removed particle with s phi(x_p) < -r_p (on the
 /// wrong side by more than its radius) raises phi+ = max(phi+, phi_p) (s = +1) or lowers
 /// phi- = min(phi-, phi_p) (s = -1) at the 8 cell centres around it, starting from phi+ = phi- = phi;

@@ -453,25 +453,71 @@ TEST(Liquid, ZalesakSceneWithParticlesKeepsItsArea) {
   EXPECT_LT(std::abs(change[1]), 0.3 * std::abs(change[0]));
 }
 
+// In a prescribed flow every piece of the liquid moves with the flow, the spray too: droplets set on a
+// circle of Zalesak's rotation ride it (RK3 through the MAC field, as the level set's particles do),
+// where free flight would drop them g t^2 / 2 = 8.5 mm in the frame and fling them off tangentially.
+TEST(Liquid, DropletsOfAPrescribedFlowRideTheFlowInsteadOfFalling) {
+  SceneDef s = scene("zalesak");
+  s.fluid.resolution = 50;
+  Simulation sim(s);
+  RemovedParticles& spray = sim.world().require<SprayParticles>(sim.fluid()).set;
+  const Vec3d c(0.5, 0.5, 0.02);
+  const double omega = s.liquid->velocity->angularVelocity, radius = 0.3;
+  constexpr int kDroplets = 8;
+  for (int n = 0; n < kDroplets; ++n) {
+    // On the lower half of the circle, away from the disk above the centre, so none rejoins it.
+    const double a = std::numbers::pi * (1.1 + 0.1 * n);
+    spray.push(Vec3d(c.x() + radius * std::cos(a), c.y() + radius * std::sin(a), c.z()).cast<float>(),
+               Vec3f::Zero(), float(0.1 * s.fluid.shape().dx));
+  }
+  sim.stepFrame();
+  ASSERT_EQ(spray.size(), std::size_t(kDroplets));
+  double worst = 0;
+  for (int n = 0; n < kDroplets; ++n) {
+    const double a = std::numbers::pi * (1.1 + 0.1 * n) + omega * sim.time();
+    const Vec3d exact(c.x() + radius * std::cos(a), c.y() + radius * std::sin(a), c.z());
+    worst = std::max(worst, (spray.position[n].cast<double>() - exact).norm());
+    // Their velocity is the flow's at their position: omega x (x - c).
+    const Vec3d r = spray.position[n].cast<double>() - c;
+    EXPECT_NEAR((spray.velocity[n].cast<double>() - omega * Vec3d(-r.y(), r.x(), 0)).norm(), 0, 1e-3);
+  }
+  std::printf("droplets on a circle of the rotation after a frame: %.2e m from the exact path (free fall: %.2e)\n",
+              worst, 0.5 * 9.81 * sim.time() * sim.time());
+  EXPECT_LT(worst, 1e-4);
+}
+
 // Enright's deformation (Enright et al. 2002 section 5.4) at 100^3 through the engine: the shipped scene,
 // 64 particles per band cell, the full period T = 3 s (the sphere is stretched into a sheet thinner than
-// a cell and brought back). Measured: -1.6% with particles (the plain level set, same grid: printed by
-// the README's figures). The longest test of the suite (several minutes).
+// a cell and brought back). The droplets that leave the level set move with the prescribed flow, so the
+// sphere's material is the level set plus the spray (issue 16's measure); the exact flow keeps every point
+// of the surface at least 0.13 from the walls, and so must the droplets (with gravity they fell onto the
+// floor and made liquid there, which the level-set figure counted). Measured: level set -2.03%, with the
+// spray -1.37%; the level set alone is held to its measured figure with a margin, so a regression of the
+// grid's part shows even when the spray makes it up.
 TEST(Liquid, EnrightDeformationAt100KeepsTheSpheresVolumeWithin2Percent) {
   const SceneDef s = scene("enright");
   Simulation sim(s);
+  const GridShape g = s.fluid.shape();
   const double v0 = liquidVolume(sim.world(), sim.fluid());
-  double extreme = 0;
+  double extreme = 0, nearestWall = 1;
   FrameReport rep;
   while (sim.frame() < s.frames) {
     rep = sim.stepFrame();
     extreme = std::max(extreme, std::abs(rep.liquidVolume / v0 - 1));
+    for (const Vec3f& p : sim.world().require<SprayParticles>(sim.fluid()).set.position)
+      for (int a = 0; a < 3; ++a)
+        nearestWall = std::min({nearestWall, double(p[a]) - g.origin[a], g.origin[a] + g.size()[a] - double(p[a])});
   }
-  std::printf("Enright deformation 100^3, one period: volume change %+.2f%% (largest on the way %.2f%%), %zu+%zu "
-              "particles, %zu removed\n", 100 * (rep.liquidVolume / v0 - 1), 100 * extreme, rep.negativeParticles,
-              rep.positiveParticles, rep.removedParticles);
+  const double spray = sprayVolume(sim.world(), sim.fluid(), s.liquid->particlesPerCell);
+  const double withSpray = (rep.liquidVolume + spray) / v0 - 1;
+  std::printf("Enright deformation 100^3, one period: level set %+.2f%% (largest on the way %.2f%%), with the spray "
+              "%+.2f%%, %zu+%zu particles, %zu droplets, nearest to a wall %.3f\n",
+              100 * (rep.liquidVolume / v0 - 1), 100 * extreme, 100 * withSpray, rep.negativeParticles,
+              rep.positiveParticles, rep.removedParticles, nearestWall);
   EXPECT_NEAR(rep.time, 3.0, 1e-9);
-  EXPECT_LT(std::abs(rep.liquidVolume / v0 - 1), 0.02);
+  EXPECT_LT(std::abs(withSpray), 0.02);
+  EXPECT_LT(std::abs(rep.liquidVolume / v0 - 1), 0.025);
+  EXPECT_GT(nearestWall, 0.1);
 }
 
 TEST(Liquid, SameHashAtOneAndTwoThreadsAndAfterAResume) {
