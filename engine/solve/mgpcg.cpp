@@ -164,7 +164,8 @@ void residualRowWeighted(int nx, const float* __restrict d, const float* __restr
 /// density jump then moves smoothly between levels instead of snapping to the even faces; measured with a
 /// 1:1000 sphere (tests/solve/mgpcg_test.cpp) 11-19 MGPCG iterations instead of 24-37. Unit fine weights
 /// give unit coarse weights exactly. Parallel over coarse rows.
-void coarsenFaceWeights(const FaceWeights& f, int fnx, int fny, int fnz, int cnx, int cny, int cnz, FaceWeights& c) {
+void coarsenFaceWeights(const FaceWeights& f, int fnx, int fny, int fnz, int cnx, int cny, int cnz, bool snapClosed,
+                        FaceWeights& c) {
   auto ensure = [](Array3f& a, int x, int y, int z) {
     if (!(a.nx == x && a.ny == y && a.nz == z && a.size() == std::size_t(x) * y * z)) a.resize(x, y, z, 0.0f);
   };
@@ -172,7 +173,7 @@ void coarsenFaceWeights(const FaceWeights& f, int fnx, int fny, int fnz, int cnx
   ensure(c.y, cnx, cny + 1, cnz);
   ensure(c.z, cnx, cny, cnz + 1);
   // One axis (`normal`, with fnNormal fine cells along it): fine faces fa -> coarse faces ca.
-  auto one = [](const Array3f& fa, Array3f& ca, int normal, int fnNormal) {
+  auto one = [snapClosed](const Array3f& fa, Array3f& ca, int normal, int fnNormal) {
     const int cx = ca.nx, cy = ca.ny, cz = ca.nz;
     const int fdim[3] = {fa.nx, fa.ny, fa.nz};
     const std::size_t step = normal == 0 ? 1 : (normal == 1 ? std::size_t(fa.nx) : std::size_t(fa.nx) * fa.ny);
@@ -194,7 +195,9 @@ void coarsenFaceWeights(const FaceWeights& f, int fnx, int fny, int fnz, int cnx
               for (int ci = 0; ci < n[0]; ++ci) {
                 const float* w = &fa(lo[0] + ci, lo[1] + cj, lo[2] + ck);
                 float v = 0.0f;
-                if (w[0] > 0.0f) {
+                // A closed fine face inside the coarse cell below (between its children) closes this face.
+                const bool lowerClosed = snapClosed && lo[normal] > 0 && *(w - step) == 0.0f;
+                if (w[0] > 0.0f && !lowerClosed) {
                   float sum = 0.5f * w[0], len = 0.5f;
                   if (lo[normal] > 0) { sum += 0.25f * *(w - step); len += 0.25f; }
                   if (lo[normal] < fnNormal) { sum += 0.25f * *(w + step); len += 0.25f; }
@@ -256,6 +259,14 @@ struct MgpcgSolver::Impl {
     bool hasBand() const { return !band.empty(); }
     std::vector<std::uint8_t> bandMask, bandScratch;  // buildBand's masks, kept between setups
     std::vector<std::uint8_t> bandRowSolid;           // per row: holds a Solid cell (buildBand)
+    // Transfers to the next coarser level near closed faces: P's weight of coarse cell `coarse` for fine
+    // cell `fine` changes by dw (and R = P^T / 2 with it), so that no fine cell interpolates from a coarse
+    // cell on the far side of a closed face (buildTransferFix).
+    struct TransferFix {
+      std::uint32_t fine, coarse;
+      float dw;
+    };
+    std::vector<TransferFix> fix;
   };
   MgpcgOptions opt;
   std::vector<Level> levels;
@@ -318,6 +329,7 @@ struct MgpcgSolver::Impl {
   void coarseSolve(Level& L);
   void smooth(Level& L, int sweeps, bool fromZero);
   void buildBand(Level& L, int radius);
+  void buildTransferFix(Level& fine, const Level& coarseL);
   void bandSmooth(Level& L, int sweeps, bool forward);
   void residual(Level& L);
   void restrictTo(Level& fine, Level& coarseL);
@@ -441,6 +453,78 @@ void MgpcgSolver::Impl::smooth(Level& L, int sweeps, bool fromZero) {
         }
       });
     std::swap(L.x.data, L.t.data);
+  }
+}
+
+// Where a closed face lies inside a coarse cell (between its children 2I and 2I + 1 along an axis), the
+// coarse levels take it on the coarse cell's upper face (coarsenFaceWeights), so coarse cell I stands for
+// its lower child's side. A fine cell then interpolates along that axis only from the coarse cells whose
+// side it reaches without crossing a closed face: 3/4, 1/4 when both do, the one that does alone otherwise.
+// Per axis from the faces at the fine cell's own transverse position; the product over the axes replaces
+// the trilinear weights, and only the differences are kept.
+void MgpcgSolver::Impl::buildTransferFix(Level& fine, const Level& coarseL) {
+  fine.fix.clear();
+  const PoissonSystem& s = fine.sys;
+  if (!opt.closedFaceTransfers || !s.weighted) return;
+  const int nx = s.nx, ny = s.ny, nz = s.nz;
+  const int cnx = coarseL.sys.nx, cny = coarseL.sys.ny;
+  const std::size_t sy = std::size_t(nx), rows = std::size_t(ny) * nz;
+  const std::uint8_t* kind = s.kind.ptr();
+  const Array3f* fw[3] = {&s.weights.x, &s.weights.y, &s.weights.z};
+  const int n[3] = {nx, ny, nz};
+  const Prolong1D* P[3] = {&fine.px, &fine.py, &fine.pz};
+  for (std::size_t r = 0; r < rows; ++r) {
+    const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
+    // A cell reads its own faces and, along y and z, the face below its lower neighbour (a face of the
+    // rows below): rows whose faces and those rows' faces all weigh 1 need nothing.
+    if (s.rowUnit[r] && (j == 0 || s.rowUnit[r - 1]) && (k == 0 || s.rowUnit[r - std::size_t(ny)])) continue;
+    for (int i = 0; i < nx; ++i) {
+      const std::size_t c = r * sy + std::size_t(i);
+      if (kind[c] != kFluid) continue;
+      const int idx[3] = {i, j, k};
+      int cc[3][2];
+      float wOld[3][2], wNew[3][2];
+      bool changed = false;
+      for (int a = 0; a < 3; ++a) {
+        const Prolong1D& p = *P[a];
+        const int m = idx[a];
+        cc[a][0] = p.c0[std::size_t(m)];
+        cc[a][1] = p.c1[std::size_t(m)];
+        wOld[a][0] = wNew[a][0] = p.w0[std::size_t(m)];
+        wOld[a][1] = wNew[a][1] = p.w1[std::size_t(m)];
+        if (p.w1[std::size_t(m)] == 0.0f) continue;  // beyond a side: as the tables have it
+        // The weight of the fine face at position q along axis a (between cells q - 1 and q), here.
+        auto open = [&](int q) {
+          if (q <= 0 || q >= n[a]) return false;
+          int f[3] = {i, j, k};
+          f[a] = q;
+          return (*fw[a])(f[0], f[1], f[2]) > 0.0f;
+        };
+        bool ownOk, otherOk;
+        if ((m & 1) == 0) { ownOk = true; otherOk = open(m) && open(m - 1); }
+        else { ownOk = open(m); otherOk = open(m + 1); }
+        if (ownOk == otherOk) continue;  // both reachable, or neither (a cell between two closed faces)
+        if (ownOk) { wNew[a][0] = wOld[a][0] + wOld[a][1]; wNew[a][1] = 0.0f; }
+        else { wNew[a][0] = 0.0f; wNew[a][1] = wOld[a][0] + wOld[a][1]; }
+        changed = true;
+      }
+      if (!changed) continue;
+      // Differences of the eight products, merged where two corners name the same coarse cell.
+      std::pair<std::uint32_t, float> d[8];
+      int nd = 0;
+      for (int c2 = 0; c2 < 2; ++c2)
+        for (int b = 0; b < 2; ++b)
+          for (int a0 = 0; a0 < 2; ++a0) {
+            const float dw = wNew[0][a0] * wNew[1][b] * wNew[2][c2] - wOld[0][a0] * wOld[1][b] * wOld[2][c2];
+            const std::uint32_t C = std::uint32_t(std::size_t(cc[0][a0]) + std::size_t(cnx) * (std::size_t(cc[1][b]) + std::size_t(cny) * std::size_t(cc[2][c2])));
+            int q = 0;
+            while (q < nd && d[q].first != C) ++q;
+            if (q == nd) d[nd++] = {C, dw};
+            else d[q].second += dw;
+          }
+      for (int q = 0; q < nd; ++q)
+        if (d[q].second != 0.0f) fine.fix.push_back({std::uint32_t(c), d[q].first, d[q].second});
+    }
   }
 }
 
@@ -650,6 +734,8 @@ void MgpcgSolver::Impl::restrictTo(Level& fine, Level& cl) {
       }
     }
   });
+  for (const Level::TransferFix& f : fine.fix)
+    if (ck[f.coarse] == kFluid) cb[f.coarse] += 0.5f * f.dw * res[f.fine];
 }
 
 void MgpcgSolver::Impl::prolongAdd(Level& cl, Level& fine) {
@@ -693,6 +779,8 @@ void MgpcgSolver::Impl::prolongAdd(Level& cl, Level& fine) {
       }
     }
   });
+  for (const Level::TransferFix& f : fine.fix)
+    if (fk[f.fine] == kFluid) xf[f.fine] += f.dw * xc[f.coarse];
 }
 
 void MgpcgSolver::Impl::vcycle(std::size_t l) {
@@ -714,6 +802,7 @@ void MgpcgSolver::Impl::precondition() {
   vcycle(0);
   removeEnclosedMeans(levels[0].sys, levels[0].x.ptr());
 }
+
 
 MgpcgSolver::MgpcgSolver() : impl_(std::make_unique<Impl>()) {}
 MgpcgSolver::~MgpcgSolver() = default;
@@ -833,7 +922,7 @@ void MgpcgSolver::setup(const Array3u8& kind, const DomainBoundary& boundary, co
     if (weighted) {
       // Coarsened weights, written in place into the coarse system (buildPoissonSystem then copies nothing).
       const PoissonSystem& fs = m.levels[count - 2].sys;
-      coarsenFaceWeights(fs.weights, fs.nx, fs.ny, fs.nz, cx, cy, cz, next.sys.weights);
+      coarsenFaceWeights(fs.weights, fs.nx, fs.ny, fs.nz, cx, cy, cz, m.opt.closedFaceTransfers, next.sys.weights);
     }
     buildPoissonSystem(ck, boundary, next.sys, float(1.0 / (0.5 + 0.5 / ratio)), weighted ? &next.sys.weights : nullptr);
   }
@@ -842,6 +931,8 @@ void MgpcgSolver::setup(const Array3u8& kind, const DomainBoundary& boundary, co
     Impl::Level& L = m.levels[l];
     if (l + 1 < m.levels.size() && m.opt.bandSweeps > 0) m.buildBand(L, m.opt.bandRadius);
     else L.band.clear();
+    if (l + 1 < m.levels.size()) m.buildTransferFix(L, m.levels[l + 1]);
+    else L.fix.clear();
   }
   // Level vectors and the CG vectors: every kernel writes them in full before reading them (the V-cycle
   // starts each level from x = w D^-1 b, b comes from restriction or from r, r / p / q are set at the start

@@ -19,14 +19,22 @@
 ///    around the irregular cells (McAdams et al. smooth their boundary region more), forward after the
 ///    pre-smoothing and backward before the post-smoothing, which keeps the V-cycle symmetric. Irregular: a
 ///    face to a Solid cell (a Neumann wall the coarse levels see only where a whole block is Solid) or a
-///    face of weight != 1 (a density jump, a closed shell face). A sheet's closed faces end in an edge where
-///    the pressure jump across the sheet falls to zero like sqrt(r) (a crack tip): Jacobi smooths that error
-///    slowly and the coarse levels cannot represent it, so without the band a 0.6 m sheet in a
-///    121 x 193 x 121 smoke takes 28-39 iterations against 8-14 without the sheet. The free surface is not
+///    face of weight != 1 (a density jump, a closed shell face). Before closed faces entered the transfers
+///    (below), the band was what kept a 0.6 m sheet in a 121 x 193 x 121 smoke at 20 iterations (28-39
+///    without it, 8-14 without the sheet); with them it saves 1-2 iterations around a sheet and 2 around
+///    solid bodies (tests/solve/mgpcg_test.cpp). The free surface is not
 ///    in the band: there it saved 1-2 of 8-9 iterations and cost more than they did (a liquid's surface is
 ///    a large part of its cells);
 ///  - transfers: cell-centred trilinear prolongation P (weights 3/4, 1/4 per axis, clamped at the domain
 ///    sides), restriction R = P^T / 2 (the /8 of the transpose times the 4 between unit-spacing operators);
+///    closed faces (a sheet) enter them (MgpcgOptions::closedFaceTransfers): a closed face inside a coarse
+///    cell closes that cell's upper face on the coarse level, so every level keeps the sheet, displaced by
+///    at most half a coarse cell, and the coarse cell stands for its lower child's side; a fine cell then
+///    interpolates along an axis only from the coarse cells whose side it reaches without crossing a closed
+///    face (the one alone, weight 1, where only one does), R following as P^T / 2. Averaged away instead,
+///    the sheet left the coarse levels coupling its two sides and the transfers mixing them: the sheet's
+///    jump was corrected from the wrong side at every scale, which the band below only partly repaired
+///    (Fig. 1's grid and sheet, a smooth right-hand side: 17 iterations, 9 now, 9 without the sheet);
 ///  - free surface (ghost fluid, poisson.h): only the finest level carries the sub-cell 1/theta diagonal
 ///    (and so its Jacobi smoother, whose invDiag follows it); the coarse levels are rediscretized from
 ///    the cell kinds alone with Air winning, as McAdams et al. do. The V-cycle is then not the inverse of
@@ -74,6 +82,11 @@ struct MgpcgOptions {
   /// != 1 to another Fluid cell (a closed shell face, a density jump). 0 turns it off.
   int bandSweeps = 4;
   int bandRadius = 2;  ///< needs setup() to change
+  /// Closed faces (weight 0: a sheet) in the transfers: a closed face inside a coarse cell closes that
+  /// cell's upper face on the coarse level, and no fine cell interpolates from (or restricts to) a coarse
+  /// cell whose side of a closed face it does not reach. Off: the coarse levels average the sheet away
+  /// (the 2026-12-24 behaviour, kept to measure against). Needs setup() to change.
+  bool closedFaceTransfers = true;
 };
 
 /// What a solve did. `finite` is false when the residual became NaN/Inf (then x is not usable); the solve

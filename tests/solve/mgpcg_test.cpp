@@ -775,47 +775,59 @@ TEST(MgpcgWeighted, ClosedSheetSplitsTheBoxAndIsolatesASource) {
     std::printf("[mgpcg] closed sheet at x-face %d: %d iterations, max |x| left %.3e right %.3e\n", cut, st.iterations,
                 left, right);
     EXPECT_TRUE(st.converged) << cut;
-    EXPECT_LE(st.iterations, 24) << cut;  // measured 12 and 18 (23 and 29 without the band smoothing)
+    EXPECT_LE(st.iterations, 14) << cut;  // measured 10 and 10 (12 and 18 before the closed faces were in the transfers)
     EXPECT_LT(trueRelativeResidual(mg.system(), b, x), 1e-10) << cut;
     EXPECT_GT(left, 0.1);
     EXPECT_LT(right, 1e-8 * left) << cut;
   }
 }
 
-TEST(MgpcgWeighted, ASheetsEdgeConvergesWithBoundarySmoothing) {
-  // A square of closed z-faces (a cloth sheet: Fig. 1's, scaled down) in a box open on five sides, on an odd
-  // face (inside a coarse cell). The pressure jump across the sheet falls to 0 at its edge like sqrt(r): the
-  // Jacobi smoother and the coarse levels both miss that error, and the band of Gauss-Seidel sweeps around
-  // the closed faces (MgpcgOptions::bandSweeps) is what recovers a smoke's iteration count. Measured at
-  // 121 x 193 x 121 with a 73 x 72 sheet (Fig. 1's grid): 38 iterations without the band, 20 with, 14 with no
-  // sheet at all.
+TEST(MgpcgWeighted, ASheetInsideCoarseCellsConvergesAsFastAsNoSheet) {
+  // Closed z-faces on an odd face (inside the coarse cells of every level) in a box open on five sides: a
+  // square (a cloth sheet: Fig. 1's, scaled down) and a sheet across the whole box below a gap at the top.
+  // Averaged away on the coarse levels, the sheet leaves them coupling its two sides, and the trilinear
+  // transfers interpolate across it: the coarse correction is wrong on both sides. With the closed faces in
+  // the transfers (MgpcgOptions::closedFaceTransfers) the iterations are those without a sheet. Measured at
+  // 121 x 193 x 121 with Fig. 1's 73 x 72 sheet on z-face 61 (a smooth right-hand side): 17 -> 9, across
+  // the box 25 -> 9, no sheet 9 (2026-12-25). Here: 10 -> 8 and 13 -> 8, no sheet 8; the boundary band then
+  // saves 1-2 iterations where it saved 5-9.
   const int nx = 49, ny = 65, nz = 49;
   Array3u8 kind;
   kind.resize(nx, ny, nz, kF);
   const DomainBoundary bc{BoundaryKind::Open, BoundaryKind::Open, BoundaryKind::Wall,
                           BoundaryKind::Open, BoundaryKind::Open, BoundaryKind::Open};
-  FaceWeights w = constantWeights(nx, ny, nz, 1.0f);
-  for (int j = 20; j < 45; ++j)
-    for (int i = 12; i < 37; ++i) w.z(i, j, 25) = 0.0f;
   const Array3d b = randomRhs(kind, 77);
-  int its[2] = {0, 0};
-  for (const int sweeps : {0, 4}) {
+  auto solve = [&](int sheet, bool transfers, int sweeps) {
+    FaceWeights w = constantWeights(nx, ny, nz, 1.0f);
+    for (int j = 0; j < ny; ++j)
+      for (int i = 0; i < nx; ++i) {
+        const bool square = i >= 12 && i < 37 && j >= 20 && j < 45, across = j < 50;
+        if ((sheet == 1 && square) || (sheet == 2 && across)) w.z(i, j, 25) = 0.0f;
+      }
     MgpcgOptions o;
     o.bandSweeps = sweeps;
+    o.closedFaceTransfers = transfers;
     MgpcgSolver mg;
     mg.setup(kind, bc, o, nullptr, kGhostFluidThetaMin, &w);
     Array3d x;
     const MgpcgStats st = mg.solve(b, x);
-    std::printf("[mgpcg] open sheet, band sweeps %d: %d iterations, residual %.2e\n", sweeps, st.iterations,
-                st.relativeResidual);
-    EXPECT_TRUE(st.converged) << sweeps;
-    EXPECT_LT(trueRelativeResidual(mg.system(), b, x), 1e-6) << sweeps;
-    its[sweeps ? 1 : 0] = st.iterations;
-    // Still a symmetric preconditioner (forward sweeps before the coarse correction, backward after).
-    if (sweeps) expectSymmetricPositivePreconditioner(mg, kind, 78, 79);
+    std::printf("[mgpcg] sheet %d, closed faces in the transfers %d, band sweeps %d: %d iterations, residual %.2e\n",
+                sheet, int(transfers), sweeps, st.iterations, st.relativeResidual);
+    EXPECT_TRUE(st.converged) << sheet << transfers << sweeps;
+    EXPECT_LT(trueRelativeResidual(mg.system(), b, x), 1e-6) << sheet << transfers << sweeps;
+    // Still a symmetric positive definite preconditioner.
+    if (transfers && sweeps) expectSymmetricPositivePreconditioner(mg, kind, 78, 79);
+    return st.iterations;
+  };
+  const int none = solve(0, true, 4);
+  for (const int sheet : {1, 2}) {
+    const int before = solve(sheet, false, 4), bare = solve(sheet, false, 0);
+    const int now = solve(sheet, true, 4), nowBare = solve(sheet, true, 0);
+    EXPECT_LE(now, none + 1) << sheet;
+    EXPECT_LE(nowBare, none + 2) << sheet;
+    EXPECT_LE(now + 2, before) << sheet;  // measured 8 against 10 (square) and 13 (across)
+    EXPECT_LT(before, bare) << sheet;
   }
-  EXPECT_LE(its[1], 16);
-  EXPECT_LE(double(its[1]), 0.75 * its[0]);
 }
 
 TEST(MgpcgWeighted, BitIdenticalAtOneAndTwoThreads) {
