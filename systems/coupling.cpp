@@ -586,6 +586,7 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
     b.solveTerms.insert(b.solveTerms.end(), b.shellTerms.begin(), b.shellTerms.end());
     CouplingSolveInput in;
     in.rigid = &b.solveTerms;
+    in.sheetNodes = !b.shellTerms.empty();
     in.grid = &g;
     in.kind = &b.kind;
     in.boundary = dom.boundary;

@@ -48,7 +48,9 @@ MgpcgStats solveCouplingPressure(const CouplingSolveInput& in, const MgpcgOption
       }
     }
   });
-  ws.solver.setup(kind, bc, options, in.liquidPhi, kGhostFluidThetaMin, in.weights);
+  MgpcgOptions o = options;
+  if (in.sheetNodes) o.closedFaceTransfers = false;
+  ws.solver.setup(kind, bc, o, in.liquidPhi, kGhostFluidThetaMin, in.weights);
   if (in.rigid && !in.rigid->empty()) ws.solver.setLowRank(*in.rigid);
   const MgpcgStats st = ws.solver.solve(ws.rhs, ws.x);
   if (!st.finite) throw std::runtime_error("coupling pressure: the solve produced a non-finite residual");

@@ -47,6 +47,12 @@ struct CouplingSolveInput {
   double density = 1.0;  ///< rho_ref: the fluid's density (weights are rho_ref / rho_f)
   /// Rigid bodies eliminated into the solve (addRigidCouplingBodies), one term per body; optional.
   const std::vector<LowRankTerm>* rigid = nullptr;
+  /// Moving sheets' nodes are among the terms (addShellCouplingNodes). Their terms join the two sides of
+  /// the faces the sheet closes, so the V-cycle then averages those faces away on its coarse levels
+  /// (MgpcgOptions::closedFaceTransfers off) instead of keeping the sides apart: Fig. 1 at the paper's
+  /// grid, frame 34, took 11 coupling iterations so against 14 (the projection, which has no terms, 9
+  /// against 15 with them on; 2026-12-25).
+  bool sheetNodes = false;
 };
 
 /// A rigid body in the coupling solve the variational way (Batty, Bertails, Bridson 2007, "A fast
