@@ -329,7 +329,12 @@ struct MgpcgSolver::Impl {
   void coarseSolve(Level& L);
   void smooth(Level& L, int sweeps, bool fromZero);
   void buildBand(Level& L, int radius);
-  void buildTransferFix(Level& fine, const Level& coarseL);
+  void buildTransferFix(Level& fine, const Level& coarseL, const FaceWeights* effective);
+  // The finest level's face weights with every face of a Solid cell closed, when it has Solid cells: what
+  // its coarsening and transfers see, so that a thin solid stays a wall on the coarse levels as a sheet does.
+  FaceWeights solidClosed;
+  std::vector<std::uint8_t> fixRows, rowHasSolid;  // buildTransferFix's rows to scan, rows holding a Solid cell
+  bool buildSolidClosedWeights();
   void bandSmooth(Level& L, int sweeps, bool forward);
   void residual(Level& L);
   void restrictTo(Level& fine, Level& coarseL);
@@ -462,22 +467,92 @@ void MgpcgSolver::Impl::smooth(Level& L, int sweeps, bool fromZero) {
 // side it reaches without crossing a closed face: 3/4, 1/4 when both do, the one that does alone otherwise.
 // Per axis from the faces at the fine cell's own transverse position; the product over the axes replaces
 // the trilinear weights, and only the differences are kept.
-void MgpcgSolver::Impl::buildTransferFix(Level& fine, const Level& coarseL) {
+bool MgpcgSolver::Impl::buildSolidClosedWeights() {
+  const PoissonSystem& s = levels[0].sys;
+  const int nx = s.nx, ny = s.ny, nz = s.nz;
+  const std::size_t sy = std::size_t(nx), rows = std::size_t(ny) * nz;
+  const std::uint8_t* kind = s.kind.ptr();
+  rowHasSolid.resize(rows);
+  const std::size_t solidRows = deterministicReduce<std::size_t>(rows, poissonRowGrain(nx), 0, [&](std::size_t r0, std::size_t r1) {
+    std::size_t count = 0;
+    for (std::size_t r = r0; r < r1; ++r) {
+      const std::uint8_t* kr = kind + r * sy;
+      std::uint8_t any = 0;
+      for (int i = 0; i < nx; ++i) any |= std::uint8_t(kr[i] == kSolid);
+      rowHasSolid[r] = any;
+      count += any;
+    }
+    return count;
+  }, [](std::size_t a, std::size_t b) { return a + b; });
+  if (solidRows == 0) return false;
+  auto ensure = [](Array3f& a, int x, int y, int z) {
+    if (!(a.nx == x && a.ny == y && a.nz == z && a.size() == std::size_t(x) * y * z)) a.resize(x, y, z, 0.0f);
+  };
+  ensure(solidClosed.x, nx + 1, ny, nz);
+  ensure(solidClosed.y, nx, ny + 1, nz);
+  ensure(solidClosed.z, nx, ny, nz + 1);
+  // Face q of a row along x, and the y- and z-faces below each cell of a row (plus the top layers).
+  auto solidAt = [&](int i, int j, int k) { return kind[std::size_t(i) + sy * (std::size_t(j) + std::size_t(ny) * k)] == kSolid; };
+  parallelBlocks(std::size_t(ny + 1) * std::size_t(nz + 1), 64, [&](std::size_t r0, std::size_t r1) {
+    for (std::size_t r = r0; r < r1; ++r) {
+      const int j = int(r % std::size_t(ny + 1)), k = int(r / std::size_t(ny + 1));
+      if (j < ny && k < nz)
+        for (int i = 0; i <= nx; ++i) {
+          const float w = s.weighted ? s.weights.x(i, j, k) : 1.0f;
+          const bool closed = (i > 0 && solidAt(i - 1, j, k)) || (i < nx && solidAt(i, j, k));
+          solidClosed.x(i, j, k) = closed ? 0.0f : w;
+        }
+      if (k < nz)
+        for (int i = 0; i < nx; ++i) {
+          const float w = s.weighted ? s.weights.y(i, j, k) : 1.0f;
+          const bool closed = (j > 0 && solidAt(i, j - 1, k)) || (j < ny && solidAt(i, j, k));
+          solidClosed.y(i, j, k) = closed ? 0.0f : w;
+        }
+      if (j < ny)
+        for (int i = 0; i < nx; ++i) {
+          const float w = s.weighted ? s.weights.z(i, j, k) : 1.0f;
+          const bool closed = (k > 0 && solidAt(i, j, k - 1)) || (k < nz && solidAt(i, j, k));
+          solidClosed.z(i, j, k) = closed ? 0.0f : w;
+        }
+    }
+  });
+  return true;
+}
+
+void MgpcgSolver::Impl::buildTransferFix(Level& fine, const Level& coarseL, const FaceWeights* effective) {
   fine.fix.clear();
   const PoissonSystem& s = fine.sys;
-  if (!opt.closedFaceTransfers || !s.weighted) return;
+  if (!opt.closedFaceTransfers || (!s.weighted && !effective)) return;
+  const FaceWeights& W = effective ? *effective : s.weights;
   const int nx = s.nx, ny = s.ny, nz = s.nz;
   const int cnx = coarseL.sys.nx, cny = coarseL.sys.ny;
   const std::size_t sy = std::size_t(nx), rows = std::size_t(ny) * nz;
   const std::uint8_t* kind = s.kind.ptr();
-  const Array3f* fw[3] = {&s.weights.x, &s.weights.y, &s.weights.z};
+  const Array3f* fw[3] = {&W.x, &W.y, &W.z};
   const int n[3] = {nx, ny, nz};
   const Prolong1D* P[3] = {&fine.px, &fine.py, &fine.pz};
+  // The rows to look at. A cell reads its own faces and, along y and z, the face below its lower
+  // neighbour (a face of the rows below): rows whose faces and those rows' faces all weigh 1 need nothing;
+  // with Solid cells closing faces, the rows within two of a row holding one.
+  fixRows.assign(rows, 0);
+  if (s.weighted)
+    for (std::size_t r = 0; r < rows; ++r) {
+      const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
+      fixRows[r] = !(s.rowUnit[r] && (j == 0 || s.rowUnit[r - 1]) && (k == 0 || s.rowUnit[r - std::size_t(ny)]));
+    }
+  if (effective)
+    for (std::size_t r = 0; r < rows; ++r) {
+      if (!rowHasSolid[r]) continue;
+      const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
+      for (int dk = -2; dk <= 2; ++dk)
+        for (int dj = -2; dj <= 2; ++dj) {
+          const int jj = j + dj, kk = k + dk;
+          if (jj >= 0 && jj < ny && kk >= 0 && kk < nz) fixRows[std::size_t(jj) + std::size_t(ny) * kk] = 1;
+        }
+    }
   for (std::size_t r = 0; r < rows; ++r) {
+    if (!fixRows[r]) continue;
     const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
-    // A cell reads its own faces and, along y and z, the face below its lower neighbour (a face of the
-    // rows below): rows whose faces and those rows' faces all weigh 1 need nothing.
-    if (s.rowUnit[r] && (j == 0 || s.rowUnit[r - 1]) && (k == 0 || s.rowUnit[r - std::size_t(ny)])) continue;
     for (int i = 0; i < nx; ++i) {
       const std::size_t c = r * sy + std::size_t(i);
       if (kind[c] != kFluid) continue;
@@ -864,6 +939,10 @@ void MgpcgSolver::setup(const Array3u8& kind, const DomainBoundary& boundary, co
   };
   buildPoissonSystem(kind, boundary, nextLevel().sys, 1.0f, weights);
   const bool weighted = m.levels[0].sys.weighted;
+  // Solid cells close their faces for the coarsening and the transfers (closedFaceTransfers): the coarse
+  // levels are then weighted too.
+  const bool solids = m.opt.closedFaceTransfers && m.buildSolidClosedWeights();
+  const bool coarseWeighted = weighted || solids;
   if (liquidPhi) {
     m.plainDiag = m.levels[0].sys.diag;
     applyGhostFluid(m.levels[0].sys, *liquidPhi, thetaMin);
@@ -919,19 +998,20 @@ void MgpcgSolver::setup(const Array3u8& kind, const DomainBoundary& boundary, co
     // Open-side ghost weight h_l / (h_l/2 + h_0/2): the Dirichlet value stays h_0/2 beyond the face.
     const double ratio = double(1u << count);
     Impl::Level& next = nextLevel();  // (may reallocate m.levels: fl is not used below)
-    if (weighted) {
+    if (coarseWeighted) {
       // Coarsened weights, written in place into the coarse system (buildPoissonSystem then copies nothing).
       const PoissonSystem& fs = m.levels[count - 2].sys;
-      coarsenFaceWeights(fs.weights, fs.nx, fs.ny, fs.nz, cx, cy, cz, m.opt.closedFaceTransfers, next.sys.weights);
+      const FaceWeights& fw = (count == 2 && solids) ? m.solidClosed : fs.weights;
+      coarsenFaceWeights(fw, fs.nx, fs.ny, fs.nz, cx, cy, cz, m.opt.closedFaceTransfers, next.sys.weights);
     }
-    buildPoissonSystem(ck, boundary, next.sys, float(1.0 / (0.5 + 0.5 / ratio)), weighted ? &next.sys.weights : nullptr);
+    buildPoissonSystem(ck, boundary, next.sys, float(1.0 / (0.5 + 0.5 / ratio)), coarseWeighted ? &next.sys.weights : nullptr);
   }
   m.levels.resize(count);
   for (std::size_t l = 0; l < m.levels.size(); ++l) {
     Impl::Level& L = m.levels[l];
     if (l + 1 < m.levels.size() && m.opt.bandSweeps > 0) m.buildBand(L, m.opt.bandRadius);
     else L.band.clear();
-    if (l + 1 < m.levels.size()) m.buildTransferFix(L, m.levels[l + 1]);
+    if (l + 1 < m.levels.size()) m.buildTransferFix(L, m.levels[l + 1], l == 0 && solids ? &m.solidClosed : nullptr);
     else L.fix.clear();
   }
   // Level vectors and the CG vectors: every kernel writes them in full before reading them (the V-cycle

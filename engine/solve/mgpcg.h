@@ -34,7 +34,11 @@
 ///    face (the one alone, weight 1, where only one does), R following as P^T / 2. Averaged away instead,
 ///    the sheet left the coarse levels coupling its two sides and the transfers mixing them: the sheet's
 ///    jump was corrected from the wrong side at every scale, which the band below only partly repaired
-///    (Fig. 1's grid and sheet, a smooth right-hand side: 17 iterations, 9 now, 9 without the sheet);
+///    (Fig. 1's grid and sheet, a smooth right-hand side: 17 iterations, 9 now, 9 without the sheet).
+///    Solid cells' faces count as closed faces here (the finest level's weights with them closed are what
+///    the coarsening and the transfers read; the coarse levels are then weighted): a wall of Solid cells one
+///    or two cells thick was lost on the coarse levels as a sheet was (a coarse cell is Fluid if any child
+///    is), 27 iterations at that grid against 9; ten rigid cubes and a table at 128^3, 11 -> 7;
 ///  - free surface (ghost fluid, poisson.h): only the finest level carries the sub-cell 1/theta diagonal
 ///    (and so its Jacobi smoother, whose invDiag follows it); the coarse levels are rediscretized from
 ///    the cell kinds alone with Air winning, as McAdams et al. do. The V-cycle is then not the inverse of
@@ -82,10 +86,11 @@ struct MgpcgOptions {
   /// != 1 to another Fluid cell (a closed shell face, a density jump). 0 turns it off.
   int bandSweeps = 4;
   int bandRadius = 2;  ///< needs setup() to change
-  /// Closed faces (weight 0: a sheet) in the transfers: a closed face inside a coarse cell closes that
-  /// cell's upper face on the coarse level, and no fine cell interpolates from (or restricts to) a coarse
-  /// cell whose side of a closed face it does not reach. Off: the coarse levels average the sheet away
-  /// (the 2026-12-24 behaviour, kept to measure against). Needs setup() to change.
+  /// Closed faces (weight 0: a sheet; and every face of a Solid cell) in the transfers: a closed face
+  /// inside a coarse cell closes that cell's upper face on the coarse level, and no fine cell interpolates
+  /// from (or restricts to) a coarse cell whose side of a closed face it does not reach. Off: the coarse
+  /// levels average sheets and thin solids away (the 2026-12-24 behaviour, kept to measure against).
+  /// Needs setup() to change.
   bool closedFaceTransfers = true;
 };
 

@@ -830,6 +830,45 @@ TEST(MgpcgWeighted, ASheetInsideCoarseCellsConvergesAsFastAsNoSheet) {
   }
 }
 
+TEST(Mgpcg, AThinSolidWallInsideCoarseCellsConvergesAsFastAsNoWall) {
+  // A wall of Solid cells one or two cells thick across the box below a gap at the top, on odd layers (a
+  // divider, a table's top): the coarse levels (a coarse cell is Fluid if any child is) lose it as they
+  // lost a sheet, unless its cells' faces enter the coarsening and the transfers as closed faces. Measured
+  // at 121 x 193 x 121 (one layer at z = 61, a smooth right-hand side): 27 -> 9, no wall 9 (2026-12-25).
+  const int nx = 49, ny = 65, nz = 49;
+  const DomainBoundary bc{BoundaryKind::Open, BoundaryKind::Open, BoundaryKind::Wall,
+                          BoundaryKind::Open, BoundaryKind::Open, BoundaryKind::Open};
+  Array3u8 open;
+  open.resize(nx, ny, nz, kF);
+  const Array3d b = randomRhs(open, 81);
+  auto solve = [&](int thickness, bool transfers) {
+    Array3u8 kind = open;
+    for (int k = 25; k < 25 + thickness; ++k)
+      for (int j = 0; j < 50; ++j)
+        for (int i = 0; i < nx; ++i) kind(i, j, k) = kS;
+    Array3d rhs = b;
+    for (std::size_t c = 0; c < rhs.size(); ++c) if (kind.data[c] != kF) rhs.data[c] = 0.0;
+    MgpcgOptions o;
+    o.closedFaceTransfers = transfers;
+    MgpcgSolver mg;
+    mg.setup(kind, bc, o);
+    Array3d x;
+    const MgpcgStats st = mg.solve(rhs, x);
+    std::printf("[mgpcg] solid wall %d cells thick, closed faces in the transfers %d: %d iterations, residual %.2e\n",
+                thickness, int(transfers), st.iterations, st.relativeResidual);
+    EXPECT_TRUE(st.converged) << thickness << transfers;
+    EXPECT_LT(trueRelativeResidual(mg.system(), rhs, x), 1e-6) << thickness << transfers;
+    if (transfers && thickness == 1) expectSymmetricPositivePreconditioner(mg, kind, 82, 83);
+    return st.iterations;
+  };
+  const int none = solve(0, true);
+  for (const int thickness : {1, 2}) {
+    const int before = solve(thickness, false), now = solve(thickness, true);
+    EXPECT_LE(now, none + 1) << thickness;
+    EXPECT_LE(now + 3, before) << thickness;
+  }
+}
+
 TEST(MgpcgWeighted, BitIdenticalAtOneAndTwoThreads) {
   const int n = 40;
   Array3u8 kind = sphereKinds(n, n, n, 5.0);
