@@ -181,6 +181,27 @@ void coarsenFaceWeights(const FaceWeights& f, int fnx, int fny, int fnz, int cnx
       for (std::size_t r = r0; r < r1; ++r) {
         const int J = int(r % std::size_t(cy)), K = int(r / std::size_t(cy));
         float* out = ca.ptr() + r * std::size_t(cx);
+        // Where every fine face the row reads weighs 1 (most rows: a solid or a sheet touches few), every
+        // coarse face of it weighs 1 exactly (the weighted means of ones): one vectorizable scan of those
+        // fine rows instead of the per-face loop below.
+        {
+          const int loY = normal == 1 ? std::min(2 * J, fnNormal) : 2 * J, loZ = normal == 2 ? std::min(2 * K, fnNormal) : 2 * K;
+          // Along the normal the faces below and above are read too (the full weighting).
+          const int b0 = normal == 1 ? std::max(loY - 1, 0) : loY, b1 = std::min(loY + 2, fa.ny);
+          const int c0 = normal == 2 ? std::max(loZ - 1, 0) : loZ, c1 = std::min(loZ + 2, fa.nz);
+          bool unit = true;
+          for (int cc = c0; cc < c1 && unit; ++cc)
+            for (int bb = b0; bb < b1 && unit; ++bb) {
+              const float* row = &fa(0, bb, cc);
+              bool ok = true;
+              for (int i = 0; i < fa.nx; ++i) ok &= row[i] == 1.0f;
+              unit = ok;
+            }
+          if (unit) {
+            std::fill(out, out + cx, 1.0f);
+            continue;
+          }
+        }
         for (int I = 0; I < cx; ++I) {
           const int idx[3] = {I, J, K};
           int lo[3], n[3];
