@@ -23,21 +23,39 @@ void checkShape(const Array3f& a, int x, int y, int z, const char* what) {
     throw std::invalid_argument(std::string("PressureProjector::project: ") + what + " has the wrong shape");
 }
 
+/// Runs plane(k, list) for every face plane k in parallel, each filling its own list, then joins the lists
+/// in plane order: the serial scan's result element for element, at any thread count. `parts` is kept
+/// between calls (its lists keep their allocations).
+template <class T, class Plane>
+void collectByPlane(int planes, std::vector<std::vector<T>>& parts, std::vector<T>& out, const Plane& plane) {
+  parts.resize(std::size_t(planes));
+  parallelBlocks(std::size_t(planes), 1, [&](std::size_t k0, std::size_t k1) {
+    for (std::size_t k = k0; k < k1; ++k) {
+      parts[k].clear();
+      plane(int(k), parts[k]);
+    }
+  });
+  std::size_t n = 0;
+  for (const std::vector<T>& p : parts) n += p.size();
+  out.clear();
+  out.reserve(n);
+  for (const std::vector<T>& p : parts) out.insert(out.end(), p.begin(), p.end());
+}
+
 /// Collects the solid faces of one axis in increasing index order: a face is solid if a Solid cell is on
-/// either side, it lies on a Wall side of the domain, or its weight (if `weight` is given) is 0. Serial;
-/// runs once per cell-kind pattern.
+/// either side, it lies on a Wall side of the domain, or its weight (if `weight` is given) is 0. Runs once
+/// per cell-kind pattern (every substep of a moving solid), parallel over face planes.
 template <int axis>
 void collectSolidFaces(int nx, int ny, int nz, const std::uint8_t* kind, const DomainBoundary& bc,
-                       const float* weight, std::vector<std::size_t>& out) {
-  out.clear();
+                       const float* weight, std::vector<std::vector<std::size_t>>& parts, std::vector<std::size_t>& out) {
   const int fx = nx + (axis == 0), fy = ny + (axis == 1), fz = nz + (axis == 2);
   const std::size_t csy = std::size_t(nx), csz = std::size_t(nx) * ny;
   const int n = axis == 0 ? nx : (axis == 1 ? ny : nz);
   const bool wallLo = bc[std::size_t(2 * axis)] == BoundaryKind::Wall;
   const bool wallHi = bc[std::size_t(2 * axis + 1)] == BoundaryKind::Wall;
   const std::size_t step = axis == 0 ? 1 : (axis == 1 ? csy : csz);
-  std::size_t face = 0;
-  for (int k = 0; k < fz; ++k)
+  collectByPlane(fz, parts, out, [&](int k, std::vector<std::size_t>& list) {
+    std::size_t face = std::size_t(fx) * std::size_t(fy) * std::size_t(k);
     for (int j = 0; j < fy; ++j)
       for (int i = 0; i < fx; ++i, ++face) {
         const int a = axis == 0 ? i : (axis == 1 ? j : k);  // position along the axis: face between a-1, a
@@ -46,31 +64,33 @@ void collectSolidFaces(int nx, int ny, int nz, const std::uint8_t* kind, const D
         if (a > 0 && kind[cell - step] == kSolid) solid = true;
         if (a < n && kind[cell] == kSolid) solid = true;
         if (weight && !(weight[face] > 0.0f)) solid = true;
-        if (solid) out.push_back(face);
+        if (solid) list.push_back(face);
       }
+  });
 }
 
 /// Collects the faces of one axis between a Fluid and an Air cell (inside the domain), in increasing face
-/// order, leaving out closed faces (weight 0, when `weight` is given). Serial; runs once per pattern.
+/// order, leaving out closed faces (weight 0, when `weight` is given). Runs once per pattern (every substep
+/// of a liquid), parallel over face planes.
 template <int axis>
 void collectSurfaceFaces(int nx, int ny, int nz, const std::uint8_t* kind, const float* weight,
-                         std::vector<FreeSurfaceFace>& out) {
-  out.clear();
+                         std::vector<std::vector<FreeSurfaceFace>>& parts, std::vector<FreeSurfaceFace>& out) {
   const int fx = nx + (axis == 0), fy = ny + (axis == 1), fz = nz + (axis == 2);
   const std::size_t csy = std::size_t(nx), csz = std::size_t(nx) * ny;
   const int n = axis == 0 ? nx : (axis == 1 ? ny : nz);
   const std::size_t step = axis == 0 ? 1 : (axis == 1 ? csy : csz);
-  std::size_t face = 0;
-  for (int k = 0; k < fz; ++k)
+  collectByPlane(fz, parts, out, [&](int k, std::vector<FreeSurfaceFace>& list) {
+    std::size_t face = std::size_t(fx) * std::size_t(fy) * std::size_t(k);
     for (int j = 0; j < fy; ++j)
       for (int i = 0; i < fx; ++i, ++face) {
         const int a = axis == 0 ? i : (axis == 1 ? j : k);
         if (a == 0 || a == n) continue;
         if (weight && !(weight[face] > 0.0f)) continue;
         const std::size_t hi = std::size_t(i) + csy * std::size_t(j) + csz * std::size_t(k), lo = hi - step;
-        if (kind[lo] == kFluid && kind[hi] == kAir) out.push_back({face, lo, hi, +1});
-        else if (kind[lo] == kAir && kind[hi] == kFluid) out.push_back({face, hi, lo, -1});
+        if (kind[lo] == kFluid && kind[hi] == kAir) list.push_back({face, lo, hi, +1});
+        else if (kind[lo] == kAir && kind[hi] == kFluid) list.push_back({face, hi, lo, -1});
       }
+  });
 }
 
 /// Copies the box [lo, hi) of a full-grid array into `box` (resized to the box).
@@ -224,19 +244,23 @@ ProjectionStats PressureProjector::projectImpl(const GridShape& shape, const Arr
     if (weighted) weights_ = *weights;
     else weights_ = FaceWeights{};
     mgpcgReady_ = cholmodReady_ = false;
-    rhs_.resize(nx, ny, nz, 0.0);
-    phi_.resize(nx, ny, nz, 0.0);
+    // Every entry of rhs_ and phi_ is written before it is read (the right-hand side for every cell, the
+    // solve's or the box's full solution), so a new pattern on the same grid keeps them as they are.
+    if (!(rhs_.nx == nx && rhs_.ny == ny && rhs_.nz == nz && rhs_.size() == kind_.size())) {
+      rhs_.resize(nx, ny, nz, 0.0);
+      phi_.resize(nx, ny, nz, 0.0);
+    }
     zeroRow_.assign(std::size_t(nx), 0.0);
     const float* wf[3] = {weighted ? weights_.x.ptr() : nullptr, weighted ? weights_.y.ptr() : nullptr,
                           weighted ? weights_.z.ptr() : nullptr};
-    collectSolidFaces<0>(nx, ny, nz, cellKind.ptr(), bc, wf[0], solidFaces_[0]);
-    collectSolidFaces<1>(nx, ny, nz, cellKind.ptr(), bc, wf[1], solidFaces_[1]);
-    collectSolidFaces<2>(nx, ny, nz, cellKind.ptr(), bc, wf[2], solidFaces_[2]);
+    collectSolidFaces<0>(nx, ny, nz, cellKind.ptr(), bc, wf[0], solidParts_, solidFaces_[0]);
+    collectSolidFaces<1>(nx, ny, nz, cellKind.ptr(), bc, wf[1], solidParts_, solidFaces_[1]);
+    collectSolidFaces<2>(nx, ny, nz, cellKind.ptr(), bc, wf[2], solidParts_, solidFaces_[2]);
     for (int a = 0; a < 3; ++a) surfaceFaces_[a].clear();
     if (ghost) {
-      collectSurfaceFaces<0>(nx, ny, nz, cellKind.ptr(), wf[0], surfaceFaces_[0]);
-      collectSurfaceFaces<1>(nx, ny, nz, cellKind.ptr(), wf[1], surfaceFaces_[1]);
-      collectSurfaceFaces<2>(nx, ny, nz, cellKind.ptr(), wf[2], surfaceFaces_[2]);
+      collectSurfaceFaces<0>(nx, ny, nz, cellKind.ptr(), wf[0], surfaceParts_, surfaceFaces_[0]);
+      collectSurfaceFaces<1>(nx, ny, nz, cellKind.ptr(), wf[1], surfaceParts_, surfaceFaces_[1]);
+      collectSurfaceFaces<2>(nx, ny, nz, cellKind.ptr(), wf[2], surfaceParts_, surfaceFaces_[2]);
     }
     for (int a = 0; a < 3; ++a) surfaceValues_[a].resize(surfaceFaces_[a].size());
   }

@@ -147,11 +147,13 @@ class PressureProjector {
   /// Per axis, the faces that take the solid velocity (Solid on a side, or on a Wall side), in increasing
   /// order; built with the pattern, so the per-step passes need no per-face classification.
   std::vector<std::size_t> solidFaces_[3];
+  std::vector<std::vector<std::size_t>> solidParts_;  // collectSolidFaces' per-plane lists (kept)
   std::vector<double> zeroRow_;  // nx zeros: phi beyond the domain sides
   // Free surface.
   Array3u8 liquidKind_;  // kinds derived from the liquid phi (projectFreeSurface)
   bool ghost_ = false;   // the cached pattern carries the ghost-fluid diagonal
   std::vector<FreeSurfaceFace> surfaceFaces_[3];  // per axis, built with the pattern
+  std::vector<std::vector<FreeSurfaceFace>> surfaceParts_;  // collectSurfaceFaces' per-plane lists (kept)
   std::vector<float> surfaceValues_[3];  // the ghost-fluid face values of one projection
   // Free surface with MGPCG: the solve runs on the Fluid cells' bounding box grown by one cell (Air cells
   // are Dirichlet and carry no unknowns, so the rest of the grid adds nothing to the system).
