@@ -355,6 +355,7 @@ struct MgpcgSolver::Impl {
   // its coarsening and transfers see, so that a thin solid stays a wall on the coarse levels as a sheet does.
   FaceWeights solidClosed;
   std::vector<std::uint8_t> fixRows, rowHasSolid;  // buildTransferFix's rows to scan, rows holding a Solid cell
+  std::vector<std::uint8_t> solidClosedRowSet;     // rows of solidClosed holding anything but ones
   bool buildSolidClosedWeights();
   void bandSmooth(Level& L, int sweeps, bool forward);
   void residual(Level& L);
@@ -506,17 +507,38 @@ bool MgpcgSolver::Impl::buildSolidClosedWeights() {
     return count;
   }, [](std::size_t a, std::size_t b) { return a + b; });
   if (solidRows == 0) return false;
-  auto ensure = [](Array3f& a, int x, int y, int z) {
-    if (!(a.nx == x && a.ny == y && a.nz == z && a.size() == std::size_t(x) * y * z)) a.resize(x, y, z, 0.0f);
+  bool fresh = solidClosedRowSet.size() != rows;
+  auto ensure = [&fresh](Array3f& a, int x, int y, int z) {
+    if (a.nx == x && a.ny == y && a.nz == z && a.size() == std::size_t(x) * y * z) return;
+    a.resize(x, y, z, 0.0f);
+    fresh = true;
   };
   ensure(solidClosed.x, nx + 1, ny, nz);
   ensure(solidClosed.y, nx, ny + 1, nz);
   ensure(solidClosed.z, nx, ny, nz + 1);
-  // Face q of a row along x, and the y- and z-faces below each cell of a row (plus the top layers).
+  if (fresh) solidClosedRowSet.assign(rows, 1);
+  // Face q of a row along x, and the y- and z-faces below each cell of a row (plus the top layers). A row
+  // whose faces all come out 1 (no Solid cell in it or in the rows below it along y and z, all its weights
+  // 1) is only written if it held something else before: most rows of a large grid are not touched.
   auto solidAt = [&](int i, int j, int k) { return kind[std::size_t(i) + sy * (std::size_t(j) + std::size_t(ny) * k)] == kSolid; };
   parallelBlocks(std::size_t(ny + 1) * std::size_t(nz + 1), 64, [&](std::size_t r0, std::size_t r1) {
-    for (std::size_t r = r0; r < r1; ++r) {
-      const int j = int(r % std::size_t(ny + 1)), k = int(r / std::size_t(ny + 1));
+    for (std::size_t q = r0; q < r1; ++q) {
+      const int j = int(q % std::size_t(ny + 1)), k = int(q / std::size_t(ny + 1));
+      if (j < ny && k < nz) {
+        const std::size_t r = std::size_t(j) + std::size_t(ny) * std::size_t(k);
+        const bool need = rowHasSolid[r] || (j > 0 && rowHasSolid[r - 1]) || (k > 0 && rowHasSolid[r - std::size_t(ny)]) ||
+                          (s.weighted && !s.rowUnit[r]);
+        if (!need) {
+          if (solidClosedRowSet[r]) {
+            std::fill_n(&solidClosed.x(0, j, k), nx + 1, 1.0f);
+            std::fill_n(&solidClosed.y(0, j, k), nx, 1.0f);
+            std::fill_n(&solidClosed.z(0, j, k), nx, 1.0f);
+          }
+          solidClosedRowSet[r] = 0;
+          continue;
+        }
+        solidClosedRowSet[r] = 1;
+      }
       if (j < ny && k < nz)
         for (int i = 0; i <= nx; ++i) {
           const float w = s.weighted ? s.weights.x(i, j, k) : 1.0f;

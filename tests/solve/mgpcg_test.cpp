@@ -869,6 +869,46 @@ TEST(Mgpcg, AThinSolidWallInsideCoarseCellsConvergesAsFastAsNoWall) {
   }
 }
 
+TEST(Mgpcg, ASolverSetUpAgainForAMovingSolidMatchesAFreshOne) {
+  // setup() keeps its buffers between patterns and rewrites only the rows of the Solid cells' closed-face
+  // weights that a Solid cell or a weight touches now or touched before: a ball moving through the box,
+  // gone, back, and beside a weighted sheet must give what a fresh solver gives, bit for bit.
+  const int nx = 36, ny = 40, nz = 32;
+  const DomainBoundary bc = wallsOpenTop();
+  MgpcgSolver reused;
+  const int centres[5][3] = {{10, 12, 9}, {14, 20, 15}, {-1, -1, -1}, {24, 26, 20}, {12, 28, 22}};
+  for (int step = 0; step < 5; ++step) {
+    Array3u8 kind;
+    kind.resize(nx, ny, nz, kF);
+    const int* c = centres[step];
+    if (c[0] >= 0)
+      for (int k = 0; k < nz; ++k)
+        for (int j = 0; j < ny; ++j)
+          for (int i = 0; i < nx; ++i) {
+            const double dx = i - c[0], dy = j - c[1], dz = k - c[2];
+            if (dx * dx + dy * dy + dz * dz < 36.0) kind(i, j, k) = kS;
+          }
+    // The last two steps: a closed sheet at z = 7 under part of the box, and a light patch beside it.
+    FaceWeights w = constantWeights(nx, ny, nz, 1.0f);
+    const bool weighted = step >= 3;
+    if (weighted)
+      for (int j = 4; j < 30; ++j)
+        for (int i = 3; i < 20; ++i) {
+          w.z(i, j, 7) = 0.0f;
+          w.x(i + 10, j, 3) = 0.25f;
+        }
+    const Array3d b = randomRhs(kind, 300 + unsigned(step));
+    MgpcgSolver fresh;
+    fresh.setup(kind, bc, {}, nullptr, kGhostFluidThetaMin, weighted ? &w : nullptr);
+    reused.setup(kind, bc, {}, nullptr, kGhostFluidThetaMin, weighted ? &w : nullptr);
+    Array3d xf, xr;
+    const MgpcgStats sf = fresh.solve(b, xf), sr = reused.solve(b, xr);
+    EXPECT_TRUE(sf.converged) << step;
+    EXPECT_EQ(sf.iterations, sr.iterations) << step;
+    EXPECT_EQ(std::memcmp(xf.ptr(), xr.ptr(), xf.size() * sizeof(double)), 0) << "step " << step;
+  }
+}
+
 TEST(MgpcgWeighted, BitIdenticalAtOneAndTwoThreads) {
   const int n = 40;
   Array3u8 kind = sphereKinds(n, n, n, 5.0);
