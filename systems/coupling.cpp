@@ -89,6 +89,25 @@ void solidCellVelocities(const GridShape& g, const SolidMesh& sm, const std::vec
   }
 }
 
+// The cell rows on the two sides of face row (j, k) of `axis` (a face row's cells along x all lie in the
+// rows (j, k) and, along y or z, the row below): whether any of their cells passes `test`. Most face rows of
+// a large grid have no solid on either side; the per-face loops skip those.
+template <class T, class Test>
+bool faceRowTouches(const GridShape& g, int axis, int j, int k, const T* cells, const Test& test) {
+  const std::size_t nx = std::size_t(g.nx);
+  auto rowHas = [&](int jj, int kk) {
+    const T* row = cells + nx * (std::size_t(jj) + std::size_t(g.ny) * std::size_t(kk));
+    bool any = false;
+    for (std::size_t i = 0; i < nx; ++i) any |= test(row[i]);
+    return any;
+  };
+  const int n = axis == 1 ? g.ny : g.nz, a = axis == 1 ? j : k;  // along the axis (y or z)
+  if (axis == 0) return rowHas(j, k);
+  const bool high = a < n && rowHas(j, k);
+  if (high) return true;
+  return a > 0 && (axis == 1 ? rowHas(j - 1, k) : rowHas(j, k - 1));
+}
+
 // Faces of one axis: the mean of the velocities of the covered cells on either side (0 where neither is
 // covered by a moving solid; static obstacles and walls are 0 too).
 void faceVelocities(const GridShape& g, int axis, const std::vector<std::uint16_t>& owner, const Array3f& cellVel,
@@ -100,6 +119,10 @@ void faceVelocities(const GridShape& g, int axis, const std::vector<std::uint16_
   parallelBlocks(std::size_t(ny) * nz, 64, [&](std::size_t r0, std::size_t r1) {
     for (std::size_t r = r0; r < r1; ++r) {
       const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
+      if (!faceRowTouches(g, axis, j, k, owner.data(), [](std::uint16_t o) { return o != 0; })) {
+        std::fill_n(face.data.begin() + std::ptrdiff_t(std::size_t(nx) * r), nx, 0.0f);
+        continue;
+      }
       for (int i = 0; i < nx; ++i) {
         const int idx[3] = {i, j, k};
         const int ia = idx[axis];
@@ -368,6 +391,14 @@ void couplingFaces(const GridShape& g, int axis, const Array3u8& kind, const std
   parallelBlocks(std::size_t(fy) * fz, 64, [&](std::size_t r0, std::size_t r1) {
     for (std::size_t r = r0; r < r1; ++r) {
       const int j = int(r % std::size_t(fy)), k = int(r / std::size_t(fy));
+      // No body and no Solid cell beside the row: u* and weight 1 throughout.
+      if (!faceRowTouches(g, axis, j, k, owner.data(), [](std::uint16_t o) { return o != 0; }) &&
+          !faceRowTouches(g, axis, j, k, kind.ptr(), [](std::uint8_t c) { return c == std::uint8_t(CellKind::Solid); })) {
+        const std::size_t f0 = std::size_t(fx) * r;
+        std::copy_n(ustar.data.begin() + std::ptrdiff_t(f0), fx, uold.data.begin() + std::ptrdiff_t(f0));
+        std::fill_n(weight.data.begin() + std::ptrdiff_t(f0), fx, 1.0f);
+        continue;
+      }
       for (int i = 0; i < fx; ++i) {
         const int idx[3] = {i, j, k};
         const std::size_t f = std::size_t(i) + std::size_t(fx) * r;
@@ -466,11 +497,13 @@ SystemDesc makeCouplingPressureSystem(const SceneDef& scene, Entity fluid) {
       Array3f* uo[3] = {&b.u, &b.v, &b.w};
       const Array3f* us[3] = {&b.solids.u, &b.solids.v, &b.solids.w};
       for (int a = 0; a < 3; ++a)
-        for (std::size_t f = 0; f < closed[a]->size(); ++f)
-          if (closed[a]->data[f] == 0.0f) {
-            wts[a]->data[f] = 0.0f;
-            uo[a]->data[f] = us[a]->data[f];
-          }
+        parallelBlocks(closed[a]->size(), std::size_t(1) << 15, [&](std::size_t b0, std::size_t b1) {
+          for (std::size_t f = b0; f < b1; ++f)
+            if (closed[a]->data[f] == 0.0f) {
+              wts[a]->data[f] = 0.0f;
+              uo[a]->data[f] = us[a]->data[f];
+            }
+        });
     }
     b.rigidBodies.clear();
     b.rigidBodyOf.assign(b.rigidOwner.size(), -1);
