@@ -112,6 +112,25 @@ void parallelFor(std::size_t n, const Fn& fn) {
   sync.joined();
 }
 
+/// Runs item(i, list) for every i in [0, n) in parallel, each item appending to its own list, then joins
+/// the lists in item order into `out`: what a serial loop over the items would collect, element for element,
+/// at any thread count. `parts` keeps the lists between calls (their allocations are reused).
+template <class T, class Item>
+void collectInOrder(std::size_t n, std::vector<std::vector<T>>& parts, std::vector<T>& out, const Item& item) {
+  parts.resize(n);
+  parallelBlocks(n, 1, [&](std::size_t b, std::size_t e) {
+    for (std::size_t i = b; i < e; ++i) {
+      parts[i].clear();
+      item(i, parts[i]);
+    }
+  });
+  std::size_t total = 0;
+  for (std::size_t i = 0; i < n; ++i) total += parts[i].size();
+  out.clear();
+  out.reserve(total);
+  for (std::size_t i = 0; i < n; ++i) out.insert(out.end(), parts[i].begin(), parts[i].end());
+}
+
 /// Deterministic reduction: blockFn(begin, end) -> T over fixed blocks of `block` items, combined
 /// left to right with combine(T, T). The result does not depend on the thread count.
 template <class T, class BlockFn, class Combine>

@@ -23,25 +23,6 @@ void checkShape(const Array3f& a, int x, int y, int z, const char* what) {
     throw std::invalid_argument(std::string("PressureProjector::project: ") + what + " has the wrong shape");
 }
 
-/// Runs plane(k, list) for every face plane k in parallel, each filling its own list, then joins the lists
-/// in plane order: the serial scan's result element for element, at any thread count. `parts` is kept
-/// between calls (its lists keep their allocations).
-template <class T, class Plane>
-void collectByPlane(int planes, std::vector<std::vector<T>>& parts, std::vector<T>& out, const Plane& plane) {
-  parts.resize(std::size_t(planes));
-  parallelBlocks(std::size_t(planes), 1, [&](std::size_t k0, std::size_t k1) {
-    for (std::size_t k = k0; k < k1; ++k) {
-      parts[k].clear();
-      plane(int(k), parts[k]);
-    }
-  });
-  std::size_t n = 0;
-  for (const std::vector<T>& p : parts) n += p.size();
-  out.clear();
-  out.reserve(n);
-  for (const std::vector<T>& p : parts) out.insert(out.end(), p.begin(), p.end());
-}
-
 /// Collects the solid faces of one axis in increasing index order: a face is solid if a Solid cell is on
 /// either side, it lies on a Wall side of the domain, or its weight (if `weight` is given) is 0. Runs once
 /// per cell-kind pattern (every substep of a moving solid), parallel over face planes.
@@ -54,7 +35,8 @@ void collectSolidFaces(int nx, int ny, int nz, const std::uint8_t* kind, const D
   const bool wallLo = bc[std::size_t(2 * axis)] == BoundaryKind::Wall;
   const bool wallHi = bc[std::size_t(2 * axis + 1)] == BoundaryKind::Wall;
   const std::size_t step = axis == 0 ? 1 : (axis == 1 ? csy : csz);
-  collectByPlane(fz, parts, out, [&](int k, std::vector<std::size_t>& list) {
+  collectInOrder(std::size_t(fz), parts, out, [&](std::size_t plane, std::vector<std::size_t>& list) {
+    const int k = int(plane);
     std::size_t face = std::size_t(fx) * std::size_t(fy) * std::size_t(k);
     for (int j = 0; j < fy; ++j)
       for (int i = 0; i < fx; ++i, ++face) {
@@ -79,7 +61,8 @@ void collectSurfaceFaces(int nx, int ny, int nz, const std::uint8_t* kind, const
   const std::size_t csy = std::size_t(nx), csz = std::size_t(nx) * ny;
   const int n = axis == 0 ? nx : (axis == 1 ? ny : nz);
   const std::size_t step = axis == 0 ? 1 : (axis == 1 ? csy : csz);
-  collectByPlane(fz, parts, out, [&](int k, std::vector<FreeSurfaceFace>& list) {
+  collectInOrder(std::size_t(fz), parts, out, [&](std::size_t plane, std::vector<FreeSurfaceFace>& list) {
+    const int k = int(plane);
     std::size_t face = std::size_t(fx) * std::size_t(fy) * std::size_t(k);
     for (int j = 0; j < fy; ++j)
       for (int i = 0; i < fx; ++i, ++face) {

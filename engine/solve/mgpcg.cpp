@@ -355,6 +355,7 @@ struct MgpcgSolver::Impl {
   // its coarsening and transfers see, so that a thin solid stays a wall on the coarse levels as a sheet does.
   FaceWeights solidClosed;
   std::vector<std::uint8_t> fixRows, rowHasSolid;  // buildTransferFix's rows to scan, rows holding a Solid cell
+  std::vector<std::vector<Level::TransferFix>> fixParts;  // buildTransferFix's per-row lists (kept)
   std::vector<std::uint8_t> solidClosedRowSet;     // rows of solidClosed holding anything but ones
   bool buildSolidClosedWeights();
   void bandSmooth(Level& L, int sweeps, bool forward);
@@ -593,8 +594,9 @@ void MgpcgSolver::Impl::buildTransferFix(Level& fine, const Level& coarseL, cons
           if (jj >= 0 && jj < ny && kk >= 0 && kk < nz) fixRows[std::size_t(jj) + std::size_t(ny) * kk] = 1;
         }
     }
-  for (std::size_t r = 0; r < rows; ++r) {
-    if (!fixRows[r]) continue;
+  // Per row in parallel, joined in row order: the serial scan's list.
+  collectInOrder(rows, fixParts, fine.fix, [&](std::size_t r, std::vector<Level::TransferFix>& list) {
+    if (!fixRows[r]) return;
     const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
     for (int i = 0; i < nx; ++i) {
       const std::size_t c = r * sy + std::size_t(i);
@@ -641,9 +643,9 @@ void MgpcgSolver::Impl::buildTransferFix(Level& fine, const Level& coarseL, cons
             else d[q].second += dw;
           }
       for (int q = 0; q < nd; ++q)
-        if (d[q].second != 0.0f) fine.fix.push_back({std::uint32_t(c), d[q].first, d[q].second});
+        if (d[q].second != 0.0f) list.push_back({std::uint32_t(c), d[q].first, d[q].second});
     }
-  }
+  });
 }
 
 void MgpcgSolver::Impl::buildBand(Level& L, int radius) {
