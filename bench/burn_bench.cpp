@@ -2,7 +2,8 @@
 // cloth sheet on 121 x 193 x 121 cells) and scenes/paper/burning_prescored_sheet_paper.json (Fig. 12, 121 x 193 x
 // 85), with a disc of the sheet lit at t = 0 so the timed frames burn from the start. Reports seconds per
 // frame (wall), the burning systems' share (shell_burn + shell_fuel), the largest systems, the triangles,
-// the substeps and the most MGPCG iterations of a substep's projection and coupling solve. The paper: 5-15 minutes per frame; the target: 10 s on 2 threads.
+// the substeps and the most MGPCG iterations of a substep's projection and coupling solve. The paper: 5-15
+// minutes per frame; the target: 10 s on 2 threads.
 #include <benchmark/benchmark.h>
 
 #include <algorithm>

@@ -923,7 +923,6 @@ void MgpcgSolver::Impl::precondition() {
   removeEnclosedMeans(levels[0].sys, levels[0].x.ptr());
 }
 
-
 MgpcgSolver::MgpcgSolver() : impl_(std::make_unique<Impl>()) {}
 MgpcgSolver::~MgpcgSolver() = default;
 

@@ -106,8 +106,11 @@ struct MgpcgStats {
 /// The solver. setup() once per cell-kind pattern (builds the hierarchy, factors the coarsest level); solve()
 /// then allocates nothing grid-sized. A liquid changes the pattern every substep, so setup() is made cheap
 /// for a new pattern on the same grid: every buffer is reused without refilling, the component search and
-/// the per-level kind coarsening are parallel passes over rows, and the coarsest factor is kept when that
-/// level's pattern is unchanged. The result is bit-identical to a fresh solver's for the same pattern.
+/// the per-level kind coarsening are parallel passes over rows, rows of unit weights and rows far from any
+/// Solid cell skip the per-face work (coarsened weights, the Solid cells' closed faces, the band's
+/// dilation), and the coarsest factor is kept when that level's pattern is unchanged. The result is
+/// bit-identical to a fresh solver's for the same pattern (a moving solid or a liquid: a new pattern every
+/// substep, so this is paid every substep).
 class MgpcgSolver {
  public:
   MgpcgSolver();
