@@ -113,15 +113,16 @@ void buildPoissonSystem(const Array3u8& kind, const DomainBoundary& boundary, Po
   const FaceWeights& fw = s.weights;
   if (weighted) { ws.rowFacesOpen.resize(rows); s.rowUnit.resize(rows); }
   else s.rowUnit.clear();
-  // Unit and weighted variants of the row pass (the unit one is the original, untouched).
+  // The row pass, without weights or with them (instantiated twice: the unit one reads no weights).
   auto pass1 = [&](auto weightedTag) {
     constexpr bool W = decltype(weightedTag)::value;
     return deterministicReduce<std::size_t>(rows, grain, 0, [&](std::size_t r0, std::size_t r1) {
     std::size_t count = 0;
     for (std::size_t r = r0; r < r1; ++r) {
+      const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
+      bool rowWeighted = false;
       if constexpr (W) {
         // Whether every face to the row below (y) and behind (z) is open: the run join can skip the scan.
-        const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
         bool yOpen = true, zOpen = true;
         const float* wy = fw.y.ptr() + sy * (std::size_t(j) + (std::size_t(ny) + 1) * std::size_t(k));
         const float* wz = fw.z.ptr() + r * sy;
@@ -133,79 +134,45 @@ void buildPoissonSystem(const Array3u8& kind, const DomainBoundary& boundary, Po
           unit = unit && wxr[i] == 1.0f && wy[i] == 1.0f && wy[sy + std::size_t(i)] == 1.0f && wz[i] == 1.0f &&
                  wz[sz + std::size_t(i)] == 1.0f;
         s.rowUnit[r] = std::uint8_t(unit && wxr[nx] == 1.0f);
-        // A row of unit weights gives the unit pass's values (each face adds w = 1, or w times the ghost
-        // weight): most rows of a weighted system, so they take the unit loop below.
-        if (!s.rowUnit[r]) {
-          std::size_t runs = 0;
-          bool prevFluid = false;
-          for (int i = 0; i < nx; ++i) {
-            const std::size_t c = r * sy + std::size_t(i);
-            if (kd[c] != kFluid) { diag[c] = 0.0f; inv[c] = 0.0f; label[c] = -1; prevFluid = false; continue; }
-            ++count;
-            float w6[6];
-            cellFaceWeights(fw, nx, ny, r, i, w6);
-            // A run ends at a closed x-face as at a non-Fluid cell.
-            runs += (prevFluid && w6[0] > 0.0f) ? 0 : 1;
-            prevFluid = true;
-            float cnt = 0.0f;
-            bool dir = false;
-            // As below, each face weighted; a face of weight 0 counts nothing and reaches no Dirichlet value.
-            auto visit = [&](bool inside, std::size_t n, bool sideOpen, float wf) {
-              if (!(wf > 0.0f)) return;
-              if (inside) {
-                const std::uint8_t kn = kd[n];
-                if (kn == kSolid) return;
-                cnt += wf;
-                if (kn == kAir) dir = true;
-              } else if (sideOpen) {
-                cnt += wf * openGhostWeight;
-                dir = true;
-              }
-            };
-            visit(i > 0, c - 1, open[0], w6[0]);
-            visit(i < nx - 1, c + 1, open[1], w6[1]);
-            visit(j > 0, c - sy, open[2], w6[2]);
-            visit(j < ny - 1, c + sy, open[3], w6[3]);
-            visit(k > 0, c - sz, open[4], w6[4]);
-            visit(k < nz - 1, c + sz, open[5], w6[5]);
-            diag[c] = cnt;
-            inv[c] = cnt > 0.0f ? 1.0f / cnt : 0.0f;
-            label[c] = dir ? -3 : -2;
-          }
-          rowRuns[r] = runs;
-          continue;
-        }
+        // A row of unit weights gives the same values with w = 1 (most rows of a weighted system): its
+        // cells skip reading their six weights.
+        rowWeighted = !s.rowUnit[r];
       }
-      const int j = int(r % std::size_t(ny)), k = int(r / std::size_t(ny));
       std::size_t runs = 0;
       bool prevFluid = false;
       for (int i = 0; i < nx; ++i) {
         const std::size_t c = r * sy + std::size_t(i);
         if (kd[c] != kFluid) { diag[c] = 0.0f; inv[c] = 0.0f; label[c] = -1; prevFluid = false; continue; }
         ++count;
-        runs += prevFluid ? 0 : 1;
+        float w6[6] = {1.0f, 1.0f, 1.0f, 1.0f, 1.0f, 1.0f};
+        if (rowWeighted) cellFaceWeights(fw, nx, ny, r, i, w6);
+        // A run ends at a closed x-face as at a non-Fluid cell.
+        runs += (prevFluid && w6[0] > 0.0f) ? 0 : 1;
         prevFluid = true;
         float cnt = 0.0f;
         bool dir = false;
-        // Neighbour n: inside -> counts unless Solid (Air also marks Dirichlet); outside -> counts only on
-        // an Open side (ghost p = 0). The order is fixed: the float sum is the same on every call.
-        auto visit = [&](bool inside, std::size_t n, bool sideOpen) {
+        // Neighbour n across a face of weight wf: inside -> adds wf unless Solid (Air also marks Dirichlet);
+        // outside -> adds wf times the ghost weight only on an Open side (ghost p = 0). A face of weight 0
+        // adds nothing and reaches no Dirichlet value. The order is fixed: the float sum is the same on
+        // every call (and w = 1 adds exactly what a count of 1 does).
+        auto visit = [&](bool inside, std::size_t n, bool sideOpen, float wf) {
+          if (!(wf > 0.0f)) return;
           if (inside) {
             const std::uint8_t kn = kd[n];
             if (kn == kSolid) return;
-            ++cnt;
+            cnt += wf;
             if (kn == kAir) dir = true;
           } else if (sideOpen) {
-            cnt += openGhostWeight;
+            cnt += wf * openGhostWeight;
             dir = true;
           }
         };
-        visit(i > 0, c - 1, open[0]);
-        visit(i < nx - 1, c + 1, open[1]);
-        visit(j > 0, c - sy, open[2]);
-        visit(j < ny - 1, c + sy, open[3]);
-        visit(k > 0, c - sz, open[4]);
-        visit(k < nz - 1, c + sz, open[5]);
+        visit(i > 0, c - 1, open[0], w6[0]);
+        visit(i < nx - 1, c + 1, open[1], w6[1]);
+        visit(j > 0, c - sy, open[2], w6[2]);
+        visit(j < ny - 1, c + sy, open[3], w6[3]);
+        visit(k > 0, c - sz, open[4], w6[4]);
+        visit(k < nz - 1, c + sz, open[5], w6[5]);
         diag[c] = cnt;
         inv[c] = cnt > 0.0f ? 1.0f / cnt : 0.0f;
         label[c] = dir ? -3 : -2;
