@@ -16,6 +16,7 @@
 #include "components/solid_mesh.h"
 #include "components/solid_motion.h"
 #include "engine/core/simulation.h"
+#include "engine/scene/scene_json.h"
 #include "tests/support/determinism.h"
 
 namespace mb {
@@ -515,6 +516,39 @@ TEST(TwoWayCoupling, ABallOnTheFloorRisesAsFastAsOneInMidWater) {
               middle, floor / middle);
   EXPECT_GT(middle, 0.0);
   EXPECT_NEAR(floor / middle, 1.0, 0.3);
+}
+
+// Issue 11: a ball splashing into a pool keeps the pool's volume within 1% over 2 s without volume control.
+// ball_pool.json as shipped (a rigid ball of density 700 thrown down at 2 m/s into water half the 1 m tank
+// deep, two-way, 32 particles per cell, an open top) at 32 cells instead of 48 to keep the test short.
+// The liquid is counted outside the ball's cells, so the volume the ball displaces is not counted as
+// lost or gained. The splash is real: the ball reaches the floor and throws droplets (spray), and comes
+// back up.
+TEST(TwoWayCoupling, ABallSplashingIntoAPoolKeepsThePoolsVolume) {
+  SceneDef s = loadScene(std::string(MELTBURN_SOURCE_DIR) + "/scenes/ball_pool.json");
+  ASSERT_EQ(s.coupling, CouplingKind::TwoWay);
+  ASSERT_FALSE(s.liquid->volumeControl.enabled);
+  s.fluid.resolution = 32;
+  Simulation sim(s);
+  double v0 = -1, worst = 0, worstLevelSet = 0, sprayMax = 0, lowest = 1e9, highestAfter = -1e9;
+  double lowestTime = 0;
+  while (sim.frame() < s.frames) {
+    const FrameReport rep = sim.stepFrame();
+    if (v0 < 0) v0 = rep.liquidVolume + rep.sprayVolume;  // after the first frame, as the dam break's tests
+    worst = std::max(worst, std::abs((rep.liquidVolume + rep.sprayVolume) / v0 - 1));
+    worstLevelSet = std::max(worstLevelSet, std::abs(rep.liquidVolume / v0 - 1));
+    sprayMax = std::max(sprayMax, rep.sprayVolume);
+    const double y = rigidState(sim, "ball").x.y();
+    if (y < lowest) { lowest = y; lowestTime = sim.time(); }
+    if (sim.time() > lowestTime + 0.2) highestAfter = std::max(highestAfter, y);
+  }
+  std::printf("ball splash, 32^3, 2 s: level set + spray worst %.3f%%, level set alone worst %.3f%%, spray at most "
+              "%.2e m^3; ball centre lowest %.3f m at %.2f s, highest after %.3f m\n",
+              100 * worst, 100 * worstLevelSet, sprayMax, lowest, lowestTime, highestAfter);
+  EXPECT_LT(worst, 0.01);
+  EXPECT_GT(sprayMax, 1e-4);       // it splashed: droplets of at least a few cells' volume left the surface
+  EXPECT_LT(lowest, 0.1 + 0.05);   // radius 0.1: it reached (within half a radius of) the floor
+  EXPECT_GT(highestAfter, 0.4);    // and came back up to float (Archimedes: centre about 0.46 m)
 }
 
 TEST(TwoWayCoupling, HeavyBallSinksToTheFloorAndLightBallRisesToTheSurface) {
