@@ -551,12 +551,60 @@ TEST(TwoWayCoupling, ABallSplashingIntoAPoolKeepsThePoolsVolume) {
   EXPECT_GT(highestAfter, 0.4);    // and came back up to float (Archimedes: centre about 0.46 m)
 }
 
+struct Bobbing {
+  double top, mean, lo, hi;
+};
+Bobbing lightBallUnderWater(bool rigidSolve) {
+  SceneDef s = loadScene(std::string(MELTBURN_SOURCE_DIR) + "/scenes/ball_pool.json");
+  s.fluid.resolution = 32;
+  s.frames = 72;
+  s.couplingRigidVariational = rigidSolve;
+  s.solids[0].shape.center = Vec3d(0.5, 0.3, 0.5);
+  s.solids[0].dynamics.density = 200;
+  s.solids[0].dynamics.velocity = Vec3d::Zero();
+  Simulation sim(s);
+  Bobbing b{-1e9, 0, 1e9, -1e9};
+  int n = 0;
+  while (sim.frame() < s.frames) {
+    sim.stepFrame();
+    const double y = rigidState(sim, "ball").x.y();
+    b.top = std::max(b.top, y);
+    if (sim.frame() > s.frames - 24) { b.mean += y; ++n; b.lo = std::min(b.lo, y); b.hi = std::max(b.hi, y); }
+  }
+  b.mean /= n;
+  return b;
+}
+
+// Issue 11: a ball of density 200 rises and floats. ball_pool.json's pool (water 0.5 m deep in the closed
+// 1 m tank, open top) at 32 cells, its ball (radius 0.1 m) made of density 200 and released at rest under
+// water, its centre at 0.3 m. Archimedes: a fifth of the sphere's volume below the surface puts its centre
+// 0.0426 m above the level (the level rises 0.4 mm as it goes under). It jumps clear of the water (centre
+// 0.73 m), falls back and bobs; the bobbing decays for a second (crests 0.73, 0.62, 0.54 m) and then
+// rides the tank's slosh, about 2.5 cm either way. The mean over the last second: the paper's solve (the
+// ball a fluid of its density in the coupling solve) floats 1.7 cm low, as its boxes float deep (+7-13%
+// of their draft, FloatingBoxes above); solved rigid it floats at its draft.
+TEST(TwoWayCoupling, ALightBallReleasedUnderWaterRisesAndFloatsAtItsDraft) {
+  const double archimedes = 0.5 + 0.0426;
+  const Bobbing paper = lightBallUnderWater(false), rigid = lightBallUnderWater(true);
+  std::printf("light ball: paper's solve highest %.3f m, over the last second centre %.4f m (range %.4f-%.4f); solved "
+              "rigid highest %.3f, centre %.4f (%.4f-%.4f); Archimedes %.4f\n",
+              paper.top, paper.mean, paper.lo, paper.hi, rigid.top, rigid.mean, rigid.lo, rigid.hi, archimedes);
+  for (const Bobbing& b : {paper, rigid}) {
+    EXPECT_GT(b.top, 0.5);           // it reached the surface
+    EXPECT_GT(b.lo, 0.5 - 0.1);      // and floats: never again fully under water
+    EXPECT_LT(b.hi - b.lo, 0.08);    // bobbing within the slosh's few centimetres
+  }
+  EXPECT_NEAR(paper.mean, archimedes, 0.025);
+  EXPECT_NEAR(rigid.mean, archimedes, 0.01);
+}
+
 TEST(TwoWayCoupling, HeavyBallSinksToTheFloorAndLightBallRisesToTheSurface) {
   // Radius 0.15 m, starting at 0.4 m in water 0.8 m deep. The light one reaches the surface after about
   // 0.25 s at 2.8 m/s and jumps out 0.5 m, as a real one would; it does not come to float: it re-enters at
   // 3 m/s and is thrown out as high again (open, issue 11: it loses no height to its splash; the force
   // coupling is explicit, and the ball is lighter than the water it drags along), so only the rise is
-  // checked.
+  // checked here. In ball_pool.json's deeper air space a lighter-loaded ball does come to float
+  // (ALightBallReleasedUnderWaterRisesAndFloatsAtItsDraft).
   const double heavy = ballHeightAfter(2000, 1.5);
   const double light = ballHeightAfter(200, 0.25);
   std::printf("after 1.5 s a ball of density 2000 is at %.3f m (the floor at 0: at rest on it, 0.15); after 0.25 s one "
