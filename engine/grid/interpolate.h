@@ -99,6 +99,32 @@ inline float sampleIndex(const Array3f& a, const SampleLayout& l, float x, float
   return applyTrilinear(a.ptr(), trilinearAt(l, x, y, z));
 }
 
+namespace detail {
+/// One axis of sampleCentresContinued: X in cell-index units (cell i's centre at i + 1/2), lower centre
+/// i0 in [0, n-2] and a fraction in [-1/2, 3/2] (beyond [0, 1] within half a cell of the boundary).
+inline void continuedCentreAxis(float X, int n, int& i0, float& f, std::size_t& step, std::size_t stride) {
+  if (n <= 1) { i0 = 0; f = 0.f; step = 0; return; }
+  const float gc = std::min(std::max(X - 0.5f, -0.5f), float(n) - 0.5f);
+  i0 = std::clamp(int(std::floor(gc)), 0, n - 2);
+  f = gc - float(i0);
+  step = stride;
+}
+}  // namespace detail
+
+/// Trilinear sample of a cell-centred array at X (cell-index units, the domain [0, n]): between the
+/// outermost centres and the boundary the last two samples are continued linearly, not held constant.
+/// The liquid's level set near a wall (a film thinner than half a cell has its surface there).
+inline float sampleCentresContinued(const Array3f& a, float x, float y, float z) {
+  Trilinear t;
+  int i, j, k;
+  const std::size_t sy = std::size_t(a.nx), sz = std::size_t(a.nx) * std::size_t(a.ny);
+  detail::continuedCentreAxis(x, a.nx, i, t.fx, t.sx, 1);
+  detail::continuedCentreAxis(y, a.ny, j, t.fy, t.sy, sy);
+  detail::continuedCentreAxis(z, a.nz, k, t.fz, t.sz, sz);
+  t.base = std::size_t(i) + sy * std::size_t(j) + sz * std::size_t(k);
+  return applyTrilinear(a.ptr(), t);
+}
+
 /// World position -> cell-index units.
 inline Vec3d toIndexSpace(const GridShape& g, const Vec3d& p) { return (p - g.origin) / g.dx; }
 

@@ -17,15 +17,16 @@ constexpr std::uint32_t kKeepRemoved = 0xfffffffeu;  // reseeding: a removed par
 /// Sampling of phi at world points in float index space, shared by the tools.
 struct PhiSampler {
   const Array3f& phi;
-  SampleLayout lay;
   float ox, oy, oz, invDx;
 
   PhiSampler(const GridShape& g, const Array3f& p)
-      : phi(p), lay(SampleLayout::cells(p)), ox(float(g.origin.x())), oy(float(g.origin.y())),
+      : phi(p), ox(float(g.origin.x())), oy(float(g.origin.y())),
         oz(float(g.origin.z())), invDx(float(1.0 / g.dx)) {}
-  float at(float x, float y, float z) const {
-    return sampleIndex(phi, lay, (x - ox) * invDx, (y - oy) * invDx, (z - oz) * invDx);
-  }
+  /// phi at a world point, continued linearly between the outermost cell centres and the domain's
+  /// boundary (sampleCentresContinued): a particle in a film thinner than half a cell on a wall lies below
+  /// the first centres, where the constant value phi_0 > 0 would put it outside its own film, so it would
+  /// leave as spray (the reinitialization holds such films: PdeReinitOptions::linearGhosts).
+  float at(float x, float y, float z) const { return sampleCentresContinued(phi, (x - ox) * invDx, (y - oy) * invDx, (z - oz) * invDx); }
   /// Gradient of the trilinear interpolant by central differences half a cell wide (the interpolant is
   /// only piecewise smooth, so a wider stencil gives a steadier normal for the attraction step).
   Vec3f gradient(float x, float y, float z, float dx) const {
@@ -126,6 +127,14 @@ struct AxisBatch {
     }
     computeCentre(g, n);
   }
+  /// The centre variant continued linearly to the boundary (PhiSampler::at's axes, bit for bit).
+  void computeCentreLinear(const float* g, int n) {
+    stepC = n > 1 ? 1 : 0;
+    for (int q = 0; q < kBatch; ++q) {
+      std::size_t step;
+      detail::continuedCentreAxis(g[q], n, iC[q], fC[q], step, 1);
+    }
+  }
   /// The centre variant only (cell-centred arrays).
   void computeCentre(const float* g, int n) {
     const float hiC = float(n - 1);
@@ -177,9 +186,9 @@ void samplePhiBatch(const PhiSampler& s, const Vec3f* x, int m, float* out) {
     Z[q] = (p.z() - s.oz) * s.invDx;
   }
   AxisBatch ax, ay, az;
-  ax.computeCentre(X, s.phi.nx);
-  ay.computeCentre(Y, s.phi.ny);
-  az.computeCentre(Z, s.phi.nz);
+  ax.computeCentreLinear(X, s.phi.nx);
+  ay.computeCentreLinear(Y, s.phi.ny);
+  az.computeCentreLinear(Z, s.phi.nz);
   lerpBatch(s.phi.ptr(), ax.iC, ay.iC, az.iC, s.phi.nx, s.phi.nx * s.phi.ny, ax.stepC, ay.stepC, az.stepC, ax.fC,
             ay.fC, az.fC, out);
 }

@@ -187,7 +187,6 @@ ReincorporationStats reincorporateRemovedParticles(const GridShape& g, const Par
   const std::size_t n = rp.size();
   if (n == 0) return st;
   ws.action.assign(n, kStay);
-  const SampleLayout lay = SampleLayout::cells(phi);
   const float ox = float(g.origin.x()), oy = float(g.origin.y()), oz = float(g.origin.z()), invDx = float(1.0 / g.dx);
   // Classification against the level set before any conversion (parallel, independent per particle).
   const int nx = g.nx, ny = g.ny, nz = g.nz;
@@ -203,7 +202,9 @@ ReincorporationStats reincorporateRemovedParticles(const GridShape& g, const Par
       // touching the liquid); measured here, that made the single vortex lose 1.65% of its area instead
       // of gaining 0.15% (a touching droplet rejoins as a negative particle outside the liquid, is
       // removed again, and never gathers into the cells it would convert), so the rule stays.
-      if (sampleIndex(phi, lay, (px - ox) * invDx, (py - oy) * invDx, (pz - oz) * invDx) < -r) ws.action[p] = kReincorporate;
+      // phi as the particle level set reads it (continued to the walls: a droplet landing in a film thinner
+      // than half a cell is inside it).
+      if (sampleCentresContinued(phi, (px - ox) * invDx, (py - oy) * invDx, (pz - oz) * invDx) < -r) ws.action[p] = kReincorporate;
     }
   });
   // Spray per cell (serial: the spray is small beside the grid, and the counts are then order-free).

@@ -26,8 +26,11 @@ namespace {
 using test::fill;
 using test::fillMac;
 
+// phi at a particle as the particle level set reads it: continued linearly between the outermost cell
+// centres and the walls (sampleCentresContinued).
 float phiAt(const GridShape& g, const Array3f& phi, const ParticleSet& ps, std::size_t p) {
-  return sampleCells(g, phi, ps.position[p].cast<double>());
+  const Vec3d X = toIndexSpace(g, ps.position[p].cast<double>());
+  return sampleCentresContinued(phi, float(X.x()), float(X.y()), float(X.z()));
 }
 
 // ---------------------------------------------------------------------------------------------------------
@@ -285,6 +288,45 @@ TEST(ParticleCorrection, EscapedParticlesTakeTheMinimumRadiusAndLeaveBeyondOneAn
   Array3f corrected = phi;
   ParticleWorkspace ws;
   EXPECT_EQ(correctLevelSet(g, opt, ps, corrected, ws), 1u);
+}
+
+// A film 0.3 dx thick on the floor (phi_0 = 0.2 dx at the first cell centres): its negative particles lie
+// below those centres. phi continued linearly to the wall puts them inside the film at their true depth, so
+// they keep radii from their distance and stay (the reinitialization holds the film: linearGhosts); held
+// constant below the centres it read 0.2 dx at every one of them, and all of them left as spray. The same at
+// the ceiling, and a liquid particle in a dry wall cell is still outside.
+TEST(ParticleCorrection, ParticlesInAFilmThinnerThanHalfACellOnAWallStayInIt) {
+  GridShape g;
+  g.nx = g.ny = g.nz = 16; g.dx = 1.0 / 16;
+  const double t = 0.3 * g.dx, top = g.ny * g.dx;
+  for (const bool ceiling : {false, true}) {
+    Array3f phi;
+    fill(g, phi, [&](const Vec3d& p) { return ceiling ? (top - p.y()) - t : p.y() - t; });
+    const ParticleLevelSetOptions opt;
+    ParticleSet ps;
+    const double depths[] = {0.02, 0.1, 0.15, 0.25};  // dx from the wall, all inside the film
+    ps.resize(std::size(depths) + 1);
+    for (std::size_t q = 0; q < ps.size(); ++q) {
+      const double d = q < std::size(depths) ? depths[q] * g.dx : 0.1 * g.dx;
+      ps.position[q].x() = float(q < std::size(depths) ? 0.3 + 0.1 * q : 0.9);
+      ps.position[q].z() = 0.5f;
+      ps.position[q].y() = float(ceiling ? top - d : d);
+      ps.radius[q] = float(0.1 * g.dx);
+      ps.sign[q] = -1;
+    }
+    // The last particle: 0.1 dx from the wall where the floor is dry (phi = 1.2 dx above the film's edge).
+    for (int k = 0; k < g.nz; ++k)
+      for (int j = 0; j < g.ny; ++j)
+        for (int i = 13; i < g.nx; ++i) phi(i, j, k) = float((i - 12.5) * g.dx + std::abs(phi(i, j, k)));
+    const std::size_t removed = adjustParticleRadii(g, phi, opt, ps);
+    for (std::size_t q = 0; q < std::size(depths); ++q) {
+      const double inside = t - depths[q] * g.dx;  // the particle's distance below the film's surface
+      EXPECT_NEAR(ps.radius[q], std::clamp(inside, 0.1 * g.dx, 0.5 * g.dx), 1e-6) << q << (ceiling ? " ceiling" : " floor");
+      EXPECT_EQ(ps.removed[q], 0) << q;
+    }
+    EXPECT_EQ(ps.removed[std::size(depths)], 1) << "the particle in the dry wall cell";
+    EXPECT_EQ(removed, 1u);
+  }
 }
 
 // Air particles trapped in the liquid (two surfaces merged over them, as a breaking wave closes over the
