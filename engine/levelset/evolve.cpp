@@ -436,10 +436,14 @@ int reinitializePde(const GridShape& g, Array3f& phi, LevelSetWorkspace& ws, con
             const double den = std::max({std::sqrt(central2), oneSided, 1e-30});
             tgt[idx] = float(h * c / den);
           } else if (wallStep > 0) {
-            // The surface crosses only toward a wall: it stays where the continuation puts it along the wall's
-            // normal, so the cell keeps its liquid fraction 1/2 - phi/dx (the full gradient's norm, larger
-            // at a film's edge, would thicken the edge cell by a fraction of its phi every call).
-            tgt[idx] = float(h * c / wallStep);
+            // The surface crosses only toward a wall (a film thinner than half a cell): the cell keeps its
+            // value, and with it its liquid fraction 1/2 - phi/dx. The continuation's distance along the
+            // wall's normal, h phi0 / |phi_1 - phi0|, keeps the fraction only where that slope is one cell per
+            // cell: beside a film's edge, or after an advection, the row above is farther, and a cell holding
+            // a thousandth of a cell of liquid under a row 2.5 cells away became a film a quarter of a cell
+            // thick, and thicker films thinned (the liquid_stream test's level set: 0.00924 of 0.01131 m^3 at
+            // 1 s that way, 0.01041 holding the value). The full gradient's norm, larger at a film's edge, would thin the edge cell instead.
+            tgt[idx] = float(c);
           } else {
             tgt[idx] = 0.f;
           }

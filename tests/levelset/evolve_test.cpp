@@ -448,6 +448,36 @@ TEST(LevelSetPdeReinit, AFilmThinnerThanHalfACellOnAWallStaysWithLinearGhosts) {
     }
 }
 
+// A film thinner than half a cell whose row above is not one cell farther from the surface, as an
+// advection or a film's edge leaves it: the floor's cells keep their liquid fraction 1/2 - phi/dx through a
+// reinitialization. phi_0 = (0.2, 0.35, 0.499) dx on the floor under phi_1 = 2.5 dx: with the continuation's
+// distance h phi_0 / |phi_1 - phi_0| instead the 0.499 cell (a thousandth of a cell of liquid) became a
+// film 0.25 cells thick, and the 0.2 one (0.3 thick) 0.41.
+TEST(LevelSetPdeReinit, AWallFilmUnderAFartherRowKeepsItsLiquidFraction) {
+  GridShape g;
+  g.nx = 12; g.ny = 12; g.nz = 4; g.dx = 1.0 / 12;
+  const double phi0[3] = {0.2, 0.35, 0.499};
+  for (const double p0 : phi0) {
+    Array3f phi;
+    fill(g, phi, [&](const Vec3d& p) { return p.y() < g.dx ? p0 * g.dx : (2.5 + (p.y() / g.dx - 1.5)) * g.dx; });
+    const double v0 = cellFractionVolume(g, phi, Array3u8{}, 0);
+    LevelSetWorkspace ws;
+    PdeReinitOptions ro;
+    ro.bandCells = 6;
+    ro.iterations = 8;
+    ro.narrowBand = true;
+    ro.bandDilation = 1;
+    ro.linearGhosts = true;
+    reinitializePde(g, phi, ws, ro);
+    const double v1 = cellFractionVolume(g, phi, Array3u8{}, 0);
+    std::printf("[wall film, row above at 2.5 dx] phi_0 %.3f dx: fraction %.4f -> %.4f per floor cell\n", p0,
+                v0 / (g.nx * g.nz * g.dx * g.dx * g.dx), v1 / (g.nx * g.nz * g.dx * g.dx * g.dx));
+    EXPECT_NEAR(v1 / v0, 1.0, 1e-5) << p0;
+    for (int k = 0; k < g.nz; ++k)
+      for (int i = 0; i < g.nx; ++i) EXPECT_FLOAT_EQ(phi(i, 0, k), float(p0 * g.dx));
+  }
+}
+
 // The continuation changes nothing where the surface is away from the walls: a sphere in the middle and one
 // touching the floor at a right angle (a column standing on it) reinitialize alike either way, and no liquid
 // appears in a wall cell the surface does not reach (phi0 > dx / 2); a film on half the floor does not creep
