@@ -1,3 +1,4 @@
+#include <cstdlib>
 #include "engine/levelset/evolve.h"
 
 #include <algorithm>
@@ -436,14 +437,16 @@ int reinitializePde(const GridShape& g, Array3f& phi, LevelSetWorkspace& ws, con
             const double den = std::max({std::sqrt(central2), oneSided, 1e-30});
             tgt[idx] = float(h * c / den);
           } else if (wallStep > 0) {
-            // The surface crosses only toward a wall (a film thinner than half a cell): the cell keeps its
-            // value, and with it its liquid fraction 1/2 - phi/dx. The continuation's distance along the
-            // wall's normal, h phi0 / |phi_1 - phi0|, keeps the fraction only where that slope is one cell per
-            // cell: beside a film's edge, or after an advection, the row above is farther, and a cell holding
-            // a thousandth of a cell of liquid under a row 2.5 cells away became a film a quarter of a cell
-            // thick, and thicker films thinned (the liquid_stream test's level set: 0.00924 of 0.01131 m^3 at
-            // 1 s that way, 0.01041 holding the value). The full gradient's norm, larger at a film's edge, would thin the edge cell instead.
-            tgt[idx] = float(c);
+            // The surface crosses only toward a wall (a film thinner than half a cell). Where the row above is
+            // more than a cell farther from the surface (the advection stretched the film along the wall's
+            // normal, as a film spreading over a floor thins) the continuation's zero, at h phi0 / |phi_1 -
+            // phi0| from the centre, is the film's surface, and the cell takes that distance. Where it is
+            // nearer (an exact distance never has it farther), that row measures another surface: a film's
+            // edge, the jet above its foot; the continuation would thin the film by the ratio at every call,
+            // so the cell keeps its value and its liquid fraction 1/2 - phi/dx. (Taking the continuation's
+            // distance either way cost the liquid_stream test's level set 0.00924 of 0.01131 m^3 at 1 s, where
+            // this keeps 0.01048; keeping every value let a stretched film thin twice as fast as it does.)
+            tgt[idx] = float(c / std::max(1.0, wallStep / h));
           } else {
             tgt[idx] = 0.f;
           }

@@ -448,33 +448,44 @@ TEST(LevelSetPdeReinit, AFilmThinnerThanHalfACellOnAWallStaysWithLinearGhosts) {
     }
 }
 
-// A film thinner than half a cell whose row above is not one cell farther from the surface, as an
-// advection or a film's edge leaves it: the floor's cells keep their liquid fraction 1/2 - phi/dx through a
-// reinitialization. phi_0 = (0.2, 0.35, 0.499) dx on the floor under phi_1 = 2.5 dx: with the continuation's
-// distance h phi_0 / |phi_1 - phi_0| instead the 0.499 cell (a thousandth of a cell of liquid) became a
-// film 0.25 cells thick, and the 0.2 one (0.3 thick) 0.41.
-TEST(LevelSetPdeReinit, AWallFilmUnderAFartherRowKeepsItsLiquidFraction) {
+// A film thinner than half a cell whose row above is not one cell farther from its surface, through one
+// reinitialization. Under a nearer row (phi_1 - phi_0 = 0.6 dx: that row measures another surface, a film's
+// edge or a jet) the floor's cells keep their value and their liquid fraction 1/2 - phi/dx; the
+// continuation's distance h phi_0 / |phi_1 - phi_0| would have thinned each film by that ratio (0.3 cells
+// to 0.17). Stretched along the wall's normal (phi = 1.3 (y - t), as an advection leaves a thinning film)
+// they take the continuation's distance, which puts the surface back at t; keeping the value would read the
+// film as 0.5 - 1.3 (0.5 - t) cells thick (0.24 for t = 0.3, 0.37 for 0.4).
+TEST(LevelSetPdeReinit, AWallFilmKeepsItsSurfaceWhateverTheRowAbove) {
   GridShape g;
   g.nx = 12; g.ny = 12; g.nz = 4; g.dx = 1.0 / 12;
-  const double phi0[3] = {0.2, 0.35, 0.499};
-  for (const double p0 : phi0) {
-    Array3f phi;
-    fill(g, phi, [&](const Vec3d& p) { return p.y() < g.dx ? p0 * g.dx : (2.5 + (p.y() / g.dx - 1.5)) * g.dx; });
-    const double v0 = cellFractionVolume(g, phi, Array3u8{}, 0);
-    LevelSetWorkspace ws;
-    PdeReinitOptions ro;
-    ro.bandCells = 6;
-    ro.iterations = 8;
-    ro.narrowBand = true;
-    ro.bandDilation = 1;
-    ro.linearGhosts = true;
-    reinitializePde(g, phi, ws, ro);
-    const double v1 = cellFractionVolume(g, phi, Array3u8{}, 0);
-    std::printf("[wall film, row above at 2.5 dx] phi_0 %.3f dx: fraction %.4f -> %.4f per floor cell\n", p0,
-                v0 / (g.nx * g.nz * g.dx * g.dx * g.dx), v1 / (g.nx * g.nz * g.dx * g.dx * g.dx));
-    EXPECT_NEAR(v1 / v0, 1.0, 1e-5) << p0;
-    for (int k = 0; k < g.nz; ++k)
-      for (int i = 0; i < g.nx; ++i) EXPECT_FLOAT_EQ(phi(i, 0, k), float(p0 * g.dx));
+  PdeReinitOptions ro;
+  ro.bandCells = 6;
+  ro.iterations = 8;
+  ro.narrowBand = true;
+  ro.bandDilation = 1;
+  ro.linearGhosts = true;
+  // Thinner films under a row 0.6 dx farther are not seen as films at all (the continuation's zero lies
+  // beyond the wall unless phi_1 - phi_0 > 2 phi_0): 0.25 cells and up.
+  for (const double t : {0.25, 0.3, 0.4}) {  // film thickness, cells
+    for (const bool stretched : {false, true}) {
+      Array3f phi;
+      fill(g, phi, [&](const Vec3d& p) {
+        const double y = p.y() / g.dx;
+        if (stretched) return 1.3 * (y - t) * g.dx;
+        return (y < 1 ? 0.5 - t : 0.5 - t + 0.6 + (y - 1.5)) * g.dx;
+      });
+      LevelSetWorkspace ws;
+      reinitializePde(g, phi, ws, ro);
+      double floor = 0;
+      for (int k = 0; k < g.nz; ++k)
+        for (int i = 0; i < g.nx; ++i) floor += std::clamp(0.5 - double(phi(i, 0, k)) / g.dx, 0.0, 1.0);
+      floor /= g.nx * g.nz;
+      std::printf("[wall film] %.2f cells thick, row above %s: floor fraction %.5f\n", t,
+                  stretched ? "stretched (slope 1.3)" : "0.6 dx farther", floor);
+      // Stretched, the wall cells relax toward the continuation's distance over the liquid's 8 pseudo-time
+      // steps, which take them 93% of the way.
+      EXPECT_NEAR(floor, t, stretched ? 0.01 : 1e-5) << (stretched ? "stretched" : "nearer row above");
+    }
   }
 }
 

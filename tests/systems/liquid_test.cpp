@@ -385,19 +385,19 @@ TEST(Liquid, ASourceFillsAtItsInflowRateAndASinkDrains) {
   double v1 = 0;
   for (int f = 0; f < 24; ++f) v1 = sim.stepFrame().liquidVolume;
   // The jet is 1.4 cells in radius here: much of it breaks into spray (removed particles), liquid too.
-  // The level set holds 0.01041 of 0.01131 m^3 at 1 s, with the spray 0.01076 (-4.9%). Before the particles
+  // The level set holds 0.01048 of 0.01131 m^3 at 1 s, with the spray 0.01105 (-2.3%). Before the particles
   // read phi continued to the walls (sampleCentresContinued) it held 0.00719: the particles of the film on
   // the floor, below the first cell centres, read the constant phi_0 > 0 there, left as spray (0.0037 m^3,
   // counted beside the film the grid still held: liquid + spray 0.01089) and rejoined at the walls without
-  // their volume. Before the reinitialization kept the floor film's cells at their value (not the wall-normal
-  // distance from the slope to the row above) 0.00924, with the spray 0.00971 (-14%). Both bounds fail
-  // either way.
+  // their volume. Before the reinitialization kept a floor film's cells at their value where the row above is
+  // nearer than a cell (instead of the continuation's distance, which thinned the film) 0.00924, with the
+  // spray 0.00971 (-14%). Both bounds fail either way.
   const double expected = inflowVolume(src, sim.time());
   const double withSpray = v1 + sprayVolume(sim.world(), sim.fluid(), s.liquid->particlesPerCell);
   std::printf("stream: %.5f m^3 in the level set, %.5f with the spray after %.2f s, inflow area x speed x t = %.5f\n",
               v1, withSpray, sim.time(), expected);
-  EXPECT_NEAR(withSpray / expected, 1.0, 0.08);
-  EXPECT_GT(v1 / expected, 0.85);
+  EXPECT_NEAR(withSpray / expected, 1.0, 0.05);
+  EXPECT_GT(v1 / expected, 0.88);
 
   SceneDef d = stillPool(false);
   d.frames = 24;
