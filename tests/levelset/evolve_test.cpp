@@ -458,12 +458,7 @@ TEST(LevelSetPdeReinit, AFilmThinnerThanHalfACellOnAWallStaysWithLinearGhosts) {
 TEST(LevelSetPdeReinit, AWallFilmKeepsItsSurfaceWhateverTheRowAbove) {
   GridShape g;
   g.nx = 12; g.ny = 12; g.nz = 4; g.dx = 1.0 / 12;
-  PdeReinitOptions ro;
-  ro.bandCells = 6;
-  ro.iterations = 8;
-  ro.narrowBand = true;
-  ro.bandDilation = 1;
-  ro.linearGhosts = true;
+  const PdeReinitOptions ro = liquidReinit(true);
   // Thinner films under a row 0.6 dx farther are not seen as films at all (the continuation's zero lies
   // beyond the wall unless phi_1 - phi_0 > 2 phi_0): 0.25 cells and up.
   for (const double t : {0.25, 0.3, 0.4}) {  // film thickness, cells
