@@ -1,4 +1,3 @@
-#include <cstdlib>
 #include "engine/levelset/evolve.h"
 
 #include <algorithm>

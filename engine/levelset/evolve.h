@@ -95,7 +95,8 @@ struct PdeReinitOptions {
   /// between a wall and the first cell centres (a liquid film thinner than half a cell on the floor: phi_0 > 0,
   /// rising away from the wall, |phi_-1| > |phi_0| so the zero lies inside the domain) then makes the wall
   /// cell an interface cell, which keeps its value and so its liquid fraction 1/2 - phi/dx; with the
-  /// repeated value no cell sees that surface, and each reinitialization takes the film away. The WENO stencils keep the repeated value: continued linearly there too, a dry wall cell beside
+  /// repeated value no cell sees that surface, and each reinitialization takes the film away. The WENO
+  /// stencils keep the repeated value: continued linearly there too, a dry wall cell beside
   /// such a film is pulled toward the surface the continuation implies below the wall, and films creep
   /// along dry walls (scenes/enright.json at 50^3: +57% over the period, 4x the positive particles).
   /// Off: the repeated value alone (the solids' material level sets).
