@@ -389,6 +389,76 @@ TEST(Liquid, AStillFilmOneToTwoCellsThickKeepsItsVolume) {
   }
 }
 
+// A tank whose surface starts tilted (+-1.2 cells from wall to wall, 0.5 m across, 32 cells) sloshes
+// without breaking: the particle level set, the walls and the floor film keep its volume (measured, level
+// set + spray: worst +0.26% 3 cells deep over 1.5 s, +0.016% 12 cells deep over 0.5 s; at 40 cells over 2 s
+// +0.17% and +0.04%; bound 0.5%), so the tap's and the dam break's losses belong
+// to jets landing and waves breaking, not to the free surface as such. The deep tank (amplitude a tenth of
+// its depth) also swings as linear theory says: a tilt is the sum over odd n of cosine modes of amplitude
+// 1 / n^2, each with omega_n^2 = g k_n tanh(k_n h), k_n = n pi / L, so the left half's excess over the right
+// is the sum of (-1)^((n-1)/2) cos(omega_n t) / n^3, whose first zero (0.2245 s here; the first mode's quarter
+// period is 0.2200 s) the tank must reach within 7% (measured +4.8%; the shallow tank, amplitude 0.4 of its
+// depth, +3.7%).
+TEST(Liquid, ATankSloshingWithoutBreakingKeepsItsVolumeAndItsPeriod) {
+  const double L = 0.5;
+  for (const double cells : {3.0, 12.0}) {
+    SceneDef s;
+    s.name = "slosh";
+    s.fps = 48;
+    s.frames = cells < 6 ? 72 : 24;
+    s.fluid.size = Vec3d(L, L, L);
+    s.fluid.resolution = 32;
+    s.fluid.boundary.fill(BoundaryKind::Wall);
+    s.fluid.boundary[int(Side::YMax)] = BoundaryKind::Open;
+    const double dx = L / 32, h = cells * dx;
+    LiquidDef& l = s.liquid.emplace();
+    ShapeDef plane;
+    plane.kind = ShapeKind::Plane;
+    plane.center = Vec3d(0.5 * L, h, 0.5 * L);
+    plane.axis = Vec3d(0.075, 1.0, 0.0).normalized();  // the surface 0.0187 m (1.2 cells) above h at x = 0
+    l.shape = plane;
+    Simulation sim(s);
+    const GridShape& g = sim.world().require<FluidDomain>(sim.fluid()).shape;
+    auto imbalance = [&] {  // liquid in the left half less the right half, m^3
+      const Array3f& phi = sim.world().require<LiquidLevelSet>(sim.fluid()).phi;
+      double d = 0;
+      for (int k = 0; k < g.nz; ++k)
+        for (int j = 0; j < g.ny; ++j)
+          for (int i = 0; i < g.nx; ++i)
+            d += (i < g.nx / 2 ? 1 : -1) * std::clamp(0.5 - double(phi(i, j, k)) / g.dx, 0.0, 1.0);
+      return d * g.dx * g.dx * g.dx;
+    };
+    const double v0 = liquidVolume(sim.world(), sim.fluid());
+    double worst = 0, crossing = -1, lastT = 0, lastD = imbalance();
+    while (sim.frame() < s.frames) {
+      const FrameReport r = sim.stepFrame();
+      worst = std::max(worst, std::abs((r.liquidVolume + r.sprayVolume) / v0 - 1));
+      const double d = imbalance();
+      if (crossing < 0 && lastD > 0 && d <= 0) crossing = lastT + (sim.time() - lastT) * lastD / (lastD - d);
+      lastT = sim.time();
+      lastD = d;
+    }
+    auto theory = [&](double t) {
+      double sum = 0;
+      for (int n = 1; n < 40; n += 2) {
+        const double kn = n * std::numbers::pi / L;
+        sum += ((n / 2) % 2 ? -1.0 : 1.0) * std::cos(std::sqrt(9.81 * kn * std::tanh(kn * h)) * t) / (double(n) * n * n);
+      }
+      return sum;
+    };
+    double exact = 0;
+    while (theory(exact) > 0) exact += 1e-5;
+    std::printf("sloshing tank %.0f cells deep, %.2f s: worst volume change %+.3f%%; left-right imbalance first "
+                "crosses zero at %.4f s (linear theory %.4f s, %+.1f%%)\n",
+                cells, sim.time(), 100 * worst, crossing, exact, 100 * (crossing / exact - 1));
+    EXPECT_LT(worst, 0.005) << cells << " cells deep";
+    if (cells > 6) {
+      EXPECT_GT(crossing, 0) << "the deep tank never swung";
+      EXPECT_NEAR(crossing, exact, 0.07 * exact);
+    }
+  }
+}
+
 TEST(Liquid, ASourceFillsAtItsInflowRateAndASinkDrains) {
   SceneDef s = streamScene();
   const SourceDef src = s.sources.at(0);
