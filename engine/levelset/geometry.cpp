@@ -129,7 +129,7 @@ double levelSetVolume(const GridShape& g, const Array3f& phi) { return levelSetV
 
 double cellFractionVolume(const GridShape& g, const Array3f& phi, const Array3u8& kinds, std::uint8_t excluded) {
   const double inv = 1.0 / g.dx;
-  return cellVolumeSum(g, phi, kinds, excluded, [inv](double phiC) { return std::clamp(0.5 - phiC * inv, 0.0, 1.0); });
+  return cellVolumeSum(g, phi, kinds, excluded, [inv](double phiC) { return cellFraction(phiC, inv); });
 }
 
 }  // namespace mb

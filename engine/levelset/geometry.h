@@ -3,6 +3,8 @@
 /// Differential geometry of a cell-centred level set: unit normals n = grad phi / |grad phi| and mean
 /// curvature kappa = div n (Osher & Fedkiw eq. 1.8), positive where the inside is convex (2/R on a sphere
 /// of radius R with phi < 0 inside). Second-order central differences, one-sided on the domain boundary.
+#include <algorithm>
+
 #include "engine/grid/array3.h"
 #include "engine/grid/grid.h"
 
@@ -39,5 +41,8 @@ double levelSetVolume(const GridShape& g, const Array3f& phi, const Array3u8& ki
 /// beyond the wall missing), and unbiased for interior surfaces. Skips `excluded` cells as above. The
 /// liquid's volume (liquid_volume in stats.jsonl).
 double cellFractionVolume(const GridShape& g, const Array3f& phi, const Array3u8& kinds, std::uint8_t excluded);
+
+/// The liquid fraction cellFractionVolume counts for one cell: clamp(1/2 - phi/dx, 0, 1).
+inline double cellFraction(double phi, double invDx) { return std::clamp(0.5 - phi * invDx, 0.0, 1.0); }
 
 }  // namespace mb

@@ -1,5 +1,7 @@
 #include "engine/levelset/wall_film.h"
 
+#include "engine/levelset/geometry.h"
+
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -43,7 +45,6 @@ struct FloorIndex {
   }
 };
 
-inline double fraction(float phi, double invDx) { return std::clamp(0.5 - double(phi) * invDx, 0.0, 1.0); }
 
 }  // namespace
 
@@ -84,7 +85,7 @@ std::size_t transportWallFilm(const GridShape& g, const FilmFloor& floor, const 
     for (int p = 0; p < fi.n1; ++p) {
       const std::size_t c = std::size_t(p) + std::size_t(fi.n1) * q;
       const auto c0 = fi.cell(p, q, fi.l0), c1 = fi.cell(p, q, fi.l1);
-      ws.f[c] = solid(c0) ? 0.0 : fraction(ws.before[c], invDx);
+      ws.f[c] = solid(c0) ? 0.0 : cellFraction(ws.before[c], invDx);
       const bool film = !solid(c0) && ws.before[m + c] >= half && phi(c1[0], c1[1], c1[2]) >= half &&
                         ws.f[c] < 1.0;
       ws.film[c] = film ? 1 : 0;

@@ -13,10 +13,12 @@
 /// TVD upwind, as for a volume-of-fluid film height), and writes phi = (1/2 - f_new) dx back. The film's
 /// volume then changes only through its edges' fluxes: out of open sides, and to and from the thicker
 /// liquid beside it, which the advection moves as before. What a film sends into thicker liquid is not
-/// added there: the projection counts that face of the liquid cell as wet and the advection raises its
-/// surface by the full face's flux already (adding the film's share too made the Fig. 8 preview's pool,
-/// which trades liquid with its film all the time, hold 190% of what came in). No flux crosses the face to the row above: a film
-/// thinner than a cell does not reach it (its thickening where the flow converges is the tangential
+/// added there: the projection counts that face of the liquid cell as wet, so its divergence-free velocity
+/// takes in the whole face's flux (adding the film's share too made the Fig. 8 preview's pool hold 190% of
+/// what came in). The whole face carries more than the film supplies (the tap: 0.59 of its inflow a second
+/// beyond the film's 0.73), and about half of that becomes liquid (docs/VALIDATION.md): the consistent
+/// hand-over is the face's wet fraction in the projection, not yet done. No flux crosses the face to the
+/// row above: a film thinner than a cell does not reach it (its thickening where the flow converges is the tangential
 /// fluxes' divergence, as for a shallow-water height).
 #include <cstdint>
 #include <vector>

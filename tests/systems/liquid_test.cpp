@@ -392,8 +392,8 @@ TEST(Liquid, AStillFilmOneToTwoCellsThickKeepsItsVolume) {
 // A tank whose surface starts tilted (+-1.2 cells from wall to wall, 0.5 m across, 32 cells) sloshes
 // without breaking: the particle level set, the walls and the floor film keep its volume (measured, level
 // set + spray: worst +0.26% 3 cells deep over 1.5 s, +0.016% 12 cells deep over 0.5 s; at 40 cells over 2 s
-// +0.17% and +0.04%; bound 0.5%), so the tap's and the dam break's losses belong
-// to jets landing and waves breaking, not to the free surface as such. The deep tank (amplitude a tenth of
+// +0.17% and +0.04%; bound 0.5%), so the tap's and the dam break's losses belong to jets landing and waves
+// breaking, not to the free surface as such. The deep tank (amplitude a tenth of
 // its depth) also swings as linear theory says: a tilt is the sum over odd n of cosine modes of amplitude
 // 1 / n^2, each with omega_n^2 = g k_n tanh(k_n h), k_n = n pi / L, so the left half's excess over the right
 // is the sum of (-1)^((n-1)/2) cos(omega_n t) / n^3, whose first zero (0.2245 s here; the first mode's quarter
@@ -425,7 +425,7 @@ TEST(Liquid, ATankSloshingWithoutBreakingKeepsItsVolumeAndItsPeriod) {
       for (int k = 0; k < g.nz; ++k)
         for (int j = 0; j < g.ny; ++j)
           for (int i = 0; i < g.nx; ++i)
-            d += (i < g.nx / 2 ? 1 : -1) * std::clamp(0.5 - double(phi(i, j, k)) / g.dx, 0.0, 1.0);
+            d += (i < g.nx / 2 ? 1 : -1) * cellFraction(phi(i, j, k), 1.0 / g.dx);
       return d * g.dx * g.dx * g.dx;
     };
     const double v0 = liquidVolume(sim.world(), sim.fluid());
